@@ -1,0 +1,369 @@
+"""Typed, frozen configurations of the planners, their data pipeline and their training.
+
+A named configuration is ``PRESET`` or ``PRESET/VARIANT``:
+
+* presets — ``paper`` (the paper's sizes, for a GPU), ``cpu`` (trains a useful model on 2 cores in about
+  an hour, infers in <= 50 ms per frame on one core) and ``tiny`` (for tests; a training step in well under
+  a second);
+* variants — ``sunnyparking`` (the default), ``parking_e2e``, ``transfuser`` and the paper's ablation sets
+  ``set1`` .. ``set8`` (Table "Ablation Study"; ``set1`` is the ParkingE2E-style planner and ``set7``
+  SunnyParking, so they are the same configurations under another name).
+
+``get_config("cpu/transfuser")`` returns an :class:`ExperimentConfig`; ``ExperimentConfig.to_dict`` /
+``from_dict`` round-trip through JSON (checkpoints store the dict). Lengths are metres and angles radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field, fields, replace
+
+CAMERAS = ("front", "left", "right", "rear")
+PRESETS = ("paper", "cpu", "tiny")
+MODELS = ("sunnyparking", "parking_e2e", "transfuser")
+
+
+def _check(cond: bool, msg: str) -> None:
+    if not cond:
+        raise ValueError(msg)
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Sample building and preprocessing.
+
+    Images are resized from the recorded 400 x 300 to ``image_width`` x ``image_height``; the image
+    encoder's feature map has stride ``feature_stride``; rendered depth is min-pooled onto that feature
+    grid and binned into ``[depth_min, depth_max)`` in ``depth_step`` bins (0.5-12.5 m by 0.25 m = 48
+    bins, as E2E Parking). Every ``frame_stride``-th frame of an episode's valid slice is a sample;
+    ``horizon`` = Q future waypoints (5 Hz -> 6 s). Target noise is uniform, half-widths given.
+    """
+
+    image_width: int = 128
+    image_height: int = 96
+    feature_stride: int = 8
+    depth_min: float = 0.5
+    depth_max: float = 12.5
+    depth_step: float = 0.25
+    frame_stride: int = 1
+    horizon: int = 30
+    target_noise_xy: float = 0.3
+    target_noise_yaw: float = math.radians(2.0)
+    cameras: tuple[str, ...] = CAMERAS
+
+    def __post_init__(self):
+        object.__setattr__(self, "cameras", tuple(self.cameras))
+        _check(self.image_width % self.feature_stride == 0 and self.image_height % self.feature_stride == 0,
+               "image size must be a multiple of feature_stride")
+        _check(self.feature_stride in (4, 8, 16), "feature_stride must be 4, 8 or 16")
+        _check(0 < self.depth_min < self.depth_max and self.depth_step > 0, "bad depth bins")
+        n = (self.depth_max - self.depth_min) / self.depth_step
+        _check(abs(n - round(n)) < 1e-6, "depth range must be a whole number of depth_step bins")
+        _check(self.frame_stride >= 1 and self.horizon >= 2, "frame_stride >= 1 and horizon >= 2")
+        _check(self.target_noise_xy >= 0 and self.target_noise_yaw >= 0, "target noise must be >= 0")
+        _check(len(self.cameras) >= 1 and len(set(self.cameras)) == len(self.cameras), "bad camera list")
+
+    @property
+    def n_depth_bins(self) -> int:
+        return int(round((self.depth_max - self.depth_min) / self.depth_step))
+
+    @property
+    def feature_hw(self) -> tuple[int, int]:
+        """(h, w) of the image feature map = image size / feature_stride."""
+        return self.image_height // self.feature_stride, self.image_width // self.feature_stride
+
+    def cache_dict(self) -> dict:
+        """The fields that change what the preprocessing cache holds (its key)."""
+        return {k: getattr(self, k) for k in ("image_width", "image_height", "feature_stride", "depth_min",
+                                              "depth_max", "depth_step", "frame_stride")} | {
+            "cameras": list(self.cameras)}
+
+
+@dataclass(frozen=True)
+class BEVConfig:
+    """The BEV grid in ``base_link``: x in [-x_range, x_range] (rows, row 0 at +x), y likewise (columns,
+    column 0 at +y), ``size`` x ``size`` cells; frustum points outside [z_min, z_max] are dropped.
+    ``down`` = the BEV encoder's total downsampling (a power of 2) before fusion."""
+
+    x_range: float = 10.0
+    y_range: float = 10.0
+    size: int = 32
+    z_min: float = -1.0
+    z_max: float = 4.0
+    down: int = 2
+
+    def __post_init__(self):
+        _check(self.x_range > 0 and self.y_range > 0 and self.size >= 4, "bad BEV extent")
+        _check(self.z_min < self.z_max, "bad BEV z range")
+        _check(self.down >= 1 and self.down & (self.down - 1) == 0 and self.size % self.down == 0,
+               "BEV down must be a power of 2 dividing size")
+
+    @property
+    def res_x(self) -> float:
+        return 2 * self.x_range / self.size
+
+    @property
+    def res_y(self) -> float:
+        return 2 * self.y_range / self.size
+
+    @property
+    def tokens_hw(self) -> tuple[int, int]:
+        return self.size // self.down, self.size // self.down
+
+
+@dataclass(frozen=True)
+class TokenConfig:
+    """Waypoint serialization: a value v in [-R, R] -> round((v + R) / 2R * (n_bins - 1)); BOS, EOS, PAD
+    are n_bins, n_bins + 1, n_bins + 2 (ParkingE2E: 1200, 1201, 1202)."""
+
+    n_bins: int = 1200
+    range_xy: float = 12.0
+    range_yaw: float = math.pi
+    n_motion: int = 100  # N_v: a forward probability p is serialized as floor(p * N_v)
+
+    def __post_init__(self):
+        _check(self.n_bins >= 8 and self.range_xy > 0 and 0 < self.range_yaw <= math.pi and self.n_motion >= 1,
+               "bad token config")
+
+    @property
+    def bos(self) -> int:
+        return self.n_bins
+
+    @property
+    def eos(self) -> int:
+        return self.n_bins + 1
+
+    @property
+    def pad(self) -> int:
+        return self.n_bins + 2
+
+    @property
+    def vocab(self) -> int:
+        return self.n_bins + 3
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Network shape. ``kind``: ``yukui`` (SunnyParking / ParkingE2E-style token planners) or
+    ``transfuser`` (GRU waypoint decoder). ``target_encoding``: ``fourier`` (Fourier features + cross-domain
+    fusion) or ``bev`` (a Gaussian target heatmap added to the BEV features). ``predict_heading``: the
+    trajectory branch serializes (x, y, theta) instead of (x, y); ``motion_branch``: the YUKUI motion branch."""
+
+    kind: str = "yukui"
+    target_encoding: str = "fourier"
+    predict_heading: bool = True
+    motion_branch: bool = True
+    enc_channels: tuple[int, ...] = (16, 24, 48, 64)
+    enc_blocks: tuple[int, ...] = (1, 1, 1, 1)
+    img_channels: int = 32
+    bev_channels: int = 64
+    d_model: int = 96
+    n_heads: int = 4
+    ff_mult: int = 2
+    fusion_layers: int = 1
+    traj_layers: int = 2
+    motion_fuse_layers: int = 1
+    motion_layers: int = 1
+    fourier_L: int = 12
+    heatmap_sigma: float = 0.5
+    gru_hidden: int = 64
+    dropout: float = 0.1
+
+    def __post_init__(self):
+        object.__setattr__(self, "enc_channels", tuple(self.enc_channels))
+        object.__setattr__(self, "enc_blocks", tuple(self.enc_blocks))
+        _check(self.kind in ("yukui", "transfuser"), f"unknown model kind {self.kind!r}")
+        _check(self.target_encoding in ("fourier", "bev"), f"unknown target encoding {self.target_encoding!r}")
+        _check(len(self.enc_channels) == len(self.enc_blocks) >= 2, "enc_channels and enc_blocks must match")
+        _check(self.d_model % self.n_heads == 0, "d_model must be divisible by n_heads")
+        _check(min(self.traj_layers, self.fusion_layers) >= 1 and self.fourier_L >= 1, "bad layer counts")
+        _check(not (self.motion_branch and self.kind != "yukui"), "the motion branch belongs to the yukui planner")
+        _check(0 <= self.dropout < 1 and self.heatmap_sigma > 0, "bad dropout / heatmap sigma")
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """Weights. ``token_ce``: cross-entropy of the waypoint tokens; ``waypoint``: MSE (m^2, rad^2) of the
+    expected value of each token distribution (the paper's L_waypoints; L1 for the GRU planner);
+    ``motion_ce`` and ``smooth`` (the GT-aware smoothness, off within ``smooth_window`` waypoints of a
+    true shift point); ``depth``: cross-entropy of the depth bins."""
+
+    token_ce: float = 1.0
+    waypoint: float = 1.0
+    motion_ce: float = 1.0
+    smooth: float = 0.2
+    smooth_window: int = 2
+    depth: float = 0.2
+
+    def __post_init__(self):
+        _check(min(self.token_ce, self.waypoint, self.motion_ce, self.smooth, self.depth) >= 0, "weights >= 0")
+        _check(self.smooth_window >= 0, "smooth_window >= 0")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation (the paper's: Adam 2e-4, cosine with warm-up to 1e-6, clip 0.5, FP16, 30 epochs,
+    batch 24). Scheduled sampling, when on, lowers the teacher-forcing probability linearly from 1 at
+    ``ss_start`` to 0 at ``ss_end``, both fractions of training (the paper: epochs 5 and 25 of 30)."""
+
+    epochs: int = 30
+    batch_size: int = 24
+    lr: float = 2e-4
+    min_lr: float = 1e-6
+    warmup_frac: float = 0.03
+    grad_clip: float = 0.5
+    amp: bool = True
+    scheduled_sampling: bool = False
+    ss_start: float = 5 / 30
+    ss_end: float = 25 / 30
+    num_workers: int = 4
+    seed: int = 0
+    val_samples: int = 2048
+    ckpt_every_s: float = 600.0
+
+    def __post_init__(self):
+        _check(self.epochs >= 1 and self.batch_size >= 1, "epochs and batch_size must be >= 1")
+        _check(0 < self.min_lr <= self.lr, "need 0 < min_lr <= lr")
+        _check(0 <= self.warmup_frac < 1 and self.grad_clip > 0, "bad warm-up / clip")
+        _check(0 <= self.ss_start < self.ss_end <= 1, "need 0 <= ss_start < ss_end <= 1")
+        _check(self.num_workers >= 0 and self.val_samples >= 0, "bad workers / val_samples")
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    name: str = "cpu"
+    preset: str = "cpu"
+    variant: str = "sunnyparking"
+    data: DataConfig = field(default_factory=DataConfig)
+    bev: BEVConfig = field(default_factory=BEVConfig)
+    tokens: TokenConfig = field(default_factory=TokenConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def __post_init__(self):
+        _check(self.preset in PRESETS, f"unknown preset {self.preset!r}")
+        reach = math.hypot(self.bev.x_range, self.bev.y_range)
+        _check(self.data.depth_max <= 2 * reach, "depth range far beyond the BEV grid")
+        _check(self.model.heatmap_sigma >= 0.25 * self.bev.res_x or self.model.target_encoding != "bev",
+               "heatmap_sigma is much finer than the BEV cell")
+
+    @property
+    def model_name(self) -> str:
+        """sunnyparking / parking_e2e / transfuser, or the ablation set's name."""
+        return self.variant
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ExperimentConfig":
+        subs = {"data": DataConfig, "bev": BEVConfig, "tokens": TokenConfig, "model": ModelConfig,
+                "loss": LossConfig, "train": TrainConfig}
+        kwargs = {}
+        for f in fields(cls):
+            if f.name not in d:
+                continue
+            v = d[f.name]
+            if f.name in subs:
+                known = {g.name for g in fields(subs[f.name])}
+                unknown = set(v) - known
+                _check(not unknown, f"unknown {f.name} config keys: {sorted(unknown)}")
+                v = subs[f.name](**v)
+            kwargs[f.name] = v
+        return cls(**kwargs)
+
+
+# ----------------------------------------------------------------------------- presets
+
+def _preset(name: str) -> ExperimentConfig:
+    if name == "paper":
+        return ExperimentConfig(
+            name="paper", preset="paper",
+            data=DataConfig(image_width=256, image_height=192, feature_stride=8),
+            bev=BEVConfig(x_range=10.0, y_range=10.0, size=200, down=8),
+            model=ModelConfig(enc_channels=(32, 64, 128, 256), enc_blocks=(2, 2, 2, 2), img_channels=64,
+                              bev_channels=256, d_model=256, n_heads=4, ff_mult=4, fusion_layers=2,
+                              traj_layers=4, motion_fuse_layers=1, motion_layers=2),
+            train=TrainConfig(epochs=30, batch_size=24, amp=True, num_workers=8, val_samples=4096),
+        )
+    if name == "cpu":
+        return ExperimentConfig(
+            name="cpu", preset="cpu",
+            data=DataConfig(image_width=128, image_height=96, feature_stride=8, frame_stride=2),
+            bev=BEVConfig(x_range=10.0, y_range=10.0, size=32, down=2),
+            model=ModelConfig(enc_channels=(16, 24, 48, 64), enc_blocks=(1, 1, 1, 1), img_channels=32,
+                              bev_channels=64, d_model=96, n_heads=4, ff_mult=2, fusion_layers=1,
+                              traj_layers=2, motion_fuse_layers=1, motion_layers=1),
+            train=TrainConfig(epochs=8, batch_size=16, lr=4e-4, amp=False, num_workers=1, val_samples=1024),
+        )
+    if name == "tiny":
+        return ExperimentConfig(
+            name="tiny", preset="tiny",
+            data=DataConfig(image_width=32, image_height=24, feature_stride=8, depth_step=1.0),
+            bev=BEVConfig(x_range=10.0, y_range=10.0, size=8, down=2),
+            tokens=TokenConfig(n_bins=1200),
+            model=ModelConfig(enc_channels=(8, 8, 16), enc_blocks=(1, 1, 1), img_channels=8, bev_channels=16,
+                              d_model=32, n_heads=2, ff_mult=2, fusion_layers=1, traj_layers=1,
+                              motion_fuse_layers=1, motion_layers=1, heatmap_sigma=1.0, gru_hidden=16,
+                              dropout=0.0),
+            train=TrainConfig(epochs=1, batch_size=2, amp=False, num_workers=0, val_samples=8,
+                              warmup_frac=0.0),
+        )
+    raise ValueError(f"unknown preset {name!r}")
+
+
+# the paper's ablation table: (target encoding, heading + motion branch, scheduled sampling)
+ABLATION_SETS = {
+    "set1": ("bev", False, False),
+    "set2": ("bev", False, True),
+    "set3": ("bev", True, False),
+    "set4": ("bev", True, True),
+    "set5": ("fourier", False, False),
+    "set6": ("fourier", False, True),
+    "set7": ("fourier", True, False),
+    "set8": ("fourier", True, True),
+}
+VARIANT_ALIASES = {"parking_e2e": "set1", "sunnyparking": "set7"}
+VARIANTS = MODELS + tuple(ABLATION_SETS)
+
+
+def _variant(cfg: ExperimentConfig, variant: str) -> ExperimentConfig:
+    if variant == "transfuser":
+        model = replace(cfg.model, kind="transfuser", target_encoding="fourier", predict_heading=False,
+                        motion_branch=False)
+        return replace(cfg, variant=variant, model=model, loss=replace(cfg.loss, token_ce=0.0, motion_ce=0.0,
+                                                                       smooth=0.0))
+    enc, ext, ss = ABLATION_SETS[VARIANT_ALIASES.get(variant, variant)]
+    model = replace(cfg.model, kind="yukui", target_encoding=enc, predict_heading=ext, motion_branch=ext)
+    loss = cfg.loss if ext else replace(cfg.loss, motion_ce=0.0, smooth=0.0)
+    return replace(cfg, variant=variant, model=model, loss=loss, train=replace(cfg.train, scheduled_sampling=ss))
+
+
+def config_names() -> list[str]:
+    return [p if v == "sunnyparking" else f"{p}/{v}" for p in PRESETS for v in VARIANTS]
+
+
+def get_config(name: str) -> ExperimentConfig:
+    """The configuration named ``PRESET`` or ``PRESET/VARIANT`` (ValueError with the known names otherwise)."""
+    preset, _, variant = name.partition("/")
+    variant = variant or "sunnyparking"
+    if preset not in PRESETS or variant not in VARIANTS:
+        raise ValueError(f"unknown config {name!r}; known: PRESET[/VARIANT] with PRESET in {', '.join(PRESETS)} "
+                         f"and VARIANT in {', '.join(VARIANTS)}")
+    cfg = _variant(_preset(preset), variant)
+    return replace(cfg, name=name)
+
+
+def with_overrides(cfg: ExperimentConfig, epochs: int | None = None, batch_size: int | None = None,
+                   num_workers: int | None = None, seed: int | None = None) -> ExperimentConfig:
+    """A copy with training overrides from the command line."""
+    t = cfg.train
+    t = replace(t, **{k: v for k, v in dict(epochs=epochs, batch_size=batch_size, num_workers=num_workers,
+                                            seed=seed).items() if v is not None})
+    return replace(cfg, train=t)

@@ -1,0 +1,103 @@
+"""The ``parksim`` command line.
+
+Core commands (``lot``, ``task``, ``render``) live here; commands of the layers above the
+simulator are discovered through the ``parksim.commands`` entry-point group (see
+``docs/architecture.md``) so that this package never imports them by name.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from importlib.metadata import entry_points
+
+from parksim.config import SimConfig
+from parksim.errors import UserError
+
+
+def _add_task_args(p: argparse.ArgumentParser, spawn: bool = True) -> None:
+    p.add_argument("--slot", required=True, help="target slot 0-15, or held-out slot H0-H15")
+    if spawn:
+        p.add_argument("--spawn", type=int, default=16, help="spawn-grid cell 0-32 (default 16: the grid centre)")
+    p.add_argument("--seed", type=int, default=0, help="scene seed (parked cars and spawn jitter)")
+    p.add_argument("--head-in", action="store_true", help="park head-in instead of reverse-in")
+
+
+def scene_from_args(args, cfg: SimConfig | None = None):
+    """Build the scene named by ``--slot/--spawn/--seed/--head-in`` (UserError when invalid)."""
+    from parksim.tasks import Task, make_scene
+
+    return make_scene(Task(args.slot, getattr(args, "spawn", 16), args.seed, not args.head_in), cfg or SimConfig())
+
+
+def _cmd_lot(args) -> int:
+    from parksim.viz import plot_lot
+
+    scene = scene_from_args(args)
+    plot_lot(scene, args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_task(args) -> int:
+    from parksim.tasks import require_valid, scenario_dict
+
+    scene = scene_from_args(args)
+    if not (args.export or args.export_mesh):
+        raise UserError("nothing to do: give --export scenario.json and/or --export-mesh scene.glb")
+    require_valid(scene)
+    if args.export:
+        with open(args.export, "w") as f:
+            json.dump(scenario_dict(scene), f, indent=1)
+        print(f"wrote {args.export}")
+    if args.export_mesh:
+        from parksim.render.cli import export_mesh
+
+        export_mesh(scene, args.export_mesh)
+        print(f"wrote {args.export_mesh}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="parksim", description="ParkSim: a CPU parking simulator and dataset generator.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    p = sub.add_parser("lot", help="draw the lot from above with a slot's spawn grid")
+    _add_task_args(p)
+    p.add_argument("--out", required=True, help="output PNG")
+    p.set_defaults(func=_cmd_lot)
+    p = sub.add_parser("task", help="export a task's planning problem (JSON) or 3D scene (glTF)")
+    _add_task_args(p)
+    p.add_argument("--export", help="write the parksim.scenario/1 JSON here")
+    p.add_argument("--export-mesh", help="write the scene mesh (map frame) as .glb here")
+    p.set_defaults(func=_cmd_task)
+    try:
+        from parksim.render.cli import add_render_command
+    except ImportError:  # the renderer needs moderngl; the rest of parksim does not
+        add_render_command = None
+    if add_render_command is not None:
+        add_render_command(sub)
+    for ep in sorted(entry_points(group="parksim.commands"), key=lambda e: e.name):
+        ep.load()(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except UserError as e:
+        print(f"parksim: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("parksim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

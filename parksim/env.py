@@ -1,0 +1,160 @@
+"""``ParkingEnv``: the simulator behind the gymnasium API.
+
+Observation (``Dict``):
+  * ``ego`` (7,) float32: speed [m/s], road-wheel steer [rad], accel [m/s^2], yaw rate [rad/s],
+    gear (0 P, 1 R, 2 N, 3 D), position error [m], heading error [rad] to the goal;
+  * ``target`` (3,) float32: the goal rear-axle pose in ``base_link`` (x, y [m], yaw [rad]);
+  * ``pose`` (3,) float32: the ego's rear-axle pose in ``map``;
+  * ``clearance`` (1,) float32: distance to the nearest obstacle [m], capped at 50;
+  * ``cameras`` (only with ``cameras=True``): ``front/left/right/rear`` RGB (300, 400, 3) uint8.
+
+Action (``Dict``): ``throttle``, ``brake`` in [0, 1], ``steer`` in [-1, 1] (fraction of the 30 deg
+limit, + left), ``gear`` in {0 P, 1 R, 2 N, 3 D}. One ``step`` is one control period.
+
+Episodes end (``terminated``) on success, collision or leaving the lot; ``truncated`` after
+``max_steps``. ``info`` carries ``success``, ``collided``, ``contact_ids``, ``clearance``,
+``out_of_bounds``, ``pos_err``, ``yaw_err``, ``gear_refused`` and the ``task``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from parksim.config import SimConfig
+from parksim.errors import UserError
+from parksim.geometry import pose_to_frame
+from parksim.lot import build_lot
+from parksim.sim import SimState, Simulator
+from parksim.tasks import Task, make_scene
+from parksim.vehicle import Controls, Gear
+
+
+class ParkingEnv(gym.Env):
+    """Park the ego in a target slot. ``slots``: slot labels to draw tasks from (default the 16
+    targets); ``reset(options={"slot", "spawn", "task_seed", "reverse_in"})`` fixes a task."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, config: SimConfig | None = None, slots: Sequence[str] | None = None,
+                 max_steps: int = 1200, cameras: bool = False, render_mode: str | None = None,
+                 reward_success: float = 10.0, reward_collision: float = -10.0, step_cost: float = 0.01):
+        self.config = config or SimConfig()
+        self.lot = build_lot(self.config.lot)
+        self.slots = tuple(slots) if slots is not None else tuple(s.label for s in self.lot.target_slots)
+        if not self.slots:
+            raise UserError("ParkingEnv needs at least one slot")
+        for s in self.slots:
+            self.lot.slot_by_label(s)
+        self.max_steps = max_steps
+        self.cameras = cameras
+        self.render_mode = render_mode
+        self.rewards = (reward_success, reward_collision, step_cost)
+        obs = {
+            "ego": spaces.Box(-np.inf, np.inf, (7,), np.float32),
+            "target": spaces.Box(-np.inf, np.inf, (3,), np.float32),
+            "pose": spaces.Box(-np.inf, np.inf, (3,), np.float32),
+            "clearance": spaces.Box(0.0, 50.0, (1,), np.float32),
+        }
+        if cameras:
+            obs["cameras"] = spaces.Dict({n: spaces.Box(0, 255, (300, 400, 3), np.uint8)
+                                          for n in ("front", "left", "right", "rear")})
+        self.observation_space = spaces.Dict(obs)
+        self.action_space = spaces.Dict({
+            "throttle": spaces.Box(0.0, 1.0, (1,), np.float32),
+            "brake": spaces.Box(0.0, 1.0, (1,), np.float32),
+            "steer": spaces.Box(-1.0, 1.0, (1,), np.float32),
+            "gear": spaces.Discrete(4),
+        })
+        self._sim: Simulator | None = None
+        self._state: SimState | None = None
+        self._renderer = None
+        self._steps = 0
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _observe(self, info) -> dict[str, Any]:
+        v = self._state.vehicle
+        goal = self._sim.scene.goal.as_array()
+        obs = {
+            "ego": np.array([v.v, v.steer, v.accel, v.yaw_rate, int(v.gear), info.pos_err, info.yaw_err], np.float32),
+            "target": pose_to_frame(goal, v.pose).astype(np.float32),
+            "pose": v.pose.astype(np.float32),
+            "clearance": np.array([min(info.clearance, 50.0)], np.float32),
+        }
+        if self.cameras:
+            views = self._renderer.render(v.pose)
+            obs["cameras"] = {n: views[n].rgb for n in ("front", "left", "right", "rear")}
+        return obs
+
+    def _info(self, info, gear_refused: bool = False) -> dict[str, Any]:
+        t = self._sim.scene.task
+        return {"success": info.success, "collided": info.collided, "contact_ids": info.contact_ids,
+                "clearance": info.clearance, "out_of_bounds": info.out_of_bounds, "pos_err": info.pos_err,
+                "yaw_err": info.yaw_err, "gear_refused": gear_refused,
+                "task": {"slot": t.slot, "spawn": t.spawn, "seed": t.seed}}
+
+    # -- gym API -------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        for _ in range(100):
+            slot = str(options.get("slot", self.slots[int(self.np_random.integers(len(self.slots)))]))
+            spawn = int(options.get("spawn", self.np_random.integers(self.config.spawn.n_cells)))
+            tseed = int(options.get("task_seed", self.np_random.integers(2**31 - 1)))
+            scene = make_scene(Task(slot, spawn, tseed, bool(options.get("reverse_in", True))), self.config, self.lot)
+            if scene.spawn_issue is None:
+                break
+            if {"slot", "spawn", "task_seed"} <= options.keys():
+                raise UserError(f"task slot {slot} spawn {spawn} seed {tseed}: {scene.spawn_issue}")
+        else:
+            raise RuntimeError("no valid spawn found in 100 draws")
+        self._sim = Simulator(scene)
+        self._state = self._sim.initial_state(Gear.P)
+        self._steps = 0
+        if self.cameras:
+            if self._renderer is not None:
+                self._renderer.close()
+            from parksim.render import Renderer
+
+            self._renderer = Renderer(scene)
+        info = self._sim.observe(self._state)
+        return self._observe(info), self._info(info)
+
+    def step(self, action):
+        if self._sim is None:
+            raise RuntimeError("call reset() before step()")
+        c = Controls(float(np.clip(np.asarray(action["throttle"]).reshape(-1)[0], 0, 1)),
+                     float(np.clip(np.asarray(action["brake"]).reshape(-1)[0], 0, 1)),
+                     float(np.clip(np.asarray(action["steer"]).reshape(-1)[0], -1, 1)),
+                     Gear(int(action["gear"])))
+        self._state, info = self._sim.step(self._state, c)
+        self._steps += 1
+        gear_refused = self._state.vehicle.gear != c.gear
+        terminated = bool(info.success or info.collided or info.out_of_bounds)
+        truncated = bool(self._steps >= self.max_steps and not terminated)
+        r_ok, r_col, cost = self.rewards
+        reward = -cost + (r_ok if info.success else 0.0) + (r_col if (info.collided or info.out_of_bounds) else 0.0)
+        return self._observe(info), float(reward), terminated, truncated, self._info(info, gear_refused)
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self._sim is None:
+            return None
+        import matplotlib.pyplot as plt
+
+        from parksim.viz import draw_ego, draw_scene
+
+        fig, ax = plt.subplots(figsize=(8, 4.5), dpi=80)
+        draw_scene(ax, self._sim.scene)
+        draw_ego(ax, self._state.vehicle.pose, self._sim.scene, color="#d62728")
+        fig.canvas.draw()
+        img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+        plt.close(fig)
+        return img
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

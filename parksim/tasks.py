@@ -1,0 +1,192 @@
+"""Tasks: (target slot, spawn cell, seed) -> a full scene with parked cars, start and goal.
+
+Spawn grid (the paper's appendix): a base pose with the ego's body centre on the aisle centre line
+in front of the slot, heading east along the aisle (+x in ``map``); offsets ``x`` across the aisle
+(map +y) from ``SpawnConfig.x_offsets`` and ``y`` along it (map +x) from ``y_offsets``; uniform
+jitter in both and in yaw. Cell ``J = i_x * len(y_offsets) + i_y`` (so J 0-10 lie 1 m south of
+the centre line, west to east; 11-21 on it; 22-32 1 m north).
+
+Every random choice comes from one generator seeded by ``(seed, slot index, spawn)``; parked cars
+use a generator seeded by ``(seed, slot index)`` only, so all spawns of a task share a lot.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from parksim.config import SimConfig
+from parksim.errors import InvalidSpawn, UserError
+from parksim.geometry import box_corners, wrap_angle
+from parksim.lot import Lot, Obstacle, Slot, build_lot
+
+SCENARIO_SCHEMA = "parksim.scenario/1"
+
+_PALETTE = (
+    (0.80, 0.10, 0.10), (0.10, 0.20, 0.60), (0.92, 0.92, 0.92), (0.08, 0.08, 0.09), (0.55, 0.56, 0.58),
+    (0.75, 0.76, 0.78), (0.10, 0.40, 0.20), (0.85, 0.55, 0.10), (0.30, 0.18, 0.12), (0.20, 0.55, 0.80),
+)
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A rear-axle pose in ``map``: metres and radians."""
+
+    x: float
+    y: float
+    yaw: float
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.yaw])
+
+    def as_dict(self) -> dict:
+        return {"x": self.x, "y": self.y, "yaw": self.yaw}
+
+
+@dataclass(frozen=True)
+class Task:
+    """A planning task: ``slot`` is ``"0"``-``"15"`` (targets) or ``"H0"``-``"H15"`` (held out),
+    ``spawn`` a spawn-grid cell, ``seed`` the scene seed; ``reverse_in`` (default) or head-in."""
+
+    slot: str
+    spawn: int
+    seed: int
+    reverse_in: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "slot", str(self.slot).upper() if str(self.slot).lower().startswith("h") else str(self.slot))
+        if self.seed < 0:
+            raise UserError(f"seed must be non-negative, got {self.seed}")
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything static about one task, plus its start and goal.
+
+    ``obstacles`` holds every collidable box (parked cars first, then curbs, walls, pillars).
+    ``spawn_issue`` is ``None`` for a valid start, else why the start is unusable (callers skip it).
+    """
+
+    task: Task
+    config: SimConfig
+    lot: Lot
+    slot: Slot
+    static_cars: tuple[Obstacle, ...]
+    obstacles: tuple[Obstacle, ...]
+    start: Pose
+    goal: Pose
+    spawn_offset: tuple[float, float]
+    spawn_issue: str | None
+
+
+def _clipped_normal(rng: np.random.Generator, sigma: float, clip: float) -> float:
+    return float(np.clip(rng.normal(0.0, sigma), -clip, clip)) if sigma > 0 else 0.0
+
+
+def park_static_cars(lot: Lot, target: Slot, rng: np.random.Generator) -> tuple[Obstacle, ...]:
+    """A parked car in every slot but ``target``: random catalogue model and colour, head-in or
+    back-in, yaw jitter from a clipped normal, small lateral and depth offsets."""
+    cfg = lot.config
+    cars = []
+    for slot in lot.slots:
+        if slot.index == target.index:
+            continue
+        model = cfg.catalogue[int(rng.integers(len(cfg.catalogue)))]
+        head_in = rng.random() < cfg.head_in_probability
+        yaw = slot.yaw + (math.pi if head_in else 0.0) + _clipped_normal(rng, cfg.yaw_jitter_sigma, cfg.yaw_jitter_clip)
+        lat = _clipped_normal(rng, cfg.lateral_offset_sigma, cfg.lateral_offset_clip)
+        dep = _clipped_normal(rng, cfg.depth_offset_sigma, cfg.depth_offset_clip)
+        c, s = math.cos(slot.yaw), math.sin(slot.yaw)
+        x = slot.x + c * dep - s * lat
+        y = slot.y + s * dep + c * lat
+        color = _PALETTE[int(rng.integers(len(_PALETTE)))]
+        cars.append(Obstacle(f"car_{slot.name}", "car", x, y, float(wrap_angle(yaw)), model.length, model.width,
+                             model.height, model.name, color))
+    return tuple(cars)
+
+
+def goal_pose(slot: Slot, cfg: SimConfig, reverse_in: bool = True) -> Pose:
+    """The rear-axle pose with the body centred in ``slot``: reverse-in faces out of the slot."""
+    yaw = slot.yaw if reverse_in else wrap_angle(slot.yaw + math.pi)
+    off = cfg.vehicle.center_offset
+    return Pose(slot.x - off * math.cos(yaw), slot.y - off * math.sin(yaw), float(yaw))
+
+
+def spawn_cell(cfg: SimConfig, spawn: int) -> tuple[float, float]:
+    """``(x_offset across, y_offset along)`` of spawn cell ``spawn``; a bad index is a UserError."""
+    sp = cfg.spawn
+    if not 0 <= spawn < sp.n_cells:
+        raise UserError(f"spawn index {spawn} out of range: the spawn grid has cells 0-{sp.n_cells - 1}")
+    return sp.x_offsets[spawn // len(sp.y_offsets)], sp.y_offsets[spawn % len(sp.y_offsets)]
+
+
+def make_scene(task: Task, cfg: SimConfig | None = None, lot: Lot | None = None) -> Scene:
+    """Build the scene of ``task``. Never moves a bad spawn: it is reported in ``spawn_issue``."""
+    cfg = cfg or SimConfig()
+    lot = lot or build_lot(cfg.lot)
+    slot = lot.slot_by_label(task.slot)
+    ox, oy = spawn_cell(cfg, task.spawn)
+    cars = park_static_cars(lot, slot, np.random.default_rng([task.seed, slot.index]))
+    rng = np.random.default_rng([task.seed, slot.index, task.spawn, 1])
+    j = cfg.spawn.xy_jitter
+    jx, jy = rng.uniform(-j, j, size=2) if j > 0 else (0.0, 0.0)
+    jyaw = rng.uniform(-cfg.spawn.yaw_jitter, cfg.spawn.yaw_jitter) if cfg.spawn.yaw_jitter > 0 else 0.0
+    aisle_c = (lot.aisle[1] + lot.aisle[3]) / 2
+    cx, cy, yaw = float(slot.x + oy + jy), float(aisle_c + ox + jx), float(jyaw)
+    off = cfg.vehicle.center_offset
+    start = Pose(cx - off * math.cos(yaw), cy - off * math.sin(yaw), yaw)
+    obstacles = cars + lot.static
+    issue = _spawn_issue(start, cfg, lot, obstacles)
+    return Scene(task, cfg, lot, slot, cars, obstacles, start, goal_pose(slot, cfg, task.reverse_in), (ox, oy), issue)
+
+
+def _spawn_issue(start: Pose, cfg: SimConfig, lot: Lot, obstacles) -> str | None:
+    v = cfg.vehicle
+    fp = box_corners(start.x + v.center_offset * math.cos(start.yaw), start.y + v.center_offset * math.sin(start.yaw),
+                     start.yaw, v.length, v.width)
+    x0, y0, x1, y1 = lot.aisle
+    if fp[:, 0].min() < x0 or fp[:, 0].max() > x1 or fp[:, 1].min() < y0 or fp[:, 1].max() > y1:
+        return "spawn footprint leaves the access aisle"
+    ego = shapely.polygons(fp)
+    hit = [ob.id for ob in obstacles if shapely.intersects(ego, shapely.polygons(ob.corners()))]
+    if hit:
+        return f"spawn footprint overlaps {', '.join(hit)}"
+    return None
+
+
+def require_valid(scene: Scene) -> Scene:
+    """Return ``scene`` or raise :class:`InvalidSpawn` naming why its start is unusable."""
+    if scene.spawn_issue:
+        t = scene.task
+        raise InvalidSpawn(f"task slot {t.slot} spawn {t.spawn} seed {t.seed}: {scene.spawn_issue}")
+    return scene
+
+
+def scenario_dict(scene: Scene) -> dict:
+    """The planning problem as the documented ``parksim.scenario/1`` JSON object."""
+    v = scene.config.vehicle
+    b = scene.lot.bounds
+    return {
+        "schema": SCENARIO_SCHEMA,
+        "vehicle": {"length": v.length, "width": v.width, "wheelbase": v.wheelbase,
+                    "rear_overhang": v.rear_overhang, "max_steer": v.max_steer},
+        "start": scene.start.as_dict(),
+        "goal": scene.goal.as_dict(),
+        "obstacles": [ob.as_dict() for ob in scene.obstacles],
+        "bounds": {"x_min": b[0], "y_min": b[1], "x_max": b[2], "y_max": b[3]},
+    }
+
+
+def success_errors(pose, goal: Pose) -> tuple[float, float]:
+    """(position error [m], absolute heading error [rad]) of rear-axle ``pose`` (x, y, yaw)."""
+    x, y, yaw = (float(v) for v in pose)
+    return math.hypot(x - goal.x, y - goal.y), abs(float(wrap_angle(yaw - goal.yaw)))
+
+
+def is_success(pose, speed: float, goal: Pose, cfg: SimConfig) -> bool:
+    """The paper's success test: stopped, position error < 0.25 m and heading error < 2.5 deg."""
+    pe, ye = success_errors(pose, goal)
+    return abs(speed) < cfg.stop_speed and pe < cfg.success_pos_tol and ye < cfg.success_yaw_tol
