@@ -149,6 +149,27 @@ def path_collision_free(path: np.ndarray, car: np.ndarray, obs: np.ndarray, boun
     return first_hit(np.ascontiguousarray(path, dtype=np.float64), infl, car, obs, bounds) == -1
 
 
+def grow_obstacles(obs: np.ndarray, amount) -> np.ndarray:
+    """Obstacle rows grown by ``amount`` metres on every side (scalar or (M,)); growing the
+    obstacle rectangle contains its Minkowski sum with a disc, so a check against the grown rows
+    keeps at least ``amount`` of clearance."""
+    out = np.array(obs, dtype=np.float64, copy=True)
+    a = np.broadcast_to(np.asarray(amount, dtype=np.float64), (len(out),))
+    out[:, 4] += a
+    out[:, 5] += a
+    out[:, 6] = np.hypot(out[:, 4], out[:, 5])
+    return out
+
+
+@_jit
+def clearances(x, y, yaw, car, obs):
+    """Distance [m] from the car footprint at ``(x, y, yaw)`` to each obstacle row: (M,)."""
+    out = np.empty(obs.shape[0])
+    for i in range(obs.shape[0]):
+        out[i] = clearance(x, y, yaw, car, obs[i:i + 1])
+    return out
+
+
 @_jit
 def clearance(x, y, yaw, car, obs):
     """Smallest distance [m] from the car footprint at ``(x, y, yaw)`` to any obstacle rectangle

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -75,6 +75,7 @@ class Scenario:
     goal: np.ndarray
     obstacles: np.ndarray
     obstacle_ids: tuple[str, ...]
+    obstacle_kinds: tuple[str, ...]
     bounds: np.ndarray
     raw_obstacles: tuple[dict, ...] = field(repr=False, default=())
     extra: dict = field(default_factory=dict, repr=False)
@@ -107,7 +108,7 @@ class Scenario:
             raise UserError("scenario start and goal must be finite")
         extra = {k: v for k, v in d.items() if k not in ("schema", "vehicle", "start", "goal", "obstacles", "bounds")}
         return cls(veh, start, goal, pack_obstacles(obs), tuple(str(o.get("id", i)) for i, o in enumerate(obs)),
-                   bounds, tuple(obs), extra)
+                   tuple(str(o.get("kind", "")) for o in obs), bounds, tuple(obs), extra)
 
     @classmethod
     def load(cls, path: str | FsPath) -> "Scenario":
@@ -123,5 +124,4 @@ class Scenario:
 
     def with_start(self, start) -> "Scenario":
         """The same problem from another start pose (used for correction shots)."""
-        return Scenario(self.vehicle, np.asarray(start, dtype=float)[:3].copy(), self.goal, self.obstacles,
-                        self.obstacle_ids, self.bounds, self.raw_obstacles, self.extra)
+        return replace(self, start=np.asarray(start, dtype=float)[:3].copy())

@@ -155,8 +155,9 @@ class ModelConfig:
     target_encoding: str = "fourier"
     predict_heading: bool = True
     motion_branch: bool = True
-    enc_channels: tuple[int, ...] = (16, 24, 48, 64)
-    enc_blocks: tuple[int, ...] = (1, 1, 1, 1)
+    stem_channels: int = 16
+    enc_channels: tuple[int, ...] = (24, 48, 64)
+    enc_blocks: tuple[int, ...] = (1, 1, 1)
     img_channels: int = 32
     bev_channels: int = 64
     d_model: int = 96
@@ -297,7 +298,7 @@ def _preset(name: str) -> ExperimentConfig:
             name="cpu", preset="cpu",
             data=DataConfig(image_width=128, image_height=96, feature_stride=8, frame_stride=2),
             bev=BEVConfig(x_range=10.0, y_range=10.0, size=32, down=2),
-            model=ModelConfig(enc_channels=(16, 24, 48, 64), enc_blocks=(1, 1, 1, 1), img_channels=32,
+            model=ModelConfig(enc_channels=(24, 48, 64), enc_blocks=(1, 1, 1), img_channels=32,
                               bev_channels=64, d_model=96, n_heads=4, ff_mult=2, fusion_layers=1,
                               traj_layers=2, motion_fuse_layers=1, motion_layers=1),
             train=TrainConfig(epochs=8, batch_size=16, lr=4e-4, amp=False, num_workers=1, val_samples=1024),
@@ -308,7 +309,7 @@ def _preset(name: str) -> ExperimentConfig:
             data=DataConfig(image_width=32, image_height=24, feature_stride=8, depth_step=1.0),
             bev=BEVConfig(x_range=10.0, y_range=10.0, size=8, down=2),
             tokens=TokenConfig(n_bins=1200),
-            model=ModelConfig(enc_channels=(8, 8, 16), enc_blocks=(1, 1, 1), img_channels=8, bev_channels=16,
+            model=ModelConfig(enc_channels=(8, 16), enc_blocks=(1, 1), img_channels=8, bev_channels=16,
                               d_model=32, n_heads=2, ff_mult=2, fusion_layers=1, traj_layers=1,
                               motion_fuse_layers=1, motion_layers=1, heatmap_sigma=1.0, gru_hidden=16,
                               dropout=0.0),

@@ -39,7 +39,13 @@ Definitions (the paper's Sec. "Evaluation Metrics", with the choices it leaves o
 * **k-shot category of a window** — ``k = 1 + number of true shifts among the window's valid
   waypoints``; the kS[P_n] table groups matched pairs by (k, n). ``M_avg(kS)`` is the mean over the n
   that have pairs of the per-n mean errors (paper eq. for M_avg); the overall ``shift_error_m`` is the
-  mean over all matched pairs (the paper's "Avg." column is consistent only with this pooled mean).
+  mean over all matched pairs. The paper's own figures fit this reading: its "Avg." (1.152 m) lies
+  above the plain mean of its six per-shift errors (1.038 m) and near 2S[P1] (1.211 m), as a pooled mean
+  must when most 6 s windows hold a single shift — with categories by episode its 306 four-shot
+  episodes would pull the average towards the 4S errors (0.8-1.1 m). The episode's own shot category
+  (``shots``, from the episode metadata) groups the ``by_shots`` blocks of :func:`summarize`.
+  Only waypoints valid in the ground truth count, for predicted shifts too; a change of direction
+  between the current frame and the first waypoint is not inside the window and is no shift.
 * **Shift-count accuracy** — share of samples whose predicted number of shifts equals the true one.
 """
 
@@ -137,19 +143,19 @@ def _densify(xy: np.ndarray, subdiv: int) -> np.ndarray:
 def _directed_to_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """max over points of the distance to the polyline. points (N, M, 2), poly (N, Q, 2) -> (N,)."""
     if poly.shape[1] == 1:
-        return np.linalg.norm(points - poly, axis=-1).max(axis=1)
+        return np.sqrt(((points - poly) ** 2).sum(-1).max(axis=1))
     a = poly[:, None, :-1]  # (N, 1, S, 2)
     d = poly[:, None, 1:] - a
-    p = points[:, :, None]  # (N, M, 1, 2)
-    dd = (d * d).sum(-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = np.where(dd > 0, ((p - a) * d).sum(-1) / np.where(dd > 0, dd, 1.0), 0.0)
-    t = np.clip(t, 0.0, 1.0)
-    dist = np.linalg.norm(p - (a + t[..., None] * d), axis=-1)  # (N, M, S)
-    return dist.min(axis=2).max(axis=1)
+    dd = (d * d).sum(-1)  # (N, 1, S)
+    px, py = points[..., 0][..., None] - a[..., 0], points[..., 1][..., None] - a[..., 1]  # (N, M, S)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        t = (px * d[..., 0] + py * d[..., 1]) / np.where(dd > 0, dd, 1.0)
+    t = np.clip(np.where(dd > 0, np.nan_to_num(t), 0.0), 0.0, 1.0)
+    rx, ry = px - t * d[..., 0], py - t * d[..., 1]
+    return np.sqrt((rx * rx + ry * ry).min(axis=2).max(axis=1))
 
 
-def hausdorff_per_sample(pred_xy, gt_xy, valid, subdiv: int = HAUSDORFF_SUBDIV, chunk: int = 256) -> np.ndarray:
+def hausdorff_per_sample(pred_xy, gt_xy, valid, subdiv: int = HAUSDORFF_SUBDIV, chunk: int = 64) -> np.ndarray:
     """Symmetric Hausdorff distance between the valid parts of the two polylines, metres. Returns (N,).
 
     Padded waypoints are replaced by the last valid one, which adds only zero-length segments and

@@ -217,3 +217,14 @@ def test_summarize_without_heading_predictions():
     part[0, 3] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         M.summarize(xy, xy, part, np.zeros((1, Q)), m, m, allvalid())
+
+
+def test_rows_without_valid_waypoints_are_left_out():
+    gt = np.concatenate([line(), line()])
+    pred = gt + np.array([0.0, 2.0])
+    v = allvalid(n=2)
+    v[1] = False  # an empty window (cannot happen in the dataset, but must not count as a zero)
+    m = np.ones((2, Q), dtype=int)
+    s = M.summarize(pred, gt, np.zeros((2, Q)), np.zeros((2, Q)), m, m, v, shots=np.array([1, 2]))
+    assert s["samples"] == 1 and s["l2_m"] == pytest.approx(2.0) and s["hausdorff_m"] == pytest.approx(2.0)
+    assert s["by_shots"]["2"]["samples"] == 0 and s["by_shots"]["2"]["l2_m"] is None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -24,6 +25,13 @@ def batch(draw, n_max=4, q_max=12):
     lengths = draw(st.lists(st.integers(1, q), min_size=n, max_size=n))
     valid = np.arange(q)[None, :] < np.array(lengths)[:, None]
     return a, b, valid
+
+
+def _geom(points):
+    """A shapely LineString through the points, or a Point where they all coincide (GEOS has no 0-length line)."""
+    if np.all(points == points[0]):
+        return shapely.Point(points[0])
+    return shapely.LineString(points)
 
 
 def _rigid(xy, angle, shift):
@@ -71,17 +79,28 @@ def test_hausdorff_bounds(data):
     pointwise = np.where(v, np.linalg.norm(a - b, axis=-1), 0.0)
     # the index-wise pairing of the two polylines is one correspondence: H <= largest paired distance
     assert np.all(h <= pointwise.max(axis=1) + 1e-9)
-    # H >= the distance between first points' nearest ... at least the largest vertex-to-polyline distance
+    # H >= the largest distance from a vertex of one polyline to the other polyline (GEOS distance)
     for i in range(a.shape[0]):
         n = v[i].sum()
         pa, pb = a[i, :n], b[i, :n]
-        if n == 1:
-            continue
-        la, lb = shapely.LineString(pa), shapely.LineString(pb)
+        la, lb = _geom(pa), _geom(pb)
         vert = max(max(lb.distance(shapely.Point(p)) for p in pa), max(la.distance(shapely.Point(p)) for p in pb))
         assert h[i] >= vert - 1e-9
 
 
+def test_hausdorff_interior_maximum_against_shapely():
+    # a case found by search where the symmetric maximum lies inside a segment: vertices alone give
+    # sqrt(5) = 2.236, the polylines are 2.564 apart (GEOS, densified to 1e-4 of each segment)
+    a = np.array([[[0.0, 3.0], [-2.0, 2.0], [1.0, -3.0]]])
+    b = np.array([[[-1.0, 3.0], [0.0, -3.0], [2.0, 2.0]]])
+    v = np.ones((1, 3), dtype=bool)
+    ref = shapely.hausdorff_distance(shapely.LineString(a[0]), shapely.LineString(b[0]), densify=1e-4)
+    assert M.hausdorff_per_sample(a, b, v, subdiv=1)[0] < ref - 0.3
+    np.testing.assert_allclose(M.hausdorff_per_sample(a, b, v)[0], ref, atol=6.0 / 16 / 2)
+    np.testing.assert_allclose(M.hausdorff_per_sample(a, b, v, subdiv=512)[0], ref, atol=np.sqrt(34) / 512 / 2)
+
+
+@pytest.mark.filterwarnings("ignore:divide by zero")
 @settings(max_examples=40, deadline=None)
 @given(batch(n_max=2, q_max=8))
 def test_hausdorff_matches_independent_oracles(data):
@@ -94,7 +113,7 @@ def test_hausdorff_matches_independent_oracles(data):
             np.testing.assert_allclose(h[i], np.linalg.norm(pa[0] - pb[0]), atol=1e-9)
             continue
         # shapely (GEOS): densified vertices of each line against the other line's segments, both ways
-        g = shapely.hausdorff_distance(shapely.LineString(pa), shapely.LineString(pb), densify=1 / 64)
+        g = shapely.hausdorff_distance(_geom(pa), _geom(pb), densify=1 / 64)
         # scipy: point sets of both polylines resampled very densely
         da, db = M._densify(pa[None], 400)[0], M._densify(pb[None], 400)[0]
         s = max(directed_hausdorff(da, db)[0], directed_hausdorff(db, da)[0])

@@ -1,0 +1,108 @@
+"""Model benchmark: training samples per second and per-frame inference latency.
+
+    python bench/bench_model.py [--config cpu] [--variants sunnyparking,parking_e2e,transfuser]
+                                [--threads 1] [--train-threads 2] [--steps 8] [--frames 30]
+
+Training: full optimisation steps (forward, losses, backward, clipping, Adam) of the configuration's batch
+size on synthetic batches with the E2E Parking camera rig, after two warm-up steps, with
+``--train-threads`` torch threads. Inference: ``Planner.predict`` on one frame of four 400 x 300 images
+(resize, input building, autoregressive decoding, motion branch) with ``--threads`` threads (one core by
+default). Goal for ``cpu``: <= 50 ms per frame, real time at the recording rate of 5 Hz.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from model.baselines import build_model
+from model.configs import get_config
+from model.features import bev_index
+from model.losses import compute_losses
+from model.predict import Planner
+from model.synthetic import e2e_rig
+
+
+def synthetic_batch(cfg, rig, b: int, rng: np.random.Generator) -> dict:
+    d = cfg.data
+    n, (h, w), q = len(d.cameras), d.feature_hw, d.horizon
+    t = np.linspace(0, 1, q, dtype=np.float32)
+    wp = np.stack([t * 5, t * t * 2, t * 0.4], -1)[None].repeat(b, 0)
+    motion = np.ones((b, q), np.int8)
+    motion[:, q // 2:] = -1
+    valid = np.ones((b, q), bool)
+    valid[0, q * 2 // 3:] = False
+    geo = np.array(bev_index(rig, d, cfg.bev))
+    return {
+        "images": torch.from_numpy(rng.integers(0, 256, (b, n, 3, d.image_height, d.image_width), dtype=np.uint8)),
+        "bev_index": torch.from_numpy(geo)[None].repeat(b, 1, 1, 1, 1),
+        "target": torch.tensor([[4.0, -5.0, 1.5]]).repeat(b, 1),
+        "depth_labels": torch.from_numpy(rng.integers(0, d.n_depth_bins, (b, n, h, w), dtype=np.uint8)),
+        "waypoints": torch.from_numpy(wp), "valid": torch.from_numpy(valid), "motion": torch.from_numpy(motion),
+    }
+
+
+def bench_train(cfg, rig, steps: int, threads: int) -> float:
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    model = build_model(cfg).train()
+    opt = torch.optim.Adam(model.parameters(), cfg.train.lr)
+    batch = synthetic_batch(cfg, rig, cfg.train.batch_size, np.random.default_rng(0))
+    p_teacher = 0.5 if cfg.train.scheduled_sampling else 1.0
+    times = []
+    for i in range(steps + 2):
+        t0 = time.perf_counter()
+        loss, _ = compute_losses(model(batch, p_teacher), batch, cfg)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.train.grad_clip)
+        opt.step()
+        if i >= 2:
+            times.append(time.perf_counter() - t0)
+    return cfg.train.batch_size / statistics.median(times)
+
+
+def bench_infer(cfg, rig, frames: int, threads: int) -> tuple[float, float, int]:
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    planner = Planner(model, cfg, rig)
+    rng = np.random.default_rng(1)
+    images = {c: rng.integers(0, 256, (300, 400, 3), dtype=np.uint8) for c in cfg.data.cameras}
+    target = np.array([4.0, -5.0, 1.5], np.float32)
+    times = []
+    for i in range(frames + 3):
+        t0 = time.perf_counter()
+        planner.predict(images, target)
+        if i >= 3:
+            times.append(1000 * (time.perf_counter() - t0))
+    return statistics.median(times), float(np.percentile(times, 90)), sum(p.numel() for p in model.parameters())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--config", default="cpu", help="preset (paper, cpu, tiny)")
+    ap.add_argument("--variants", default="sunnyparking,parking_e2e,transfuser")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads for inference (one core: 1)")
+    ap.add_argument("--train-threads", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=8)
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--no-train", action="store_true")
+    args = ap.parse_args()
+    rig = e2e_rig()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads available; preset {args.config}")
+    print(f"{'variant':<14} {'params':>9} {'train samples/s':>16} {'infer ms (median)':>18} {'p90':>7}")
+    for v in args.variants.split(","):
+        name = args.config if v == "sunnyparking" else f"{args.config}/{v}"
+        cfg = get_config(name)
+        sps = float("nan") if args.no_train else bench_train(cfg, rig, args.steps, args.train_threads)
+        med, p90, n = bench_infer(cfg, rig, args.frames, args.threads)
+        print(f"{v:<14} {n / 1e6:>8.2f}M {sps:>16.1f} {med:>18.1f} {p90:>7.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

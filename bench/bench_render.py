@@ -1,0 +1,82 @@
+"""Render benchmark: frames per second for the four surround views (RGB + z-depth + semantics) on
+one core, then again including JPEG (q90) encoding of the four RGB views and 16-bit PNG encoding of
+the four depth views in millimetres.
+
+    python bench/bench_render.py [--frames 300] [--cpu N] [--slot 3 --spawn 16 --seed 0]
+
+The process pins itself to one CPU and renders with llvmpipe on the calling thread
+(LP_NUM_THREADS=0, unless set). Figures are given both per wall-clock second and per second of this
+process's CPU time (the latter is what one dedicated core would deliver when other work shares the
+machine). The ego drives a path along the aisle with a changing heading, so every frame differs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--cpu", type=int, default=None, help="CPU to pin to (default: the last allowed one)")
+    ap.add_argument("--slot", default="3")
+    ap.add_argument("--spawn", type=int, default=16)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-cull", action="store_true", help="draw every chunk in every view")
+    args = ap.parse_args(argv)
+
+    cpus = sorted(os.sched_getaffinity(0))
+    cpu = args.cpu if args.cpu is not None else cpus[-1]
+    os.sched_setaffinity(0, {cpu})
+    os.environ.setdefault("LP_NUM_THREADS", "0")
+    import cv2
+    import numpy as np
+
+    cv2.setNumThreads(1)
+    from parksim.render import Renderer
+    from parksim.render.mosaic import depth_to_mm
+    from parksim.tasks import Task, make_scene
+
+    scene = make_scene(Task(args.slot, args.spawn, args.seed))
+    t0 = time.perf_counter()
+    r = Renderer(scene, cull=not args.no_cull)
+    t_init = time.perf_counter() - t0
+    s = scene.start
+    n = args.frames
+    k = np.arange(n + 10)
+    poses = np.stack([s.x + 0.05 * k, s.y + 0.3 * np.sin(k / 40.0), s.yaw + 0.25 * np.sin(k / 25.0)], 1)
+
+    def run(encode: bool):
+        for p in poses[:10]:
+            r.render(p)
+        nbytes = 0
+        w0, c0 = time.perf_counter(), time.process_time()
+        for p in poses[10:]:
+            views = r.render(p)
+            if encode:
+                for v in views.values():
+                    ok1, jpg = cv2.imencode(".jpg", cv2.cvtColor(v.rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
+                    ok2, png = cv2.imencode(".png", depth_to_mm(v.depth))
+                    nbytes += jpg.nbytes + png.nbytes
+        return n / (time.perf_counter() - w0), n / (time.process_time() - c0), nbytes / max(n, 1) / 4
+
+    info = r.ctx.info
+    print(f"renderer: {info['GL_RENDERER']} | {info['GL_VERSION']} | LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')} "
+          f"| pinned to CPU {cpu} | culling {'off' if args.no_cull else 'on'}")
+    print(f"scene: task slot {args.slot} spawn {args.spawn} seed {args.seed}: {r.mesh.n_triangles} triangles; "
+          f"4 views of {r.W}x{r.H}; renderer set-up {t_init * 1000:.0f} ms")
+    wall, cpu_fps, _ = run(False)
+    print(f"render only        : {wall:7.1f} frames/s wall   {cpu_fps:7.1f} frames/s per CPU-second   "
+          f"({1000 / cpu_fps:.2f} ms CPU per frame)")
+    wall, cpu_fps, per_view = run(True)
+    print(f"render + encoding  : {wall:7.1f} frames/s wall   {cpu_fps:7.1f} frames/s per CPU-second   "
+          f"({1000 / cpu_fps:.2f} ms CPU per frame; JPEG q90 + 16-bit PNG = {per_view / 1024:.1f} kB per view)")
+    r.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

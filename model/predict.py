@@ -1,0 +1,121 @@
+"""Inference: a trained checkpoint behind one ``Planner`` object, for evaluation and closed-loop driving.
+
+    planner = Planner.from_checkpoint("runs/sp/checkpoint_best.pt")
+    pred = planner.predict(images, target_ego)      # images: camera name -> (300, 400, 3) uint8 RGB
+    pred.waypoints  (Q, 3) x, y [m], yaw [rad] in base_link of the current frame (yaw NaN when the
+                    planner predicts no heading); pred.motion (Q,) int8 +1 forward / -1 reverse;
+                    pred.valid (Q,) bool (False from the predicted end of the manoeuvre on)
+
+``predict`` builds its inputs with :func:`model.features.inputs_from_frame` — the same functions the
+training samples went through. ``predict_batch`` runs a collated batch of the training Dataset.
+Planners without a motion branch (ParkingE2E-style, TransFuser-style) get their motion states from the
+geometry of the predicted path (``model.metrics.motion_from_path``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from model.baselines import build_model
+from model.configs import ExperimentConfig
+from model.features import calibration_from_arrays, inputs_from_frame
+from model.metrics import motion_from_path, motion_from_probs
+from parksim.errors import UserError
+
+CHECKPOINT_FORMAT = "parksim.model/1"
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """One frame's plan (shapes in the module docstring); motion_prob (Q, 2) forward / backward or None."""
+
+    waypoints: np.ndarray
+    motion: np.ndarray
+    valid: np.ndarray
+    motion_prob: np.ndarray | None
+
+
+def load_checkpoint(path, map_location="cpu") -> dict:
+    """A checkpoint dict; UserError with a one-line message when the file is missing or foreign."""
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"no such checkpoint: {p}")
+    try:
+        ck = torch.load(p, map_location=map_location, weights_only=True)
+    except Exception as e:  # torch raises many types for truncated / foreign files
+        raise UserError(f"{p}: not a readable checkpoint ({type(e).__name__})") from None
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        raise UserError(f"{p}: not a parksim model checkpoint (format {CHECKPOINT_FORMAT} expected)")
+    return ck
+
+
+def to_device(batch: dict, device) -> dict:
+    """numpy / tensor values -> tensors on ``device`` (other values are kept)."""
+    out = {}
+    for k, v in batch.items():
+        if isinstance(v, np.ndarray):
+            v = torch.from_numpy(np.array(v) if not v.flags.writeable else np.ascontiguousarray(v))
+        out[k] = v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v
+    return out
+
+
+class Planner:
+    def __init__(self, model: torch.nn.Module, cfg: ExperimentConfig, calibration: dict | None = None,
+                 device: str | torch.device = "cpu"):
+        self.cfg, self.calibration = cfg, calibration
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+
+    @classmethod
+    def from_checkpoint(cls, path, device: str | None = None, calibration: dict | None = None) -> "Planner":
+        """Load a training checkpoint; ``calibration`` defaults to the rig stored with it (from training data)."""
+        device = device or ("cuda" if torch.cuda.is_available() else "cpu")
+        ck = load_checkpoint(path)
+        cfg = ExperimentConfig.from_dict(ck["config"])
+        model = build_model(cfg)
+        model.load_state_dict(ck["model"])
+        if calibration is None and ck.get("calibration"):
+            calibration = calibration_from_arrays({k: v.numpy() for k, v in ck["calibration"].items()},
+                                                  cfg.data.cameras)
+        return cls(model, cfg, calibration, device)
+
+    @property
+    def name(self) -> str:
+        return self.cfg.variant
+
+    @property
+    def predicts_heading(self) -> bool:
+        return bool(self.model.predicts_heading)
+
+    def predict(self, images: dict, target_ego, calibration: dict | None = None) -> Prediction:
+        """Plan from one frame: camera dict of RGB images and the target slot pose (3,) in base_link."""
+        calibration = calibration or self.calibration
+        if calibration is None:
+            raise ValueError("no camera calibration: pass one or load a checkpoint that stores it")
+        inp = inputs_from_frame(images, target_ego, calibration, self.cfg.data, self.cfg.bev)
+        out = self.predict_batch({k: v[None] for k, v in inp.items()})
+        prob = out["motion_prob"]
+        return Prediction(np.concatenate([out["pred_xy"][0], out["pred_yaw"][0][:, None]], 1), out["pred_motion"][0],
+                          out["pred_valid"][0], None if prob is None else prob[0])
+
+    @torch.no_grad()
+    def predict_batch(self, batch: dict) -> dict:
+        """A batch with ``images``, ``target``, ``bev_index`` (numpy or tensors, leading batch dim) ->
+        numpy ``pred_xy`` (B, Q, 2), ``pred_yaw`` (B, Q) (NaN without heading), ``pred_motion`` (B, Q) int8,
+        ``pred_valid`` (B, Q) bool and ``motion_prob`` (B, Q, 2) or None."""
+        inp = to_device({k: batch[k] for k in ("images", "target", "bev_index")}, self.device)
+        out = self.model.predict(inp)
+        wp = out["waypoints"].float().cpu().numpy()
+        valid = out["valid"].cpu().numpy()
+        xy, yaw = wp[..., :2], wp[..., 2]
+        if out["motion_prob"] is not None:
+            prob = out["motion_prob"].float().cpu().numpy()
+            motion = motion_from_probs(prob)
+        else:
+            prob = None
+            motion = motion_from_path(xy, valid, yaw if self.predicts_heading else None)
+        return {"pred_xy": xy, "pred_yaw": yaw, "pred_motion": motion, "pred_valid": valid, "motion_prob": prob}

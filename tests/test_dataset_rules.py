@@ -1,0 +1,127 @@
+"""The paper's dataset rules: labels, valid slice, shots, the [10 %, 90 %] filter, the quota, the splits."""
+
+import numpy as np
+import pytest
+
+from datagen import filtering as F
+from datagen import recording as R
+
+D, N, RV, P = R.GEAR_D, R.GEAR_N, R.GEAR_R, R.GEAR_P
+
+
+def test_motion_labels_thresholds():
+    v = np.array([0.0, 0.05, 0.0501, -0.05, -0.0501, 1.0, -2.0])
+    assert list(R.motion_labels(v)) == [0, 0, 1, 0, -1, 1, -1]
+
+
+def test_neutral_transients_are_removed():
+    g = np.array([P, P, D, D, N, N, RV, RV, N, D, D, N, P])
+    c = R.clean_gears(g)
+    assert list(c) == [D, D, D, D, RV, RV, RV, RV, D, D, D, D, D]
+    # D -> N -> R is one shift, not two; the final P after parking adds none
+    assert len(R.shift_points(c, 0, len(g) - 1)) == 2
+
+
+def _episode(dt=0.02):
+    """Creep in D without throttle, throttle forward, brake to a stop, shift through N to R, reverse, brake, park."""
+    segs = [  # (steps, gear, throttle, drive accel (signed) or None to brake at 1.4 m/s^2)
+        (10, P, 0.0, 0.0), (20, D, 0.0, 0.3), (50, D, 0.4, 1.0), (60, D, 0.0, None), (30, D, 0.0, 0.0),
+        (5, N, 0.0, 0.0), (30, RV, 0.3, -0.8), (60, RV, 0.0, None), (25, RV, 0.0, 0.0), (10, P, 0.0, 0.0)]
+    gear, thr, v = [], [], [0.0]
+    for n, g, t, a in segs:
+        for _ in range(n):
+            gear.append(g)
+            thr.append(t)
+            u = v[-1]
+            v.append(u + a * dt if a is not None else np.sign(u) * max(0.0, abs(u) - 1.4 * dt))
+    v = np.array(v[1:])
+    t = np.arange(len(v)) * dt
+    x = np.cumsum(v) * dt
+    return t, np.stack([x, np.zeros_like(x)], -1), v, np.array(thr), np.array(gear)
+
+
+def test_valid_slice_starts_at_first_effective_throttle_and_ends_at_final_stop():
+    t, xy, v, thr, gear = _episode()
+    start, end = R.valid_slice(v, thr, gear)
+    assert start == 30  # creeping in D before (no throttle) does not start the slice
+    moving = np.flatnonzero(np.abs(v) > R.STANDSTILL)
+    assert end == moving[-1] + 1 and (np.abs(v[end:]) <= R.STANDSTILL).all()
+
+
+def test_slice_stats_and_frame_labels():
+    t, xy, v, thr, gear = _episode()
+    steps = R.frame_steps(len(t), 50.0, 5.0)
+    assert list(steps[:3]) == [0, 10, 20]
+    st = R.slice_stats(t, xy, v, thr, gear, steps)
+    assert st.gear_shifts == 1 and st.shots == 2
+    seg = np.abs(np.diff(xy[st.start:st.end + 1, 0]))
+    assert st.traj_len_m == pytest.approx(seg.sum())
+    assert st.avg_speed_kmh == pytest.approx(3.6 * st.traj_len_m / (t[st.end] - t[st.start]))
+    lab = R.frame_labels(v, gear, steps, st)
+    assert st.slice_frames == lab.valid.sum() == st.frame_end - st.frame_start + 1
+    assert lab.shift.sum() == 1
+    k = int(np.flatnonzero(lab.shift)[0])
+    assert lab.shot[k - 1] == 1 and lab.shot[k] == 2 and lab.shot[~lab.valid].max() == 0
+    assert set(np.unique(lab.motion)) == {-1, 0, 1}
+    assert lab.gear_clean[lab.valid].tolist().count(N) == 0
+
+
+def test_frame_steps_needs_a_whole_ratio():
+    with pytest.raises(ValueError):
+        R.frame_steps(100, 50.0, 3.0)
+
+
+def test_quota_is_the_papers_for_562_and_sums_for_any_n():
+    assert F.quota(562) == {1: 25, 2: 111, 3: 120, 4: 306}
+    for n in (1, 2, 7, 8, 50, 100, 561, 1000, 5620):
+        q = F.quota(n)
+        assert sum(q.values()) == n
+        for c in F.CATEGORIES:
+            assert abs(q[c] - n * F.PAPER_COUNTS[c] / 562) < 1.0
+    assert F.quota(5620) == {c: 10 * k for c, k in F.PAPER_COUNTS.items()}
+
+
+def _pool(rng, n):
+    rows = []
+    for i in range(n):
+        shots = int(rng.choice([1, 2, 3, 4, 5], p=[0.08, 0.2, 0.22, 0.45, 0.05]))
+        rows.append({"index": i, "outcome": "success" if rng.random() > 0.05 else "collision", "shots": shots,
+                     "avg_speed_kmh": float(rng.normal(4, 1)), "slice_frames": int(rng.integers(80, 300)),
+                     "traj_len_m": float(rng.normal(20, 4))})
+    return rows
+
+
+def test_filter_keeps_inner_range_and_counts_rejections():
+    rows = _pool(np.random.default_rng(0), 3000)
+    sel = F.select(rows, 562)
+    assert sel.complete and len(sel.chosen) == 562
+    assert sel.chosen_counts == F.quota(562)
+    for c in (2, 3, 4):
+        ok = [r for r in rows if r["outcome"] == "success" and r["shots"] == c]
+        for s in F.STATS:
+            vals = [r[s] for r in ok]
+            assert sel.thresholds[c][s] == pytest.approx((np.percentile(vals, 10), np.percentile(vals, 90)))
+        for r in sel.chosen:
+            if r["shots"] == c:
+                assert all(sel.thresholds[c][s][0] <= r[s] <= sel.thresholds[c][s][1] for s in F.STATS)
+    # 1-shot is unconstrained: the first 25 successful 1-shot rows in raw order are taken
+    ones = [r["index"] for r in rows if r["outcome"] == "success" and r["shots"] == 1][:25]
+    assert [r["index"] for r in sel.chosen if r["shots"] == 1] == ones
+    assert sel.rejections["collision"] == sum(r["outcome"] == "collision" for r in rows)
+    assert sel.rejections["too_many_shots"] == sum(r["outcome"] == "success" and r["shots"] == 5 for r in rows)
+    assert sum(sel.rejections.values()) + len(sel.chosen) == len(rows)
+    assert [r["index"] for r in sel.chosen] == sorted(r["index"] for r in sel.chosen)
+    text = F.format_table(sel)
+    assert "[2.90, 6.70]" not in text.split("\n")[0] and "(2.90-6.70)" in text and "unconstrained" in text
+
+
+def test_short_pool_reports_the_shortfall():
+    sel = F.select(_pool(np.random.default_rng(1), 200), 562)
+    assert not sel.complete and sum(sel.shortfall().values()) == 562 - len(sel.chosen)
+
+
+def test_split_is_stable_and_by_task():
+    s = {(slot, spawn): F.split_of(str(slot), spawn) for slot in range(16) for spawn in range(33)}
+    assert s == {(slot, spawn): F.split_of(str(slot), spawn) for slot in range(16) for spawn in range(33)}
+    share = {k: list(s.values()).count(k) / len(s) for k in ("train", "val", "test")}
+    assert 0.72 < share["train"] < 0.88 and 0.05 < share["val"] < 0.15 and 0.05 < share["test"] < 0.15

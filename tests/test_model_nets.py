@@ -1,0 +1,97 @@
+"""Networks: incremental decoding, shapes, every variant trains a step and predicts (model.layers, yukui, baselines)."""
+
+import numpy as np
+import pytest
+import torch
+
+from model.baselines import build_model
+from model.configs import get_config
+from model.features import bev_index
+from model.layers import Decoder
+from model.losses import compute_losses
+from model.synthetic import e2e_rig
+
+
+def synthetic_batch(cfg, b=2, seed=0):
+    rng = np.random.default_rng(seed)
+    d = cfg.data
+    n, (h, w), q = len(d.cameras), d.feature_hw, d.horizon
+    t = np.linspace(0, 1, q, dtype=np.float32)
+    wp = np.stack([t * 5, t * t * 2, t * 0.4], -1)[None].repeat(b, 0)
+    motion = np.ones((b, q), np.int8)
+    motion[:, q // 2:] = -1
+    motion[:, q // 2 - 1] = 0
+    valid = np.ones((b, q), bool)
+    valid[0, q * 2 // 3:] = False
+    geo = np.array(bev_index(e2e_rig(), d, cfg.bev))
+    return {
+        "images": torch.from_numpy(rng.integers(0, 256, (b, n, 3, d.image_height, d.image_width), dtype=np.uint8)),
+        "bev_index": torch.from_numpy(geo)[None].repeat(b, 1, 1, 1, 1),
+        "target": torch.tensor([[4.0, -5.0, 1.5]]).repeat(b, 1),
+        "depth_labels": torch.from_numpy(rng.integers(0, d.n_depth_bins, (b, n, h, w), dtype=np.uint8)),
+        "waypoints": torch.from_numpy(wp), "valid": torch.from_numpy(valid), "motion": torch.from_numpy(motion),
+    }
+
+
+def test_incremental_decoding_equals_the_causal_pass():
+    torch.manual_seed(0)
+    dec = Decoder(2, 32, 4, 2, dropout=0.0).eval()
+    x, mem = torch.randn(3, 7, 32), torch.randn(3, 11, 32)
+    full = dec(x, mem, causal=True)
+    caches = dec.start(mem)
+    steps = torch.cat([dec.step(x[:, i:i + 1], caches) for i in range(7)], 1)
+    assert torch.allclose(full, steps, atol=1e-5)
+
+
+VARIANTS = ["tiny", "tiny/parking_e2e", "tiny/transfuser", "tiny/set2", "tiny/set3", "tiny/set5", "tiny/set8"]
+
+
+@pytest.mark.parametrize("name", VARIANTS)
+def test_every_variant_trains_a_step_and_predicts(name):
+    cfg = get_config(name)
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    batch = synthetic_batch(cfg)
+    p_teacher = 0.5 if cfg.train.scheduled_sampling else 1.0
+    loss, parts = compute_losses(model(batch, p_teacher, torch.Generator().manual_seed(0)), batch, cfg)
+    assert torch.isfinite(loss)
+    assert ("motion_ce" in parts) == cfg.model.motion_branch
+    assert ("token_ce" in parts) == (cfg.model.kind == "yukui")
+    loss.backward()
+    grads = [p.grad for p in model.parameters() if p.requires_grad]
+    assert all(g is not None for g in grads), "every parameter takes part in the loss"
+    model.eval()
+    out = model.predict({k: batch[k] for k in ("images", "target", "bev_index")})
+    q = cfg.data.horizon
+    assert out["waypoints"].shape == (2, q, 3) and out["valid"].shape == (2, q)
+    assert torch.isnan(out["waypoints"][..., 2]).all() != cfg.model.predict_heading
+    assert (out["motion_prob"] is not None) == cfg.model.motion_branch
+    if out["motion_prob"] is not None:
+        assert torch.allclose(out["motion_prob"].sum(-1), torch.ones(2, q))
+
+
+def test_predict_is_greedy_decoding_of_the_trained_distribution():
+    """After overfitting one batch, the autoregressive prediction reproduces the training trajectory."""
+    cfg = get_config("tiny")
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    batch = synthetic_batch(cfg, b=2)
+    opt = torch.optim.Adam(model.parameters(), 3e-3)
+    first = None
+    for _ in range(150):
+        loss, parts = compute_losses(model(batch), batch, cfg)
+        first = first if first is not None else parts
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert parts["token_ce"] < 0.3 * first["token_ce"]
+    assert parts["motion_ce"] < 0.3 * first["motion_ce"]
+    model.eval()
+    out = model.predict(batch)
+    v = batch["valid"]
+    err = (out["waypoints"][..., :2] - batch["waypoints"][..., :2]).norm(dim=-1)[v]
+    assert float(err.mean()) < 0.3
+    assert torch.equal(out["valid"], v)  # EOS predicted where the episode ends
+    mot = torch.where(out["motion_prob"][..., 0] >= 0.5, 1, -1)
+    directional = v & (batch["motion"] != 0)
+    assert (mot[directional] == batch["motion"][directional].long()).float().mean() > 0.95
