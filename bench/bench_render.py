@@ -37,7 +37,7 @@ def main(argv=None) -> int:
 
     cv2.setNumThreads(1)
     from parksim.render import Renderer
-    from parksim.render.mosaic import depth_to_mm
+    from parksim.render.encode import encode_depth_png, encode_jpeg
     from parksim.tasks import Task, make_scene
 
     scene = make_scene(Task(args.slot, args.spawn, args.seed))
@@ -58,9 +58,7 @@ def main(argv=None) -> int:
             views = r.render(p)
             if encode:
                 for v in views.values():
-                    ok1, jpg = cv2.imencode(".jpg", cv2.cvtColor(v.rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
-                    ok2, png = cv2.imencode(".png", depth_to_mm(v.depth))
-                    nbytes += jpg.nbytes + png.nbytes
+                    nbytes += len(encode_jpeg(v.rgb, 90)) + len(encode_depth_png(v.depth))
         return n / (time.perf_counter() - w0), n / (time.process_time() - c0), nbytes / max(n, 1) / 4
 
     info = r.ctx.info

@@ -116,7 +116,8 @@ class DriverProfile:
 
 _D = math.radians
 PROFILES: dict[str, DriverProfile] = {p.name: p for p in (
-    DriverProfile("steady", "the average driver: moderate speed, keeps a fair gap, lines up before backing in"),
+    DriverProfile("steady", "the average driver: moderate speed, keeps a fair gap, lines up before backing in",
+                  margin_car=0.35, steer_limit_frac=0.9, entry_straight=2.6),
     DriverProfile("cautious", "slow, keeps wide gaps, long pauses, stops short of every turning point",
                   forward_speed=0.9, reverse_speed=0.6, accel=0.4, decel=0.6, pedal_rate=1.2, stop_speed=0.18,
                   steer_rate=_D(25), shift_pause=1.5, reaction_delay=0.45, stop_early=0.25, margin_car=0.4,
@@ -131,16 +132,17 @@ PROFILES: dict[str, DriverProfile] = {p.name: p for p in (
     DriverProfile("hesitant", "slow to react, brakes softly and early, wanders a little",
                   forward_speed=1.0, reverse_speed=0.7, accel=0.45, decel=0.55, pedal_rate=1.0, stop_speed=0.2,
                   reaction_delay=0.6, shift_pause=1.2, tracking_gain=0.8, steer_noise=_D(0.6), stop_noise=0.06,
-                  stop_early=0.15, margin_car=0.3, switch_cost=1.5, entry_straight=2.0),
+                  stop_early=0.15, margin_car=0.35, steer_limit_frac=0.9, switch_cost=1.5, entry_straight=2.5),
     DriverProfile("precise", "tracks tightly, steers while stopped, stops exactly",
                   forward_speed=1.3, reverse_speed=0.8, tracking_gain=1.3, steer_noise=_D(0.1), stop_noise=0.015,
-                  dry_steer=1.0, preview=0.6, margin_car=0.25, switch_cost=2.5, entry_straight=2.2),
+                  dry_steer=1.0, preview=0.6, margin_car=0.3, steer_limit_frac=0.9, switch_cost=2.5,
+                  entry_straight=3.0),
     DriverProfile("sloppy", "loose tracking, imprecise stops, corrects afterwards",
                   forward_speed=1.6, reverse_speed=1.0, tracking_gain=0.65, steer_noise=_D(0.9), stop_noise=0.09,
-                  dry_steer=0.3, steer_lag=0.25, margin_car=0.2, switch_cost=2.0, entry_straight=1.0),
+                  dry_steer=0.3, steer_lag=0.25, margin_car=0.25, switch_cost=2.0, entry_straight=2.0),
     DriverProfile("pull_past", "drives well past the slot before backing in and dislikes reversing",
-                  forward_speed=1.5, reverse_speed=0.8, reverse_cost=2.0, switch_cost=1.5, margin_car=0.3,
-                  steer_limit_frac=0.9, entry_straight=1.8),
+                  forward_speed=1.5, reverse_speed=0.8, reverse_cost=2.0, switch_cost=1.5,
+                  steer_limit_frac=0.9, margin_car=0.35, entry_straight=2.6),
 )}
 
 

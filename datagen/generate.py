@@ -10,15 +10,17 @@ Two phases (both run on the local process pool, :mod:`datagen.workers`, or on Ra
    driver seed ``2**20 * seed + i``. Rows go to ``raw.jsonl``. The pool is the smallest prefix
    of whole batches whose filtering (:mod:`datagen.filtering`) meets the quota; extra batches
    computed meanwhile are ignored, so the result never depends on timing or worker count.
-2. **Record**: each chosen task is re-simulated (deterministic; its statistics must equal the
-   phase-1 row or the run stops) with rendering, and written to ``episodes/<name>.mcap``
-   (atomically: temporary name, fsync, rename).
+2. **Record**: each chosen episode is rendered and written to ``episodes/<name>.mcap``
+   (atomically: temporary name, fsync, rename) from the frames phase 1 kept in ``sim/<index>.npz``
+   (the physics samples at the recorded frames and their labels). Where those are missing, or
+   with ``resimulate``, the task is driven again instead (deterministic: its statistics must
+   equal the phase-1 row or the run stops).
 
 Resuming: ``run.json`` pins the options and code version; rows already in ``raw.jsonl`` (a
 trailing partial line is dropped) and finished ``.mcap`` files (checked with the reader) are
 kept, ``*.mcap.tmp`` leftovers are deleted, and the rest is completed.
 
-Outputs in ``--out DIR``: ``run.json``, ``raw.jsonl``, ``selection.json``, ``episodes/``,
+Outputs in ``--out DIR``: ``run.json``, ``raw.jsonl``, ``sim/``, ``selection.json``, ``episodes/``,
 ``manifest.csv`` (one row per episode with its statistics) and ``stats/`` (filtering table and
 plots, :mod:`datagen.stats`).
 """
@@ -65,6 +67,7 @@ class GenerateOptions:
     batch_size: int = 48
     max_raw: int | None = None
     progress: bool = True
+    resimulate: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out", Path(self.out))
@@ -196,17 +199,23 @@ def phase1(opts: GenerateOptions, run: Callable) -> F.Selection:
     B = opts.batch_size
     max_raw = opts.max_raw or max(40 * opts.tasks, 4 * ROUND)
     target = min(max_raw, _estimate_raw(opts.tasks, rows, 0))
-    bar = _Progress(opts.progress, "simulate", int(math.ceil(target / B)) * B)
-    bar.update(sum(1 for i in rows if i < bar.bar.total) if bar.bar is not None else 0)
+    total = int(math.ceil(target / B)) * B
+    bar = _Progress(opts.progress, "simulate", total)
+    bar.update(sum(1 for i in rows if i < total))
+    sim_dir = out / "sim"
+    sim_dir.mkdir(exist_ok=True)
     with open(raw_path, "a") as log:
-        def on_result(i, row) -> None:
+        def on_result(i, result) -> None:
+            row, frames = result
+            if frames is not None:  # the frames first: a row in raw.jsonl implies its frames file
+                _save_frames(sim_dir / f"{i:06d}.npz", frames)
             rows[i] = row
             log.write(json.dumps(row, sort_keys=True) + "\n")
             log.flush()
             bar.update()
 
-        def crash(i) -> dict:
-            return job.failure_row(raw_spec(i, opts.seed, drivers), "worker_crash")
+        def crash(i) -> tuple:
+            return job.failure_row(raw_spec(i, opts.seed, drivers), "worker_crash"), None
 
         while True:
             n_batches = int(math.ceil(target / B))
@@ -228,6 +237,22 @@ def phase1(opts: GenerateOptions, run: Callable) -> F.Selection:
             target = min(max_raw, max(_estimate_raw(opts.tasks, rows, n_batches * B), (n_batches + 1) * B))
 
 
+def _save_frames(path: Path, frames: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        np.savez(f, **frames)
+    os.replace(tmp, path)
+
+
+def _load_frames(path: Path) -> dict | None:
+    try:
+        with np.load(path) as z:
+            out = {k: z[k] for k in job.FRAME_KEYS}
+    except (OSError, KeyError, ValueError, EOFError):
+        return None
+    return out
+
+
 def _selection_json(sel: F.Selection) -> dict:
     return {"pool_size": sel.pool_size, "quota": sel.quota, "raw": sel.raw, "kept": sel.kept,
             "chosen_counts": sel.chosen_counts, "rejections": sel.rejections,
@@ -243,7 +268,7 @@ def chosen_episodes(sel: F.Selection, opts: GenerateOptions) -> list[job.Episode
         out.append(job.EpisodeSpec(raw=spec, episode_id=f"ep{k:04d}", split=F.split_of(spec.slot, spec.spawn),
                                    path=str(opts.out / "episodes" / S.episode_name(k, spec.slot, spec.spawn, spec.seed,
                                                                                    spec.driver)),
-                                   expect={s: row[s] for s in job.DETERMINISM_KEYS}))
+                                   expect=dict(row)))
     return out
 
 
@@ -279,7 +304,12 @@ def phase2(opts: GenerateOptions, run: Callable, eps: list[job.EpisodeSpec]) -> 
     def crash(key) -> dict:
         return {"error": "crashed its worker 3 times"}
 
-    run(job.write_episode, [(e.episode_id, (e, cfg)) for e in todo], on_result, crash)
+    # grouped by scene (slot, scene seed): a worker reuses its renderer within a group
+    todo.sort(key=lambda e: (e.raw.seed, int(e.raw.slot), e.raw.index))
+    sim_dir = opts.out / "sim"
+    items = [(e.episode_id, (e, cfg, None if opts.resimulate else _load_frames(sim_dir / f"{e.raw.index:06d}.npz")))
+             for e in todo]
+    run(job.write_episode, items, on_result, crash)
     bar.close()
     if failures:
         raise UserError(f"{len(failures)} episode(s) could not be written: {failures[0]}")

@@ -25,7 +25,8 @@ def register(subparsers) -> None:
                                                    "or a config.json")
     p.add_argument("--out", required=True, help="run directory (checkpoints, metrics.csv)")
     p.add_argument("--epochs", type=int, help="number of epochs (default: the preset's)")
-    p.add_argument("--max-steps", type=int, help="stop after this many optimiser steps in total")
+    p.add_argument("--max-steps", type=int, help="stop after this many optimiser steps in total (the learning-rate "
+                                                 "schedule still spans --epochs, so --resume continues it)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from checkpoint_last.pt")
     p.add_argument("--batch-size", type=int, help="global batch size (default: the preset's)")
     p.add_argument("--workers", type=int, help="DataLoader and preprocessing worker processes")

@@ -169,9 +169,8 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
         drop_last=len(sampler) >= per_rank_batch, pin_memory=device.type == "cuda",
         persistent_workers=tc.num_workers > 0)
     steps_per_epoch = max(len(sampler) // per_rank_batch, 1)
-    total = tc.epochs * steps_per_epoch
-    if max_steps is not None:
-        total = min(total, max_steps)
+    total = tc.epochs * steps_per_epoch  # the schedule spans every epoch; max_steps only stops early
+    stop = total if max_steps is None else min(total, max_steps)
 
     torch.manual_seed(tc.seed)
     net = build_model(cfg).to(device)
@@ -192,6 +191,7 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
         gen.set_state(ck["generator"])
         step, epoch, epoch_step = ck["step"], ck["epoch"], ck["epoch_step"]
         best, history, elapsed0 = ck["best"], list(ck["history"]), ck["elapsed_s"]
+        torch.set_rng_state(ck["torch_rng"])
         if epoch_step >= steps_per_epoch:
             epoch, epoch_step = epoch + 1, 0
     calib = {k: torch.from_numpy(v) for k, v in calibration_to_arrays(train_ds.calibration(0), cfg.data.cameras).items()}
@@ -201,7 +201,7 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
                "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "scaler": scaler.state_dict(),
                "generator": gen.get_state(), "step": step, "epoch": epoch, "epoch_step": epoch_step,
                "best": best, "history": history, "elapsed_s": elapsed0 + time.time() - t_start,
-               "calibration": calib, "variant": cfg.variant}, path)
+               "calibration": calib, "variant": cfg.variant, "torch_rng": torch.get_rng_state()}, path)
 
     if main and not (out / "metrics.csv").exists():
         with open(out / "metrics.csv", "w", newline="") as f:
@@ -209,9 +209,9 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
     if main:
         log(f"train: {cfg.name} ({sum(p.numel() for p in net.parameters()) / 1e6:.2f}M parameters) on {device}"
             f"{f' x{world}' if world > 1 else ''}; {len(train_ds)} train / {len(val_ds) if val_ds else 0} val samples;"
-            f" {steps_per_epoch} steps/epoch, {total} steps")
+            f" {steps_per_epoch} steps/epoch, {total} steps" + (f" (stopping at {stop})" if stop < total else ""))
     t_start = last_ckpt = time.time()
-    done = step >= total
+    done = step >= stop
     while not done and epoch < tc.epochs:
         sampler.set_epoch(epoch, epoch_step * per_rank_batch)
         model.train()
@@ -246,7 +246,7 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
             if main and time.time() - last_ckpt > tc.ckpt_every_s:
                 checkpoint(last)
                 last_ckpt = time.time()
-            if step >= total:
+            if step >= stop:
                 done = True
                 break
         bar.close()

@@ -16,6 +16,15 @@ from model.synthetic import NpzEpisodeReader, write_synthetic_episode, write_syn
 CFG = get_config("tiny")
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Small models on a shared machine: one torch thread is faster than oversubscribed cores."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 @pytest.fixture
 def npz_dir(tmp_path):
     for s in range(3):

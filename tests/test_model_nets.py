@@ -12,6 +12,15 @@ from model.losses import compute_losses
 from model.synthetic import e2e_rig
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Small models on a shared machine: one torch thread is faster than oversubscribed cores."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 def synthetic_batch(cfg, b=2, seed=0):
     rng = np.random.default_rng(seed)
     d = cfg.data

@@ -21,6 +21,15 @@ from parksim.errors import UserError
 CFG = get_config("tiny")
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Small models on a shared machine: one torch thread is faster than oversubscribed cores."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     d = tmp_path_factory.mktemp("episodes")
@@ -69,9 +78,9 @@ def test_resume_needs_a_checkpoint_and_the_same_config(data, tmp_path):
 def test_resumed_run_matches_an_uninterrupted_one(data, tmp_path):
     cfg = with_overrides(get_config("tiny/set8"), epochs=2)  # scheduled sampling: the generator is restored too
     a, b = tmp_path / "a", tmp_path / "b"
-    _train(data, a, cfg=cfg)
-    _train(data, b, cfg=cfg, max_steps=20)
-    _train(data, b, cfg=cfg, resume=True)
+    _train(data, a, cfg=cfg, max_steps=32)  # 29 steps per epoch: crosses into the second epoch
+    _train(data, b, cfg=cfg, max_steps=12)
+    _train(data, b, cfg=cfg, resume=True, max_steps=32)
     wa = load_checkpoint(a / "checkpoint_last.pt")["model"]
     wb = load_checkpoint(b / "checkpoint_last.pt")["model"]
     assert all(torch.allclose(wa[k].float(), wb[k].float(), atol=1e-5) for k in wa)
@@ -167,7 +176,7 @@ def test_ddp_with_torchrun_on_cpu(data, tmp_path):
     script = tmp_path / "ddp.py"
     script.write_text(DDP_SCRIPT)
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=0",
+    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
                         str(script), str(data), str(tmp_path / "run")], capture_output=True, text=True, env=env,
                        timeout=180)
     assert r.returncode == 0, r.stderr[-3000:]

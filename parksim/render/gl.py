@@ -1,18 +1,24 @@
 """The OpenGL renderer: four surround views with RGB, metric z-depth and semantic classes.
 
-moderngl on a headless EGL context (Mesa's llvmpipe on a CPU, the same code on a GPU). All static
-geometry is uploaded once per scene; a frame only changes the ego pose. The four views are
-viewports of one framebuffer, stacked top to bottom (front, left, right, rear), so each view is a
-contiguous block of rows and one read-back per attachment serves all four:
+moderngl on a headless EGL context (Mesa's llvmpipe on a CPU; the same code runs on a GPU). All
+static geometry is uploaded once per scene; a frame only changes the ego pose. The four views are
+viewports of one framebuffer, stacked top to bottom in rig order, so each view is a contiguous
+block of rows and one read-back per attachment serves all four:
 
 * attachment 0, RGBA8: sRGB colour with the semantic class in alpha (lighting is baked per face
-  on the CPU, so the fragment shader only copies);
-* attachment 1, R32F: optical-frame z [m] (``+inf`` for sky, 0 where nothing was drawn);
+  on the CPU, so the fragment shader only copies a flat colour);
+* attachment 1, R32F: optical-frame z [m], ``1 / gl_FragCoord.w`` (``inf`` for sky, 0 where
+  nothing was drawn);
 * a 24-bit depth buffer for the z-test.
 
-Back faces are culled, and each view draws only the scene chunks (one per car, wall, ...) whose
-boxes meet its frustum. The projection flips rows so that read-back memory starts at the top row.
-``LP_NUM_THREADS`` defaults to 0 (rasterise on the calling thread): one process per core.
+Where the time goes (llvmpipe, one core): per-pixel work on ~0.5 Mpx and per-triangle set-up.
+So: back faces are culled; each view draws only the chunks (one per car, wall, ground tile...)
+whose boxes meet its frustum, nearest first so that hidden pixels fail the early depth test, in
+one multi-draw-indirect call per draw phase; far cars are drawn as body-and-cabin stand-ins; and
+the flat ground and the sky, which a car on flat ground always sees the same way, are copied in
+from a per-camera background instead of being drawn. Read-back memory is recycled (no page
+faults on fresh megabytes each frame). ``LP_NUM_THREADS`` defaults to 0 (rasterise on the calling
+thread): run one process per core.
 """
 
 from __future__ import annotations
@@ -27,15 +33,20 @@ os.environ.setdefault("LP_NUM_THREADS", "0")  # before Mesa starts: no rasterise
 import cv2
 import numpy as np
 
+from parksim.render.ground import background as camera_background
 from parksim.render.rig import CameraRig, e2e_parking_rig
-from parksim.render.scene_mesh import SceneMesh, TriSoup, build_scene_mesh, shade, _polygon_fan, shadow_polygon
+from parksim.render.scene_mesh import (PHASE_ASPHALT, SceneMesh, TriSoup, _polygon_fan, build_scene_mesh, shade,
+                                       shadow_polygon)
 
 NEAR, FAR = 0.1, 2000.0
-_N_PHASES = 4
-_POOL_SIZE = 4
+N_PHASES = 4
 _PHASE_OFFSET = ((0.0, 0.0), (-2.0, -8.0), (-1.0, -4.0), (0.0, 0.0))  # solid, lines, marks, asphalt
 _SHADOW_OFFSET = (-3.0, -12.0)  # the ego's shadow lies over every ground layer
 _MAX_SHADOW_TRIS = 64
+_SHADOW_MASK = [(True, True, True, False), (False, False, False, False)]  # colour only
+_ALL_MASK = [(True,) * 4] * 2
+_POOL_SIZE = 4
+YAW_STEP = math.radians(0.25)  # the ego's lighting and shadow follow the heading in these steps
 
 _VS_FLAT = """
 #version 330
@@ -71,6 +82,26 @@ layout(location = 0) out vec4 f_col;
 layout(location = 1) out float f_depth;
 void main() { f_col = v_col; f_depth = uintBitsToFloat(0x7F800000u); }
 """
+_VS_EGO = """
+#version 330
+uniform mat4 mvp;
+uniform vec3 sun_dir;  // towards the sun, in base_link
+uniform vec3 light;    // sun, sky and ground irradiance (linear)
+in vec3 in_pos;
+in vec3 in_nrm;
+in vec4 in_alb;        // linear albedo, emissive flag in alpha
+in float in_cls;
+flat out vec4 v_col;
+vec3 srgb(vec3 c) {
+    c = clamp(c, 0.0, 1.0);
+    return mix(12.92 * c, 1.055 * pow(c, vec3(1.0 / 2.4)) - 0.055, step(0.0031308, c));
+}
+void main() {
+    gl_Position = mvp * vec4(in_pos, 1.0);
+    float k = light.y * (0.5 + 0.5 * in_nrm.z) + light.z * (0.5 - 0.5 * in_nrm.z) + light.x * max(dot(in_nrm, sun_dir), 0.0);
+    v_col = vec4(srgb(in_alb.a > 0.5 ? in_alb.rgb : in_alb.rgb * k), in_cls / 255.0);
+}
+"""
 _FS_SHADOW = """
 #version 330
 uniform float k;
@@ -78,20 +109,6 @@ layout(location = 0) out vec4 f_col;
 layout(location = 1) out float f_depth;
 void main() { f_col = vec4(k, k, k, 1.0); f_depth = 1.0; }
 """
-
-
-class _Frame:
-    """Read-back and output arrays of one frame; ``free()`` once no returned view is alive."""
-
-    def __init__(self, n_views: int, height: int, width: int):
-        self.rgba = np.empty((n_views * height, width, 4), np.uint8)
-        self.z = np.empty((n_views * height, width), np.float32)
-        self.rgb = np.empty((n_views, height, width, 3), np.uint8)
-        self.sem = np.empty((n_views, height, width), np.uint8)
-
-    def free(self) -> bool:
-        # one reference from this object and one from getrefcount's argument: no views alive
-        return sys.getrefcount(self.z) <= 2 and sys.getrefcount(self.rgb) <= 2 and sys.getrefcount(self.sem) <= 2
 
 
 class RendererUnavailable(RuntimeError):
@@ -106,6 +123,20 @@ class CameraImage:
     rgb: np.ndarray
     depth: np.ndarray
     semantic: np.ndarray
+
+
+class _Frame:
+    """Read-back and output arrays of one frame; ``free()`` once no returned view is alive."""
+
+    def __init__(self, n_views: int, height: int, width: int):
+        self.rgba = np.empty((n_views * height, width, 4), np.uint8)
+        self.z = np.empty((n_views * height, width), np.float32)
+        self.rgb = np.empty((n_views, height, width, 3), np.uint8)
+        self.sem = np.empty((n_views, height, width), np.uint8)
+
+    def free(self) -> bool:
+        # one reference from this object, one from getrefcount's argument: no view is alive
+        return sys.getrefcount(self.z) <= 2 and sys.getrefcount(self.rgb) <= 2 and sys.getrefcount(self.sem) <= 2
 
 
 def create_context():
@@ -148,75 +179,98 @@ def _vertices(soup: TriSoup, colors: np.ndarray) -> np.ndarray:
     return out
 
 
+def frustum_test(M_cam: np.ndarray, cam, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(N,) bool: boxes ``lo``/``hi`` (N, 3), in the frame that ``M_cam`` (4, 4) maps to the
+    optical frame, that may meet ``cam``'s frustum (conservative plane test, one pixel margin)."""
+    tx, ty = (cam.width / 2 + 1) / cam.K[0, 0], (cam.height / 2 + 1) / cam.K[1, 1]
+    planes = np.array([[1, 0, tx, 0], [-1, 0, tx, 0], [0, 1, ty, 0], [0, -1, ty, 0], [0, 0, 1, -NEAR]], float)
+    planes = planes @ M_cam  # plane . (M p) = (plane M) . p
+    n = planes[:, :3]
+    pos = np.where(n[:, None, :] > 0, hi[None], lo[None])  # the box corner furthest along n
+    d = np.einsum("pk,pnk->pn", n, pos) + planes[:, 3:4]
+    return np.all(d >= 0, axis=0)
+
+
 class Renderer:
-    """Renders a scene's four surround views. ``scene``: a :class:`parksim.tasks.Scene` (its mesh
-    is built here) or a ready :class:`SceneMesh`; ``rig`` defaults to E2E Parking's rig on the
+    """Renders a scene's surround views. ``scene``: a :class:`parksim.tasks.Scene` (its mesh is
+    built here) or a ready :class:`SceneMesh`; ``rig`` defaults to E2E Parking's rig on the
     scene's vehicle. GPU buffers are made once; :meth:`render` only reads the pose.
 
-    ``cull``: skip chunks outside a view's frustum; ``lod_distance`` [m]: chunks farther than this
-    from a camera are drawn with their coarse stand-in (``inf`` turns that off). Visible chunks are
-    drawn nearest first (ground last) through one multi-draw-indirect call per view.
+    ``background``: show the ground plane z = 0 and the sky as per-camera background images
+    (exact for a car on flat ground) instead of drawing the asphalt chunks and the sky mesh.
+    ``cull``: skip chunks outside a view's frustum. ``lod_distance`` [m]: chunks farther than this
+    from a camera are drawn as their coarse stand-ins (``inf``: never).
     """
 
-    def __init__(self, scene, rig: CameraRig | None = None, cull: bool = True, lod_distance: float = 20.0):
+    def __init__(self, scene, rig: CameraRig | None = None, background: bool = True, cull: bool = True,
+                 lod_distance: float = 15.0):
         if isinstance(scene, SceneMesh):
             mesh, vehicle = scene, None
         else:
             mesh, vehicle = build_scene_mesh(scene), scene.config.vehicle
         self.mesh = mesh
         self.rig = rig or e2e_parking_rig(vehicle)
-        self.cull = cull
-        self.lod_distance = float(lod_distance)
         self.names = self.rig.names
         self.W, self.H = self.rig.size
+        self.use_background = background
+        self.cull = cull
+        self.lod_distance = float(lod_distance)
         self.ctx = ctx = create_context()
         import moderngl
 
         self._mgl = moderngl
-        self._flat = ctx.program(vertex_shader=_VS_FLAT, fragment_shader=_FS_FLAT)
-        self._sky = ctx.program(vertex_shader=_VS_SKY, fragment_shader=_FS_SKY)
-        self._shadow = ctx.program(vertex_shader=_VS_FLAT, fragment_shader=_FS_SHADOW)
+        self._objs: list = []
+        self._flat = self._keep(ctx.program(vertex_shader=_VS_FLAT, fragment_shader=_FS_FLAT))
+        self._sky = self._keep(ctx.program(vertex_shader=_VS_SKY, fragment_shader=_FS_SKY))
+        self._shadow = self._keep(ctx.program(vertex_shader=_VS_FLAT, fragment_shader=_FS_SHADOW))
         self._shadow["k"].value = mesh.light.shadow
-        n_views = len(self.rig)
-        self._size = (self.W, self.H * n_views)
-        self._color = ctx.renderbuffer(self._size, 4)
-        self._zimg = ctx.renderbuffer(self._size, 1, dtype="f4")
-        self._zbuf = ctx.depth_renderbuffer(self._size)
-        self.fbo = ctx.framebuffer([self._color, self._zimg], self._zbuf)
+        V = len(self.rig)
+        self._size = (self.W, self.H * V)
+        attachments = [self._keep(ctx.renderbuffer(self._size, 4)), self._keep(ctx.renderbuffer(self._size, 1, dtype="f4"))]
+        self.fbo = self._keep(ctx.framebuffer(attachments, self._keep(ctx.depth_renderbuffer(self._size))))
+        self._bg_fbo = None
+        if background:
+            bg = [camera_background(c, mesh.light) for c in self.rig]
+            tex_c = self._keep(ctx.texture(self._size, 4, np.concatenate([b[0] for b in bg]).tobytes()))
+            tex_z = self._keep(ctx.texture(self._size, 1, np.concatenate([b[1] for b in bg]).tobytes(), dtype="f4"))
+            self._bg_fbo = self._keep(ctx.framebuffer([tex_c, tex_z]))
 
-        light = mesh.light
-        self._objs = []
-        self._vaos = {}
-
-        def upload(name, soup, prog, reserve_tris=0):
-            data = _vertices(soup, shade(soup, light)).tobytes() if len(soup) else None
-            buf = ctx.buffer(data, reserve=0 if data else 48 * reserve_tris, dynamic=reserve_tris > 0)
-            fmt = [(buf, "3f 4f1", "in_pos", "in_col")] if "in_col" in prog else [(buf, "3f 4x", "in_pos")]
-            vao = ctx.vertex_array(prog, fmt)
-            self._objs += [vao, buf]
-            self._vaos[name] = (vao, buf)
-
+        self._vaos: dict = {}
         if len(mesh.solids):
-            upload("solids", mesh.solids, self._flat)
-        if len(mesh.sky):
-            upload("sky", mesh.sky, self._sky)
+            self._upload("solids", mesh.solids, self._flat)
+        if len(mesh.sky) and not background:
+            self._upload("sky", mesh.sky, self._sky)
         if len(mesh.ego):
-            upload("ego", mesh.ego, self._flat)
-            upload("ego_shadow", TriSoup.empty(), self._shadow, reserve_tris=_MAX_SHADOW_TRIS)
-        self._ego_yaw = None
+            self._ego_prog = self._keep(ctx.program(vertex_shader=_VS_EGO, fragment_shader=_FS_FLAT))
+            light = mesh.light
+            self._ego_prog["light"].value = (light.sun, light.sky, light.ground)
+            e = mesh.ego
+            data = np.empty(len(e) * 3, dtype=[("pos", "f4", 3), ("nrm", "f4", 3), ("alb", "f4", 4), ("cls", "f4")])
+            data["pos"] = e.triangles.reshape(-1, 3)
+            data["nrm"] = np.repeat(e.normals, 3, axis=0)
+            data["alb"][:, :3] = e.albedo.reshape(-1, 3)
+            data["alb"][:, 3] = np.repeat(e.emissive, 3).astype(np.float32)
+            data["cls"] = np.repeat(e.cls, 3)
+            buf = self._keep(ctx.buffer(data.tobytes()))
+            vao = self._keep(ctx.vertex_array(self._ego_prog, [(buf, "3f 3f 4f 1f", "in_pos", "in_nrm", "in_alb", "in_cls")]))
+            self._vaos["ego"] = (vao, buf)
+            self._upload("ego_shadow", TriSoup.empty(), self._shadow, reserve_tris=_MAX_SHADOW_TRIS)
+        self._ego_yaw_q = None
         self._ego_shadow_n = 0
-        self._pool: list[_Frame] = []
         self._ego_shadow_box = None
+        self._pool: list[_Frame] = []
 
-        ch = mesh.chunks
+        ch = [c for c in mesh.chunks if not (background and c.phase == PHASE_ASPHALT)]
         self._c_first = np.array([[c.first, c.lod_first] for c in ch], np.int64).reshape(-1, 2) * 3
         self._c_count = np.array([[c.count, c.lod_count] for c in ch], np.int64).reshape(-1, 2) * 3
         self._c_lo = np.array([c.lo for c in ch], float).reshape(-1, 3)
         self._c_hi = np.array([c.hi for c in ch], float).reshape(-1, 3)
         self._c_phase = np.array([c.phase for c in ch], np.int64)
-        self._indirect = ctx.buffer(reserve=max(1, n_views * len(ch)) * 20, dynamic=True)
-        self._objs.append(self._indirect)
+        self._indirect = self._keep(ctx.buffer(reserve=max(1, V * len(ch)) * 20, dynamic=True))
 
+        # frustum planes (inward normals) in each optical frame, one pixel of margin
+        self._planes = np.stack([np.array([[1, 0, tx, 0], [-1, 0, tx, 0], [0, 1, ty, 0], [0, -1, ty, 0], [0, 0, 1, -NEAR]])
+                                 for tx, ty in (((c.width / 2 + 1) / c.K[0, 0], (c.height / 2 + 1) / c.K[1, 1]) for c in self.rig)])
         self._P = [projection(c.K, c.width, c.height) for c in self.rig]
         self._T_cam_base = [c.T_cam_base for c in self.rig]
         self._mvp_ego = [(P @ T).T.astype("f4").tobytes() for P, T in zip(self._P, self._T_cam_base)]
@@ -224,103 +278,132 @@ class Renderer:
         ctx.front_face = "cw"  # the row flip in the projection mirrors the winding
         ctx.cull_face = "back"
 
+    def _keep(self, obj):
+        self._objs.append(obj)
+        return obj
+
+    def _upload(self, name: str, soup: TriSoup, prog, reserve_tris: int = 0) -> None:
+        data = _vertices(soup, shade(soup, self.mesh.light)).tobytes() if len(soup) else None
+        buf = self._keep(self.ctx.buffer(data, reserve=0 if data else 48 * reserve_tris, dynamic=reserve_tris > 0))
+        fmt = [(buf, "3f 4f1", "in_pos", "in_col")] if "in_col" in prog else [(buf, "3f 4x", "in_pos")]
+        self._vaos[name] = (self._keep(self.ctx.vertex_array(prog, fmt)), buf)
+
     # ------------------------------------------------------------------ per frame
 
     def _update_ego(self, yaw: float) -> None:
-        """Relight the ego and recast its shadow for a new heading (the sun turns in base_link)."""
-        if self._ego_yaw == yaw or "ego" not in self._vaos:
+        """Turn the sun for the ego's heading (its lighting is computed in its vertex shader) and
+        recast its shadow. The heading is rounded to :data:`YAW_STEP` (the result depends on the
+        pose alone)."""
+        q = round(yaw / YAW_STEP)
+        if self._ego_yaw_q == q or "ego" not in self._vaos:
             return
-        self._ego_yaw = yaw
-        light = self.mesh.light
-        c, s = math.cos(yaw), math.sin(yaw)
+        self._ego_yaw_q = q
+        light, yq = self.mesh.light, q * YAW_STEP
+        c, s = math.cos(yq), math.sin(yq)
         l = light.direction
         sun_base = np.array([c * l[0] + s * l[1], -s * l[0] + c * l[1], l[2]])
-        self._vaos["ego"][1].write(_vertices(self.mesh.ego, shade(self.mesh.ego, light, sun_base)).tobytes())
+        self._ego_prog["sun_dir"].value = tuple(float(v) for v in sun_base)
         if len(self.mesh.ego_hull):
             poly = shadow_polygon(self.mesh.ego_hull, sun_base)
-            fan = _polygon_fan(poly)[:_MAX_SHADOW_TRIS]
-            soup = TriSoup.make(fan, (0.0, 0.0, 0.0), 0)
-            self._vaos["ego_shadow"][1].write(_vertices(soup, shade(soup, light)).tobytes())
+            fan = np.asarray(_polygon_fan(poly)[:_MAX_SHADOW_TRIS], np.float32)
+            data = np.zeros((len(fan) * 3, 4), np.float32)
+            data[:, :3] = fan.reshape(-1, 3)
+            self._vaos["ego_shadow"][1].write(data.tobytes())
             self._ego_shadow_n = 3 * len(fan)
-            self._ego_shadow_box = (np.array([*poly.min(0), 0.0])[None], np.array([*poly.max(0), 0.0])[None])
+            self._ego_shadow_box = (np.array([[*poly.min(0), 0.0]]), np.array([[*poly.max(0), 0.0]]))
 
-    def _visible(self, M_cam: np.ndarray, cam, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """(N,) bool: boxes ``lo``/``hi`` (N, 3) (in the frame ``M_cam`` maps to the optical
-        frame) that may meet the view frustum (conservative plane test)."""
-        tx, ty = (cam.width / 2 + 1) / cam.K[0, 0], (cam.height / 2 + 1) / cam.K[1, 1]
-        planes = np.array([[1, 0, tx, 0], [-1, 0, tx, 0], [0, 1, ty, 0], [0, -1, ty, 0], [0, 0, 1, -NEAR]], float)
-        planes = planes @ M_cam  # plane . (M p) = (plane M) . p
-        n = planes[:, :3]
-        pos = np.where(n[:, None, :] > 0, hi[None], lo[None])  # the box corner furthest along n
-        d = np.einsum("pk,pnk->pn", n, pos) + planes[:, 3:4]
-        return np.all(d >= 0, axis=0)
-
-    def _commands(self, M_cam: np.ndarray, cam) -> np.ndarray:
-        """(K, 5) uint32 indirect draw commands for one view (visible chunks by phase, nearest
-        first, far ones as their stand-ins) and the (N_PHASES,) number of commands per phase."""
-        n = len(self._c_phase)
-        vis = self._visible(M_cam, cam, self._c_lo, self._c_hi) if self.cull else np.ones(n, bool)
-        idx = np.flatnonzero(vis)
-        eye = -M_cam[:3, :3].T @ M_cam[:3, 3]  # camera centre in map
-        lo, hi = self._c_lo[idx], self._c_hi[idx]
-        dist = np.linalg.norm(np.maximum(np.maximum(lo - eye, eye - hi), 0.0), axis=1)
-        phase = self._c_phase[idx]
-        order = np.lexsort((dist, phase))
-        idx, dist, phase = idx[order], dist[order], phase[order]
-        lod = (dist > self.lod_distance).astype(np.int64)
-        cmd = np.zeros((len(idx), 5), np.uint32)
-        cmd[:, 0] = self._c_count[idx, lod]
-        cmd[:, 1] = 1
-        cmd[:, 2] = self._c_first[idx, lod]
-        return cmd, np.bincount(phase, minlength=_N_PHASES)
+    def _commands(self, Ms: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Indirect draw commands for every view: (K, 5) uint32 rows ``count, 1, first, 0, 0``,
+        view by view, each view's visible chunks by phase and nearest first (far ones as their
+        stand-ins); and (V, N_PHASES) commands per view and phase."""
+        n, V = len(self._c_phase), len(Ms)
+        M = np.stack(Ms)  # (V, 4, 4) map -> optical
+        if self.cull:
+            planes = self._planes @ M  # (V, 5, 4): plane . (M p) = (plane M) . p
+            nrm = planes[..., :3]
+            pos = np.where(nrm[:, :, None, :] > 0, self._c_hi, self._c_lo)  # (V, 5, n, 3) farthest corners
+            vis = np.all(np.einsum("vpk,vpnk->vpn", nrm, pos) + planes[..., 3:4] >= 0, axis=1)
+        else:
+            vis = np.ones((V, n), bool)
+        eye = -np.einsum("vji,vj->vi", M[:, :3, :3], M[:, :3, 3])  # camera centres in map
+        gap = np.maximum(np.maximum(self._c_lo[None] - eye[:, None], eye[:, None] - self._c_hi[None]), 0.0)
+        dist = np.sqrt(np.einsum("vnk,vnk->vn", gap, gap))
+        cmds, counts = [], np.zeros((V, N_PHASES), np.int64)
+        for v in range(V):
+            idx = np.flatnonzero(vis[v])
+            d, phase = dist[v, idx], self._c_phase[idx]
+            order = np.lexsort((d, phase))
+            idx, d = idx[order], d[order]
+            lod = (d > self.lod_distance).astype(np.int64)
+            cmd = np.zeros((len(idx), 5), np.uint32)
+            cmd[:, 0] = self._c_count[idx, lod]
+            cmd[:, 1] = 1
+            cmd[:, 2] = self._c_first[idx, lod]
+            cmds.append(cmd)
+            counts[v] = np.bincount(phase, minlength=N_PHASES)
+        return np.concatenate(cmds), counts
 
     def draw(self, pose) -> None:
-        """Draw the four views for the rear-axle ``pose`` (x, y, yaw) into the framebuffer."""
+        """Draw every view for the rear-axle ``pose`` (x, y, yaw) in ``map`` into the framebuffer."""
         mgl = self._mgl
         x, y, yaw = (float(v) for v in pose)
         self._update_ego(yaw)
         T_base_map = np.linalg.inv(pose_matrix(x, y, yaw))
         ctx, fbo, vaos = self.ctx, self.fbo, self._vaos
         Ms = [T @ T_base_map for T in self._T_cam_base]
-        cmds = [self._commands(M, cam) for M, cam in zip(Ms, self.rig)] if "solids" in vaos else []
-        if cmds:
-            self._indirect.write(np.concatenate([c for c, _ in cmds]).tobytes())
+        counts = None
+        if "solids" in vaos and len(self._c_phase):
+            cmds, counts = self._commands(Ms)
+            self._indirect.write(cmds.tobytes())
         fbo.use()
-        fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        if self._bg_fbo is not None:
+            ctx.copy_framebuffer(fbo, self._bg_fbo)
+            fbo.color_mask = [(False,) * 4] * 2
+            fbo.clear(depth=1.0)
+            fbo.color_mask = [(True,) * 4] * 2
+        else:
+            fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         offset = 0
         for i, cam in enumerate(self.rig):
             fbo.viewport = (0, i * self.H, self.W, self.H)
             mvp = (self._P[i] @ Ms[i]).T.astype("f4").tobytes()
             if "ego" in vaos:
-                self._flat["mvp"].write(self._mvp_ego[i])
+                self._ego_prog["mvp"].write(self._mvp_ego[i])
                 vaos["ego"][0].render(mgl.TRIANGLES)
-            if cmds:
+            if counts is not None:
                 self._flat["mvp"].write(mvp)
-                for phase, n in enumerate(cmds[i][1]):
+                for phase, n in enumerate(counts[i]):
                     if n:
                         ctx.polygon_offset = _PHASE_OFFSET[phase]
                         vaos["solids"][0].render_indirect(self._indirect, mgl.TRIANGLES, count=int(n), first=offset)
                         offset += int(n)
                 ctx.polygon_offset = (0.0, 0.0)
-            if self._ego_shadow_n and self._visible(self._T_cam_base[i], cam, *self._ego_shadow_box)[0]:
-                ctx.polygon_offset = _SHADOW_OFFSET
-                ctx.depth_func = "<="
-                ctx.enable(mgl.BLEND)
-                ctx.blend_func = (mgl.DST_COLOR, mgl.ZERO, mgl.ZERO, mgl.ONE)
-                fbo.depth_mask = False
-                self._shadow["mvp"].write(self._mvp_ego[i])
-                vaos["ego_shadow"][0].render(mgl.TRIANGLES, vertices=self._ego_shadow_n)
-                fbo.depth_mask = True
-                ctx.disable(mgl.BLEND)
-                ctx.depth_func = "<"
-                ctx.polygon_offset = (0.0, 0.0)
+            if self._ego_shadow_n and frustum_test(self._T_cam_base[i], cam, *self._ego_shadow_box)[0]:
+                self._draw_ego_shadow(i)
             if "sky" in vaos:
                 self._sky["mvp"].write(mvp)
                 vaos["sky"][0].render(mgl.TRIANGLES)
 
-    def _frame(self) -> "_Frame":
-        """A set of read-back and output arrays that no caller holds any more (else a new one):
-        reusing memory avoids page faults on megabytes of fresh pages every frame."""
+    def _draw_ego_shadow(self, i: int) -> None:
+        """Multiply the ground under the ego's shadow by the shadow factor (colour only: the
+        blend keeps the class in alpha and the z attachment, whose source value is 1)."""
+        mgl, ctx, fbo = self._mgl, self.ctx, self.fbo
+        ctx.polygon_offset = _SHADOW_OFFSET
+        ctx.depth_func = "<="
+        ctx.enable(mgl.BLEND)
+        ctx.blend_func = (mgl.DST_COLOR, mgl.ZERO)
+        fbo.depth_mask = False
+        fbo.color_mask = _SHADOW_MASK
+        self._shadow["mvp"].write(self._mvp_ego[i])
+        self._vaos["ego_shadow"][0].render(mgl.TRIANGLES, vertices=self._ego_shadow_n)
+        fbo.color_mask = _ALL_MASK
+        fbo.depth_mask = True
+        ctx.disable(mgl.BLEND)
+        ctx.depth_func = "<"
+        ctx.polygon_offset = (0.0, 0.0)
+
+    def _frame(self) -> _Frame:
+        """Arrays that no caller holds any more, else new ones (recycling avoids page faults)."""
         for f in self._pool:
             if f.free():
                 return f
@@ -329,37 +412,25 @@ class Renderer:
             self._pool.append(f)
         return f
 
-    def read(self) -> tuple[np.ndarray, np.ndarray]:
-        """Read the framebuffer back: RGBA (V*H, W, 4) uint8 (alpha = class) and z (V*H, W) float32,
-        views stacked top to bottom in rig order. Fresh arrays each call."""
-        rgba = np.empty((self._size[1], self._size[0], 4), np.uint8)
-        z = np.empty((self._size[1], self._size[0]), np.float32)
-        self.fbo.read_into(rgba, components=4, attachment=0)
-        self.fbo.read_into(z, components=1, attachment=1, dtype="f4")
-        return rgba, z
-
     def render(self, pose) -> dict[str, CameraImage]:
-        """The four views at the rear-axle ``pose`` (x, y, yaw) in ``map``: name -> :class:`CameraImage`.
-        The arrays are the caller's: later frames never overwrite them."""
+        """The views at the rear-axle ``pose`` (x, y, yaw) in ``map``: name -> :class:`CameraImage`.
+        The arrays belong to the caller: later frames never overwrite them."""
         self.draw(pose)
         f = self._frame()
         self.fbo.read_into(f.rgba, components=4, attachment=0)
         self.fbo.read_into(f.z, components=1, attachment=1, dtype="f4")
-        out = {}
-        H = self.H
-        for i, name in enumerate(self.names):
-            tile = f.rgba[i * H:(i + 1) * H]
-            cv2.cvtColor(tile, cv2.COLOR_RGBA2RGB, dst=f.rgb[i])
-            cv2.extractChannel(tile, 3, dst=f.sem[i])
-            out[name] = CameraImage(f.rgb[i], f.z[i * H:(i + 1) * H], f.sem[i])
-        return out
+        V, H, W = len(self.rig), self.H, self.W
+        cv2.cvtColor(f.rgba, cv2.COLOR_RGBA2RGB, dst=f.rgb.reshape(V * H, W, 3))
+        cv2.extractChannel(f.rgba, 3, dst=f.sem.reshape(V * H, W))
+        return {name: CameraImage(f.rgb[i], f.z[i * H:(i + 1) * H], f.sem[i]) for i, name in enumerate(self.names)}
 
     def close(self) -> None:
-        """Free the GL objects and the context."""
+        """Free the GL objects and the context (idempotent)."""
         if self.ctx is None:
             return
-        for o in self._objs + [self.fbo, self._color, self._zimg, self._zbuf, self._flat, self._sky, self._shadow]:
+        for o in reversed(self._objs):
             o.release()
+        self._objs.clear()
         self.ctx.release()
         self.ctx = None
 
@@ -368,3 +439,4 @@ class Renderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+

@@ -18,7 +18,8 @@ import shapely
 from shapely.geometry import Polygon, box
 from shapely.ops import unary_union
 
-from parksim.render.scene_mesh import ASPHALT, GROUND, LINE, PAINT, TARGET_SLOT, TriSoup
+from parksim.render.scene_mesh import (ASPHALT, GROUND, LINE, PAINT, SKY, SKY_HORIZON, SKY_ZENITH, TARGET_SLOT,
+                                       TriSoup, shade)
 
 
 def line_polygons(segments: np.ndarray, width: float) -> list[Polygon]:
@@ -86,3 +87,32 @@ def ground_layers(extent: tuple[float, float, float, float], lines: list[Polygon
                                              [(xs[i], ys[j], 0), (xs[i + 1], ys[j + 1], 0), (xs[i], ys[j + 1], 0)]]),
                                    ASPHALT, GROUND) for i in range(nx) for j in range(ny)]
     return out
+
+
+def sky_color(elevation: np.ndarray) -> np.ndarray:
+    """(..., 3) sRGB in [0, 1] of the clear sky at ``elevation`` [rad]: horizon haze to zenith blue."""
+    t = np.clip(np.asarray(elevation) / (np.pi / 2), 0.0, 1.0)[..., None] ** 0.6
+    return (1 - t) * np.asarray(SKY_HORIZON) + t * np.asarray(SKY_ZENITH)
+
+
+def background(cam, light) -> tuple[np.ndarray, np.ndarray]:
+    """What ``cam`` sees of the infinite flat ground (z = 0 of ``base_link``) and the sky at
+    infinity: (H, W, 4) uint8 sRGB + class (GROUND or SKY) and (H, W) float32 optical z [m]
+    (``inf`` for sky). It depends only on the camera's height, pitch and roll, which a car on flat
+    ground never changes, so it is computed once per camera."""
+    H, W = cam.height, cam.width
+    u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(cam.K).T  # optical, z = 1
+    R, h = cam.T_base_cam[:3, :3], cam.T_base_cam[2, 3]
+    d = rays @ R.T  # base_link directions
+    down = d[..., 2] < -1e-12
+    z = np.full((H, W), np.inf, np.float32)
+    z[down] = (h / -d[..., 2][down]).astype(np.float32)  # ray parameter = optical z (rays have z = 1)
+    flat = TriSoup.make(np.array([[(0, 0, 0), (1, 0, 0), (0, 1, 0)]]), ASPHALT, GROUND)
+    asphalt = shade(flat, light)[0, 0]
+    elev = np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1]))
+    sky = np.round(sky_color(elev) * 255).astype(np.uint8)
+    out = np.empty((H, W, 4), np.uint8)
+    out[..., :3] = np.where(down[..., None], asphalt[:3], sky)
+    out[..., 3] = np.where(down, GROUND, SKY)
+    return out, z

@@ -1,5 +1,5 @@
 """Pictures of a rendered frame: a labelled 2 x 2 RGB mosaic with a colour-mapped 2 x 2 depth
-mosaic beside it (and, optionally, the BEV raster), plus depth encoding helpers.
+mosaic beside it (and, optionally, the BEV raster).
 
 Layout of each 2 x 2 block: front | rear on top, left | right below.
 """
@@ -9,14 +9,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from parksim.render.encode import depth_to_mm  # noqa: F401  (re-exported)
+
 MOSAIC_LAYOUT = (("front", "rear"), ("left", "right"))
-
-
-def depth_to_mm(depth: np.ndarray) -> np.ndarray:
-    """float32 z [m] -> uint16 millimetres; 0 means no return (sky, nothing drawn, or beyond
-    65.535 m), as in ROS / Foxglove ``16UC1`` depth images."""
-    mm = np.rint(np.nan_to_num(np.asarray(depth, dtype=np.float64) * 1000.0, nan=0.0, posinf=0.0))
-    return np.where((mm > 0) & (mm <= 65535), mm, 0).astype(np.uint16)
 
 
 def colorize_depth(depth: np.ndarray, max_depth: float = 30.0) -> np.ndarray:

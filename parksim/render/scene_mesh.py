@@ -389,17 +389,24 @@ class SceneMesh:
         """Triangles at full detail (solids without the far stand-ins, sky, ego)."""
         return sum(c.count for c in self.chunks) + len(self.sky) + len(self.ego)
 
-    def to_trimesh_scene(self, ego_pose=None) -> trimesh.Scene:
-        """A trimesh scene in ``map`` with unlit colours: the full-detail solids and the sky; the
-        ego too, placed at the rear-axle pose ``ego_pose`` (x, y, yaw) when given."""
+    def to_trimesh_scene(self, ego_pose=None, sky: bool = False) -> trimesh.Scene:
+        """A trimesh scene in ``map`` (z up) with unlit colours: one node per draw phase (solids,
+        lines, marks, asphalt; the ground decals lifted 2 and 1 mm so that other viewers show them
+        over the asphalt), the ego placed at the rear-axle pose ``ego_pose`` (x, y, yaw) when
+        given, and the sky dome when ``sky``."""
         sc = trimesh.Scene()
-        idx = np.concatenate([np.arange(c.first, c.first + c.count) for c in self.chunks]) if self.chunks else []
-        solids = TriSoup(*(getattr(self.solids, f)[idx] for f in ("triangles", "albedo", "cls", "emissive")))
-        for name, soup in (("lot", solids), ("sky", self.sky)):
-            if len(soup):
-                sc.add_geometry(soup.to_trimesh(), geom_name=name)
+        for phase, name in enumerate(("solids", "lines", "marks", "asphalt")):
+            runs = [np.arange(c.first, c.first + c.count) for c in self.chunks if c.phase == phase]
+            if not runs:
+                continue
+            idx = np.concatenate(runs)
+            soup = TriSoup(*(getattr(self.solids, f)[idx] for f in ("triangles", "albedo", "cls", "emissive")))
+            lift = {PHASE_LINES: 0.002, PHASE_MARKS: 0.001}.get(phase, 0.0)
+            sc.add_geometry(soup.transformed(_pose_T(0.0, 0.0, 0.0, lift)).to_trimesh(), geom_name=name)
         if ego_pose is not None and len(self.ego):
             sc.add_geometry(self.ego.transformed(_pose_T(*ego_pose)).to_trimesh(), geom_name="ego")
+        if sky and len(self.sky):
+            sc.add_geometry(self.sky.to_trimesh(), geom_name="sky")
         return sc
 
 

@@ -1,0 +1,93 @@
+"""Command-line pieces of the renderer, called by ``parksim.cli``:
+
+* :func:`add_render_command` adds ``parksim render --slot K --spawn J --seed S --out views.png``;
+* :func:`export_mesh` writes a scene's mesh (map frame) for ``parksim task ... --export-mesh``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+
+from parksim.errors import UserError
+
+MESH_FORMATS = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
+IMAGE_FORMATS = (".png", ".jpg", ".jpeg")
+
+
+def _check_out(path: str, formats: tuple[str, ...], what: str) -> None:
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in formats:
+        raise UserError(f"{what} {path!r}: the file name must end in one of {', '.join(formats)}")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise UserError(f"{what} {path!r}: folder {parent} does not exist")
+
+
+def export_mesh(scene, path: str) -> None:
+    """Write ``scene``'s 3D scene in ``map`` (metres, z up, ego at its start pose) to ``path``
+    (.glb, .gltf, .obj, .ply, .stl, .off). glTF viewers assume y up: the lot lies on its side."""
+    from parksim.render.scene_mesh import build_scene_mesh
+
+    _check_out(path, MESH_FORMATS, "mesh file")
+    mesh = build_scene_mesh(scene)
+    s = scene.start
+    mesh.to_trimesh_scene(ego_pose=(s.x, s.y, s.yaw)).export(path)
+
+
+def _parse_pose(text: str):
+    try:
+        x, y, yaw = (float(v) for v in text.split(","))
+    except ValueError:
+        raise UserError(f"--pose {text!r}: give x,y,yaw_deg (metres, metres, degrees) of the rear axle in map") from None
+    return x, y, math.radians(yaw)
+
+
+def _cmd_render(args) -> int:
+    from parksim.config import SimConfig
+    from parksim.render.bev import bev_image, bev_raster
+    from parksim.render.gl import Renderer, RendererUnavailable
+    from parksim.render.mosaic import mosaic, write_rgb
+    from parksim.tasks import Task, make_scene
+
+    _check_out(args.out, IMAGE_FORMATS, "output image")
+    scene = make_scene(Task(args.slot, args.spawn, args.seed, not args.head_in), SimConfig())
+    if args.pose:
+        pose = _parse_pose(args.pose)
+    else:
+        if scene.spawn_issue:
+            print(f"parksim: warning: this spawn is unusable for a task ({scene.spawn_issue}); rendering it anyway",
+                  file=sys.stderr)
+        s = scene.start
+        pose = (s.x, s.y, s.yaw)
+    try:
+        renderer = Renderer(scene)
+    except RendererUnavailable as e:
+        raise UserError(str(e)) from e
+    with renderer:
+        views = renderer.render(pose)
+    t = scene.task
+    title = (f"slot {t.slot} ({scene.slot.name})  spawn {t.spawn}  seed {t.seed}  ego rear axle "
+             f"x={pose[0]:.2f} m  y={pose[1]:.2f} m  yaw={math.degrees(pose[2]):.1f} deg")
+    bev = bev_image(bev_raster(scene, pose)) if args.bev else None
+    if not write_rgb(args.out, mosaic(views, max_depth=args.max_depth, bev_rgb=bev, title=title)):
+        raise UserError(f"could not write {args.out}")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def add_render_command(subparsers) -> argparse.ArgumentParser:
+    """Add ``render`` to the ``parksim`` sub-command parsers; returns the new parser."""
+    p = subparsers.add_parser("render", help="render the four camera views of a task's start (RGB + depth mosaic)")
+    p.add_argument("--slot", required=True, help="target slot 0-15, or held-out slot H0-H15")
+    p.add_argument("--spawn", type=int, default=16, help="spawn-grid cell 0-32 (default 16: the grid centre)")
+    p.add_argument("--seed", type=int, default=0, help="scene seed (parked cars and spawn jitter)")
+    p.add_argument("--head-in", action="store_true", help="the task parks head-in (changes only the goal)")
+    p.add_argument("--out", required=True, help="output image (.png or .jpg)")
+    p.add_argument("--pose", help="render from this rear-axle pose instead of the start: x,y,yaw_deg in map")
+    p.add_argument("--bev", action="store_true", help="add the ground-truth BEV raster beside the mosaic")
+    p.add_argument("--max-depth", type=float, default=30.0, help="far end of the depth colour map, m (default 30)")
+    p.set_defaults(func=_cmd_render)
+    return p
