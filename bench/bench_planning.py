@@ -21,6 +21,7 @@ import argparse
 import math
 import os
 import time
+from collections import Counter
 
 import numpy as np
 
@@ -152,7 +153,7 @@ def bench_episode(n: int) -> None:
         outs.append(r.outcome)
     w = np.array(walls)
     print(f"Episode (plan + drive at 50 Hz + record), {len(w)} tasks: mean {w.mean():.2f} s wall "
-          f"(max {w.max():.2f} s) for {np.mean(sims):.1f} s of driving; outcomes {dict(zip(*np.unique(outs, return_counts=True)))}")
+          f"(max {w.max():.2f} s) for {np.mean(sims):.1f} s of driving; outcomes {dict(Counter(outs))}")
 
 
 def main() -> None:

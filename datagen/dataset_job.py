@@ -163,33 +163,6 @@ def _bev_layout():
     return spec, grid
 
 
-class _FastBevScene:
-    """The few attributes :func:`parksim.render.bev_raster` reads, with every box's corners computed
-    once per episode instead of once per frame (same numbers: the corners come from the same call)."""
-
-    class _Box:
-        __slots__ = ("x", "y", "length", "width", "_c")
-
-        def __init__(self, ob):
-            self.x, self.y = ob.x, ob.y
-            self.length, self.width = getattr(ob, "length", 0.0), getattr(ob, "width", 0.0)
-            self._c = ob.corners()
-
-        def corners(self):
-            return self._c
-
-    class _Lot:
-        def __init__(self, lot):
-            self.bounds = lot.bounds
-            self.static = tuple(_FastBevScene._Box(o) for o in lot.static)
-
-    def __init__(self, scene: Scene):
-        self.lot = self._Lot(scene.lot)
-        self.slot = self._Box(scene.slot)
-        self.static_cars = tuple(self._Box(o) for o in scene.static_cars)
-        self.config = scene.config
-
-
 def _header(espec: EpisodeSpec, scene: Scene, row: dict, cfg: JobConfig, cal, bev_spec, grid):
     s = scene.slot
     raw = espec.raw
@@ -237,7 +210,7 @@ def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarr
     """Phase 2: render and write ``espec.path`` from phase 1's ``frames`` (or re-simulate and check
     against phase 1 when ``frames`` is ``None``). Returns ``{"episode_id", "bytes", "frames",
     "wall_s"}`` or ``{"error": ...}``."""
-    from parksim.render.bev import bev_raster
+    from parksim.render.bev import BevRasterizer
 
     t0 = time.perf_counter()
     raw = espec.raw
@@ -255,7 +228,7 @@ def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarr
         row = {**again, **espec.expect}
         frames = frame_data(res, cfg, scene.config.physics_hz)
     bev_spec, grid = _bev_layout()
-    bev_scene = _FastBevScene(scene)
+    bev = BevRasterizer(scene, bev_spec)
     renderer = cal = None
     if cfg.render:
         renderer = _renderer(scene, (raw.slot, raw.seed, cfg.sim_preset))
@@ -281,6 +254,6 @@ def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarr
                 compass=float(im.compass), latitude=gn.latitude, longitude=gn.longitude, altitude=gn.altitude,
                 motion=int(f["motion"][k]), valid=bool(f["valid"][k]), shot=int(f["shot"][k]),
                 gear_clean=int(f["gear_clean"][k]), shift=bool(f["shift"][k]), rgb=rgb, depth=depth,
-                bev=bev_raster(bev_scene, (x, y, yaw), bev_spec)))
+                bev=bev((x, y, yaw))))
     return {"episode_id": espec.episode_id, "bytes": os.path.getsize(espec.path), "frames": int(len(f["t"])),
             "wall_s": time.perf_counter() - t0}

@@ -5,13 +5,16 @@ the :class:`~datagen.hybrid_astar.PlannerConfig`. A driver with ``entry_straight
 be lined up with the slot before backing in: the planner is asked for the *staging pose*
 ``entry_straight`` metres out of the slot along its axis, and the path continues with a straight
 reverse from there to the goal. If no staging route exists the plain goal is planned instead and
-the result says so (``stats["staging"]``); a failure of both is reported as a failure.
+the result says so (``stats["staging"]``). If neither exists with the driver's clearance, the
+driver accepts a tighter squeeze: clearance x 0.6, then x 0.3 (``stats["margin_scale"]``). A
+failure of all of these is reported as a failure.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 import numpy as np
 
@@ -29,9 +32,32 @@ def planner_config(profile: DriverProfile, base: PlannerConfig | None = None) ->
                                switch_cost=profile.switch_cost, reverse_cost=profile.reverse_cost)
 
 
+MARGIN_SCALES = (1.0, 0.6, 0.3)
+
+
 def plan_for_driver(scn: Scenario, profile: DriverProfile, *, start_dir: int = 0, start_steer: float = 0.0,
                     timeout_s: float = 3.0, staging: bool = True, base: PlannerConfig | None = None) -> PlanResult:
     """Plan ``scn`` the way ``profile`` would (see the module docstring)."""
+    t_end = time.perf_counter() + timeout_s
+    spent, expansions = 0.0, 0
+    res = None
+    for scale in MARGIN_SCALES:
+        left = t_end - time.perf_counter()
+        if left <= 0:
+            break
+        prof = dataclasses.replace(profile, margin_car=profile.margin_car * scale)
+        res = _plan_once(scn, prof, start_dir, start_steer, left, staging, base)
+        spent += res.solve_time_s
+        expansions += res.expansions
+        if res.success:
+            break
+    assert res is not None
+    return dataclasses.replace(res, solve_time_s=spent, expansions=expansions,
+                               stats={**res.stats, "margin_scale": scale})
+
+
+def _plan_once(scn: Scenario, profile: DriverProfile, start_dir: int, start_steer: float, timeout_s: float,
+               staging: bool, base: PlannerConfig | None) -> PlanResult:
     cfg = planner_config(profile, base)
     ell = profile.entry_straight if staging else 0.0
     if ell > 0.05:

@@ -158,6 +158,9 @@ def _stamp_fox(ns: int) -> fm.Timestamp:
     return fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
 
 
+_IDENTITY9 = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+
+
 def _quat_yaw(yaw: float) -> fm.Quaternion:
     return fm.Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
 
@@ -293,10 +296,14 @@ class EpisodeWriter:
         self.ch_ego = fch.SceneUpdateChannel(S.TOPIC_EGO_BOX, context=ctx)
         self.ch_bev = fch.GridChannel(S.TOPIC_BEV, context=ctx) if self.header.bev_grid is not None else None
         self.cams: dict[str, tuple] = {}
-        for cam in (self.header.calibration or {}):
+        self._cam_tf: dict[str, tuple] = {}  # static per episode: translation, quaternion, K, P lists
+        for cam, cal in (self.header.calibration or {}).items():
             self.cams[cam] = (fch.CompressedImageChannel(S.topic_image(cam), context=ctx),
                               fch.RawImageChannel(S.topic_depth(cam), context=ctx),
                               fch.CameraCalibrationChannel(S.topic_calibration(cam), context=ctx))
+            T = cal.T_base_cam
+            self._cam_tf[cam] = (tuple(float(v) for v in T[:3, 3]), _quat_matrix(T[:3, :3]),
+                                 cal.K.reshape(-1).tolist(), np.hstack([cal.K, np.zeros((3, 1))]).reshape(-1).tolist())
 
     # -- static messages ------------------------------------------------------------------------
     def _write_static(self, ns: int) -> None:
@@ -354,12 +361,10 @@ class EpisodeWriter:
 
         tfs = [fm.FrameTransform(timestamp=stamp, parent_frame_id=S.FRAME_MAP, child_frame_id=S.FRAME_BASE,
                                  translation=fm.Vector3(x=r.x, y=r.y, z=0.0), rotation=_quat_yaw(r.yaw))]
-        for cam, cal in (h.calibration or {}).items():
-            T = cal.T_base_cam
+        for cam, (t, q, _, _) in self._cam_tf.items():
             tfs.append(fm.FrameTransform(timestamp=stamp, parent_frame_id=S.FRAME_BASE,
                                          child_frame_id=S.camera_frame(cam),
-                                         translation=fm.Vector3(x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
-                                         rotation=_quat_matrix(T[:3, :3])))
+                                         translation=fm.Vector3(x=t[0], y=t[1], z=t[2]), rotation=q))
         self.ch_tf.log(fm.FrameTransforms(transforms=tfs), log_time=ns)
         self.ch_pose.log(fm.PoseInFrame(timestamp=stamp, frame_id=S.FRAME_MAP,
                                         pose=fm.Pose(position=fm.Vector3(x=r.x, y=r.y, z=0.0),
@@ -422,8 +427,6 @@ class EpisodeWriter:
         ch_img.log(fm.CompressedImage(timestamp=stamp, frame_id=frame, data=encode_jpeg(rgb), format="jpeg"), log_time=ns)
         ch_depth.log(fm.RawImage(timestamp=stamp, frame_id=frame, width=cal.width, height=cal.height, encoding="16UC1",
                                  step=2 * cal.width, data=depth_to_mm(depth).tobytes()), log_time=ns)
-        K = cal.K
-        P = np.hstack([K, np.zeros((3, 1))])
+        _, _, K, P = self._cam_tf[cam]
         ch_cal.log(fm.CameraCalibration(timestamp=stamp, frame_id=frame, width=cal.width, height=cal.height,
-                                        distortion_model="plumb_bob", D=[0.0] * 5, K=K.reshape(-1).tolist(),
-                                        R=np.eye(3).reshape(-1).tolist(), P=P.reshape(-1).tolist()), log_time=ns)
+                                        distortion_model="plumb_bob", D=[0.0] * 5, K=K, R=_IDENTITY9, P=P), log_time=ns)

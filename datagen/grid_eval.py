@@ -1,6 +1,6 @@
 """The full-grid check: planner and driver success per target slot, and the shot histogram.
 
-``python -m datagen.grid_eval --seeds 0 1`` (or ``parksim grid-eval`` once registered) runs every
+``python -m datagen.grid_eval --seeds 0 1`` (or ``parksim expert-grid``) runs every
 valid task of the spawn grid (16 target slots x 33 spawn cells per seed; invalid spawns are
 counted and skipped), plans it with the default expert planner (solve time, collision-free
 rate) and, unless ``--planner-only``, drives it with one of the eight drivers (assigned round
@@ -174,8 +174,8 @@ def handle(args) -> int:
 
 
 def register(subparsers) -> None:
-    """``parksim grid-eval`` (entry point ``grid-eval = "datagen.grid_eval:register"``)."""
-    p = subparsers.add_parser("grid-eval", help="plan and drive the whole spawn grid; print success and shot tables")
+    """``parksim expert-grid`` (entry point ``expert-grid = "datagen.grid_eval:register"``)."""
+    p = subparsers.add_parser("expert-grid", help="plan and drive the whole spawn grid; print success and shot tables")
     _add_args(p)
     p.set_defaults(func=handle)
 

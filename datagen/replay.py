@@ -23,6 +23,7 @@ from parksim.errors import UserError
 
 TILE_W, TILE_H = S.IMAGE_WIDTH, S.IMAGE_HEIGHT
 VIEW = 600  # top-down view, pixels square
+HUD_H = 96  # the HUD band at the top of the top-down view
 MOSAIC = (("front", "left"), ("right", "rear"))
 MOTION_BGR = {1: (60, 180, 60), -1: (0, 140, 255), 0: (150, 150, 150)}
 GEAR_NAMES = {0: "P", 1: "R", 2: "N", 3: "D"}
@@ -45,7 +46,7 @@ class TopDown:
         lo, hi = pts.min(0) - 5.0, pts.max(0) + 5.0
         span = float(max(hi - lo))
         self.c = (lo + hi) / 2
-        self.scale = VIEW / span  # px per metre
+        self.scale = (VIEW - HUD_H) / span  # px per metre (the map sits below the HUD)
         img = np.full((VIEW, VIEW, 3), (205, 207, 207), np.uint8)
         for ob in ep.obstacles:
             col = {"car": (110, 110, 120), "curb": (150, 158, 158), "wall": (90, 90, 90), "pillar": (64, 64, 64)}.get(ob["kind"], (120, 120, 120))
@@ -70,7 +71,7 @@ class TopDown:
         """(N, 2) map metres -> (N, 2) int32 pixels (x right, y up on screen)."""
         xy = np.asarray(xy, float).reshape(-1, 2)
         u = (xy[:, 0] - self.c[0]) * self.scale + VIEW / 2
-        v = VIEW / 2 - (xy[:, 1] - self.c[1]) * self.scale
+        v = (VIEW + HUD_H) / 2 - (xy[:, 1] - self.c[1]) * self.scale
         return np.round(np.stack([u, v], -1)).astype(np.int32)
 
     def footprint(self, pose) -> np.ndarray:
@@ -105,7 +106,7 @@ def compose(td: TopDown, tl: FrameTable, fr: Frame, n_shots: int) -> np.ndarray:
            f"speed {tl.speed[i] * 3.6:+6.2f} km/h   gear {GEAR_NAMES.get(int(tl.gear[i]), '?')}",
            f"steer {math.degrees(tl.steer[i]):+6.1f} deg   {motion}",
            f"shot {int(tl.shot[i])}/{n_shots}" + ("   valid slice" if tl.valid[i] else "   outside slice")]
-    cv2.rectangle(view, (0, 0), (VIEW, 22 * len(hud) + 8), (255, 255, 255), -1)
+    cv2.rectangle(view, (0, 0), (VIEW, HUD_H), (255, 255, 255), -1)
     for k, line in enumerate(hud):
         cv2.putText(view, line, (8, 20 + 22 * k), _FONT, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
     return np.hstack([mosaic, view])

@@ -44,7 +44,7 @@ from model.closed_loop_expert import ExpertPlanningFailed, ExpertPolicy
 from model.samples import target_in_ego
 from parksim.config import SimConfig
 from parksim.errors import UserError
-from parksim.geometry import wrap_angle
+from parksim.geometry import pose_from_frame, wrap_angle
 from parksim.sim import Simulator
 from parksim.tasks import Scene, Task, make_scene
 
@@ -200,8 +200,6 @@ class Trace:
 def drive(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int = 0, trace: Trace | None = None) -> dict:
     """Drive ``policy`` (an object with ``plan(pose, speed, steer) -> LocalPlan``) on ``scene`` until the
     episode ends; returns the outcome dict (keys in :func:`evaluate_task`)."""
-    from parksim.geometry import pose_from_frame
-
     sim = Simulator(scene)
     scfg = scene.config
     vcfg, dt = scfg.vehicle, scfg.physics_dt
@@ -287,9 +285,10 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> dict:
     ``time_s``, ``parking_time_s`` (successes), final ``pos_err_m`` / ``yaw_err_deg``, ``gear_shifts``,
     ``n_shots``, ``policy_calls``, ``call_ms_mean`` / ``call_ms_max`` (the policy call: for a model the
     render plus the planner), ``infer_ms_mean`` / ``infer_ms_max`` (the planner call alone),
-    ``render_ms_mean``, ``expert`` (the expert's outcome, gear shifts and time on the task, or None),
-    ``gear_shift_diff`` (model - expert), ``calibration_mismatch``, ``video``, ``wall_s``, ``skipped``
-    (the spawn's issue for an invalid spawn: nothing else is then filled in)."""
+    ``render_ms_mean``, for the expert ``plan_solve_s`` (all its solves) and ``replans``, ``expert`` (the
+    expert's outcome, gear shifts and time on the task, or None), ``gear_shift_diff`` (model - expert,
+    when both parked), ``calibration_mismatch``, ``video``, ``wall_s``, ``skipped`` (the spawn's issue
+    for an invalid spawn: nothing else is then filled in)."""
     t_wall = time.perf_counter()
     slot, spawn, seed = task
     scene = make_scene(Task(slot, int(spawn), int(seed)), cfg.sim)
@@ -309,7 +308,8 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> dict:
             return {**res, "skipped": None, "wall_s": time.perf_counter() - t_wall}
         res = drive(scene, policy, cfg, int(seed), trace)
         res.update(infer_ms_mean=res["call_ms_mean"], infer_ms_max=res["call_ms_max"], render_ms_mean=None,
-                   expert=None, gear_shift_diff=None)
+                   expert=None, gear_shift_diff=None, plan_solve_s=float(sum(policy.plan_times)),
+                   replans=policy.replans)
     else:
         planner = _planner(checkpoint, cfg.device)
         base["policy"] = planner.name
@@ -378,10 +378,11 @@ def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, w
         bar.update()
         bar.set_postfix(success=f"{ok}/{sum(r.get('outcome') is not None for r in out.values())}")
 
-    try:
-        if workers <= 1:
-            import torch
+    import torch
 
+    threads = torch.get_num_threads()
+    try:
+        if workers <= 1:  # in this process, on one thread like a worker (restored afterwards)
             torch.set_num_threads(1)
             for i, args in items:
                 on_result(i, evaluate_task(*args))
@@ -392,6 +393,7 @@ def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, w
                       crash_result=lambda i: crash_result(items[i][1][1], checkpoint))
     finally:
         bar.close()
+        torch.set_num_threads(threads)
     return [out[i] for i in range(len(items))]
 
 

@@ -40,6 +40,7 @@ from parksim.vehicle import Controls, Gear, VehicleState
 RESAMPLE_DS = 0.1  # m, spacing of the followed path
 MIN_PATH = 0.05  # m, shorter segments mean "stand"
 OPEN_END_EXTRA = 3.0  # m added to an open segment's stop point (the horizon is no stop)
+STOP_LEAD = 0.05  # m, the speed profile aims this much before the stop point (brake lag)
 
 
 def tracking_profile(base: str = "steady") -> DriverProfile:
@@ -105,23 +106,23 @@ def _runs(m: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _headings(xy: np.ndarray, yaw: np.ndarray, direction: int) -> np.ndarray:
-    """Yaw per point: the given one where finite, else the tangent of the step reaching the point."""
+    """Unwrapped yaw per point: the given one where finite, else the path's tangent (central differences
+    over the waypoints; row 0, the car, joins in only when there are fewer than 2 waypoints), turned by pi
+    when reversing."""
     out = np.array(yaw, dtype=np.float64)
-    prev = 0.0
-    for i in range(len(xy)):
-        if not math.isfinite(out[i]):
-            if i > 0:
-                d = xy[i] - xy[i - 1]
-                if np.hypot(*d) > 1e-3:
-                    prev = math.atan2(d[1], d[0]) + (math.pi if direction < 0 else 0.0)
-            out[i] = prev
-        prev = out[i]
+    if not np.isfinite(out).all():
+        pts = xy[1:] if len(xy) > 2 else xy
+        dx, dy = (np.gradient(pts[:, k]) for k in (0, 1))
+        tangent = np.arctan2(dy, dx) + (math.pi if direction < 0 else 0.0)
+        if len(xy) > 2:
+            tangent = np.concatenate([[out[0] if math.isfinite(out[0]) else 0.0], tangent])
+        out = np.where(np.isfinite(out), out, tangent)
     return np.unwrap(out)
 
 
 def segment_path(plan: LocalPlan, min_segment: float = 0.15) -> tuple[int, np.ndarray, bool] | None:
-    """The first direction segment of ``plan`` in ``base_link``: ``(direction, poses (K, 3) starting at
-    the origin, ends_in_stop)``, or None when the plan says stand (see the module rules)."""
+    """The first direction segment of ``plan`` in ``base_link``: ``(direction, poses (K, 3), ends_in_stop)``,
+    or None when the plan says stand (see the module rules)."""
     if len(plan.poses) == 0:
         return None
     m = _smooth_motion(plan.motion)
@@ -146,7 +147,10 @@ def segment_path(plan: LocalPlan, min_segment: float = 0.15) -> tuple[int, np.nd
     length = float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
     if length < MIN_PATH or d * xy[-1, 0] <= 0.0:
         return None
-    return d, np.column_stack([xy, yaw]), stops
+    # the path is the planner's waypoints (not re-anchored at the car, so the controller sees the
+    # car's offset from them); the car's own pose starts it only when fewer than two remain
+    first = 1 if len(xy) > 2 else 0
+    return d, np.column_stack([xy, yaw])[first:], stops
 
 
 def _resample(poses: np.ndarray, ds: float) -> tuple[np.ndarray, np.ndarray]:
@@ -202,11 +206,11 @@ def track_step(ts: TrackerState, seg: Segment | None, vs: VehicleState, prof: Dr
         if vs.gear != want:  # stop and shift
             target = prof.dry_steer * delta if abs(vs.v) < 0.02 else h.steer
             h = hands_step(h, target, 0.0, vs, prof, vcfg, dt, rng, hold=True)
-            if stand_t >= shift_pause:
+            if ts.stand_t >= shift_pause - 1e-9 and vs.v == 0.0:  # stood still that long before this step
                 gear = want
         else:
             gear = want
-            v_ref = speed_reference(seg.ref, s, seg.stop_s, h.steer, prof)
+            v_ref = speed_reference(seg.ref, s, seg.stop_s - STOP_LEAD, h.steer, prof)
             h = hands_step(h, delta, v_ref, vs, prof, vcfg, dt, rng)
     c = Controls(h.throttle, h.brake, float(np.clip(h.steer / vcfg.max_steer, -1.0, 1.0)), gear)
     return TrackerState(h, gear, stand_t, row), c

@@ -288,8 +288,8 @@ def _preset(name: str) -> ExperimentConfig:
             name="paper", preset="paper",
             data=DataConfig(image_width=256, image_height=192, feature_stride=8),
             bev=BEVConfig(x_range=10.0, y_range=10.0, size=200, down=8),
-            model=ModelConfig(enc_channels=(32, 64, 128, 256), enc_blocks=(2, 2, 2, 2), img_channels=64,
-                              bev_channels=256, d_model=256, n_heads=4, ff_mult=4, fusion_layers=2,
+            model=ModelConfig(stem_channels=32, enc_channels=(32, 64, 128, 256), enc_blocks=(2, 2, 2, 2),
+                              img_channels=64, bev_channels=256, d_model=256, n_heads=4, ff_mult=4, fusion_layers=2,
                               traj_layers=4, motion_fuse_layers=1, motion_layers=2),
             train=TrainConfig(epochs=30, batch_size=24, amp=True, num_workers=8, val_samples=4096),
         )
@@ -301,7 +301,7 @@ def _preset(name: str) -> ExperimentConfig:
             model=ModelConfig(enc_channels=(24, 48, 64), enc_blocks=(1, 1, 1), img_channels=32,
                               bev_channels=64, d_model=96, n_heads=4, ff_mult=2, fusion_layers=1,
                               traj_layers=2, motion_fuse_layers=1, motion_layers=1),
-            train=TrainConfig(epochs=8, batch_size=16, lr=4e-4, amp=False, num_workers=1, val_samples=1024),
+            train=TrainConfig(epochs=5, batch_size=16, lr=4e-4, amp=False, num_workers=2, val_samples=1024),
         )
     if name == "tiny":
         return ExperimentConfig(

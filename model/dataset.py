@@ -103,7 +103,10 @@ def preprocess_episode(path: str, prefix: str, cfg: ExperimentConfig, opener) ->
         if missing:
             raise UserError(f"{src.name}: no camera {', '.join(missing)} in this episode (generated with "
                             "--no-render?); the planners need rendered episodes")
-        frames = sample_frames(tl.valid, d.frame_stride)
+        try:
+            frames = sample_frames(tl.valid, d.frame_stride)
+        except ValueError as e:
+            raise UserError(f"{src.name}: {e}") from None
         want = {int(j): k for k, j in enumerate(frames)}
         h, w = d.feature_hw
         images = np.zeros((len(frames), len(d.cameras), 3, d.image_height, d.image_width), np.uint8)
@@ -271,7 +274,10 @@ class EpochSampler(torch.utils.data.Sampler):
         self.epoch, self.start = epoch, start
 
     def _indices(self) -> np.ndarray:
-        order = np.random.default_rng([self.seed, self.epoch]).permutation(self.n) if self.shuffle else np.arange(self.n)
+        if self.shuffle:
+            order = np.random.default_rng([self.seed, self.epoch]).permutation(self.n)
+        else:
+            order = np.arange(self.n)
         per = -(-self.n // self.world)
         order = np.resize(order, per * self.world)
         return order[self.rank::self.world]

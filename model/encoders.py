@@ -1,8 +1,9 @@
 """A compact ResNet-style image encoder (torchvision does not install beside the CPU torch here).
 
-Stem (3x3 conv, stride 2, ``stem_channels``) then one stage per entry of ``channels``, each of ``blocks`` basic residual
-blocks and each halving the resolution, so stage i has stride 2^(i+2) (4, 8, 16, ...). The output at ``out_stride`` concatenates that stage with every deeper stage upsampled
-to it (a small FPN), mixed by a 1x1 convolution. Input (B, 3, H, W) float, output (B, C_out, H/s, W/s).
+Stem (3x3 conv, stride 2, ``stem_channels``) then one stage per entry of ``channels``, each of ``blocks``
+basic residual blocks and each halving the resolution, so stage i has stride 2^(i+2) (4, 8, 16, ...). The
+output at ``out_stride`` concatenates that stage with every deeper stage upsampled to it (a small FPN),
+mixed by a 1x1 convolution. Input (B, 3, H, W) float, output (B, C_out, H/s, W/s).
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@
 to a memory, feed-forward). ``forward`` runs a whole sequence; ``step`` runs one new position given the
 cache of the earlier ones and gives the same numbers as ``forward`` with a causal mask (tested), so
 autoregressive decoding costs one position per step.
-Shapes: x (B, T, d), memory (B, S, d).
+Shapes: x (B, T, d), memory (B, S, d). Dropout acts on the residual branches only (not on attention
+weights, so the CPU's fused attention kernels stay usable).
 """
 
 from __future__ import annotations

@@ -113,8 +113,8 @@ def synthetic_image(cam: str, depth: np.ndarray, pose: np.ndarray, goal: np.ndar
     rel = goal[:2] - pose[:2]
     ang = math.atan2(rel[1], rel[0]) - pose[2]
     g = np.clip(depth * 20, 0, 255).astype(np.uint8)
-    img = np.stack([g, np.full_like(g, int(127 + 100 * math.sin(ang))), np.full_like(g, int(127 + 100 * math.cos(ang)))], -1)
-    return img
+    return np.stack([g, np.full_like(g, int(127 + 100 * math.sin(ang))),
+                     np.full_like(g, int(127 + 100 * math.cos(ang)))], -1)
 
 
 def write_synthetic_episode(path, seed: int, shots: int = 2, split: str = "train", width: int = 400,

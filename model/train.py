@@ -5,8 +5,9 @@ NCCL on CUDA).
 A run directory holds ``config.json``, ``metrics.csv`` (one row per epoch), ``checkpoint_last.pt``
 (after every epoch, every ``ckpt_every_s`` seconds and at the end) and ``checkpoint_best.pt`` (lowest
 validation L2; only with a ``val`` split), and ``summary.json`` at the end. ``resume=True`` continues
-from ``checkpoint_last.pt`` (model, optimiser, schedule, scaler, sampling generator, position inside the
-epoch) with the stored configuration.
+from ``checkpoint_last.pt`` (model, optimiser, schedule, scaler, random generators, position inside the
+epoch) with the stored configuration: an interrupted and resumed run ends with the same weights as an
+uninterrupted one. ``max_steps`` only stops early: the learning-rate schedule always spans every epoch.
 """
 
 from __future__ import annotations
@@ -194,7 +195,8 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
         torch.set_rng_state(ck["torch_rng"])
         if epoch_step >= steps_per_epoch:
             epoch, epoch_step = epoch + 1, 0
-    calib = {k: torch.from_numpy(v) for k, v in calibration_to_arrays(train_ds.calibration(0), cfg.data.cameras).items()}
+    calib = {k: torch.from_numpy(v)
+             for k, v in calibration_to_arrays(train_ds.calibration(0), cfg.data.cameras).items()}
 
     def checkpoint(path: Path) -> None:
         _save({"format": CHECKPOINT_FORMAT, "config": cfg.to_dict(), "model": net.state_dict(),

@@ -22,8 +22,11 @@ BATCH = 8
 ROOT = Path(__file__).resolve().parent.parent
 
 
+FAST = dict(sim_preset="fast", record_hz=2.5)  # 20 Hz physics, 2.5 Hz frames: same rules, less work
+
+
 def _opts(out, **kw):
-    return GenerateOptions(tasks=N_TASKS, out=out, seed=0, batch_size=BATCH, progress=False, **kw)
+    return GenerateOptions(tasks=N_TASKS, out=out, seed=0, batch_size=BATCH, progress=False, **FAST, **kw)
 
 
 def _digests(out: Path) -> dict[str, str]:
@@ -48,7 +51,7 @@ def test_generated_episodes_read_back_whole(reference):
     for f in files:
         with EpisodeReader(f) as ep:
             row = rows[ep.metadata["episode_id"]]
-            assert ep.num_frames == int(row["num_frames"]) > 20
+            assert ep.num_frames == int(row["num_frames"]) > 10
             assert ep.metadata["shots"] == int(row["shots"]) and ep.metadata["rendered"] is True
             assert ep.metadata["split"] == row["split"] and ep.metadata["code_version"] == S.code_version()
             for t in S.PER_FRAME_TOPICS + S.CAMERA_TOPICS + (S.TOPIC_BEV,):
@@ -91,7 +94,7 @@ def test_one_worker_gives_identical_episodes(reference, tmp_path):
 def _spawn(out: Path) -> subprocess.Popen:
     code = ("import sys; from datagen.generate import GenerateOptions, generate; "
             f"generate(GenerateOptions(tasks={N_TASKS}, out=sys.argv[1], seed=0, batch_size={BATCH}, workers=2, "
-            "progress=False))")
+            f"progress=False, **{FAST!r}))")
     return subprocess.Popen([sys.executable, "-c", code, str(out)], cwd=ROOT, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
@@ -131,7 +134,7 @@ def test_resume_refuses_other_options(reference):
 
     out, _ = reference
     with pytest.raises(UserError, match="other options"):
-        generate(GenerateOptions(tasks=N_TASKS + 1, out=out, seed=0, batch_size=BATCH, progress=False))
+        generate(GenerateOptions(tasks=N_TASKS + 1, out=out, seed=0, batch_size=BATCH, progress=False, **FAST))
 
 
 def test_ray_backend_on_a_local_instance(reference, tmp_path):

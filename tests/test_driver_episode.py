@@ -11,7 +11,7 @@ from datagen.controller import Hands, SegmentRef, hands_step, steer_target
 from datagen.drivers import get_profile
 from datagen.episode import OUTCOMES, EpisodeConfig, motion_shots, run_episode
 from datagen.path import Path
-from parksim.config import SimConfig
+from parksim.config import SimConfig, SpawnConfig
 from parksim.errors import InvalidSpawn
 from parksim.lot import Obstacle
 from parksim.tasks import Task, make_scene
@@ -77,11 +77,11 @@ def test_time_limit_is_a_timeout_and_invalid_spawn_raises():
     r = run_episode(Task("6", 12, 0), "cautious", 0, ep=EpisodeConfig(max_time=4.0))
     assert r.outcome == "timeout" and r.t[-1] <= 4.0 + 1e-9
     assert set(OUTCOMES) == {"success", "collision", "timeout", "planner_failure"}
-    bad = next((Task(str(k), j, s) for s in range(3) for k in range(16) for j in range(33)
-                if make_scene(Task(str(k), j, s)).spawn_issue), None)
-    if bad is not None:
-        with pytest.raises(InvalidSpawn):
-            run_episode(bad, "steady", 0)
+    # a spawn grid shifted 2.6 m across the aisle starts the car inside the parked row
+    cfg = SimConfig(spawn=SpawnConfig(x_offsets=(-2.6,), y_offsets=(0.0,), xy_jitter=0.0))
+    assert make_scene(Task("6", 0, 0), cfg).spawn_issue
+    with pytest.raises(InvalidSpawn):
+        run_episode(Task("6", 0, 0), "steady", 0, cfg=cfg)
 
 
 @pytest.mark.parametrize("direction", [1, -1])

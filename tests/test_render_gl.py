@@ -18,7 +18,7 @@ from parksim.lot import Obstacle
 from parksim.render.gl import Renderer, RendererUnavailable, pose_matrix
 from parksim.render.rig import e2e_parking_rig
 from parksim.render.scene_mesh import (CAR, EGO, GROUND, LINE, PHASE_ASPHALT, PHASE_SOLID, SKY, TARGET_SLOT,
-                                       SceneMesh, TriSoup, _hull, _pose_T, box_points)
+                                       SceneMesh, TriSoup, _hull, box_points)
 from parksim.tasks import Task, make_scene
 
 SCENE = make_scene(Task("3", 16, 0))
@@ -240,6 +240,18 @@ def test_background_equals_drawn_ground_and_culling_changes_nothing():
         both = (sa == sb) & np.isfinite(a[n].depth) & np.isfinite(b[n].depth)
         assert np.abs(a[n].depth[both] - b[n].depth[both]).max() < 0.01
         assert (sa == CAR).sum() == (sb == CAR).sum()
+
+
+def test_one_draw_per_command_without_multi_draw_indirect_matches(full):
+    pose = SCENE.start.as_array() + np.array([2.0, 0.1, -0.1])
+    a = full.render(pose)
+    full._multi_draw = False
+    try:
+        b = full.render(pose)
+    finally:
+        full._multi_draw = True
+    for n in RIG.names:
+        assert np.array_equal(a[n].rgb, b[n].rgb) and np.array_equal(a[n].depth, b[n].depth)
 
 
 def test_far_cars_use_stand_ins_without_changing_what_is_seen(full):

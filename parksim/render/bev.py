@@ -1,7 +1,7 @@
 """The ego-centred top-down ground-truth raster (the model's auxiliary BEV target).
 
 E2E Parking's BEV: 200 x 200 cells of 0.1 m (+-10 m) around the ego. The raster is drawn straight
-from the scene's boxes with OpenCV polygon filling (sub-pixel exact edges; no GL needed).
+from the scene's boxes (every cell whose centre lies inside a box; numpy only, no GL).
 
 Layout: row 0 is the far front (+x of ``base_link``), column 0 the far left (+y); the cell
 ``(i, j)`` is centred at ``x = forward_offset + (N/2 - 0.5 - i) * res``, ``y = (N/2 - 0.5 - j) * res``
@@ -15,14 +15,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from parksim.geometry import box_corners
 
 BEV_NONE, BEV_DRIVABLE, BEV_VEHICLE, BEV_TARGET = 0, 1, 2, 3
 BEV_CLASS_NAMES = ("none", "drivable", "vehicle", "target_slot")
-_SHIFT = 4  # fixed-point bits for cv2.fillPoly
 
 
 @dataclass(frozen=True)
@@ -57,43 +55,77 @@ class BevSpec:
         return np.stack([x, y], -1)
 
 
-def _to_base(pts_map: np.ndarray, pose) -> np.ndarray:
-    x, y, yaw = (float(v) for v in pose)
-    c, s = math.cos(yaw), math.sin(yaw)
-    d = np.asarray(pts_map, dtype=float) - np.array([x, y])
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+def _fill(img: np.ndarray, polys_pix: np.ndarray, value: int) -> None:
+    """Set the cells whose centres lie inside any of the convex polygons (N, K, 2) given in
+    continuous (col, row) pixel coordinates."""
+    n_rows, n_cols = img.shape
+    lo = np.maximum(np.floor(polys_pix.min(1)).astype(int), 0)
+    hi = np.minimum(np.ceil(polys_pix.max(1)).astype(int), (n_cols - 1, n_rows - 1))
+    for q, (c0, r0), (c1, r1) in zip(polys_pix, lo, hi):
+        if c0 > c1 or r0 > r1:
+            continue
+        cols = np.arange(c0, c1 + 1, dtype=float)[None, None, :]
+        rows = np.arange(r0, r1 + 1, dtype=float)[None, :, None]
+        e = np.roll(q, -1, axis=0) - q
+        cross = e[:, 0, None, None] * (rows - q[:, 1, None, None]) - e[:, 1, None, None] * (cols - q[:, 0, None, None])
+        inside = np.all(cross >= 0, axis=0) | np.all(cross <= 0, axis=0)
+        img[r0:r1 + 1, c0:c1 + 1][inside] = value
 
 
-def _fill(img: np.ndarray, polys_map: list[np.ndarray], pose, spec: BevSpec, value: int) -> None:
-    if not polys_map:
-        return
-    pix = [np.round(spec.to_pixels(_to_base(p, pose)) * (1 << _SHIFT)).astype(np.int32) for p in polys_map]
-    cv2.fillPoly(img, pix, int(value), lineType=cv2.LINE_8, shift=_SHIFT)
+class BevRasterizer:
+    """The BEV raster of one scene at any ego pose; obstacle outlines are prepared once."""
+
+    def __init__(self, scene, spec: BevSpec | None = None):
+        self.scene, self.spec = scene, spec or BevSpec()
+        lot = scene.lot
+        x0, y0, x1, y1 = lot.bounds
+        self._lot = np.array([[[x0, y0], [x1, y0], [x1, y1], [x0, y1]]], float)
+        self._static = self._boxes(lot.static)
+        self._cars = self._boxes(scene.static_cars)
+        self._target = scene.slot.corners()[None]
+
+    @staticmethod
+    def _boxes(obs):
+        if not obs:
+            return np.zeros((0, 4, 2)), np.zeros((0, 2)), np.zeros(0)
+        a = np.array([(o.x, o.y, o.yaw, o.length, o.width) for o in obs], float)
+        return box_corners(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4]), a[:, :2], np.hypot(a[:, 3], a[:, 4]) / 2
+
+    def __call__(self, pose) -> np.ndarray:
+        """(size, size) uint8 BEV classes around the rear-axle ``pose`` (x, y, yaw) in ``map``."""
+        spec = self.spec
+        x, y, yaw = (float(v) for v in pose)
+        c, s = math.cos(yaw), math.sin(yaw)
+        centre = np.array([x + spec.forward_offset * c, y + spec.forward_offset * s])
+        reach = spec.half_extent * math.sqrt(2)
+
+        def pix(polys):  # (N, K, 2) map -> pixels
+            d = polys - np.array([x, y])
+            base = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+            return spec.to_pixels(base)
+
+        def near(boxes):
+            corners, centres, radius = boxes
+            keep = np.hypot(*(centres - centre).T) < reach + radius if len(centres) else np.zeros(0, bool)
+            return corners[keep]
+
+        img = np.zeros((spec.size, spec.size), np.uint8)
+        _fill(img, pix(self._lot), BEV_DRIVABLE)
+        _fill(img, pix(near(self._static)), BEV_NONE)
+        _fill(img, pix(self._target), BEV_TARGET)
+        cars = near(self._cars)
+        if spec.include_ego:
+            v = self.scene.config.vehicle
+            ego = box_corners(x + v.center_offset * c, y + v.center_offset * s, yaw, v.length, v.width)[None]
+            cars = np.concatenate([cars, ego])
+        _fill(img, pix(cars), BEV_VEHICLE)
+        return img
 
 
 def bev_raster(scene, pose, spec: BevSpec | None = None) -> np.ndarray:
-    """(size, size) uint8 BEV classes around the rear-axle ``pose`` (x, y, yaw) in ``map``."""
-    spec = spec or BevSpec()
-    img = np.zeros((spec.size, spec.size), np.uint8)
-    x, y, yaw = (float(v) for v in pose)
-    cx, cy = x + spec.forward_offset * math.cos(yaw), y + spec.forward_offset * math.sin(yaw)
-    reach = spec.half_extent * math.sqrt(2) + 6.0
-
-    def near(ob) -> bool:
-        return math.hypot(ob.x - cx, ob.y - cy) < reach + max(ob.length, ob.width) / 2
-
-    lot = scene.lot
-    x0, y0, x1, y1 = lot.bounds
-    _fill(img, [np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])], pose, spec, BEV_DRIVABLE)
-    _fill(img, [ob.corners() for ob in lot.static if near(ob)], pose, spec, BEV_NONE)
-    _fill(img, [scene.slot.corners()], pose, spec, BEV_TARGET)
-    cars = [ob.corners() for ob in scene.static_cars if near(ob)]
-    if spec.include_ego:
-        v = scene.config.vehicle
-        cars.append(box_corners(x + v.center_offset * math.cos(yaw), y + v.center_offset * math.sin(yaw), yaw,
-                                v.length, v.width))
-    _fill(img, cars, pose, spec, BEV_VEHICLE)
-    return img
+    """(size, size) uint8 BEV classes around the rear-axle ``pose`` (x, y, yaw) in ``map`` (use a
+    :class:`BevRasterizer` for many poses of one scene)."""
+    return BevRasterizer(scene, spec)(pose)
 
 
 def bev_masks(labels: np.ndarray) -> np.ndarray:

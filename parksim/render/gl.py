@@ -179,16 +179,21 @@ def _vertices(soup: TriSoup, colors: np.ndarray) -> np.ndarray:
     return out
 
 
-def frustum_test(M_cam: np.ndarray, cam, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """(N,) bool: boxes ``lo``/``hi`` (N, 3), in the frame that ``M_cam`` (4, 4) maps to the
-    optical frame, that may meet ``cam``'s frustum (conservative plane test, one pixel margin)."""
+def frustum_planes(cam) -> np.ndarray:
+    """(5, 4) inward planes ``n . p + d >= 0`` of ``cam``'s view frustum in its optical frame
+    (left, right, top, bottom with one pixel of margin, near)."""
     tx, ty = (cam.width / 2 + 1) / cam.K[0, 0], (cam.height / 2 + 1) / cam.K[1, 1]
-    planes = np.array([[1, 0, tx, 0], [-1, 0, tx, 0], [0, 1, ty, 0], [0, -1, ty, 0], [0, 0, 1, -NEAR]], float)
-    planes = planes @ M_cam  # plane . (M p) = (plane M) . p
-    n = planes[:, :3]
-    pos = np.where(n[:, None, :] > 0, hi[None], lo[None])  # the box corner furthest along n
-    d = np.einsum("pk,pnk->pn", n, pos) + planes[:, 3:4]
-    return np.all(d >= 0, axis=0)
+    return np.array([[1, 0, tx, 0], [-1, 0, tx, 0], [0, 1, ty, 0], [0, -1, ty, 0], [0, 0, 1, -NEAR]], float)
+
+
+def frustum_test(M_cam: np.ndarray, planes: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Boxes ``lo``/``hi`` (..., N, 3) that may meet the frustum ``planes`` (..., 5, 4), the boxes
+    given in the frame that ``M_cam`` (..., 4, 4) maps to the optical frame: (..., N) bool
+    (conservative: a box is out only when wholly behind one plane)."""
+    pl = planes @ M_cam  # plane . (M p) = (plane M) . p
+    n = pl[..., :3]
+    pos = np.where(n[..., :, None, :] > 0, hi[..., None, :, :], lo[..., None, :, :])  # corners farthest along n
+    return np.all(np.einsum("...pk,...pnk->...pn", n, pos) + pl[..., 3:4] >= 0, axis=-2)
 
 
 class Renderer:
@@ -241,23 +246,11 @@ class Renderer:
         if len(mesh.sky) and not background:
             self._upload("sky", mesh.sky, self._sky)
         if len(mesh.ego):
-            self._ego_prog = self._keep(ctx.program(vertex_shader=_VS_EGO, fragment_shader=_FS_FLAT))
-            light = mesh.light
-            self._ego_prog["light"].value = (light.sun, light.sky, light.ground)
-            e = mesh.ego
-            data = np.empty(len(e) * 3, dtype=[("pos", "f4", 3), ("nrm", "f4", 3), ("alb", "f4", 4), ("cls", "f4")])
-            data["pos"] = e.triangles.reshape(-1, 3)
-            data["nrm"] = np.repeat(e.normals, 3, axis=0)
-            data["alb"][:, :3] = e.albedo.reshape(-1, 3)
-            data["alb"][:, 3] = np.repeat(e.emissive, 3).astype(np.float32)
-            data["cls"] = np.repeat(e.cls, 3)
-            buf = self._keep(ctx.buffer(data.tobytes()))
-            vao = self._keep(ctx.vertex_array(self._ego_prog, [(buf, "3f 3f 4f 1f", "in_pos", "in_nrm", "in_alb", "in_cls")]))
-            self._vaos["ego"] = (vao, buf)
+            self._upload_ego(mesh.ego)
             self._upload("ego_shadow", TriSoup.empty(), self._shadow, reserve_tris=_MAX_SHADOW_TRIS)
         self._ego_yaw_q = None
         self._ego_shadow_n = 0
-        self._ego_shadow_box = None
+        self._ego_shadow_views = np.zeros(len(self.rig), bool)  # which views see the ego's shadow
         self._pool: list[_Frame] = []
 
         ch = [c for c in mesh.chunks if not (background and c.phase == PHASE_ASPHALT)]
@@ -268,9 +261,8 @@ class Renderer:
         self._c_phase = np.array([c.phase for c in ch], np.int64)
         self._indirect = self._keep(ctx.buffer(reserve=max(1, V * len(ch)) * 20, dynamic=True))
 
-        # frustum planes (inward normals) in each optical frame, one pixel of margin
-        self._planes = np.stack([np.array([[1, 0, tx, 0], [-1, 0, tx, 0], [0, 1, ty, 0], [0, -1, ty, 0], [0, 0, 1, -NEAR]])
-                                 for tx, ty in (((c.width / 2 + 1) / c.K[0, 0], (c.height / 2 + 1) / c.K[1, 1]) for c in self.rig)])
+        self._planes = np.stack([frustum_planes(c) for c in self.rig])  # (V, 5, 4)
+        self._multi_draw = ctx.version_code >= 430 or "GL_ARB_multi_draw_indirect" in ctx.extensions
         self._P = [projection(c.K, c.width, c.height) for c in self.rig]
         self._T_cam_base = [c.T_cam_base for c in self.rig]
         self._mvp_ego = [(P @ T).T.astype("f4").tobytes() for P, T in zip(self._P, self._T_cam_base)]
@@ -287,6 +279,22 @@ class Renderer:
         buf = self._keep(self.ctx.buffer(data, reserve=0 if data else 48 * reserve_tris, dynamic=reserve_tris > 0))
         fmt = [(buf, "3f 4f1", "in_pos", "in_col")] if "in_col" in prog else [(buf, "3f 4x", "in_pos")]
         self._vaos[name] = (self._keep(self.ctx.vertex_array(prog, fmt)), buf)
+
+    def _upload_ego(self, e: TriSoup) -> None:
+        """The ego's triangles with normals and albedo: lit in the vertex shader, since the sun
+        turns in base_link as the ego turns."""
+        self._ego_prog = self._keep(self.ctx.program(vertex_shader=_VS_EGO, fragment_shader=_FS_FLAT))
+        light = self.mesh.light
+        self._ego_prog["light"].value = (light.sun, light.sky, light.ground)
+        data = np.empty(len(e) * 3, dtype=[("pos", "f4", 3), ("nrm", "f4", 3), ("alb", "f4", 4), ("cls", "f4")])
+        data["pos"] = e.triangles.reshape(-1, 3)
+        data["nrm"] = np.repeat(e.normals, 3, axis=0)
+        data["alb"][:, :3] = e.albedo.reshape(-1, 3)
+        data["alb"][:, 3] = np.repeat(e.emissive, 3).astype(np.float32)
+        data["cls"] = np.repeat(e.cls, 3)
+        buf = self._keep(self.ctx.buffer(data.tobytes()))
+        fmt = [(buf, "3f 3f 4f 1f", "in_pos", "in_nrm", "in_alb", "in_cls")]
+        self._vaos["ego"] = (self._keep(self.ctx.vertex_array(self._ego_prog, fmt)), buf)
 
     # ------------------------------------------------------------------ per frame
 
@@ -310,7 +318,8 @@ class Renderer:
             data[:, :3] = fan.reshape(-1, 3)
             self._vaos["ego_shadow"][1].write(data.tobytes())
             self._ego_shadow_n = 3 * len(fan)
-            self._ego_shadow_box = (np.array([[*poly.min(0), 0.0]]), np.array([[*poly.max(0), 0.0]]))
+            lo, hi = np.array([[*poly.min(0), 0.0]]), np.array([[*poly.max(0), 0.0]])
+            self._ego_shadow_views = frustum_test(np.stack(self._T_cam_base), self._planes, lo, hi)[:, 0]
 
     def _commands(self, Ms: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Indirect draw commands for every view: (K, 5) uint32 rows ``count, 1, first, 0, 0``,
@@ -319,10 +328,7 @@ class Renderer:
         n, V = len(self._c_phase), len(Ms)
         M = np.stack(Ms)  # (V, 4, 4) map -> optical
         if self.cull:
-            planes = self._planes @ M  # (V, 5, 4): plane . (M p) = (plane M) . p
-            nrm = planes[..., :3]
-            pos = np.where(nrm[:, :, None, :] > 0, self._c_hi, self._c_lo)  # (V, 5, n, 3) farthest corners
-            vis = np.all(np.einsum("vpk,vpnk->vpn", nrm, pos) + planes[..., 3:4] >= 0, axis=1)
+            vis = frustum_test(M, self._planes, self._c_lo, self._c_hi)
         else:
             vis = np.ones((V, n), bool)
         eye = -np.einsum("vji,vj->vi", M[:, :3, :3], M[:, :3, 3])  # camera centres in map
@@ -345,6 +351,10 @@ class Renderer:
 
     def draw(self, pose) -> None:
         """Draw every view for the rear-axle ``pose`` (x, y, yaw) in ``map`` into the framebuffer."""
+        with self.ctx:  # make this renderer's context current (another one may have been)
+            self._draw(pose)
+
+    def _draw(self, pose) -> None:
         mgl = self._mgl
         x, y, yaw = (float(v) for v in pose)
         self._update_ego(yaw)
@@ -364,7 +374,7 @@ class Renderer:
         else:
             fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         offset = 0
-        for i, cam in enumerate(self.rig):
+        for i in range(len(self.rig)):
             fbo.viewport = (0, i * self.H, self.W, self.H)
             mvp = (self._P[i] @ Ms[i]).T.astype("f4").tobytes()
             if "ego" in vaos:
@@ -375,10 +385,14 @@ class Renderer:
                 for phase, n in enumerate(counts[i]):
                     if n:
                         ctx.polygon_offset = _PHASE_OFFSET[phase]
-                        vaos["solids"][0].render_indirect(self._indirect, mgl.TRIANGLES, count=int(n), first=offset)
+                        if self._multi_draw:
+                            vaos["solids"][0].render_indirect(self._indirect, mgl.TRIANGLES, count=int(n), first=offset)
+                        else:  # GL < 4.3: one draw per command
+                            for count, _, first, _, _ in cmds[offset:offset + int(n)]:
+                                vaos["solids"][0].render(mgl.TRIANGLES, vertices=int(count), first=int(first))
                         offset += int(n)
                 ctx.polygon_offset = (0.0, 0.0)
-            if self._ego_shadow_n and frustum_test(self._T_cam_base[i], cam, *self._ego_shadow_box)[0]:
+            if self._ego_shadow_n and self._ego_shadow_views[i]:
                 self._draw_ego_shadow(i)
             if "sky" in vaos:
                 self._sky["mvp"].write(mvp)
@@ -415,10 +429,11 @@ class Renderer:
     def render(self, pose) -> dict[str, CameraImage]:
         """The views at the rear-axle ``pose`` (x, y, yaw) in ``map``: name -> :class:`CameraImage`.
         The arrays belong to the caller: later frames never overwrite them."""
-        self.draw(pose)
         f = self._frame()
-        self.fbo.read_into(f.rgba, components=4, attachment=0)
-        self.fbo.read_into(f.z, components=1, attachment=1, dtype="f4")
+        with self.ctx:
+            self._draw(pose)
+            self.fbo.read_into(f.rgba, components=4, attachment=0)
+            self.fbo.read_into(f.z, components=1, attachment=1, dtype="f4")
         V, H, W = len(self.rig), self.H, self.W
         cv2.cvtColor(f.rgba, cv2.COLOR_RGBA2RGB, dst=f.rgb.reshape(V * H, W, 3))
         cv2.extractChannel(f.rgba, 3, dst=f.sem.reshape(V * H, W))
@@ -428,8 +443,9 @@ class Renderer:
         """Free the GL objects and the context (idempotent)."""
         if self.ctx is None:
             return
-        for o in reversed(self._objs):
-            o.release()
+        with self.ctx:
+            for o in reversed(self._objs):
+                o.release()
         self._objs.clear()
         self.ctx.release()
         self.ctx = None

@@ -1,0 +1,146 @@
+"""The closed loop's tracking controller (model.closed_loop_control) and the expert driven through the loop."""
+
+import math
+
+import numpy as np
+import pytest
+
+from model.closed_loop import ClosedLoopConfig, drive
+from model.closed_loop_control import (LocalPlan, TrackerState, make_segment, plan_from_prediction, segment_path,
+                                       track_step, tracking_profile)
+from model.closed_loop_expert import ExpertPolicy
+from model.metrics import motion_from_path
+from parksim.config import VehicleConfig
+from parksim.geometry import pose_from_frame
+from parksim.tasks import Task, make_scene
+from parksim.vehicle import Gear, VehicleState, integrate_pose, step_vehicle
+
+V = VehicleConfig()
+
+
+def _line(x0, x1, n, motion):
+    x = np.linspace(x0, x1, n)
+    return np.column_stack([x, np.zeros(n), np.zeros(n)]), np.full(n, motion, np.int8)
+
+
+def test_plan_from_prediction_keeps_the_valid_prefix_and_knows_an_open_end():
+    wp, m = _line(0.2, 6.0, 30, 1)
+    valid = np.ones(30, bool)
+    p = plan_from_prediction(wp, m, valid)
+    assert len(p.poses) == 30 and p.open_end  # still moving at the horizon
+    valid[12:] = False
+    p = plan_from_prediction(wp, m, valid)
+    assert len(p.poses) == 12 and not p.open_end
+    wp[25:] = wp[24]  # all valid but standing at the end: a stop
+    assert not plan_from_prediction(wp, m, np.ones(30, bool)).open_end
+
+
+def test_first_direction_segment_ends_at_the_reversal_and_ignores_one_stray_state():
+    fwd, mf = _line(0.3, 3.0, 10, 1)
+    back, mb = _line(2.7, 0.5, 8, -1)
+    poses, motion = np.vstack([fwd, back]), np.concatenate([mf, mb])
+    motion[4] = -1  # one stray waypoint
+    d, path, stops = segment_path(LocalPlan(poses, motion, open_end=True))
+    assert d == 1 and stops and len(path) == 10 and path[-1, 0] == pytest.approx(3.0)
+    np.testing.assert_allclose(path[:, 2], 0.0, atol=1e-12)
+
+
+def test_a_short_leading_run_before_a_reversal_is_the_rest_of_a_reached_cusp():
+    stub, ms = _line(0.03, 0.08, 2, 1)
+    back, mb = _line(-0.2, -3.0, 12, -1)
+    d, path, stops = segment_path(LocalPlan(np.vstack([stub, back]), np.concatenate([ms, mb])), min_segment=0.15)
+    assert d == -1 and path[-1, 0] == pytest.approx(-3.0) and stops
+    # reversing: the tangent heading of a straight backwards line is the car's own heading (0), not pi
+    wp = np.vstack([stub, back]).copy()
+    wp[:, 2] = np.nan
+    _, path, _ = segment_path(LocalPlan(wp, np.concatenate([ms, mb])))
+    np.testing.assert_allclose(np.cos(path[1:, 2]), 1.0, atol=1e-9)
+
+
+def test_stand_when_the_plan_is_empty_tiny_or_contradicts_its_motion():
+    assert segment_path(LocalPlan.hold()) is None
+    tiny, m = _line(0.005, 0.03, 3, 1)
+    assert segment_path(LocalPlan(tiny, m)) is None
+    behind, m = _line(-0.5, -2.0, 6, 1)  # "forward" to points behind the car
+    assert segment_path(LocalPlan(behind, m)) is None
+
+
+def test_segment_of_a_reverse_arc_has_the_steering_curvature_in_map():
+    delta = math.radians(20.0)
+    t = np.arange(1, 16) * 0.2
+    x, y, yaw = integrate_pose(0.0, 0.0, 0.0, -1.0, delta, V.wheelbase, t)  # reversing on an arc
+    local = np.column_stack([x, y, yaw])
+    pose = np.array([12.0, -3.0, 0.7])
+    seg = make_segment(LocalPlan(local, np.full(len(t), -1, np.int8)), pose, V)
+    assert seg.direction == -1 and seg.stop_s == pytest.approx(seg.ref.length)
+    k = math.tan(delta) / V.wheelbase
+    np.testing.assert_allclose(seg.ref.curvature[3:-3], k, rtol=0.03)
+    np.testing.assert_allclose(seg.ref.length, 2.8, rtol=0.01)  # from the first waypoint (0.2 m out) on
+    np.testing.assert_allclose(seg.ref.poses[-1], pose_from_frame(local[-1], pose), atol=1e-9)
+
+
+def test_stop_and_shift_brakes_to_rest_waits_then_changes_gear():
+    prof = tracking_profile()
+    back, mb = _line(-0.3, -4.0, 15, -1)
+    vs = VehicleState(0.0, 0.0, 0.0, v=1.0, gear=Gear.D)
+    seg = make_segment(LocalPlan(back, mb), vs.pose, V)
+    ts = TrackerState(gear=Gear.D)
+    rng = np.random.default_rng(0)
+    dt, t, t_rest, gears = 0.02, 0.0, None, []
+    while t < 6.0:
+        ts, c = track_step(ts, seg, vs, prof, V, dt, rng, shift_pause=0.4)
+        if vs.v > 0.01:
+            assert c.throttle == 0.0 and c.gear == Gear.D  # no shift while rolling
+        if vs.v == 0.0 and t_rest is None:
+            t_rest = t
+        gears.append((t, c.gear))
+        vs = step_vehicle(vs, c, V, dt)
+        t += dt
+    t_shift = next(tt for tt, g in gears if g == Gear.R)
+    assert t_rest is not None and t_shift >= t_rest + 0.4 - 1e-9
+    assert vs.gear == Gear.R and vs.x < -0.5  # then it reverses along the segment
+
+
+class _Coarse:
+    """The expert's plan handed over the way a trained planner's output is: Q = 30 waypoints about 0.25 m
+    apart (each cusp kept), padding marked invalid, optionally without headings (motion from the path)."""
+
+    def __init__(self, scene, heading: bool):
+        self.expert = ExpertPolicy(scene, tracking_profile())
+        self.heading = heading
+
+    def plan(self, pose, speed, steer):
+        lp = self.expert.plan(pose, speed, steer)
+        if len(lp.poses) == 0:
+            return lp
+        p = lp.poses
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p[:, :2], axis=0).T))])
+        idx = np.searchsorted(s, np.arange(1, 31) * 0.25)
+        idx = np.unique(np.concatenate([idx[idx < len(s)], np.flatnonzero(np.diff(lp.motion)), [len(s) - 1]]))[:30]
+        wp = np.repeat(p[idx[-1:]], 30, axis=0)
+        wp[:len(idx)] = p[idx]
+        valid = np.arange(30) < len(idx)
+        motion = np.full(30, lp.motion[idx[-1]], np.int8)
+        motion[:len(idx)] = lp.motion[idx]
+        if lp.open_end:
+            valid[:] = True
+        if not self.heading:
+            wp[:, 2] = np.nan
+            motion = motion_from_path(wp[None, :, :2], valid[None])[0]
+        return plan_from_prediction(wp, motion, valid)
+
+
+@pytest.mark.parametrize("heading", [True, False])
+def test_planner_shaped_output_of_the_expert_parks_in_the_loop(heading):
+    cfg = ClosedLoopConfig(compare_expert=False)
+    scene = make_scene(Task("5", 0, 100), cfg.sim)
+    r = drive(scene, _Coarse(scene, heading), cfg, seed=100)
+    assert r["outcome"] == "success", r
+    assert r["pos_err_m"] < 0.25 and r["yaw_err_deg"] < 2.5 and r["gear_shifts"] >= 1
+
+
+def test_expert_policy_parks_a_heldout_slot_through_the_loop():
+    cfg = ClosedLoopConfig(compare_expert=False)
+    scene = make_scene(Task("H12", 10, 100), cfg.sim)
+    r = drive(scene, ExpertPolicy(scene, tracking_profile()), cfg, seed=100)
+    assert r["outcome"] == "success" and r["pos_err_m"] < 0.1 and r["gear_shifts"] >= 1, r
