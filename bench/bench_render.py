@@ -6,8 +6,9 @@ the four depth views in millimetres.
 
 The process pins itself to one CPU and renders with llvmpipe on the calling thread
 (LP_NUM_THREADS=0, unless set). Figures are given both per wall-clock second and per second of this
-process's CPU time (the latter is what one dedicated core would deliver when other work shares the
-machine). The ego drives a path along the aisle with a changing heading, so every frame differs.
+process's CPU time (what one dedicated core delivers while other work shares the machine), as the
+best and the median of ``--repeat`` runs (on a busy machine the best is the fairest estimate of
+the cost). The ego drives a path along the aisle with a changing heading, so every frame differs.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ import time
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--frames", type=int, default=300, help="frames per run")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each measurement")
     ap.add_argument("--cpu", type=int, default=None, help="CPU to pin to (default: the last allowed one)")
     ap.add_argument("--slot", default="3")
     ap.add_argument("--spawn", type=int, default=16)
@@ -61,17 +63,21 @@ def main(argv=None) -> int:
                     nbytes += len(encode_jpeg(v.rgb, 90)) + len(encode_depth_png(v.depth))
         return n / (time.perf_counter() - w0), n / (time.process_time() - c0), nbytes / max(n, 1) / 4
 
+    def line(label, runs):
+        wall = sorted(x[0] for x in runs)
+        cpu = sorted(x[1] for x in runs)
+        extra = f"; JPEG q90 + 16-bit PNG = {runs[0][2] / 1024:.1f} kB per view" if runs[0][2] else ""
+        print(f"{label:18s}: best {cpu[-1]:6.1f} frames/s per CPU-second ({1000 / cpu[-1]:.2f} ms), median "
+              f"{cpu[len(cpu) // 2]:6.1f}; wall best {wall[-1]:6.1f}, median {wall[len(wall) // 2]:6.1f} frames/s{extra}")
+
     info = r.ctx.info
     print(f"renderer: {info['GL_RENDERER']} | {info['GL_VERSION']} | LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')} "
-          f"| pinned to CPU {cpu} | culling {'off' if args.no_cull else 'on'}")
+          f"| pinned to CPU {cpu} | culling {'off' if args.no_cull else 'on'} | load average {os.getloadavg()[0]:.1f} "
+          f"on {os.cpu_count()} CPUs")
     print(f"scene: task slot {args.slot} spawn {args.spawn} seed {args.seed}: {r.mesh.n_triangles} triangles; "
-          f"4 views of {r.W}x{r.H}; renderer set-up {t_init * 1000:.0f} ms")
-    wall, cpu_fps, _ = run(False)
-    print(f"render only        : {wall:7.1f} frames/s wall   {cpu_fps:7.1f} frames/s per CPU-second   "
-          f"({1000 / cpu_fps:.2f} ms CPU per frame)")
-    wall, cpu_fps, per_view = run(True)
-    print(f"render + encoding  : {wall:7.1f} frames/s wall   {cpu_fps:7.1f} frames/s per CPU-second   "
-          f"({1000 / cpu_fps:.2f} ms CPU per frame; JPEG q90 + 16-bit PNG = {per_view / 1024:.1f} kB per view)")
+          f"{len(r.rig)} views of {r.W}x{r.H}; renderer set-up {t_init * 1000:.0f} ms; {n} frames x {args.repeat} runs")
+    line("render only", [run(False) for _ in range(args.repeat)])
+    line("render + encoding", [run(True) for _ in range(args.repeat)])
     r.close()
     return 0
 

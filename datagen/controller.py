@@ -151,7 +151,8 @@ def speed_reference(ref: SegmentRef, s: float, stop_s: float, steer_now: float, 
 def hands_step(h: Hands, delta_target: float, v_ref: float, vs: VehicleState, prof: DriverProfile,
                vcfg: VehicleConfig, dt: float, rng: np.random.Generator, hold: bool = False) -> Hands:
     """Move the hands one physics step toward the targets; ``hold`` presses the brake to stand."""
-    noise = h.noise - h.noise / NOISE_TAU * dt + prof.steer_noise * math.sqrt(2 * dt / NOISE_TAU) * rng.standard_normal()
+    kick = prof.steer_noise * math.sqrt(2 * dt / NOISE_TAU) * rng.standard_normal()
+    noise = h.noise - h.noise / NOISE_TAU * dt + kick
     want = delta_target + noise
     if prof.steer_lag > 0:
         want = h.steer + (want - h.steer) * min(1.0, dt / prof.steer_lag)

@@ -77,7 +77,7 @@ def _plan_once(scn: Scenario, profile: DriverProfile, start_dir: int, start_stee
                 rows = np.vstack([res.path.rows(), tail])
                 rows[-1, :3] = g
                 path = Path.from_rows(rows)
-                cf = res.collision_free and tail_ok
+                cf = path_collision_free(path.rows(), v.car, scn.obstacles, scn.bounds, v.dims, margin=0.0)
                 return dataclasses.replace(res, path=path, collision_free=cf,
                                            stats={**res.stats, "staging": True, "n_shots": path.n_shots})
             timeout_s = max(0.2, timeout_s - res.solve_time_s)

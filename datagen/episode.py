@@ -49,11 +49,11 @@ PHASES = ("shift", "wait", "drive", "stop", "park")
 @dataclass(frozen=True)
 class EpisodeConfig:
     """Limits of one episode: sim time [s], correction re-plans, planner time per plan [s], the
-    deviation at a gear-change stop that makes the driver re-plan [m, rad], and how long the car
-    stands in P at the end [s]."""
+    deviation at a gear-change stop that makes the driver re-plan [m, rad] (on top of the distance
+    the driver meant to stop early), and how long the car stands in P at the end [s]."""
 
     max_time: float = 150.0
-    max_replans: int = 6
+    max_replans: int = 8
     plan_timeout: float = 8.0
     replan_pos_dev: float = 0.25
     replan_yaw_dev: float = math.radians(5.0)
@@ -82,10 +82,11 @@ class EpisodeResult:
     * ``phase`` (N,) int8 index into :data:`PHASES`; ``plan_index`` (N,) int16: which of ``plans``
       the driver was following.
 
-    ``plans`` are the routes driven (the first plan, then each correction re-plan), with their
-    ``plan_info`` (solve time, shots, staging). ``n_shots``/``gear_switches`` count direction
-    changes of the *driven* motion (forward ``v > 0.05``, reverse ``v < -0.05`` m/s, stationary
-    samples do not count), as the paper labels its data.
+    ``plans`` are the routes driven (the first plan, then each re-plan), with ``plan_info`` (one
+    dict per planning attempt: ``why`` it was planned, success, solve time, shots, staging).
+    ``n_shots``/``gear_switches`` count direction changes of the *driven* motion (forward
+    ``v > 0.05``, reverse ``v < -0.05`` m/s, stationary samples do not count), as the paper
+    labels its data.
     """
 
     task: Task
@@ -181,18 +182,18 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
                              clr, contact, phase, pidx, tuple(plans), tuple(infos), info.pos_err, info.yaw_err,
                              n_shots, sw, prof.to_dict(), cfg.to_dict(), time.perf_counter() - t_wall)
 
-    def new_plan(start_dir: int) -> PlanResult:
+    def new_plan(start_dir: int, why: str) -> PlanResult:
         v = st.vehicle
         res = plan_for_driver(scn.with_start([v.x, v.y, v.yaw]), prof, start_dir=start_dir, start_steer=v.steer,
                               timeout_s=ep.plan_timeout)
         infos.append({"success": res.success, "reason": res.reason, "solve_time_s": res.solve_time_s,
-                      "expansions": res.expansions, "t": st.t, **res.stats})
+                      "expansions": res.expansions, "t": st.t, "why": why, **res.stats})
         if res.success:
             plans.append(res.path)
         return res
 
     hold = Controls(0.0, 1.0, 0.0, Gear.P)
-    res = new_plan(0)
+    res = new_plan(0, "start")
     if not res.success:
         return finish("planner_failure", f"initial plan: {res.reason}", hold)
 
@@ -208,12 +209,13 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
             a, b, d = segs[k]
             ref = SegmentRef.from_path(path, a, b, vcfg.wheelbase)
             final = k == len(segs) - 1
-            stop_s = ref.length - (0.0 if final else min(prof.stop_early, 0.3 * ref.length))
+            early = 0.0 if final else min(prof.stop_early, 0.3 * ref.length)
+            stop_s = ref.length - early
             stop_s += float(np.clip(rng.normal(0.0, prof.stop_noise), -3 * prof.stop_noise, 3 * prof.stop_noise))
             stop_s = float(np.clip(stop_s, 0.05, ref.length + 0.3))
             gear = Gear.D if d > 0 else Gear.R
             pause = prof.shift_pause * (1.0 if gear != st.vehicle.gear else 0.3)
-            phase, t_phase, row, moved = 0, 0.0, 0, False
+            phase, t_phase, row = 0, 0.0, 0
             while True:
                 if st.t >= ep.max_time:
                     return finish("timeout", f"no success within {ep.max_time:.0f} s", hold)
@@ -231,7 +233,6 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
                 elif phase == 2:  # drive the segment
                     v_ref = speed_reference(ref, s, stop_s, hands.steer, prof)
                     hands = hands_step(hands, delta, v_ref, vs, prof, vcfg, dt, rng)
-                    moved |= abs(vs.v) > 0.02
                     if v_ref <= 0.0:
                         phase, t_phase = 3, 0.0
                 else:  # brake to a standstill
@@ -254,17 +255,19 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
                 end = ref.poses[-1]
                 dev = math.hypot(vs.x - end[0], vs.y - end[1])
                 dyaw = abs((vs.yaw - end[2] + math.pi) % (2 * math.pi) - math.pi)
-                if dev > ep.replan_pos_dev or dyaw > ep.replan_yaw_dev:
+                if dev > ep.replan_pos_dev + early or dyaw > ep.replan_yaw_dev:
                     replan_reason = f"stopped {dev:.2f} m / {math.degrees(dyaw):.1f} deg off the turning point"
                     break
         info = sim.observe(st)
         if not replan_reason and info.success:
             break
+        if not replan_reason:
+            replan_reason = f"final stop off by {info.pos_err:.2f} m / {math.degrees(info.yaw_err):.1f} deg"
         if replans >= ep.max_replans:
             return finish("timeout", f"not parked after {replans} corrections (pos {info.pos_err:.2f} m, "
                                      f"yaw {math.degrees(info.yaw_err):.1f} deg)", hold)
         replans += 1
-        res = new_plan(last_dir)
+        res = new_plan(last_dir, replan_reason)
         if not res.success:
             return finish("planner_failure", f"correction plan {replans}: {res.reason}", hold)
     # park: shift to P and hold

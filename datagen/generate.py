@@ -8,8 +8,9 @@ Two phases (both run on the local process pool, :mod:`datagen.workers`, or on Ra
    ``i % 528`` of a permutation of the 528 (slot, spawn) pairs drawn from ``(seed, r)``, scene
    seed ``1000 * seed + r``, driver profile ``(position + r) mod n_drivers`` (balanced) and
    driver seed ``2**20 * seed + i``. Rows go to ``raw.jsonl``. The pool is the smallest prefix
-   of whole batches whose filtering (:mod:`datagen.filtering`) meets the quota; extra batches
-   computed meanwhile are ignored, so the result never depends on timing or worker count.
+   of whole batches whose filtering (:mod:`datagen.filtering`) meets the quota: prefixes are
+   tested in order as their batches finish, no new task starts once one is complete, and rows
+   computed beyond it are ignored, so the result never depends on timing or worker count.
 2. **Record**: each chosen episode is rendered and written to ``episodes/<name>.mcap``
    (atomically: temporary name, fsync, rename) from the frames phase 1 kept in ``sim/<index>.npz``
    (the physics samples at the recorded frames and their labels). Where those are missing, or
@@ -145,11 +146,11 @@ def _runner(opts: GenerateOptions) -> Callable:
     if opts.ray:
         from datagen.ray_backend import run_ray
 
-        return lambda fn, items, on_result, crash: run_ray(fn, items, on_result, opts.ray, crash)
+        return lambda fn, items, on_result, crash, stop=None: run_ray(fn, items, on_result, opts.ray, crash, stop=stop)
     from datagen.workers import default_workers, run_local
 
     w = opts.workers or default_workers()
-    return lambda fn, items, on_result, crash: run_local(fn, items, w, on_result, crash)
+    return lambda fn, items, on_result, crash, stop=None: run_local(fn, items, w, on_result, crash, stop=stop)
 
 
 class _Progress:
@@ -204,6 +205,18 @@ def phase1(opts: GenerateOptions, run: Callable) -> F.Selection:
     bar.update(sum(1 for i in rows if i < total))
     sim_dir = out / "sim"
     sim_dir.mkdir(exist_ok=True)
+    found: list[F.Selection] = []
+    checked = [0]  # whole batches whose prefix has been tested
+
+    def prefix_complete() -> bool:
+        """Test each new prefix of whole, finished batches in order; remember the first complete one."""
+        while not found and all(i in rows for i in range(checked[0] * B, (checked[0] + 1) * B)):
+            checked[0] += 1
+            sel = F.select([rows[i] for i in range(checked[0] * B)], opts.tasks)
+            if sel.complete:
+                found.append(sel)
+        return bool(found)
+
     with open(raw_path, "a") as log:
         def on_result(i, result) -> None:
             row, frames = result
@@ -217,24 +230,26 @@ def phase1(opts: GenerateOptions, run: Callable) -> F.Selection:
         def crash(i) -> tuple:
             return job.failure_row(raw_spec(i, opts.seed, drivers), "worker_crash"), None
 
-        while True:
+        while not prefix_complete():
             n_batches = int(math.ceil(target / B))
             todo = [i for i in range(n_batches * B) if i not in rows]
             bar.set_total(n_batches * B)
             if todo:
-                run(job.simulate_raw, [(i, (raw_spec(i, opts.seed, drivers), cfg)) for i in todo], on_result, crash)
-            for k in range(1, n_batches + 1):
-                sel = F.select([rows[i] for i in range(k * B)], opts.tasks)
-                if sel.complete:
-                    bar.close()
-                    _write_atomic(out / "selection.json", json.dumps(_selection_json(sel), indent=1))
-                    return sel
+                run(job.simulate_raw, [(i, (raw_spec(i, opts.seed, drivers), cfg)) for i in todo], on_result, crash,
+                    stop=prefix_complete)
+            if prefix_complete():
+                break
             if n_batches * B >= max_raw:
                 bar.close()
+                sel = F.select([rows[i] for i in range(n_batches * B)], opts.tasks)
                 short = ", ".join(f"{c}-shot {m}" for c, m in sel.shortfall().items())
                 raise UserError(f"after {n_batches * B} raw tasks the quota is still short ({short}); "
                                 f"see {raw_path} for the outcomes")
             target = min(max_raw, max(_estimate_raw(opts.tasks, rows, n_batches * B), (n_batches + 1) * B))
+    bar.close()
+    sel = found[0]
+    _write_atomic(out / "selection.json", json.dumps(_selection_json(sel), indent=1))
+    return sel
 
 
 def _save_frames(path: Path, frames: dict) -> None:

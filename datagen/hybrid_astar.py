@@ -195,17 +195,14 @@ def _search(scn: Scenario, obs: np.ndarray, cfg: PlannerConfig, t0: float, limit
 
     # node arrays (python lists: appended once per pushed node)
     poses = [np.ascontiguousarray(scn.start, dtype=np.float64)]
-    parent, prim, g_of, dir_of, sf_of = [-1], [-1], [0.0], [float(start_dir)], [sfrac0]
+    parent, prim, dir_of, sf_of = [-1], [-1], [float(start_dir)], [sfrac0]
     h0 = max(hm.lookup(*scn.start[:2]), rs_length(poses[0], goal, radius))
     heap = [(cfg.heuristic_weight * h0, 0.0, 0)]
     best_g: dict[int, float] = {}
     closed: set[int] = set()
     expansions = 0
-    best = (None, math.inf, -1)  # shot samples, total cost, node
     while heap:
         f, g, n = heapq.heappop(heap)
-        if best[0] is not None and f >= best[1]:
-            break
         pose = poses[n]
         if n > 0:
             key = state_key(pose[0], pose[1], pose[2], dir_of[n], cfg.xy_resolution, cfg.yaw_resolution, n_yaw)
@@ -221,9 +218,9 @@ def _search(scn: Scenario, obs: np.ndarray, cfg: PlannerConfig, t0: float, limit
         if h_rs <= cfg.shot_distance or expansions % cfg.shot_every == 1:
             smp, c = best_shot(pose, dir_of[n], sf_of[n], goal, radius, costs, car, obs, bounds, margin,
                                cfg.sample_ds, dims, cfg.shot_checks)
-            if smp.shape[0] and g + c < best[1]:
-                best = (smp, g + c, n)
-                break  # first collision-free shot: accept (greedy, like classic Hybrid A*)
+            if smp.shape[0]:  # the first collision-free shot is accepted (greedy, like classic Hybrid A*)
+                path = _assemble(smp, n, poses, parent, prim, local, pdir, pcurv, goal, start_dir)
+                return path, expansions, ""
         ends, ok, h, keys = expand(pose, local, pdir, pinfl, car, obs, bounds, goal, radius, hdist, hox, hoy, hres,
                                    cfg.xy_resolution, cfg.yaw_resolution, n_yaw)
         d0, s0 = dir_of[n], sf_of[n]
@@ -240,13 +237,10 @@ def _search(scn: Scenario, obs: np.ndarray, cfg: PlannerConfig, t0: float, limit
             poses.append(ends[p])
             parent.append(n)
             prim.append(int(p))
-            g_of.append(gc)
             dir_of.append(float(d))
             sf_of.append(float(psfrac[p]))
             heapq.heappush(heap, (gc + cfg.heuristic_weight * h[p], gc, len(poses) - 1))
-    if best[0] is None:
-        return None, expansions, "search space exhausted"
-    return _assemble(best[0], best[2], poses, parent, prim, local, pdir, pcurv, goal, start_dir), expansions, ""
+    return None, expansions, "search space exhausted"
 
 
 def _assemble(shot, node, poses, parent, prim, local, pdir, pcurv, goal, start_dir) -> Path:

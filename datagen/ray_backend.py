@@ -58,11 +58,12 @@ def _remote(ray, fn):
 
 def run_ray(fn: Callable[..., Any], items: Iterable[tuple[Hashable, tuple]], on_result: Callable[[Hashable, Any], None],
             address: str = "local", crash_result: Callable[[Hashable], Any] | None = None,
-            max_in_flight: int | None = None) -> dict[str, int]:
+            max_in_flight: int | None = None, stop: Callable[[], bool] | None = None) -> dict[str, int]:
     """Run ``fn(*args)`` for every ``(key, args)`` as Ray tasks; ``on_result(key, value)`` per result.
 
     A task whose worker dies is retried by Ray (``max_retries=3``); one that still fails gets
-    ``crash_result(key)`` (or raises). An exception raised by ``fn`` itself propagates.
+    ``crash_result(key)`` (or raises). An exception raised by ``fn`` itself propagates. Once
+    ``stop()`` returns true nothing new is submitted; the tasks in flight finish.
     """
     ray = connect(address)
     from ray.exceptions import RayTaskError, WorkerCrashedError
@@ -73,6 +74,10 @@ def run_ray(fn: Callable[..., Any], items: Iterable[tuple[Hashable, tuple]], on_
     inflight: dict[Any, Hashable] = {}
     stats = {"done": 0, "pool_restarts": 0, "gave_up": 0}
     while pending or inflight:
+        if stop is not None and stop():
+            pending.clear()
+            if not inflight:
+                break
         while pending and len(inflight) < limit:
             key, args = pending.pop()
             inflight[remote.remote(*args)] = key

@@ -50,14 +50,15 @@ class _Pool:
 
 def run_local(fn: Callable[..., Any], items: Iterable[tuple[Hashable, tuple]], workers: int,
               on_result: Callable[[Hashable, Any], None], crash_result: Callable[[Hashable], Any] | None = None,
-              max_in_flight: int | None = None) -> dict[str, int]:
+              max_in_flight: int | None = None, stop: Callable[[], bool] | None = None) -> dict[str, int]:
     """Run ``fn(*args)`` for every ``(key, args)`` on ``workers`` processes.
 
     ``on_result(key, value)`` gets each return value. An exception raised by ``fn`` propagates
     (after the pool is shut down): it is a bug, not bad luck. When a worker dies, the items that
     were in flight become suspects and run one at a time until each has finished or has crashed
     alone :data:`MAX_CRASHES` times; such an item gets ``crash_result(key)`` (or ``RuntimeError``
-    when ``crash_result`` is ``None``). Returns counters: ``done``, ``pool_restarts``, ``gave_up``.
+    when ``crash_result`` is ``None``). Once ``stop()`` returns true nothing new is started; the
+    items in flight finish. Returns counters: ``done``, ``pool_restarts``, ``gave_up``.
     """
     if workers < 1:
         raise ValueError("workers must be at least 1")
@@ -70,6 +71,11 @@ def run_local(fn: Callable[..., Any], items: Iterable[tuple[Hashable, tuple]], w
     inflight: dict[Future, tuple[Hashable, tuple]] = {}
     try:
         while pending or suspects or inflight:
+            if stop is not None and stop():
+                pending.clear()
+                suspects.clear()
+                if not inflight:
+                    break
             if suspects:
                 if not inflight:
                     key, args = suspects.popleft()

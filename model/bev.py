@@ -47,14 +47,14 @@ class LiftSplat(nn.Module):
         Samples are grouped by geometry (normally the whole batch shares one)."""
         b, n, d, h, w = prob.shape
         pf = prob.reshape(b, n * d * h * w)
-        ff = feat.permute(0, 1, 3, 4, 2).reshape(b, n * h * w, self.C)
+        ff = feat.permute(0, 1, 3, 4, 2).reshape(b, n * h * w, self.C).to(pf.dtype)  # one dtype under autocast
         idx = bev_index.reshape(b, -1)
         if b == 1 or torch.equal(idx, idx[:1].expand_as(idx)):
             groups = [(slice(None), idx[0])]
         else:
             uniq, inv = torch.unique(idx, dim=0, return_inverse=True)
             groups = [(torch.nonzero(inv == g)[:, 0], uniq[g]) for g in range(len(uniq))]
-        out = ff.new_zeros(b, self.S * self.S, self.C)
+        out = pf.new_zeros(b, self.S * self.S, self.C)
         for rows, geo in groups:
             valid, inv_u, u_pix, u_cell = self._plan(geo, (n, d, h, w))
             wts = pf.new_zeros(pf[rows].shape[0], u_pix.numel()).index_add_(1, inv_u, pf[rows][:, valid])

@@ -153,6 +153,7 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
                               progress=progress and main, pattern=pattern)
         except FileNotFoundError as e:
             raise UserError(str(e)) from None
+    t_data = time.time()
     if main:
         train_eps, val_eps = _load("train"), _load("val")
     if world > 1:
@@ -211,7 +212,8 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
     if main:
         log(f"train: {cfg.name} ({sum(p.numel() for p in net.parameters()) / 1e6:.2f}M parameters) on {device}"
             f"{f' x{world}' if world > 1 else ''}; {len(train_ds)} train / {len(val_ds) if val_ds else 0} val samples;"
-            f" {steps_per_epoch} steps/epoch, {total} steps" + (f" (stopping at {stop})" if stop < total else ""))
+            f" {steps_per_epoch} steps/epoch, {total} steps" + (f" (stopping at {stop})" if stop < total else "")
+            + f"; data ready in {time.time() - t_data:.0f} s")
     t_start = last_ckpt = time.time()
     done = step >= stop
     while not done and epoch < tc.epochs:

@@ -41,3 +41,9 @@ def test_pool_gives_up_on_an_item_that_always_crashes():
 def test_exceptions_in_tasks_propagate():
     with pytest.raises(ZeroDivisionError):
         run_local(divmod, [(0, (1, 0))], 1, lambda k, v: None)
+
+
+def test_stop_starts_nothing_new():
+    got = {}
+    run_local(pow, [(i, (i, 2)) for i in range(100)], 2, got.__setitem__, stop=lambda: len(got) >= 3)
+    assert 3 <= len(got) <= 3 + 4 and all(got[k] == k * k for k in got)

@@ -79,6 +79,22 @@ def test_every_variant_trains_a_step_and_predicts(name):
         assert torch.allclose(out["motion_prob"].sum(-1), torch.ones(2, q))
 
 
+def test_mixed_precision_forward_and_backward():
+    """Autocast (bfloat16 on the CPU here, float16 on CUDA) keeps every loss finite and the splat in one dtype."""
+    cfg = get_config("tiny")
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    batch = synthetic_batch(cfg)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        loss, parts = compute_losses(model(batch), batch, cfg)
+    loss.backward()
+    assert torch.isfinite(loss) and all(torch.isfinite(torch.tensor(v)) for v in parts.values())
+    model.eval()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = model.predict(batch)
+    assert torch.isfinite(out["waypoints"][..., :2]).all()
+
+
 def test_predict_is_greedy_decoding_of_the_trained_distribution():
     """After overfitting one batch, the autoregressive prediction reproduces the training trajectory."""
     cfg = get_config("tiny")

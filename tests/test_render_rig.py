@@ -67,3 +67,16 @@ def test_calibration_record_and_custom_camera():
     cam = camera_from_carla("x", (0.0, 0.0, 2.0), 0.0, 0.0, center_offset=0.0, width=64, height=48, hfov_deg=90.0)
     assert np.allclose(cam.K, intrinsics(64, 48, math.radians(90.0)))
     assert cam.K[0, 0] == pytest.approx(32.0)
+
+
+def test_a_missing_egl_is_a_clear_error(monkeypatch):
+    import moderngl
+
+    from parksim.render.gl import RendererUnavailable, create_context
+
+    def broken(**kw):
+        raise Exception("eglGetDisplay failed")
+
+    monkeypatch.setattr(moderngl, "create_context", broken)
+    with pytest.raises(RendererUnavailable, match="libegl1 libegl-mesa0 libgl1-mesa-dri"):
+        create_context()

@@ -11,14 +11,17 @@ block of rows and one read-back per attachment serves all four:
   nothing was drawn);
 * a 24-bit depth buffer for the z-test.
 
-Where the time goes (llvmpipe, one core): per-pixel work on ~0.5 Mpx and per-triangle set-up.
-So: back faces are culled; each view draws only the chunks (one per car, wall, ground tile...)
-whose boxes meet its frustum, nearest first so that hidden pixels fail the early depth test, in
-one multi-draw-indirect call per draw phase; far cars are drawn as body-and-cabin stand-ins; and
-the flat ground and the sky, which a car on flat ground always sees the same way, are copied in
-from a per-camera background instead of being drawn. Read-back memory is recycled (no page
-faults on fresh megabytes each frame). ``LP_NUM_THREADS`` defaults to 0 (rasterise on the calling
-thread): run one process per core.
+Where the time goes (llvmpipe, one core, this lot): about 3 ms of a ~4.5 ms frame is pixel work
+(parked cars ~2 ms, ground decals ~1 ms), 0.65 ms vertex work, 0.5 ms read-back and splitting,
+0.35 ms background copy and clears, ~0.3 ms Python. So: back faces are culled; each view draws only
+the chunks (one per car, wall, ground tile...) whose boxes meet its frustum, nearest first so that
+hidden pixels fail the early depth test, in one multi-draw-indirect call per draw phase; cars
+beyond ``lod_distance`` are drawn as stand-ins without hubs, lights and tyre treads; the flat
+ground and the sky, which a car on flat ground always sees the same way, are copied in from a
+per-camera background instead of being drawn (that alone saved ~1.4 ms; CDT-triangulating the
+whole ground instead had cost 2.5 ms in slivers); the ego is lit in its vertex shader; and
+read-back memory is recycled (fresh megabytes each frame cost ~1.5 ms in page faults).
+``LP_NUM_THREADS`` defaults to 0 (rasterise on the calling thread): run one process per core.
 """
 
 from __future__ import annotations
@@ -208,7 +211,7 @@ class Renderer:
     """
 
     def __init__(self, scene, rig: CameraRig | None = None, background: bool = True, cull: bool = True,
-                 lod_distance: float = 15.0):
+                 lod_distance: float = 12.0):
         if isinstance(scene, SceneMesh):
             mesh, vehicle = scene, None
         else:

@@ -1,5 +1,6 @@
 """The ground plane: plain asphalt tiles plus flat decals for the painted lines, the target slot
-and the static shadows.
+and the static shadows; and :func:`background`, what a camera sees of the infinite flat ground and
+the sky (the renderer copies that in instead of drawing the asphalt and a sky dome).
 
 Decals are cut (shapely) into pieces that never overlap within a layer, so each layer is drawn
 with one polygon offset and no blending: layer ``lines`` (lit and shadowed paint) lies over layer

@@ -9,12 +9,14 @@ wind counter-clockwise seen from outside. Colours (``albedo``) are linear RGB in
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 import trimesh
+from scipy.spatial import ConvexHull
 
 from parksim.config import VehicleConfig
 from parksim.lot import Obstacle
@@ -146,11 +148,23 @@ def shade(soup: TriSoup, light: Light, sun_dir: np.ndarray | None = None) -> np.
 
 def _hull(points: np.ndarray, drop_bottom: bool = True) -> np.ndarray:
     """(M, 3, 3) triangles of the convex hull of ``points`` (outward winding), minus faces
-    looking straight down (never seen from above the ground) when ``drop_bottom``."""
-    h = trimesh.convex.convex_hull(np.asarray(points, dtype=float))
-    tri = h.triangles
+    looking straight down (never seen from above the ground) when ``drop_bottom``. Cached: the
+    cars of one catalogue model share their hulls."""
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    return _hull_cached(p.tobytes(), len(p), drop_bottom)
+
+
+@functools.lru_cache(maxsize=512)
+def _hull_cached(key: bytes, n: int, drop_bottom: bool) -> np.ndarray:
+    pts = np.frombuffer(key, dtype=np.float64).reshape(n, 3)
+    h = ConvexHull(pts)
+    tri = pts[h.simplices]
+    outward = h.equations[:, :3]
+    flip = np.einsum("ij,ij->i", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), outward) < 0
+    tri[flip] = tri[flip][:, ::-1]
     if drop_bottom:
-        tri = tri[h.face_normals[:, 2] > -0.99]
+        tri = tri[outward[:, 2] > -0.99]
+    tri.setflags(write=False)
     return tri
 
 
@@ -234,9 +248,9 @@ def car_points(length: float, width: float, height: float, model: str) -> tuple[
 def car_soup(length: float, width: float, height: float, model: str, color, cls: int = CAR,
              wheelbase: float | None = None, rear_overhang: float | None = None, detail: bool = True) -> TriSoup:
     """A recognisable low-poly car in its local frame (footprint centre on the ground, x forward):
-    lower body in ``color``, cabin with dark windows and a body-coloured roof and, with ``detail``,
-    four wheels (tyre disc, hub, lower tread) on the body sides, head- and tail-lights, a grille
-    and a rear plate. ``detail=False`` is the distant stand-in (body and cabin only)."""
+    lower body in ``color``, cabin with dark windows and a body-coloured roof, four tyre discs on
+    the body sides and, with ``detail``, hubs, the tyres' front and back faces below the body,
+    head- and tail-lights, a grille and a rear plate (``detail=False``: the distant stand-in)."""
     L, W = length, width
     body_pts, cabin_pts = car_points(length, width, height, model)
     sh = CAR_SHAPES.get(model, CAR_SHAPES["sedan"])
@@ -246,8 +260,6 @@ def car_soup(length: float, width: float, height: float, model: str, color, cls:
     cn = np.cross(cab[:, 1] - cab[:, 0], cab[:, 2] - cab[:, 0])
     roof = cn[:, 2] / np.linalg.norm(cn, axis=1) > 0.85
     parts.append(TriSoup.make(cab, np.where(roof[:, None], np.asarray(color, float), np.asarray(GLASS)), cls))
-    if not detail:
-        return TriSoup.concat(parts)
     r = min(0.36, 0.24 * height)
     wb = wheelbase if wheelbase is not None else 0.60 * L
     ro = rear_overhang if rear_overhang is not None else (L - wb) / 2
@@ -261,7 +273,7 @@ def car_soup(length: float, width: float, height: float, model: str, color, cls:
             hub = [(xa + 0.45 * r * math.cos(a), yo + side * 0.004, r + 0.45 * r * math.sin(a)) for a in ang[::2]]
             hubf = [[hub[0], hub[1], hub[2]], [hub[0], hub[2], hub[3]]]
             tread = []
-            for k in (4, 5, 6):  # the three lowest sides of the octagon (below the body)
+            for k in (4, 6):  # the lower sides facing back and front (the bottom one faces the ground)
                 (xa0, za0), (xa1, za1) = ring[k], ring[k + 1]
                 tread += list(_quad((xa0, yo, za0), (xa0, yi, za0), (xa1, yi, za1), (xa1, yo, za1)))
             tri = [np.array(fan), np.array(hubf)]
@@ -269,7 +281,11 @@ def car_soup(length: float, width: float, height: float, model: str, color, cls:
             if side > 0:  # built facing -y (right side): flip the winding for the left side
                 tri = [t[:, ::-1] for t in tri]
                 tread = tread[:, ::-1]
-            parts += [TriSoup.make(tri[0], TYRE, cls), TriSoup.make(tri[1], HUB, cls), TriSoup.make(tread, TYRE, cls)]
+            parts.append(TriSoup.make(tri[0], TYRE, cls))
+            if detail:
+                parts += [TriSoup.make(tri[1], HUB, cls), TriSoup.make(tread, TYRE, cls)]
+    if not detail:
+        return TriSoup.concat(parts)
     # lights, grille and plate: quads 1 cm proud of the front (+x) and rear (-x) faces
     xf, xr = L / 2 + 0.01, -L / 2 - 0.01
     zt_f, zt_r = zb - 0.12, zb - 0.10  # top of the vertical front / rear faces
