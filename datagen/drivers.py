@@ -117,7 +117,7 @@ class DriverProfile:
 _D = math.radians
 PROFILES: dict[str, DriverProfile] = {p.name: p for p in (
     DriverProfile("steady", "the average driver: moderate speed, keeps a fair gap, lines up before backing in",
-                  margin_car=0.35, steer_limit_frac=0.9, entry_straight=2.6),
+                  margin_car=0.35, steer_limit_frac=0.9, entry_straight=2.8),
     DriverProfile("cautious", "slow, keeps wide gaps, long pauses, stops short of every turning point",
                   forward_speed=0.9, reverse_speed=0.6, accel=0.4, decel=0.6, pedal_rate=1.2, stop_speed=0.18,
                   steer_rate=_D(25), shift_pause=1.5, reaction_delay=0.45, stop_early=0.25, margin_car=0.4,
@@ -143,7 +143,7 @@ PROFILES: dict[str, DriverProfile] = {p.name: p for p in (
                   entry_straight=2.4),
     DriverProfile("pull_past", "drives well past the slot before backing in and dislikes reversing",
                   forward_speed=1.5, reverse_speed=0.8, reverse_cost=2.0, switch_cost=1.5,
-                  steer_limit_frac=0.9, margin_car=0.35, entry_straight=2.6),
+                  steer_limit_frac=0.85, margin_car=0.35, entry_straight=2.6),
 )}
 
 

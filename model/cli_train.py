@@ -1,11 +1,15 @@
 """``parksim train``: train a planner from generated episodes.
 
     parksim train --data DIR --config NAME --out RUN [--epochs E] [--max-steps N] [--resume]
-                  [--batch-size B] [--workers W] [--cache DIR] [--device cpu|cuda] [--threads T] [--seed S]
+                  [--batch-size B] [--workers W] [--cache DIR] [--device cpu|cuda] [--procs P] [--threads T]
+                  [--seed S]
 
 NAME is ``PRESET[/VARIANT]`` (``model.configs``: presets paper, cpu, tiny; variants sunnyparking,
-parking_e2e, transfuser, set1..set8) or a ``config.json`` written by an earlier run. Under
-``torchrun --nproc_per_node=N -m parksim.cli train ...`` (or the ``parksim`` script) it trains with DDP.
+parking_e2e, transfuser, set1..set8) or a ``config.json`` written by an earlier run. On the CPU the command
+runs DDP over ``--procs`` local processes of ``--threads`` threads (default: one single-threaded process
+per core, up to 8 and at least 2 samples per process), which uses a small or shared machine best. Under
+``torchrun --nproc_per_node=N -m parksim.cli train ...`` (GPUs, or several machines) torchrun's processes
+are the DDP ranks.
 Registered through the ``parksim.commands`` entry point ``train = "model.cli_train:register"``.
 """
 
@@ -32,6 +36,8 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, help="DataLoader and preprocessing worker processes")
     p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
     p.add_argument("--device", help="cpu, cuda or cuda:N (default: CUDA when present)")
+    p.add_argument("--procs", type=int, help="CPU training processes (DDP over gloo; default: one per core, "
+                                            "at most 8); 1 on CUDA (use torchrun for several GPUs)")
     p.add_argument("--threads", type=int, help="torch threads per process (default: cores / processes)")
     p.add_argument("--seed", type=int, help="training seed (default: the preset's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -60,9 +66,9 @@ def run(args) -> int:
     import torch
 
     from model.configs import with_overrides
-    from model.train import train
+    from model.train import train, train_processes
 
-    for flag in ("epochs", "max_steps", "batch_size", "threads"):
+    for flag in ("epochs", "max_steps", "batch_size", "threads", "procs"):
         v = getattr(args, flag)
         if v is not None and v < 1:
             raise UserError(f"--{flag.replace('_', '-')} must be at least 1")
@@ -74,11 +80,23 @@ def run(args) -> int:
         raise UserError("--device cuda: no CUDA device here")
     cfg = with_overrides(resolve_config(args.config), epochs=args.epochs, batch_size=args.batch_size,
                          num_workers=args.workers, seed=args.seed)
-    world = int(os.environ.get("WORLD_SIZE", 1))
-    threads = args.threads or max(1, (os.cpu_count() or 1) // world)
-    torch.set_num_threads(threads)
-    summary = train(cfg, args.data, args.out, max_steps=args.max_steps, resume=args.resume, cache_dir=args.cache,
-                    device=args.device, progress=not args.no_progress)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    cuda = (args.device or ("cuda" if torch.cuda.is_available() else "cpu")).startswith("cuda")
+    common = dict(max_steps=args.max_steps, resume=args.resume, cache_dir=args.cache, progress=not args.no_progress)
+    if "WORLD_SIZE" in os.environ:  # launched by torchrun: this process is one rank
+        world = int(os.environ["WORLD_SIZE"])
+        torch.set_num_threads(args.threads or max(1, cores // world))
+        summary = train(cfg, args.data, args.out, device=args.device, **common)
+    else:
+        procs = args.procs or (1 if cuda else max(1, min(cores, 8, cfg.train.batch_size // 2)))
+        if procs > 1 and cuda:
+            raise UserError("--procs > 1 trains on CPU processes; for several GPUs use torchrun --nproc_per_node")
+        threads = args.threads or max(1, cores // procs)
+        if procs > 1:
+            summary = train_processes(procs, threads, cfg, args.data, args.out, **common)
+        else:
+            torch.set_num_threads(threads)
+            summary = train(cfg, args.data, args.out, device=args.device, **common)
     if int(os.environ.get("RANK", 0)) == 0:
         best = summary["best_val_l2_m"]
         print(f"trained {summary['variant']} for {summary['steps']} steps in {summary['elapsed_s'] / 60:.1f} min"

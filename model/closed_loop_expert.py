@@ -81,7 +81,7 @@ class ExpertPolicy:
             s, row, _, _ = ref.project(pose[0], pose[1], self.row)
             self.row = row
             stopped = abs(speed) < 0.02
-            if not (stopped and s >= ref.length - 0.3):
+            if not (stopped and ref.length - s <= min(0.3, 0.5 * ref.length)):  # not standing at its end
                 break
             end = ref.poses[-1]
             dev = math.hypot(pose[0] - end[0], pose[1] - end[1])

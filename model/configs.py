@@ -301,7 +301,7 @@ def _preset(name: str) -> ExperimentConfig:
             model=ModelConfig(enc_channels=(24, 48, 64), enc_blocks=(1, 1, 1), img_channels=32,
                               bev_channels=64, d_model=96, n_heads=4, ff_mult=2, fusion_layers=1,
                               traj_layers=2, motion_fuse_layers=1, motion_layers=1),
-            train=TrainConfig(epochs=5, batch_size=16, lr=4e-4, amp=False, num_workers=2, val_samples=1024),
+            train=TrainConfig(epochs=5, batch_size=16, lr=4e-4, amp=False, num_workers=1, val_samples=1024),
         )
     if name == "tiny":
         return ExperimentConfig(

@@ -16,12 +16,14 @@ import csv
 import json
 import math
 import os
+import socket
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.distributed as dist
+import torch.multiprocessing as mp
 from tqdm import tqdm
 
 from model.baselines import build_model
@@ -114,6 +116,71 @@ def validate(model: torch.nn.Module, ds: EpisodeDataset, cfg: ExperimentConfig, 
     return out
 
 
+def run_config(cfg: ExperimentConfig, out: Path, resume: bool) -> tuple[ExperimentConfig, dict | None]:
+    """The configuration to train and the checkpoint to resume from (None for a new run); UserError when
+    ``out`` holds a run and ``resume`` is off, or resuming finds no checkpoint or another config."""
+    last = Path(out) / "checkpoint_last.pt"
+    if not resume:
+        if last.exists():
+            raise UserError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+        return cfg, None
+    if not last.exists():
+        raise UserError(f"--resume: no {last}")
+    ck = load_checkpoint(last)
+    stored = ExperimentConfig.from_dict(ck["config"])
+    if cfg.name != stored.name:
+        raise UserError(f"--resume: {out} was trained with config {stored.name!r}, not {cfg.name!r}")
+    train_cfg = {**ck["config"]["train"], "epochs": cfg.train.epochs}
+    return ExperimentConfig.from_dict({**ck["config"], "train": train_cfg}), ck
+
+
+def load_data(cfg: ExperimentConfig, data_dir, cache_dir=None, opener=None, progress: bool = False,
+              pattern: str = "*.mcap"):
+    """(train, val) cached episodes under ``data_dir`` (preprocessing what is missing); UserError without
+    training episodes."""
+    def _load(split):
+        try:
+            return load_split(data_dir, split, cfg, cache_dir, workers=cfg.train.num_workers, opener=opener,
+                              progress=progress, pattern=pattern)
+        except FileNotFoundError as e:
+            raise UserError(str(e)) from None
+    train_eps, val_eps = _load("train"), _load("val")
+    if not train_eps:
+        raise UserError(f"no episodes of the train split under {data_dir}")
+    return train_eps, val_eps
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _spawned(rank: int, world: int, port: int, threads: int, kwargs: dict) -> None:
+    os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1",
+                      MASTER_PORT=str(port))
+    torch.set_num_threads(threads)
+    train(**kwargs)
+
+
+def train_processes(nprocs: int, threads: int, cfg: ExperimentConfig, data_dir, out_dir, resume: bool = False,
+                    cache_dir=None, opener=None, pattern: str = "*.mcap", progress: bool = True, **kwargs) -> dict:
+    """:func:`train` with DDP over ``nprocs`` local CPU processes of ``threads`` torch threads each (what
+    ``torchrun --nproc_per_node`` does, without it). Single-threaded ranks keep a shared or busy machine
+    efficient: several threads per process wait on each other whenever one is descheduled. The run
+    directory is checked and the data preprocessed here first, so user errors surface as UserError."""
+    run_config(cfg, Path(out_dir), resume)
+    load_data(cfg, data_dir, cache_dir, opener, progress, pattern)
+    kw = dict(cfg=cfg, data_dir=str(data_dir), out_dir=str(out_dir), resume=resume, cache_dir=cache_dir,
+              device="cpu", opener=opener, pattern=pattern, progress=progress, **kwargs)
+    try:
+        mp.start_processes(_spawned, args=(nprocs, _free_port(), threads, kw), nprocs=nprocs, start_method="spawn")
+    except mp.ProcessRaisedException as e:
+        lines = [ln for ln in str(e).strip().splitlines() if ln.strip()]
+        raise RuntimeError(f"a training process failed: {lines[-1] if lines else e}") from None
+    return json.loads((Path(out_dir) / "summary.json").read_text())
+
+
 def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None, resume: bool = False,
           cache_dir=None, device: str | None = None, opener=None, pattern: str = "*.mcap",
           progress: bool = True, log=print) -> dict:
@@ -129,39 +196,20 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
     main = rank == 0
     out = Path(out_dir)
     last = out / "checkpoint_last.pt"
-    ck = None
-    if resume:
-        if not last.exists():
-            raise UserError(f"--resume: no {last}")
-        ck = load_checkpoint(last)
-        stored = ExperimentConfig.from_dict(ck["config"])
-        if cfg.name != stored.name:
-            raise UserError(f"--resume: {out} was trained with config {stored.name!r}, not {cfg.name!r}")
-        cfg = ExperimentConfig.from_dict({**ck["config"], "train": {**ck["config"]["train"],
-                                                                   "epochs": cfg.train.epochs}})
-    elif last.exists():
-        raise UserError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+    cfg, ck = run_config(cfg, out, resume)
     if main:
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(cfg.to_json() + "\n")
     tc = cfg.train
 
     # data: rank 0 preprocesses, the others then read the finished cache
-    def _load(split):
-        try:
-            return load_split(data_dir, split, cfg, cache_dir, workers=tc.num_workers, opener=opener,
-                              progress=progress and main, pattern=pattern)
-        except FileNotFoundError as e:
-            raise UserError(str(e)) from None
     t_data = time.time()
     if main:
-        train_eps, val_eps = _load("train"), _load("val")
+        train_eps, val_eps = load_data(cfg, data_dir, cache_dir, opener, progress, pattern)
     if world > 1:
         dist.barrier()
     if not main:
-        train_eps, val_eps = _load("train"), _load("val")
-    if not train_eps:
-        raise UserError(f"no episodes of the train split under {data_dir}")
+        train_eps, val_eps = load_data(cfg, data_dir, cache_dir, opener, False, pattern)
     train_ds = EpisodeDataset(train_eps, cfg, train=True, seed=tc.seed)
     val_ds = EpisodeDataset(val_eps, cfg, train=False) if val_eps else None
     sampler = EpochSampler(len(train_ds), tc.seed, True, rank, world)

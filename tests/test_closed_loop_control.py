@@ -139,8 +139,11 @@ def test_planner_shaped_output_of_the_expert_parks_in_the_loop(heading):
     assert r["pos_err_m"] < 0.25 and r["yaw_err_deg"] < 2.5 and r["gear_shifts"] >= 1
 
 
-def test_expert_policy_parks_a_heldout_slot_through_the_loop():
+@pytest.mark.parametrize("slot, spawn", [("H12", 10), ("11", 19)])  # 11/19: the path opens with a 0.3 m shot
+def test_expert_policy_parks_through_the_loop(slot, spawn):
     cfg = ClosedLoopConfig(compare_expert=False)
-    scene = make_scene(Task("H12", 10, 100), cfg.sim)
-    r = drive(scene, ExpertPolicy(scene, tracking_profile()), cfg, seed=100)
+    scene = make_scene(Task(slot, spawn, 100), cfg.sim)
+    pol = ExpertPolicy(scene, tracking_profile())
+    r = drive(scene, pol, cfg, seed=100)
     assert r["outcome"] == "success" and r["pos_err_m"] < 0.1 and r["gear_shifts"] >= 1, r
+    assert pol.replans == 0

@@ -1,6 +1,7 @@
 """The episode schema: generated protobuf code up to date, version compatibility, foreign versions refused."""
 
 import ast
+import os
 import re
 import subprocess
 import sys
@@ -17,6 +18,8 @@ PROTO_DIR = ROOT / "datagen" / "proto"
 
 def test_generated_protobuf_is_up_to_date(tmp_path):
     """Regenerate parksim_episode_pb2.py from the .proto and compare the embedded descriptor."""
+    if not os.environ.get("CI"):
+        pytest.importorskip("grpc_tools")  # the `dev` extra; under CI it must be there
     subprocess.run([sys.executable, "-m", "grpc_tools.protoc", f"-I{PROTO_DIR}", f"--python_out={tmp_path}",
                     str(PROTO_DIR / "parksim_episode.proto")], check=True)
     fresh = (tmp_path / "parksim_episode_pb2.py").read_text()

@@ -172,7 +172,20 @@ print("STEPS", s["steps"], s["world_size"])
 """
 
 
+def test_ddp_over_local_processes(data, tmp_path):
+    from model.train import train_processes
+
+    s = train_processes(2, 1, CFG, data, tmp_path / "run", max_steps=3, opener=NpzEpisodeReader, pattern="*.npz",
+                        progress=False)
+    assert s["steps"] == 3 and s["world_size"] == 2
+    assert len(_rows(tmp_path / "run")) == 1
+    with pytest.raises(UserError, match="already holds a run"):  # checked before any process starts
+        train_processes(2, 1, CFG, data, tmp_path / "run", opener=NpzEpisodeReader, pattern="*.npz")
+
+
+@pytest.mark.slow
 def test_ddp_with_torchrun_on_cpu(data, tmp_path):
+    """torchrun's ranks (the multi-GPU / multi-machine path) — the same train() as the local processes above."""
     script = tmp_path / "ddp.py"
     script.write_text(DDP_SCRIPT)
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(Path(__file__).resolve().parents[1]))

@@ -54,7 +54,7 @@ def mosaic(views, max_depth: float = 30.0, bev_rgb: np.ndarray | None = None, ti
     """RGB (H', W', 3) uint8 picture: 2 x 2 RGB views | 2 x 2 depth views [| BEV], labelled.
     ``views`` maps camera names to objects with ``rgb`` and ``depth`` (:class:`CameraImage`)."""
     rgb = _grid({n: v.rgb for n, v in views.items()}, "RGB", gap)
-    dep = _grid({n: colorize_depth(v.depth, max_depth) for n, v in views.items()}, f"depth (0-{max_depth:g} m)", gap)
+    dep = _grid({n: colorize_depth(v.depth, max_depth) for n, v in views.items()}, f"depth, red 1 m to blue {max_depth:g} m", gap)
     parts = [rgb, np.full((rgb.shape[0], 2 * gap, 3), 255, np.uint8), dep]
     if bev_rgb is not None:
         s = rgb.shape[0]

@@ -1,8 +1,8 @@
 """The 3D scene of a task as triangle soups: ground, painted lines, curbs, walls, pillars, parked
 cars, sky and the ego's own body, plus baked sun-and-sky lighting.
 
-Everything here is plain numpy built from a :class:`parksim.tasks.Scene` (trimesh supplies convex
-hulls and the glTF export). Static parts are in ``map``; the ego is in ``base_link``. Triangles
+Everything here is plain numpy built from a :class:`parksim.tasks.Scene` (scipy supplies convex
+hulls, shapely the ground's regions, trimesh the glTF export). Static parts are in ``map``; the ego is in ``base_link``. Triangles
 wind counter-clockwise seen from outside. Colours (``albedo``) are linear RGB in [0, 1]; lighting
 (:func:`shade`) turns them into sRGB bytes with the semantic class in the alpha byte.
 """
@@ -51,6 +51,12 @@ class Light:
     sun: float = 0.85
     sky: float = 0.45
     ground: float = 0.18
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.elevation <= math.pi / 2:
+            raise ValueError("the sun's elevation must be in (0, 90 deg]")
+        if min(self.sun, self.sky, self.ground) < 0:
+            raise ValueError("light intensities must be non-negative")
 
     @property
     def direction(self) -> np.ndarray:
@@ -182,10 +188,6 @@ def _pose_T(x: float, y: float, yaw: float, z: float = 0.0) -> np.ndarray:
 def _quad(p0, p1, p2, p3) -> np.ndarray:
     """Two triangles of the planar quad p0-p1-p2-p3 (counter-clockwise seen from its front)."""
     return np.array([[p0, p1, p2], [p0, p2, p3]], dtype=float)
-
-
-def _ground_quad(x0, y0, x1, y1, z=0.0) -> np.ndarray:
-    return _quad((x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z))
 
 
 def _polygon_fan(pts2: np.ndarray, z: float = 0.0) -> np.ndarray:
@@ -428,7 +430,8 @@ class SceneMesh:
 
 def build_scene_mesh(scene, light: Light | None = None, ego_color=EGO_COLOR, ground_margin: float = 40.0) -> SceneMesh:
     """The :class:`SceneMesh` of a :class:`parksim.tasks.Scene`: parked cars (with far stand-ins),
-    curbs, walls, pillars, the ground partition (lines, target slot, static shadows), sky, ego."""
+    curbs, walls, pillars, the ground (asphalt tiles; lines, target slot and static shadows as decals),
+    sky, ego."""
     from shapely.geometry import Polygon
 
     from parksim.render.ground import ground_layers, line_polygons
