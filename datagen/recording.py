@@ -61,9 +61,9 @@ def clean_gears(gear: np.ndarray) -> np.ndarray:
 def valid_slice(v: np.ndarray, throttle: np.ndarray, gear: np.ndarray) -> tuple[int, int]:
     """``(start, end)`` physics-step indices (inclusive) of the valid slice.
 
-    ``v[i]`` is the speed after step ``i`` and ``throttle[i]``/``gear[i]`` the pedal and gear in
-    force during it. ``start``: the first ``i`` with throttle > 0 whose speed grows in the gear's
-    direction (``(v[i] - v[i-1]) * dir > 0``). ``end``: the first step of the final standstill
+    ``v[i]`` is the speed of sample ``i``, ``throttle[i]`` the pedal that brought the car from
+    sample ``i - 1`` to ``i`` and ``gear[i]`` the gear engaged at ``i``. ``start``: the first
+    ``i`` with throttle > 0 whose speed grew in the gear's direction (``(v[i] - v[i-1]) * dir > 0``). ``end``: the first step of the final standstill
     (``|v| <= 1e-3`` from there on), or the last step if the car never comes to rest. An episode
     without any effective throttle gives ``(0, end)``.
     """

@@ -279,6 +279,11 @@ def _planner(checkpoint: str, device: str):
     return _PLANNERS[key]
 
 
+def _expert(scene: Scene, cfg: ClosedLoopConfig) -> ExpertPolicy:
+    return ExpertPolicy(scene, tracking_profile(cfg.driver), cfg.expert_plan_timeout, cfg.expert_max_replans,
+                        min_segment=cfg.min_segment)
+
+
 def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> dict:
     """One task -> its result dict. ``task`` is ``(slot, spawn, seed)``; ``checkpoint`` a path or
     ``"expert"``. Keys: ``slot``, ``spawn``, ``seed``, ``slot_set``, ``policy``, ``outcome``, ``reason``,
@@ -301,7 +306,7 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> dict:
     mismatch = False
     if checkpoint == EXPERT:
         try:
-            policy = ExpertPolicy(scene, tracking_profile(cfg.driver), cfg.expert_plan_timeout, cfg.expert_max_replans)
+            policy = _expert(scene, cfg)
         except ExpertPlanningFailed as e:
             res = {**base, "outcome": "planner_failure", "reason": str(e), "time_s": 0.0, "parking_time_s": None,
                    "gear_shifts": 0, "n_shots": 0, "policy_calls": 0}
@@ -324,8 +329,7 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> dict:
         res["expert"], res["gear_shift_diff"] = None, None
         if cfg.compare_expert:
             try:
-                e = drive(scene, ExpertPolicy(scene, tracking_profile(cfg.driver), cfg.expert_plan_timeout,
-                                              cfg.expert_max_replans), cfg, int(seed))
+                e = drive(scene, _expert(scene, cfg), cfg, int(seed))
             except ExpertPlanningFailed as err:
                 e = {"outcome": "planner_failure", "reason": str(err), "gear_shifts": None, "time_s": 0.0}
             res["expert"] = {k: e.get(k) for k in ("outcome", "gear_shifts", "time_s", "reason")}

@@ -37,13 +37,16 @@ class ExpertPlanningFailed(RuntimeError):
 
 class ExpertPolicy:
     """See the module docstring. ``profile`` sets the route preferences (the tracking profile of the
-    loop); ``plan_timeout`` [s] bounds each solve; ``window`` [m] is the look-ahead handed to the loop."""
+    loop); ``plan_timeout`` [s] bounds each solve; ``window`` [m] is the look-ahead handed to the loop;
+    ``min_segment`` [m] the loop's :func:`model.closed_loop_control.segment_path` setting (a segment with
+    that little left counts as driven, as the tracker skips such a rest)."""
 
     name = "expert"
 
     def __init__(self, scene: Scene, profile: DriverProfile, plan_timeout: float = 8.0, max_replans: int = 6,
-                 replan_pos_dev: float = 0.25, replan_yaw_dev: float = math.radians(5.0), window: float = 8.0):
-        self.scene, self.profile = scene, profile
+                 replan_pos_dev: float = 0.25, replan_yaw_dev: float = math.radians(5.0), window: float = 8.0,
+                 min_segment: float = 0.15):
+        self.scene, self.profile, self.min_segment = scene, profile, min_segment
         self.plan_timeout, self.max_replans, self.window = plan_timeout, max_replans, window
         self.replan_pos_dev, self.replan_yaw_dev = replan_pos_dev, replan_yaw_dev
         self.wheelbase = scene.config.vehicle.wheelbase
@@ -81,7 +84,8 @@ class ExpertPolicy:
             s, row, _, _ = ref.project(pose[0], pose[1], self.row)
             self.row = row
             stopped = abs(speed) < 0.02
-            if not (stopped and ref.length - s <= min(0.3, 0.5 * ref.length)):  # not standing at its end
+            # standing at its end: within what the tracker would skip (min_segment), or near a longer one's end
+            if not (stopped and ref.length - s <= max(self.min_segment, min(0.3, 0.5 * ref.length))):
                 break
             end = ref.poses[-1]
             dev = math.hypot(pose[0] - end[0], pose[1] - end[1])

@@ -147,7 +147,9 @@ class TokenConfig:
 @dataclass(frozen=True)
 class ModelConfig:
     """Network shape. ``kind``: ``yukui`` (SunnyParking / ParkingE2E-style token planners) or
-    ``transfuser`` (GRU waypoint decoder). ``target_encoding``: ``fourier`` (Fourier features + cross-domain
+    ``transfuser`` (GRU waypoint decoder). ``decode``: how a token planner turns each step's distribution
+    into a waypoint — ``argmax`` (the most likely bin) or ``mean`` (the expected value over the value bins,
+    re-serialized as the next step's input). ``target_encoding``: ``fourier`` (Fourier features + cross-domain
     fusion) or ``bev`` (a Gaussian target heatmap added to the BEV features). ``predict_heading``: the
     trajectory branch serializes (x, y, theta) instead of (x, y); ``motion_branch``: the YUKUI motion branch."""
 
@@ -171,6 +173,7 @@ class ModelConfig:
     heatmap_sigma: float = 0.5
     gru_hidden: int = 64
     dropout: float = 0.1
+    decode: str = "argmax"
 
     def __post_init__(self):
         object.__setattr__(self, "enc_channels", tuple(self.enc_channels))
@@ -182,16 +185,19 @@ class ModelConfig:
         _check(min(self.traj_layers, self.fusion_layers) >= 1 and self.fourier_L >= 1, "bad layer counts")
         _check(not (self.motion_branch and self.kind != "yukui"), "the motion branch belongs to the yukui planner")
         _check(0 <= self.dropout < 1 and self.heatmap_sigma > 0, "bad dropout / heatmap sigma")
+        _check(self.decode in ("argmax", "mean"), f"unknown decode {self.decode!r} (argmax or mean)")
 
 
 @dataclass(frozen=True)
 class LossConfig:
-    """Weights. ``token_ce``: cross-entropy of the waypoint tokens; ``waypoint``: MSE (m^2, rad^2) of the
+    """Weights. ``token_ce``: cross-entropy of the waypoint tokens (against a Gaussian of ``token_sigma``
+    bins around the true bin when > 0, one-hot otherwise); ``waypoint``: MSE (m^2, rad^2) of the
     expected value of each token distribution (the paper's L_waypoints; L1 for the GRU planner);
     ``motion_ce`` and ``smooth`` (the GT-aware smoothness, off within ``smooth_window`` waypoints of a
     true shift point); ``depth``: cross-entropy of the depth bins."""
 
     token_ce: float = 1.0
+    token_sigma: float = 0.0
     waypoint: float = 1.0
     motion_ce: float = 1.0
     smooth: float = 0.2
@@ -200,7 +206,7 @@ class LossConfig:
 
     def __post_init__(self):
         _check(min(self.token_ce, self.waypoint, self.motion_ce, self.smooth, self.depth) >= 0, "weights >= 0")
-        _check(self.smooth_window >= 0, "smooth_window >= 0")
+        _check(self.smooth_window >= 0 and self.token_sigma >= 0, "smooth_window and token_sigma must be >= 0")
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,8 @@
 
 * ``depth``    — cross-entropy of the depth bins per feature pixel against the min-pooled rendered depth
   (pixels without a valid depth in range are ignored).
-* ``token_ce`` — cross-entropy of the serialized waypoint tokens (and of the EOS after the last valid one).
+* ``token_ce`` — cross-entropy of the serialized waypoint tokens (and of the EOS after the last valid one);
+  with ``token_sigma`` > 0 against a Gaussian of that many bins around the true bin (soft labels).
 * ``waypoint`` — the paper's L_waypoints, an MSE: for token planners between the ground truth and the
   expected value of each component's distribution over its value bins (differentiable, in m^2 / rad^2);
   for the GRU planner an L1 on the waypoints (TransFuser's).
@@ -32,12 +33,33 @@ def depth_loss(depth_logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor
     return F.cross_entropy(depth_logits.flatten(0, 1), lab.flatten(0, 1), ignore_index=IGNORE)
 
 
+def soft_token_ce(logits: torch.Tensor, targets: torch.Tensor, n_bins: int, pad: int, sigma: float) -> torch.Tensor:
+    """Cross-entropy against a Gaussian of ``sigma`` bins around each value target (normalized over the value
+    bins); special targets (EOS) stay one-hot, PAD is ignored. logits (..., V), targets (...)."""
+    lp = logits.float().log_softmax(-1).flatten(0, -2)  # (M, V)
+    tg = targets.flatten()
+    keep = tg != pad
+    lp, tg = lp[keep], tg[keep]
+    is_val = tg < n_bins
+    bins = torch.arange(n_bins, device=lp.device, dtype=lp.dtype)
+    q = torch.exp(-0.5 * ((bins[None] - tg[:, None].to(lp.dtype)) / sigma) ** 2) * is_val[:, None]
+    q = q / q.sum(-1, keepdim=True).clamp(min=1e-12)
+    loss_val = -(q * lp[:, :n_bins]).sum(-1)
+    loss_spec = -lp.gather(1, tg[:, None])[:, 0]
+    per = torch.where(is_val, loss_val, loss_spec)
+    return per.mean() if per.numel() else logits.sum() * 0.0
+
+
 def token_losses(logits: torch.Tensor, targets: torch.Tensor, wp: torch.Tensor, valid: torch.Tensor,
                  cfg: ExperimentConfig) -> tuple[torch.Tensor, torch.Tensor]:
     """logits (B, Q+1, K, V), targets (B, Q+1, K), wp (B, Q, 3), valid (B, Q) -> (token CE, expected-value MSE)."""
     t = cfg.tokens
-    tgt = torch.where(targets == t.pad, IGNORE, targets)
-    ce = F.cross_entropy(logits.flatten(0, 2).float(), tgt.flatten(), ignore_index=IGNORE)
+    sigma = cfg.loss.token_sigma
+    if sigma > 0:
+        ce = soft_token_ce(logits, targets, t.n_bins, t.pad, sigma)
+    else:
+        tgt = torch.where(targets == t.pad, IGNORE, targets)
+        ce = F.cross_entropy(logits.flatten(0, 2).float(), tgt.flatten(), ignore_index=IGNORE)
     k = logits.shape[2]
     q = wp.shape[1]
     p = logits[:, :q, :, : t.n_bins].float().softmax(-1)  # (B, Q, K, N_u)

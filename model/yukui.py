@@ -23,7 +23,7 @@ from model.bev import BEVEncoder, LiftSplat
 from model.configs import ExperimentConfig
 from model.fusion import TargetFusion, TargetHeatmap
 from model.layers import Decoder
-from model.tokens import deserialize_waypoints, serialize_waypoints
+from model.tokens import bin_values, deserialize_waypoints, ranges, serialize_waypoints, value_to_token
 
 
 class PerceptionTrunk(nn.Module):
@@ -54,6 +54,7 @@ class YukuiPlanner(nn.Module):
         self.predicts_heading = m.predict_heading
         self.has_motion = m.motion_branch
         self.k = 3 if m.predict_heading else 2
+        self.decode = m.decode
         d = m.d_model
         self.trunk = PerceptionTrunk(cfg, target_heatmap=m.target_encoding == "bev")
         self.fusion = TargetFusion(cfg.bev, m)
@@ -87,14 +88,22 @@ class YukuiPlanner(nn.Module):
         return self.motion_head(self.motion_dec(q, memory))  # (B, Q, 2)
 
     def _greedy(self, logits: torch.Tensor) -> torch.Tensor:
-        """Argmax tokens (..., K) from logits (..., K, V): the x head may end the sequence (EOS); the other
-        heads choose among value bins only; BOS and PAD are never predicted."""
+        """Greedy tokens (..., K) from logits (..., K, V). Whether the sequence ends is a yes / no decision of
+        the x head: EOS when its probability exceeds that of all value bins together (an argmax over 1200
+        bins plus EOS would pick EOS whenever the value mass is spread over more than a few bins); otherwise,
+        and for the other heads always, a value bin: the most likely one (``decode="argmax"``) or the one
+        nearest to the expected value (``decode="mean"``). BOS and PAD are never predicted."""
         n = self.tok.n_bins
-        lg = logits.clone()
-        lg[..., self.tok.bos] = float("-inf")
-        lg[..., self.tok.pad] = float("-inf")
-        lg[..., 1:, n:] = float("-inf")
-        return lg.argmax(-1)
+        if self.decode == "mean":
+            p = logits[..., :n].float().softmax(-1)
+            rs = ranges(self.tok, self.predicts_heading)
+            tok = torch.stack([value_to_token(p[..., k, :] @ bin_values(rs[k], n, p.device), rs[k], n)
+                               for k in range(self.k)], -1)
+        else:
+            tok = logits[..., :n].argmax(-1)
+        end = logits[..., 0, self.tok.eos] > torch.logsumexp(logits[..., 0, :n], -1)
+        tok[..., 0] = torch.where(end, self.tok.eos, tok[..., 0])
+        return tok
 
     # ---------------------------------------------------------------- training
     def forward(self, batch: dict, p_teacher: float = 1.0, generator: torch.Generator | None = None) -> dict:

@@ -67,3 +67,23 @@ def test_token_losses_ignore_pad_and_the_expected_value_term_is_in_metres():
     step = 24 / 1199
     assert ce2.item() > 10
     assert mse2.item() == pytest.approx(2 * (50 * step) ** 2 + (50 * 2 * math.pi / 1199) ** 2, rel=0.02)
+
+
+def test_soft_token_ce_tends_to_the_hard_one_and_spreads_with_sigma():
+    from model.losses import soft_token_ce
+
+    t = get_config("tiny").tokens
+    torch.manual_seed(0)
+    logits = torch.randn(2, 5, 3, t.vocab)
+    targets = torch.randint(0, t.n_bins, (2, 5, 3))
+    targets[0, 4] = t.eos
+    targets[1, 3:] = t.pad
+    hard = torch.nn.functional.cross_entropy(logits.flatten(0, 2), torch.where(targets == t.pad, -100, targets).flatten())
+    assert soft_token_ce(logits, targets, t.n_bins, t.pad, 0.05).item() == pytest.approx(hard.item(), rel=1e-5)
+    # the target is a Gaussian of sigma bins: predicting exactly it costs its entropy, 0.5 ln(2 pi e sigma^2)
+    bins = torch.arange(t.vocab, dtype=torch.float64)
+    gauss = lambda c: torch.where(bins < t.n_bins, -0.5 * ((bins - c) / 4.0) ** 2, torch.tensor(-1e4, dtype=torch.float64))
+    tgt = torch.tensor([[[500]]])
+    best = soft_token_ce(gauss(500.0).view(1, 1, 1, -1), tgt, t.n_bins, t.pad, 4.0)
+    assert best.item() == pytest.approx(0.5 * math.log(2 * math.pi * math.e * 16), rel=1e-3)
+    assert soft_token_ce(gauss(510.0).view(1, 1, 1, -1), tgt, t.n_bins, t.pad, 4.0) > best + 1.0

@@ -120,3 +120,24 @@ def test_predict_is_greedy_decoding_of_the_trained_distribution():
     mot = torch.where(out["motion_prob"][..., 0] >= 0.5, 1, -1)
     directional = v & (batch["motion"] != 0)
     assert (mot[directional] == batch["motion"][directional].long()).float().mean() > 0.95
+
+
+def test_greedy_decoding_rules():
+    from dataclasses import replace
+
+    cfg = get_config("tiny")
+    t = cfg.tokens
+    model = build_model(cfg)
+    logits = torch.full((1, 1, 3, t.vocab), -30.0)
+    logits[..., 0, 100] = 0.0  # x: two equally likely bins, 100 and 300, and an EOS slightly more likely than either
+    logits[..., 0, 300] = 0.0
+    logits[..., 0, t.eos] = 0.5
+    logits[..., 1:, 700] = 5.0
+    logits[..., 1:, t.eos] = 9.0  # y and theta never end the sequence
+    tok = model._greedy(logits)
+    assert tok[0, 0, 0].item() in (100, 300) and tok[0, 0, 1:].tolist() == [700, 700]  # EOS mass < value mass
+    logits[..., 0, t.eos] = 1.0  # now EOS outweighs the value bins together (e > 2)
+    assert model._greedy(logits)[0, 0, 0].item() == t.eos
+    mean_model = build_model(replace(cfg, model=replace(cfg.model, decode="mean")))
+    logits[..., 0, t.eos] = -30.0
+    assert mean_model._greedy(logits)[0, 0, 0].item() == 200  # the expected value of bins 100 and 300
