@@ -2,7 +2,7 @@
 
 A policy (the trained planner, or the expert) hands over a :class:`LocalPlan` every policy period
 (5 Hz): poses in ``base_link`` of that moment and a motion state (+1 forward / -1 reverse) per pose.
-:func:`first_segment` keeps the plan's **first direction segment** -- the part up to the first change
+:func:`make_segment` keeps the plan's **first direction segment** -- the part up to the first change
 of motion state -- as the path to follow, in ``map``; its end is a stop point (a cusp or the end of
 the manoeuvre) unless the plan was cut by its horizon while still moving. :func:`track_step` then
 drives one physics step with the expert's own tracking controller (:mod:`datagen.controller`: the
@@ -19,9 +19,12 @@ Rules where the planner's output is ambiguous (documented choices):
   of a cusp the car has already reached: it is skipped;
 * a segment whose end lies behind the car in its own direction of travel (geometry and motion state
   disagree), or that is shorter than 5 cm, means "stand": the car holds on the brake;
-* headings: the planner's yaw where it predicts one, else the path's tangent (turned by pi when
-  reversing). Curvature is the steering curvature ``d(yaw)/ds * direction``, smoothed over ~0.5 m
-  and clipped to the car's lock.
+* the path is the waypoints themselves, not re-anchored at the car (a path drawn from the car to the
+  first waypoint would hide the car's offset from the plan from the feedback law);
+* headings: the planner's yaw where it predicts one, else the path's tangent (central differences,
+  turned by pi when reversing). Curvature is the steering curvature ``d(yaw)/ds * direction``,
+  smoothed over ~0.5 m and clipped to the car's lock;
+* the speed profile aims ``STOP_LEAD`` (5 cm) before the stop point, what the brake lag adds back.
 """
 
 from __future__ import annotations

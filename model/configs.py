@@ -173,7 +173,7 @@ class ModelConfig:
     heatmap_sigma: float = 0.5
     gru_hidden: int = 64
     dropout: float = 0.1
-    decode: str = "argmax"
+    decode: str = "mean"
 
     def __post_init__(self):
         object.__setattr__(self, "enc_channels", tuple(self.enc_channels))
@@ -197,7 +197,7 @@ class LossConfig:
     true shift point); ``depth``: cross-entropy of the depth bins."""
 
     token_ce: float = 1.0
-    token_sigma: float = 0.0
+    token_sigma: float = 4.0
     waypoint: float = 1.0
     motion_ce: float = 1.0
     smooth: float = 0.2

@@ -110,7 +110,7 @@ _FS_SHADOW = """
 uniform float k;
 layout(location = 0) out vec4 f_col;
 layout(location = 1) out float f_depth;
-void main() { f_col = vec4(k, k, k, 1.0); f_depth = 1.0; }
+void main() { f_col = vec4(k, k, k, 1.0); f_depth = 0.0; }  // masked out
 """
 
 
@@ -402,8 +402,8 @@ class Renderer:
                 vaos["sky"][0].render(mgl.TRIANGLES)
 
     def _draw_ego_shadow(self, i: int) -> None:
-        """Multiply the ground under the ego's shadow by the shadow factor (colour only: the
-        blend keeps the class in alpha and the z attachment, whose source value is 1)."""
+        """Multiply the ground under the ego's shadow by the shadow factor (the colour mask keeps
+        the class in alpha and the z attachment; the polygon offset puts it over every decal)."""
         mgl, ctx, fbo = self._mgl, self.ctx, self.fbo
         ctx.polygon_offset = _SHADOW_OFFSET
         ctx.depth_func = "<="
