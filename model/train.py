@@ -5,9 +5,11 @@ NCCL on CUDA).
 A run directory holds ``config.json``, ``metrics.csv`` (one row per epoch), ``checkpoint_last.pt``
 (after every epoch, every ``ckpt_every_s`` seconds and at the end) and ``checkpoint_best.pt`` (lowest
 validation L2; only with a ``val`` split), and ``summary.json`` at the end. ``resume=True`` continues
-from ``checkpoint_last.pt`` (model, optimiser, schedule, scaler, random generators, position inside the
-epoch) with the stored configuration: an interrupted and resumed run ends with the same weights as an
-uninterrupted one. ``max_steps`` only stops early: the learning-rate schedule always spans every epoch.
+from ``checkpoint_last.pt`` (model, optimiser, schedule, scaler, position inside the epoch) with the
+stored configuration; the data order, the target noise, dropout and the scheduled-sampling draws are all
+functions of (seed, epoch or step, rank), so an interrupted and resumed run ends with the same weights as
+an uninterrupted one. ``max_steps`` only stops early: the learning-rate schedule always spans every epoch.
+``train_processes`` runs DDP over local CPU processes without torchrun.
 """
 
 from __future__ import annotations
@@ -150,6 +152,10 @@ def load_data(cfg: ExperimentConfig, data_dir, cache_dir=None, opener=None, prog
     return train_eps, val_eps
 
 
+def _step_seed(seed: int, rank: int, step: int) -> int:
+    return (seed * 1_000_003 + rank * 7_919 + step * 2) % (2 ** 63)
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -231,17 +237,15 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, total, warmup, tc.lr, tc.min_lr))
     use_amp = tc.amp and device.type == "cuda"
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
-    gen = torch.Generator().manual_seed(tc.seed * 1009 + rank)
+    gen = torch.Generator()
     step, epoch, epoch_step, best, history, elapsed0 = 0, 0, 0, math.inf, [], 0.0
     if ck is not None:
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
         scaler.load_state_dict(ck["scaler"])
-        gen.set_state(ck["generator"])
         step, epoch, epoch_step = ck["step"], ck["epoch"], ck["epoch_step"]
         best, history, elapsed0 = ck["best"], list(ck["history"]), ck["elapsed_s"]
-        torch.set_rng_state(ck["torch_rng"])
         if epoch_step >= steps_per_epoch:
             epoch, epoch_step = epoch + 1, 0
     calib = {k: torch.from_numpy(v)
@@ -250,9 +254,9 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
     def checkpoint(path: Path) -> None:
         _save({"format": CHECKPOINT_FORMAT, "config": cfg.to_dict(), "model": net.state_dict(),
                "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "scaler": scaler.state_dict(),
-               "generator": gen.get_state(), "step": step, "epoch": epoch, "epoch_step": epoch_step,
+               "step": step, "epoch": epoch, "epoch_step": epoch_step,
                "best": best, "history": history, "elapsed_s": elapsed0 + time.time() - t_start,
-               "calibration": calib, "variant": cfg.variant, "torch_rng": torch.get_rng_state()}, path)
+               "calibration": calib, "variant": cfg.variant}, path)
 
     if main and not (out / "metrics.csv").exists():
         with open(out / "metrics.csv", "w", newline="") as f:
@@ -276,6 +280,9 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
                 break
             b = to_device(batch, device)
             p_teacher = teacher_prob(step / max(total, 1), cfg)
+            # dropout and sampling draws are a function of (seed, rank, step): a resumed run repeats them
+            torch.manual_seed(_step_seed(tc.seed, rank, step))
+            gen.manual_seed(_step_seed(tc.seed, rank, step) + 1)
             with torch.autocast(device.type, dtype=torch.float16, enabled=use_amp):
                 loss, parts = compute_losses(model(b, p_teacher, gen), b, cfg)
             opt.zero_grad(set_to_none=True)

@@ -53,7 +53,10 @@ def test_depth_loss_ignores_pixels_without_depth():
 
 
 def test_token_losses_ignore_pad_and_the_expected_value_term_is_in_metres():
+    from dataclasses import replace
+
     cfg = get_config("tiny")
+    cfg = replace(cfg, loss=replace(cfg.loss, token_sigma=0.0))  # hard labels
     t = cfg.tokens
     wp = torch.tensor([[[1.0, -1.0, 0.0], [2.0, -1.0, 0.0], [0.0, 0.0, 0.0]]])
     valid = torch.tensor([[True, True, False]])

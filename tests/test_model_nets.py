@@ -96,8 +96,13 @@ def test_mixed_precision_forward_and_backward():
 
 
 def test_predict_is_greedy_decoding_of_the_trained_distribution():
-    """After overfitting one batch, the autoregressive prediction reproduces the training trajectory."""
+    """After overfitting one batch, the autoregressive prediction reproduces the training trajectory. (Hard
+    labels and argmax decoding: a model that memorized two samples is too sensitive to its inputs to be fed
+    anything but the exact tokens it was trained on.)"""
+    from dataclasses import replace
+
     cfg = get_config("tiny")
+    cfg = replace(cfg, model=replace(cfg.model, decode="argmax"), loss=replace(cfg.loss, token_sigma=0.0))
     torch.manual_seed(0)
     model = build_model(cfg)
     batch = synthetic_batch(cfg, b=2)
@@ -127,7 +132,7 @@ def test_greedy_decoding_rules():
 
     cfg = get_config("tiny")
     t = cfg.tokens
-    model = build_model(cfg)
+    model = build_model(replace(cfg, model=replace(cfg.model, decode="argmax")))
     logits = torch.full((1, 1, 3, t.vocab), -30.0)
     logits[..., 0, 100] = 0.0  # x: two equally likely bins, 100 and 300, and an EOS slightly more likely than either
     logits[..., 0, 300] = 0.0

@@ -76,7 +76,10 @@ def test_resume_needs_a_checkpoint_and_the_same_config(data, tmp_path):
 
 
 def test_resumed_run_matches_an_uninterrupted_one(data, tmp_path):
-    cfg = with_overrides(get_config("tiny/set8"), epochs=2)  # scheduled sampling: the generator is restored too
+    from dataclasses import replace
+
+    cfg = with_overrides(get_config("tiny/set8"), epochs=2)  # scheduled sampling and dropout draws repeat too
+    cfg = replace(cfg, model=replace(cfg.model, dropout=0.1))
     a, b = tmp_path / "a", tmp_path / "b"
     _train(data, a, cfg=cfg, max_steps=32)  # 29 steps per epoch: crosses into the second epoch
     _train(data, b, cfg=cfg, max_steps=12)
