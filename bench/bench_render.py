@@ -28,6 +28,8 @@ def main(argv=None) -> int:
     ap.add_argument("--spawn", type=int, default=16)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-cull", action="store_true", help="draw every chunk in every view")
+    ap.add_argument("--png", choices=("auto", "isal", "opencv"), default="auto",
+                    help="16-bit PNG deflate: ISA-L (isal package) or OpenCV's zlib (default: ISA-L if installed)")
     args = ap.parse_args(argv)
 
     cpus = sorted(os.sched_getaffinity(0))
@@ -39,7 +41,7 @@ def main(argv=None) -> int:
 
     cv2.setNumThreads(1)
     from parksim.render import Renderer
-    from parksim.render.encode import encode_depth_png, encode_jpeg
+    from parksim.render.encode import PNG_ENCODER, encode_depth_png, encode_jpeg
     from parksim.tasks import Task, make_scene
 
     scene = make_scene(Task(args.slot, args.spawn, args.seed))
@@ -60,13 +62,15 @@ def main(argv=None) -> int:
             views = r.render(p)
             if encode:
                 for v in views.values():
-                    nbytes += len(encode_jpeg(v.rgb, 90)) + len(encode_depth_png(v.depth))
+                    nbytes += len(encode_jpeg(v.rgb, 90)) + len(encode_depth_png(v.depth, args.png))
         return n / (time.perf_counter() - w0), n / (time.process_time() - c0), nbytes / max(n, 1) / 4
 
     def line(label, runs):
         wall = sorted(x[0] for x in runs)
         cpu = sorted(x[1] for x in runs)
-        extra = f"; JPEG q90 + 16-bit PNG = {runs[0][2] / 1024:.1f} kB per view" if runs[0][2] else ""
+        png = PNG_ENCODER if args.png == "auto" else args.png
+        extra = (f"; JPEG q90 + 16-bit PNG ({png} deflate) = {runs[0][2] / 1024:.1f} kB per view"
+                 if runs[0][2] else "")
         print(f"{label:18s}: best {cpu[-1]:6.1f} frames/s per CPU-second ({1000 / cpu[-1]:.2f} ms), median "
               f"{cpu[len(cpu) // 2]:6.1f}; wall best {wall[-1]:6.1f}, median {wall[len(wall) // 2]:6.1f} frames/s{extra}")
 

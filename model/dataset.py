@@ -153,8 +153,12 @@ class EpisodeCache:
                               "version": PREPROC_VERSION}, sort_keys=True)
         self.key = hashlib.sha1(key_src.encode()).hexdigest()[:12]
         self.root = Path(cache_dir) / f"v{PREPROC_VERSION}-{self.key}"
-        self.root.mkdir(parents=True, exist_ok=True)
-        (self.root / "key.json").write_text(key_src + "\n")
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            (self.root / "key.json").write_text(key_src + "\n")
+        except OSError as e:
+            raise UserError(f"cannot write the preprocessing cache in {cache_dir} ({e.strerror}); "
+                            "choose another with --cache DIR") from None
         self.index_path = self.root / "index.json"
         self.index = json.loads(self.index_path.read_text()) if self.index_path.exists() else {}
 

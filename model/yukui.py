@@ -23,7 +23,7 @@ from model.bev import BEVEncoder, LiftSplat
 from model.configs import ExperimentConfig
 from model.fusion import TargetFusion, TargetHeatmap
 from model.layers import Decoder
-from model.tokens import bin_values, deserialize_waypoints, ranges, serialize_waypoints, value_to_token
+from model.tokens import bin_values, deserialize_waypoints, ranges, serialize_waypoints
 
 
 class PerceptionTrunk(nn.Module):
@@ -58,10 +58,14 @@ class YukuiPlanner(nn.Module):
         d = m.d_model
         self.trunk = PerceptionTrunk(cfg, target_heatmap=m.target_encoding == "bev")
         self.fusion = TargetFusion(cfg.bev, m)
-        self.embed = nn.ModuleList(nn.Embedding(t.vocab, d) for _ in range(self.k))
+        # one table / one linear layer for the K components (component k uses rows / outputs k*V .. k*V+V-1)
+        self.embed = nn.Embedding(self.k * t.vocab, d)
         self.step_pos = nn.Parameter(torch.randn(self.q + 1, d) * 0.02)
         self.traj = Decoder(m.traj_layers, d, m.n_heads, m.ff_mult, m.dropout)
-        self.heads = nn.ModuleList(nn.Linear(d, t.vocab) for _ in range(self.k))
+        self.heads = nn.Linear(d, self.k * t.vocab)
+        self.register_buffer("offsets", torch.arange(self.k) * t.vocab, persistent=False)
+        rs = ranges(t, self.predicts_heading)
+        self.register_buffer("bins", torch.stack([bin_values(r, t.n_bins) for r in rs]), persistent=False)  # (K, N_u)
         if self.has_motion:
             self.motion_queries = nn.Parameter(torch.randn(self.q, d) * 0.02)
             self.motion_fuse = Decoder(m.motion_fuse_layers, d, m.n_heads, m.ff_mult, m.dropout, self_attn=False)
@@ -76,11 +80,11 @@ class YukuiPlanner(nn.Module):
 
     def _embed(self, tok: torch.Tensor, start: int) -> torch.Tensor:
         """tok (B, T, K) -> (B, T, d) with the step embeddings of steps start .. start+T-1."""
-        e = sum(emb(tok[..., k]) for k, emb in enumerate(self.embed))
+        e = self.embed(tok + self.offsets).sum(-2)
         return e + self.step_pos[start:start + tok.shape[1]]
 
     def _logits(self, hidden: torch.Tensor) -> torch.Tensor:
-        return torch.stack([h(hidden) for h in self.heads], 2)  # (B, T, K, V)
+        return self.heads(hidden).unflatten(-1, (self.k, self.tok.vocab))  # (B, T, K, V)
 
     def _motion(self, traj_hidden: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
         q = self.motion_queries[None].expand(traj_hidden.shape[0], -1, -1)
@@ -95,10 +99,9 @@ class YukuiPlanner(nn.Module):
         nearest to the expected value (``decode="mean"``). BOS and PAD are never predicted."""
         n = self.tok.n_bins
         if self.decode == "mean":
-            p = logits[..., :n].float().softmax(-1)
-            rs = ranges(self.tok, self.predicts_heading)
-            tok = torch.stack([value_to_token(p[..., k, :] @ bin_values(rs[k], n, p.device), rs[k], n)
-                               for k in range(self.k)], -1)
+            ev = (logits[..., :n].float().softmax(-1) * self.bins).sum(-1)  # (..., K) expected values
+            tok = torch.round((ev - self.bins[:, 0]) / (self.bins[:, -1] - self.bins[:, 0]) * (n - 1)).long()
+            tok = tok.clamp(0, n - 1)
         else:
             tok = logits[..., :n].argmax(-1)
         end = logits[..., 0, self.tok.eos] > torch.logsumexp(logits[..., 0, :n], -1)

@@ -2,6 +2,8 @@
 
 import math
 
+import cv2
+
 import numpy as np
 import pytest
 
@@ -85,3 +87,21 @@ def test_jpeg_and_mosaic():
     assert img.dtype == np.uint8 and img.shape[0] > 600 and img.shape[1] > 1600
     c = colorize_depth(depth)
     assert (c[:50] == 0).all() and c[50:].any()
+
+
+def test_isal_png_is_a_standard_lossless_16_bit_png():
+    pytest.importorskip("isal")
+    from PIL import Image
+    import io
+
+    from parksim.render.encode import png16
+
+    rng = np.random.default_rng(3)
+    for shape in ((300, 400), (7, 13), (1, 1)):
+        mm = rng.integers(0, 65536, size=shape, dtype=np.uint16)
+        mm.flat[0], mm.flat[-1] = 0, 65535
+        data = png16(mm)
+        assert np.array_equal(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED), mm)
+        with Image.open(io.BytesIO(data)) as im:  # an independent decoder
+            assert im.size == shape[::-1]
+            assert np.array_equal(np.asarray(im, dtype=np.uint16), mm)

@@ -71,10 +71,13 @@ def png16(mm: np.ndarray, level: int = 1) -> bytes:
             + _chunk(b"IEND", b""))
 
 
-def encode_depth_png(depth: np.ndarray) -> bytes:
-    """(H, W) float32 z [m] -> 16-bit PNG bytes of millimetres."""
+def encode_depth_png(depth: np.ndarray, encoder: str = "auto") -> bytes:
+    """(H, W) float32 z [m] -> 16-bit PNG bytes of millimetres. ``encoder``: ``"auto"`` (ISA-L
+    when installed, else OpenCV), ``"isal"`` or ``"opencv"``."""
+    if encoder not in ("auto", "isal", "opencv"):
+        raise ValueError(f"unknown PNG encoder {encoder!r}")
     mm = depth_to_mm(depth)
-    if _deflate is not None:
+    if encoder == "isal" or (encoder == "auto" and _deflate is not None):
         return png16(mm)
     ok, buf = cv2.imencode(".png", mm, PNG_PARAMS)
     if not ok:
