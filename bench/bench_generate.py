@@ -12,6 +12,7 @@ one episode on one core (simulation, renderer set-up, rendering, BEV, encoding a
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import sys
 import tempfile
@@ -96,8 +97,16 @@ def main() -> None:
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_gen_"))
     workers = args.workers or default_workers()
     print(f"generating {args.tasks} tasks with {workers} worker(s), images {'off' if args.no_render else 'on'}, into {out}")
+    import resource
+
+    def cpu() -> float:
+        a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+        return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+    c0 = cpu()
     rep = generate(GenerateOptions(tasks=args.tasks, out=out, seed=args.seed, workers=workers,
                                    render=not args.no_render, progress=False))
+    cpu_s = cpu() - c0
     t = rep.seconds
     pool = rep.selection.pool_size
     print(format_table(rep.selection))
@@ -108,6 +117,11 @@ def main() -> None:
     mb = rep.bytes / 1e6
     print(f"END TO END: {rep.episodes} tasks in {t['total']:.1f} s = {rep.episodes / t['total'] * 60:.1f} tasks/min, "
           f"{rep.frames / t['total']:.1f} frames/s, {mb / rep.episodes:.2f} MB per task ({mb:.0f} MB in all)")
+    ideal = cpu_s / workers
+    print(f"CPU time (all processes): {cpu_s:.0f} s = {cpu_s / rep.episodes:.2f} s per task, "
+          f"{cpu_s / max(rep.frames, 1) * 1e3:.1f} ms per recorded frame; on {workers} idle core(s) that is "
+          f"{ideal:.0f} s = {rep.episodes / ideal * 60:.1f} tasks/min, {rep.frames / ideal:.1f} frames/s "
+          f"(load average now {os.getloadavg()[0]:.1f})")
     if not args.no_breakdown:
         breakdown(not args.no_render)
     if not args.keep and not args.out:

@@ -5,7 +5,8 @@
 
 Training: full optimisation steps (forward, losses, backward, clipping, Adam) of the configuration's batch
 size on synthetic batches with the E2E Parking camera rig, after two warm-up steps, with
-``--train-threads`` torch threads. Inference: ``Planner.predict`` on one frame of four 400 x 300 images
+``--train-threads`` torch threads (one per process is what ``parksim train`` runs on a CPU: multiply by
+the number of processes, one per core). Inference: ``Planner.predict`` on one frame of four 400 x 300 images
 (resize, input building, autoregressive decoding, motion branch) with ``--threads`` threads (one core by
 default). Goal for ``cpu``: <= 50 ms per frame, real time at the recording rate of 5 Hz.
 """
@@ -13,6 +14,7 @@ default). Goal for ``cpu``: <= 50 ms per frame, real time at the recording rate 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -46,16 +48,16 @@ def synthetic_batch(cfg, rig, b: int, rng: np.random.Generator) -> dict:
     }
 
 
-def bench_train(cfg, rig, steps: int, threads: int) -> float:
+def bench_train(cfg, rig, steps: int, threads: int) -> tuple[float, float]:
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     model = build_model(cfg).train()
     opt = torch.optim.Adam(model.parameters(), cfg.train.lr)
     batch = synthetic_batch(cfg, rig, cfg.train.batch_size, np.random.default_rng(0))
     p_teacher = 0.5 if cfg.train.scheduled_sampling else 1.0
-    times = []
+    times, cpu = [], []
     for i in range(steps + 2):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         loss, _ = compute_losses(model(batch, p_teacher), batch, cfg)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -63,10 +65,12 @@ def bench_train(cfg, rig, steps: int, threads: int) -> float:
         opt.step()
         if i >= 2:
             times.append(time.perf_counter() - t0)
-    return cfg.train.batch_size / statistics.median(times)
+            cpu.append(time.process_time() - c0)
+    b = cfg.train.batch_size
+    return b / statistics.median(times), b / statistics.median(cpu)
 
 
-def bench_infer(cfg, rig, frames: int, threads: int) -> tuple[float, float, int]:
+def bench_infer(cfg, rig, frames: int, threads: int) -> tuple[float, float, float, int]:
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     model = build_model(cfg)
@@ -74,13 +78,15 @@ def bench_infer(cfg, rig, frames: int, threads: int) -> tuple[float, float, int]
     rng = np.random.default_rng(1)
     images = {c: rng.integers(0, 256, (300, 400, 3), dtype=np.uint8) for c in cfg.data.cameras}
     target = np.array([4.0, -5.0, 1.5], np.float32)
-    times = []
+    times, cpu = [], []
     for i in range(frames + 3):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         planner.predict(images, target)
         if i >= 3:
             times.append(1000 * (time.perf_counter() - t0))
-    return statistics.median(times), float(np.percentile(times, 90)), sum(p.numel() for p in model.parameters())
+            cpu.append(1000 * (time.process_time() - c0))
+    return (statistics.median(times), float(np.percentile(times, 90)), statistics.median(cpu),
+            sum(p.numel() for p in model.parameters()))
 
 
 def main() -> None:
@@ -88,20 +94,25 @@ def main() -> None:
     ap.add_argument("--config", default="cpu", help="preset (paper, cpu, tiny)")
     ap.add_argument("--variants", default="sunnyparking,parking_e2e,transfuser")
     ap.add_argument("--threads", type=int, default=1, help="torch threads for inference (one core: 1)")
-    ap.add_argument("--train-threads", type=int, default=2)
+    ap.add_argument("--train-threads", type=int, default=1,
+                    help="torch threads for training (1: what each `parksim train` process uses on a CPU)")
     ap.add_argument("--steps", type=int, default=8)
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--no-train", action="store_true")
     args = ap.parse_args()
     rig = e2e_rig()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads available; preset {args.config}")
-    print(f"{'variant':<14} {'params':>9} {'train samples/s':>16} {'infer ms (median)':>18} {'p90':>7}")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"torch {torch.__version__}; preset {args.config}; train threads {args.train_threads}, inference threads "
+          f"{args.threads}; load average {load:.1f} on {os.cpu_count()} cores (wall-clock figures suffer when it is "
+          f"high; the cpu columns count this process's CPU time only)")
+    print(f"{'variant':<14} {'params':>8} {'train samp/s':>13} {'(per cpu-s)':>12} {'infer ms':>9} {'p90':>6} "
+          f"{'cpu ms':>7}")
     for v in args.variants.split(","):
         name = args.config if v == "sunnyparking" else f"{args.config}/{v}"
         cfg = get_config(name)
-        sps = float("nan") if args.no_train else bench_train(cfg, rig, args.steps, args.train_threads)
-        med, p90, n = bench_infer(cfg, rig, args.frames, args.threads)
-        print(f"{v:<14} {n / 1e6:>8.2f}M {sps:>16.1f} {med:>18.1f} {p90:>7.1f}", flush=True)
+        sps, sps_cpu = (float("nan"),) * 2 if args.no_train else bench_train(cfg, rig, args.steps, args.train_threads)
+        med, p90, cpu, n = bench_infer(cfg, rig, args.frames, args.threads)
+        print(f"{v:<14} {n / 1e6:>7.2f}M {sps:>13.1f} {sps_cpu:>12.1f} {med:>9.1f} {p90:>6.1f} {cpu:>7.1f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -382,4 +382,4 @@ def generate(opts: GenerateOptions) -> GenerateReport:
                           {"simulate": t1 - t0, "record": t2 - t1, "total": time.perf_counter() - t0}, size, frames)
 
 
-__all__ = ["GenerateOptions", "GenerateReport", "generate", "raw_spec", "load_rows", "chosen_episodes", "asdict"]
+__all__ = ["GenerateOptions", "GenerateReport", "generate", "raw_spec", "load_rows", "chosen_episodes"]

@@ -91,6 +91,18 @@ def test_one_worker_gives_identical_episodes(reference, tmp_path):
         (out / "manifest.csv").read_text().replace(str(out), "")
 
 
+def test_resimulated_episodes_are_identical(reference, tmp_path):
+    """Without phase 1's cached frames, phase 2 drives the chosen tasks again: same files."""
+    import shutil
+
+    out, _ = reference
+    for name in ("run.json", "raw.jsonl"):
+        shutil.copy(out / name, tmp_path / name)
+    rep = generate(_opts(tmp_path, workers=2))
+    assert rep.written == N_TASKS and not any((tmp_path / "sim").glob("*.npz"))
+    assert _digests(tmp_path) == _digests(out)
+
+
 def _spawn(out: Path) -> subprocess.Popen:
     code = ("import sys; from datagen.generate import GenerateOptions, generate; "
             f"generate(GenerateOptions(tasks={N_TASKS}, out=sys.argv[1], seed=0, batch_size={BATCH}, workers=2, "

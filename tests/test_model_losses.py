@@ -81,11 +81,14 @@ def test_soft_token_ce_tends_to_the_hard_one_and_spreads_with_sigma():
     targets = torch.randint(0, t.n_bins, (2, 5, 3))
     targets[0, 4] = t.eos
     targets[1, 3:] = t.pad
-    hard = torch.nn.functional.cross_entropy(logits.flatten(0, 2), torch.where(targets == t.pad, -100, targets).flatten())
+    labels = torch.where(targets == t.pad, -100, targets).flatten()
+    hard = torch.nn.functional.cross_entropy(logits.flatten(0, 2), labels)
     assert soft_token_ce(logits, targets, t.n_bins, t.pad, 0.05).item() == pytest.approx(hard.item(), rel=1e-5)
     # the target is a Gaussian of sigma bins: predicting exactly it costs its entropy, 0.5 ln(2 pi e sigma^2)
     bins = torch.arange(t.vocab, dtype=torch.float64)
-    gauss = lambda c: torch.where(bins < t.n_bins, -0.5 * ((bins - c) / 4.0) ** 2, torch.tensor(-1e4, dtype=torch.float64))
+    def gauss(c):
+        return torch.where(bins < t.n_bins, -0.5 * ((bins - c) / 4.0) ** 2, torch.tensor(-1e4, dtype=torch.float64))
+
     tgt = torch.tensor([[[500]]])
     best = soft_token_ce(gauss(500.0).view(1, 1, 1, -1), tgt, t.n_bins, t.pad, 4.0)
     assert best.item() == pytest.approx(0.5 * math.log(2 * math.pi * math.e * 16), rel=1e-3)
