@@ -94,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as e:
         print(f"parksim: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into e.g. `head`: not an error of ours
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print("parksim: interrupted", file=sys.stderr)
         return 130
