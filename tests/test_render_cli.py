@@ -70,3 +70,20 @@ def test_export_mesh_is_in_the_map_frame(tmp_path):
     assert ego[:, 2].max() == pytest.approx(v.height, abs=0.01)
     with pytest.raises(UserError):
         export_mesh(scene, str(tmp_path / "scene.xyz"))
+
+
+def test_parking_env_camera_observations():
+    from parksim.env import ParkingEnv
+
+    env = ParkingEnv(cameras=True)
+    try:
+        obs, _ = env.reset(seed=0, options={"slot": "3", "spawn": 16, "task_seed": 0})
+        assert env.observation_space.contains(obs)
+        assert set(obs["cameras"]) == {"front", "left", "right", "rear"}
+        before = obs["cameras"]["front"].copy()
+        for _ in range(5):
+            obs, *_ = env.step({"throttle": [0.5], "brake": [0.0], "steer": [0.0], "gear": 3})
+        assert env.observation_space.contains(obs)
+        assert not np.array_equal(before, obs["cameras"]["front"])  # the view moves with the car
+    finally:
+        env.close()
