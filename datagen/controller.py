@@ -25,11 +25,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from datagen.drivers import DriverProfile
 from datagen.path import Path
 from parksim.config import VehicleConfig
+from parksim.geometry import clamp
 from parksim.vehicle import VehicleState, pedals_for_accel
 
 K_E = 1.0  # lateral gain [1/m^2] at tracking_gain 1
@@ -73,18 +75,11 @@ class SegmentRef:
             yaw = p[0, 2]
             e = -(x - p[0, 0]) * math.sin(yaw) + (y - p[0, 1]) * math.cos(yaw)
             return 0.0, lo, e, yaw
-        a = p[:-1, :2]
-        seg = p[1:, :2] - a
-        L2 = np.maximum((seg ** 2).sum(1), 1e-12)
-        t = np.clip(((x - a[:, 0]) * seg[:, 0] + (y - a[:, 1]) * seg[:, 1]) / L2, 0.0, 1.0)
-        q = a + seg * t[:, None]
-        d2 = (x - q[:, 0]) ** 2 + (y - q[:, 1]) ** 2
-        j = int(np.argmin(d2))
+        j, tt, qx, qy = _nearest_on_polyline(p, float(x), float(y))
         i = lo + j
-        tt = float(t[j])
-        s = self.s[i] + tt * (self.s[i + 1] - self.s[i])
-        yaw = self.poses[i, 2] + tt * (self.poses[i + 1, 2] - self.poses[i, 2])
-        e = -(x - q[j, 0]) * math.sin(yaw) + (y - q[j, 1]) * math.cos(yaw)
+        s = float(self.s[i] + tt * (self.s[i + 1] - self.s[i]))
+        yaw = float(self.poses[i, 2] + tt * (self.poses[i + 1, 2] - self.poses[i, 2]))
+        e = -(x - qx) * math.sin(yaw) + (y - qy) * math.cos(yaw)
         if i == 0 and tt == 0.0:
             # before the start: distance still to go to reach it, along the travel direction
             st = self.poses[0]
@@ -99,6 +94,23 @@ class SegmentRef:
 
     def at(self, s: float, values: np.ndarray) -> float:
         return float(np.interp(s, self.s, values))
+
+
+@nb.njit(cache=True, nogil=True)
+def _nearest_on_polyline(p: np.ndarray, x: float, y: float) -> tuple[int, float, float, float]:
+    """Closest point to ``(x, y)`` on the polyline through the rows of ``p`` (K >= 2, columns x, y, ...):
+    ``(segment j, fraction t in [0, 1], point x, point y)``; the first segment wins a tie."""
+    best, bj, bt, bx, by = np.inf, 0, 0.0, 0.0, 0.0
+    for j in range(p.shape[0] - 1):
+        ax, ay = p[j, 0], p[j, 1]
+        sx, sy = p[j + 1, 0] - ax, p[j + 1, 1] - ay
+        L2 = max(sx * sx + sy * sy, 1e-12)
+        t = min(max(((x - ax) * sx + (y - ay) * sy) / L2, 0.0), 1.0)
+        qx, qy = ax + sx * t, ay + sy * t
+        d2 = (x - qx) ** 2 + (y - qy) ** 2
+        if d2 < best:
+            best, bj, bt, bx, by = d2, j, t, qx, qy
+    return bj, bt, bx, by
 
 
 @dataclass(frozen=True)
@@ -126,7 +138,7 @@ def steer_target(vs: VehicleState, ref: SegmentRef, hint: int, prof: DriverProfi
     k = k_ref * math.cos(th) / max(denom, 0.2) - kth * ref.direction * th - ke * e * sinc
     delta = math.atan(vcfg.wheelbase * k)
     lim = vcfg.max_steer
-    return float(np.clip(delta, -lim, lim)), s, row, e, th
+    return clamp(delta, -lim, lim), s, row, e, th
 
 
 def speed_reference(ref: SegmentRef, s: float, stop_s: float, steer_now: float, prof: DriverProfile) -> float:
@@ -157,19 +169,19 @@ def hands_step(h: Hands, delta_target: float, v_ref: float, vs: VehicleState, pr
     if prof.steer_lag > 0:
         want = h.steer + (want - h.steer) * min(1.0, dt / prof.steer_lag)
     ds = prof.steer_rate * dt
-    steer = float(np.clip(np.clip(want, h.steer - ds, h.steer + ds), -vcfg.max_steer, vcfg.max_steer))
+    steer = clamp(clamp(want, h.steer - ds, h.steer + ds), -vcfg.max_steer, vcfg.max_steer)
     if hold:
         thr_t, brk_t = 0.0, max(0.5, h.brake)
     elif v_ref <= 0.0:
         thr_t, brk_t = 0.0, min(1.0, max(0.35, prof.decel * 1.5 / vcfg.max_decel))
     else:
         along = vs.v * vs.gear.direction if vs.gear.direction else 0.0
-        a_des = float(np.clip(K_V * (v_ref - along), -prof.decel, prof.accel))
+        a_des = clamp(K_V * (v_ref - along), -prof.decel, prof.accel)
         thr_t, brk_t = pedals_for_accel(a_des, vs, vcfg)
     step = prof.pedal_rate * dt
-    throttle = float(np.clip(thr_t, h.throttle - step, h.throttle + step))
+    throttle = clamp(thr_t, h.throttle - step, h.throttle + step)
     brake_rate = step * (3.0 if brk_t > h.brake and v_ref <= 0.0 else 1.0)  # stamping on the brake is faster
-    brake = float(np.clip(brk_t, h.brake - brake_rate, h.brake + brake_rate))
+    brake = clamp(brk_t, h.brake - brake_rate, h.brake + brake_rate)
     if throttle > 0 and brake > 0:  # one foot: leave one pedal before pressing the other
         if thr_t > 0:
             brake = max(0.0, h.brake - 2 * step)
@@ -177,4 +189,4 @@ def hands_step(h: Hands, delta_target: float, v_ref: float, vs: VehicleState, pr
         else:
             throttle = max(0.0, h.throttle - 2 * step)
             brake = 0.0 if throttle > 0 else brake
-    return Hands(steer, float(np.clip(throttle, 0, 1)), float(np.clip(brake, 0, 1)), float(noise))
+    return Hands(steer, clamp(throttle, 0.0, 1.0), clamp(brake, 0.0, 1.0), float(noise))

@@ -36,6 +36,7 @@ from datagen.hybrid_astar import PlanResult
 from datagen.path import Path
 from datagen.planner_scenario import Scenario
 from parksim.config import SimConfig
+from parksim.geometry import clamp
 from parksim.sim import Simulator, SimState
 from parksim.tasks import Scene, Task, make_scene, require_valid, scenario_dict
 from parksim.vehicle import Controls, Gear
@@ -211,8 +212,8 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
             final = k == len(segs) - 1
             early = 0.0 if final else min(prof.stop_early, 0.3 * ref.length)
             stop_s = ref.length - early
-            stop_s += float(np.clip(rng.normal(0.0, prof.stop_noise), -3 * prof.stop_noise, 3 * prof.stop_noise))
-            stop_s = float(np.clip(stop_s, 0.05, ref.length + 0.3))
+            stop_s += clamp(rng.normal(0.0, prof.stop_noise), -3 * prof.stop_noise, 3 * prof.stop_noise)
+            stop_s = clamp(stop_s, 0.05, ref.length + 0.3)
             gear = Gear.D if d > 0 else Gear.R
             pause = prof.shift_pause * (1.0 if gear != st.vehicle.gear else 0.3)
             phase, t_phase, row = 0, 0.0, 0
@@ -240,7 +241,7 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
                                        rng)
                     if vs.v == 0.0 and t_phase > 0.2:
                         break
-                c = Controls(hands.throttle, hands.brake, float(np.clip(hands.steer / vcfg.max_steer, -1, 1)), gear)
+                c = Controls(hands.throttle, hands.brake, clamp(hands.steer / vcfg.max_steer, -1.0, 1.0), gear)
                 rec.add(st, c, cur.clearance, cur.collided, phase, len(plans) - 1)
                 st, cur = sim.step_physics(st, c)
                 inf = cur
@@ -274,7 +275,7 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
     t_end = st.t + ep.park_hold
     while st.t < t_end - 1e-9:
         hands = hands_step(hands, hands.steer, 0.0, st.vehicle, prof, vcfg, dt, rng, hold=True)
-        c = Controls(hands.throttle, hands.brake, float(np.clip(hands.steer / vcfg.max_steer, -1, 1)), Gear.P)
+        c = Controls(hands.throttle, hands.brake, clamp(hands.steer / vcfg.max_steer, -1.0, 1.0), Gear.P)
         rec.add(st, c, cur.clearance, cur.collided, PHASES.index("park"), len(plans) - 1)
         st, cur = sim.step_physics(st, c)
         inf = cur

@@ -7,6 +7,7 @@ never resolved. The minimum clearance (footprint to nearest obstacle) comes from
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -57,14 +58,31 @@ class ContactChecker:
         self.ego = pymunk.Poly(self.body, ego_local_corners(vcfg))
         self.space.add(self.body, self.ego)
         self._local = np.asarray(ego_local_corners(vcfg))
-        self._polys = shapely.polygons(np.stack([ob.corners() for ob in self.obstacles])) if self.obstacles else None
+        # the footprint's bounding circle in base_link: centre and radius
+        self._ego_c = self._local.mean(0)
+        self._ego_r = float(np.hypot(*(self._local - self._ego_c).T).max())
+        self._fp_pose: tuple[float, float, float] | None = None
+        self._fp = np.zeros((4, 2))
+        if self.obstacles:
+            corners = np.stack([ob.corners() for ob in self.obstacles])  # (N, 4, 2)
+            self._polys = shapely.polygons(corners)
+            self._centres = corners.mean(1)  # (N, 2) inside each convex box
+            self._radii = np.hypot(*(corners - self._centres[:, None]).transpose(2, 0, 1)).max(1)  # (N,)
+        else:
+            self._polys = None
         self._ids = np.array([ob.id for ob in self.obstacles])
 
     def footprint(self, x: float, y: float, yaw: float) -> np.ndarray:
         """(4, 2) ego footprint corners in ``map`` for a rear-axle pose."""
-        c, s = np.cos(yaw), np.sin(yaw)
-        loc = self._local
-        return np.stack([x + c * loc[:, 0] - s * loc[:, 1], y + s * loc[:, 0] + c * loc[:, 1]], -1)
+        key = (x, y, yaw)
+        if key != self._fp_pose:  # the simulator asks twice per step for the same pose
+            c, s = math.cos(yaw), math.sin(yaw)
+            loc = self._local
+            fp = np.empty((4, 2))
+            fp[:, 0] = x + c * loc[:, 0] - s * loc[:, 1]
+            fp[:, 1] = y + s * loc[:, 0] + c * loc[:, 1]
+            self._fp_pose, self._fp = key, fp
+        return self._fp.copy()
 
     def query(self, x: float, y: float, yaw: float) -> Contact:
         """Contact state of the ego at rear-axle pose ``(x, y, yaw)`` in ``map``."""
@@ -78,8 +96,18 @@ class ContactChecker:
                 hits.append(self._by_shape[info.shape])
         if self._polys is None:
             return Contact(bool(hits), tuple(sorted(hits)), float("inf"), "")
-        ego = shapely.polygons(self.footprint(x, y, yaw))
-        d = shapely.distance(self._polys, ego)
-        k = int(np.argmin(d))
-        clearance = 0.0 if hits else float(d[k])
-        return Contact(bool(hits), tuple(sorted(hits)), clearance, str(self._ids[k]))
+        clearance, k = self.nearest(x, y, yaw)
+        return Contact(bool(hits), tuple(sorted(hits)), 0.0 if hits else clearance, str(self._ids[k]))
+
+    def nearest(self, x: float, y: float, yaw: float) -> tuple[float, int]:
+        """``(distance [m], index)`` of the obstacle nearest to the footprint at ``(x, y, yaw)``
+        (the first one on a tie). Exact: shapely measures only the obstacles whose bounding-circle
+        lower bound can beat the smallest centre-to-centre distance, an upper bound on the answer."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        ex, ey = self._ego_c
+        centre = np.array([x + c * ex - s * ey, y + s * ex + c * ey])
+        dc = np.hypot(*(self._centres - centre).T)  # both centres lie inside their convex shapes
+        cand = np.flatnonzero(dc - self._radii - self._ego_r <= dc.min())
+        d = shapely.distance(self._polys[cand], shapely.polygons(self.footprint(x, y, yaw)))
+        j = int(np.argmin(d))
+        return float(d[j]), int(cand[j])

@@ -6,12 +6,24 @@ counter-clockwise from the frame's x axis.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
 def wrap_angle(a):
     """Wrap an angle (scalar or array, radians) to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def wrap_angle_f(a: float) -> float:
+    """:func:`wrap_angle` for one Python float (no numpy overhead; for per-step code)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def clamp(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` for one float: ``min(max(x, lo), hi)`` (so ``hi`` wins when ``lo > hi``)."""
+    return float(min(max(x, lo), hi))
 
 
 def rot2(yaw: float) -> np.ndarray:

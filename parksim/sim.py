@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 from parksim.config import SimConfig
 from parksim.contacts import ContactChecker
-from parksim.tasks import Scene, is_success, success_errors
+from parksim.tasks import Scene, success_errors, success_from_errors
 from parksim.vehicle import Controls, Gear, VehicleState, step_vehicle
 
 
@@ -62,7 +62,7 @@ class Simulator:
         x0, y0, x1, y1 = self.scene.lot.bounds
         oob = bool(fp[:, 0].min() < x0 or fp[:, 0].max() > x1 or fp[:, 1].min() < y0 or fp[:, 1].max() > y1)
         pe, ye = success_errors((v.x, v.y, v.yaw), self.scene.goal)
-        ok = is_success((v.x, v.y, v.yaw), v.v, self.scene.goal, self.cfg) and not c.collided
+        ok = success_from_errors(pe, ye, v.v, self.cfg) and not c.collided
         return StepInfo(c.collided, c.ids, c.clearance, c.nearest, oob, ok, pe, ye)
 
     def step_physics(self, state: SimState, controls: Controls) -> tuple[SimState, StepInfo]:

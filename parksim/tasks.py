@@ -20,7 +20,7 @@ import shapely
 
 from parksim.config import SimConfig
 from parksim.errors import InvalidSpawn, UserError
-from parksim.geometry import box_corners, wrap_angle
+from parksim.geometry import box_corners, wrap_angle, wrap_angle_f
 from parksim.lot import Lot, Obstacle, Slot, build_lot
 
 SCENARIO_SCHEMA = "parksim.scenario/1"
@@ -183,10 +183,15 @@ def scenario_dict(scene: Scene) -> dict:
 def success_errors(pose, goal: Pose) -> tuple[float, float]:
     """(position error [m], absolute heading error [rad]) of rear-axle ``pose`` (x, y, yaw)."""
     x, y, yaw = (float(v) for v in pose)
-    return math.hypot(x - goal.x, y - goal.y), abs(float(wrap_angle(yaw - goal.yaw)))
+    return math.hypot(x - goal.x, y - goal.y), abs(wrap_angle_f(yaw - goal.yaw))
 
 
 def is_success(pose, speed: float, goal: Pose, cfg: SimConfig) -> bool:
     """The paper's success test: stopped, position error < 0.25 m and heading error < 2.5 deg."""
     pe, ye = success_errors(pose, goal)
-    return abs(speed) < cfg.stop_speed and pe < cfg.success_pos_tol and ye < cfg.success_yaw_tol
+    return success_from_errors(pe, ye, speed, cfg)
+
+
+def success_from_errors(pos_err: float, yaw_err: float, speed: float, cfg: SimConfig) -> bool:
+    """:func:`is_success` from :func:`success_errors`' position [m] and heading [rad] errors."""
+    return abs(speed) < cfg.stop_speed and pos_err < cfg.success_pos_tol and yaw_err < cfg.success_yaw_tol

@@ -15,7 +15,7 @@ from enum import IntEnum
 import numpy as np
 
 from parksim.config import VehicleConfig
-from parksim.geometry import wrap_angle
+from parksim.geometry import clamp, wrap_angle, wrap_angle_f
 
 
 class Gear(IntEnum):
@@ -79,6 +79,8 @@ def integrate_pose(x, y, yaw, v, steer, wheelbase: float, dt: float):
     Arguments broadcast (scalars or arrays); returns ``(x, y, yaw)``. The arc radius is
     ``wheelbase / tan(steer)``, so a constant steer traces a circle of that radius.
     """
+    if all(type(a) is float for a in (x, y, yaw, v, steer)):
+        return _integrate_pose_f(x, y, yaw, v, steer, wheelbase, dt)
     x, y, yaw, v, steer = (np.asarray(a, dtype=float) for a in (x, y, yaw, v, steer))
     ds = v * dt
     kappa = np.tan(steer) / wheelbase
@@ -88,6 +90,17 @@ def integrate_pose(x, y, yaw, v, steer, wheelbase: float, dt: float):
     nx = np.where(small, x + ds * np.cos(yaw), x + (np.sin(yaw + dyaw) - np.sin(yaw)) / safe)
     ny = np.where(small, y + ds * np.sin(yaw), y - (np.cos(yaw + dyaw) - np.cos(yaw)) / safe)
     return nx, ny, wrap_angle(yaw + dyaw)
+
+
+def _integrate_pose_f(x: float, y: float, yaw: float, v: float, steer: float, wheelbase: float, dt: float):
+    """:func:`integrate_pose` for Python floats (the per-physics-step path; same formulas)."""
+    ds = v * dt
+    kappa = math.tan(steer) / wheelbase
+    dyaw = ds * kappa
+    if abs(dyaw) < 1e-9:
+        return x + ds * math.cos(yaw), y + ds * math.sin(yaw), wrap_angle_f(yaw + dyaw)
+    return (x + (math.sin(yaw + dyaw) - math.sin(yaw)) / kappa, y - (math.cos(yaw + dyaw) - math.cos(yaw)) / kappa,
+            wrap_angle_f(yaw + dyaw))
 
 
 def _drive_accel(state: VehicleState, c: Controls, cfg: VehicleConfig, gear: Gear) -> float:
@@ -112,8 +125,8 @@ def step_vehicle(state: VehicleState, c: Controls, cfg: VehicleConfig, dt: float
     gear = c.gear if (c.gear == state.gear or abs(state.v) <= cfg.shift_speed_limit) else state.gear
     target = c.steer * cfg.max_steer
     ds = cfg.max_steer_rate * dt
-    steer = float(np.clip(target, state.steer - ds, state.steer + ds))
-    steer = float(np.clip(steer, -cfg.max_steer, cfg.max_steer))
+    steer = clamp(target, state.steer - ds, state.steer + ds)
+    steer = clamp(steer, -cfg.max_steer, cfg.max_steer)
 
     v = state.v
     if gear == Gear.P:
@@ -131,7 +144,7 @@ def step_vehicle(state: VehicleState, c: Controls, cfg: VehicleConfig, dt: float
             v_new = 0.0
         if abs(v) < 1e-9 and abs(a_drive) <= resist:  # static friction holds a car at rest
             v_new = 0.0
-        v_new = float(np.clip(v_new, -cfg.max_reverse_speed, cfg.max_forward_speed))
+        v_new = clamp(v_new, -cfg.max_reverse_speed, cfg.max_forward_speed)
     v_mid = 0.5 * (v + v_new)
     steer_mid = 0.5 * (state.steer + steer)
     nx, ny, nyaw = integrate_pose(state.x, state.y, state.yaw, v_mid, steer_mid, cfg.wheelbase, dt)
@@ -164,14 +177,14 @@ def pedals_for_accel(a_des: float, state: VehicleState, cfg: VehicleConfig) -> t
     direction of travel] in the current state (inverse of the longitudinal model)."""
     d = state.gear.direction
     if d == 0:
-        return 0.0, float(np.clip(-a_des / cfg.max_decel, 0.0, 1.0)) if a_des < 0 else 0.0
+        return 0.0, clamp(-a_des / cfg.max_decel, 0.0, 1.0) if a_des < 0 else 0.0
     along = state.v * d
     creep = cfg.creep_accel * max(0.0, 1.0 - max(along, 0.0) / cfg.creep_speed)
     resist = cfg.rolling_decel + cfg.drag_coeff * state.v * state.v
     taper = max(0.05, 1.0 - max(along, 0.0) / cfg.max_forward_speed) if d > 0 else 1.0
     need = a_des + resist - creep
     if need >= 0:
-        return float(np.clip(need / (cfg.max_accel * taper), 0.0, 1.0)), 0.0
+        return clamp(need / (cfg.max_accel * taper), 0.0, 1.0), 0.0
     # braking also cancels creep: creep * (1 - b) - b * max_decel = a_des + resist
     b = (creep - (a_des + resist)) / (cfg.max_decel + creep)
-    return 0.0, float(np.clip(b, 0.0, 1.0))
+    return 0.0, clamp(b, 0.0, 1.0)

@@ -2,6 +2,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from parksim.config import SimConfig
 from parksim.contacts import ContactChecker
@@ -140,3 +142,22 @@ def test_goal_is_inside_the_slot():
         g = goal_pose(slot, CFG)
         off = CFG.vehicle.center_offset
         assert math.hypot(g.x + off * math.cos(g.yaw) - slot.x, g.y + off * math.sin(g.yaw) - slot.y) < 1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(x=st.floats(-40.0, 40.0), y=st.floats(-22.0, 22.0), yaw=st.floats(-math.pi, math.pi))
+def test_clearance_is_the_brute_force_nearest_obstacle(x, y, yaw):
+    # the bounding-circle pre-filter must never change the answer: every obstacle through shapely
+    import shapely
+
+    cc = _CC
+    d = shapely.distance(cc._polys, shapely.polygons(cc.footprint(x, y, yaw)))
+    got, k = cc.nearest(x, y, yaw)
+    assert got == float(d.min())
+    assert k == int(np.argmin(d))
+    c = cc.query(x, y, yaw)
+    assert c.nearest == cc.obstacles[k].id
+    assert c.clearance == (0.0 if c.collided else got)
+
+
+_CC = ContactChecker(make_scene(Task("5", 12, 3), CFG).obstacles, CFG.vehicle)

@@ -117,3 +117,13 @@ def test_pedals_for_accel_inverts_the_longitudinal_model(a, v, gear):
     if 0.0 < th < 1.0 or 0.0 < br < 1.0:
         if not (v < 1e-3 and a < 0):  # at rest, brakes hold instead of reversing
             assert achieved == pytest.approx(a, abs=0.05)
+
+
+@settings(max_examples=100, deadline=None)
+@given(yaw=st.floats(-4.0, 4.0), v=st.floats(-3.0, 3.0), steer=st.floats(-0.6, 0.6))
+def test_float_and_array_arc_integration_agree(yaw, v, steer):
+    # the per-step float path and the broadcasting numpy path trace the same arcs
+    a = integrate_pose(1.5, -2.0, yaw, v, steer, 2.875, 0.02)
+    b = integrate_pose(np.array([1.5]), np.array([-2.0]), np.array([yaw]), np.array([v]), np.array([steer]), 2.875, 0.02)
+    assert all(type(x) is float for x in a)
+    assert np.allclose(a, [x[0] for x in b], rtol=0, atol=1e-12)
