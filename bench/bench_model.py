@@ -23,29 +23,9 @@ import torch
 
 from model.baselines import build_model
 from model.configs import get_config
-from model.features import bev_index
 from model.losses import compute_losses
 from model.predict import Planner
-from model.synthetic import e2e_rig
-
-
-def synthetic_batch(cfg, rig, b: int, rng: np.random.Generator) -> dict:
-    d = cfg.data
-    n, (h, w), q = len(d.cameras), d.feature_hw, d.horizon
-    t = np.linspace(0, 1, q, dtype=np.float32)
-    wp = np.stack([t * 5, t * t * 2, t * 0.4], -1)[None].repeat(b, 0)
-    motion = np.ones((b, q), np.int8)
-    motion[:, q // 2:] = -1
-    valid = np.ones((b, q), bool)
-    valid[0, q * 2 // 3:] = False
-    geo = np.array(bev_index(rig, d, cfg.bev))
-    return {
-        "images": torch.from_numpy(rng.integers(0, 256, (b, n, 3, d.image_height, d.image_width), dtype=np.uint8)),
-        "bev_index": torch.from_numpy(geo)[None].repeat(b, 1, 1, 1, 1),
-        "target": torch.tensor([[4.0, -5.0, 1.5]]).repeat(b, 1),
-        "depth_labels": torch.from_numpy(rng.integers(0, d.n_depth_bins, (b, n, h, w), dtype=np.uint8)),
-        "waypoints": torch.from_numpy(wp), "valid": torch.from_numpy(valid), "motion": torch.from_numpy(motion),
-    }
+from model.synthetic import e2e_rig, synthetic_batch
 
 
 def bench_train(cfg, rig, steps: int, threads: int) -> tuple[float, float]:
@@ -53,7 +33,7 @@ def bench_train(cfg, rig, steps: int, threads: int) -> tuple[float, float]:
     torch.manual_seed(0)
     model = build_model(cfg).train()
     opt = torch.optim.Adam(model.parameters(), cfg.train.lr)
-    batch = synthetic_batch(cfg, rig, cfg.train.batch_size, np.random.default_rng(0))
+    batch = synthetic_batch(cfg, cfg.train.batch_size, np.random.default_rng(0), rig)
     p_teacher = 0.5 if cfg.train.scheduled_sampling else 1.0
     times, cpu = [], []
     for i in range(steps + 2):

@@ -2,6 +2,8 @@
 
 * :func:`e2e_rig` — the E2E Parking camera rig (front, left, right, rear; 400 x 300, FOV 100 deg) as
   :class:`model.features.CameraModel` with ``T_base_cam`` optical -> base_link;
+* :func:`synthetic_batch` — a training batch of random images and a fixed two-shot target, for network
+  tests and the model benchmark;
 * :func:`ground_depth` — the exact z-depth of the ground plane z = 0 seen by a camera;
 * :func:`write_synthetic_mcap` — a small multi-shot episode written as a real episode file by
   ``datagen.episode_writer.EpisodeWriter`` (read back by the real ``EpisodeReader``);
@@ -17,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.features import CameraModel, calibration_from_arrays, calibration_to_arrays
+from model.features import CameraModel, bev_index, calibration_from_arrays, calibration_to_arrays
 
 # (x, y, z) in base_link [m], yaw (CCW from +x) and pitch (positive up) [deg] — E2E Parking's rig with
 # CARLA's y-right axes turned into base_link's y-left and its origin moved to the rear axle (the Model 3's
@@ -210,3 +212,30 @@ def write_synthetic_mcap(path, seed: int, shots: int = 2, split: str = "train", 
                 latitude=0.0, longitude=0.0, altitude=0.0, motion=int(motion[i]), valid=bool(valid[i]), shot=1,
                 gear_clean=int(gear[i]), shift=False, rgb=rgb, depth=depths))
     return path
+
+
+def synthetic_batch(cfg, b: int = 2, rng: np.random.Generator | None = None, rig: dict | None = None) -> dict:
+    """A batch as the DataLoader yields it for ``cfg`` (an :class:`model.configs.ExperimentConfig`): ``b``
+    frames of random uint8 images from ``rig`` (default :func:`e2e_rig`), the target at (4, -5) m, 1.5 rad,
+    and a path of ``horizon`` waypoints driven forward, one stationary waypoint, then reversed (the first
+    sample's last third padded)."""
+    import torch
+
+    rng = rng if rng is not None else np.random.default_rng(0)
+    d = cfg.data
+    n, (h, w), q = len(d.cameras), d.feature_hw, d.horizon
+    t = np.linspace(0, 1, q, dtype=np.float32)
+    wp = np.stack([t * 5, t * t * 2, t * 0.4], -1)[None].repeat(b, 0)
+    motion = np.ones((b, q), np.int8)
+    motion[:, q // 2:] = -1
+    motion[:, q // 2 - 1] = 0
+    valid = np.ones((b, q), bool)
+    valid[0, q * 2 // 3:] = False
+    geo = np.array(bev_index(rig or e2e_rig(), d, cfg.bev))
+    return {
+        "images": torch.from_numpy(rng.integers(0, 256, (b, n, 3, d.image_height, d.image_width), dtype=np.uint8)),
+        "bev_index": torch.from_numpy(geo)[None].repeat(b, 1, 1, 1, 1),
+        "target": torch.tensor([[4.0, -5.0, 1.5]]).repeat(b, 1),
+        "depth_labels": torch.from_numpy(rng.integers(0, d.n_depth_bins, (b, n, h, w), dtype=np.uint8)),
+        "waypoints": torch.from_numpy(wp), "valid": torch.from_numpy(valid), "motion": torch.from_numpy(motion),
+    }

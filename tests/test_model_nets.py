@@ -6,10 +6,9 @@ import torch
 
 from model.baselines import build_model
 from model.configs import get_config
-from model.features import bev_index
 from model.layers import Decoder
 from model.losses import compute_losses
-from model.synthetic import e2e_rig
+from model.synthetic import synthetic_batch as _synthetic_batch
 
 
 @pytest.fixture(autouse=True)
@@ -22,24 +21,7 @@ def one_thread():
 
 
 def synthetic_batch(cfg, b=2, seed=0):
-    rng = np.random.default_rng(seed)
-    d = cfg.data
-    n, (h, w), q = len(d.cameras), d.feature_hw, d.horizon
-    t = np.linspace(0, 1, q, dtype=np.float32)
-    wp = np.stack([t * 5, t * t * 2, t * 0.4], -1)[None].repeat(b, 0)
-    motion = np.ones((b, q), np.int8)
-    motion[:, q // 2:] = -1
-    motion[:, q // 2 - 1] = 0
-    valid = np.ones((b, q), bool)
-    valid[0, q * 2 // 3:] = False
-    geo = np.array(bev_index(e2e_rig(), d, cfg.bev))
-    return {
-        "images": torch.from_numpy(rng.integers(0, 256, (b, n, 3, d.image_height, d.image_width), dtype=np.uint8)),
-        "bev_index": torch.from_numpy(geo)[None].repeat(b, 1, 1, 1, 1),
-        "target": torch.tensor([[4.0, -5.0, 1.5]]).repeat(b, 1),
-        "depth_labels": torch.from_numpy(rng.integers(0, d.n_depth_bins, (b, n, h, w), dtype=np.uint8)),
-        "waypoints": torch.from_numpy(wp), "valid": torch.from_numpy(valid), "motion": torch.from_numpy(motion),
-    }
+    return _synthetic_batch(cfg, b, np.random.default_rng(seed))
 
 
 def test_incremental_decoding_equals_the_causal_pass():
