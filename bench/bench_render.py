@@ -9,6 +9,13 @@ The process pins itself to one CPU and renders with llvmpipe on the calling thre
 process's CPU time (what one dedicated core delivers while other work shares the machine), as the
 best and the median of ``--repeat`` runs (on a busy machine the best is the fairest estimate of
 the cost). The ego drives a path along the aisle with a changing heading, so every frame differs.
+
+    python bench/bench_render.py --episode [--procs 2] [--repeat 3]
+
+records one dataset episode (phase 2 of ``parksim generate``: render, BEV, encode, write the
+MCAP file; task slot 3, spawn 16, seed 0, driver "steady") ``--repeat`` times in each of
+``--procs`` concurrent processes (as the generator runs one worker per core) and prints CPU
+(all threads) and wall milliseconds per frame. ``LP_NUM_THREADS`` is passed on as set (default 0).
 """
 
 from __future__ import annotations
@@ -17,6 +24,49 @@ import argparse
 import os
 import sys
 import time
+
+
+def _episode_worker(args) -> list[tuple[float, float, int]]:
+    """Phase 2 of one episode, ``repeat`` times after one untimed warm-up (renderer set-up, numba
+    caches): [(cpu_s, wall_s, frames)]."""
+    slot, spawn, seed, repeat, out = args
+    from datagen import dataset_job as J
+
+    cfg = J.JobConfig(render=True)
+    spec = J.RawSpec(0, slot, spawn, seed, "steady", 0)
+    row, frames = J.simulate_raw(spec, cfg)
+    es = J.EpisodeSpec(spec, "ep0000", "train", os.path.join(out, "ep.mcap"), dict(row))
+    J.write_episode(es, cfg, frames)
+    runs = []
+    for _ in range(repeat):
+        w0, c0 = time.perf_counter(), time.process_time()
+        res = J.write_episode(es, cfg, frames)
+        runs.append((time.process_time() - c0, time.perf_counter() - w0, res["frames"]))
+    return runs
+
+
+def episode_bench(args) -> int:
+    import multiprocessing as mp
+    import tempfile
+
+    os.environ.setdefault("LP_NUM_THREADS", "0")
+    for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+        os.environ.setdefault(k, "1")  # as datagen.workers sets them
+    with tempfile.TemporaryDirectory() as tmp:
+        outs = [os.path.join(tmp, str(i)) for i in range(args.procs)]
+        for o in outs:
+            os.makedirs(o)
+        with mp.get_context("spawn").Pool(args.procs) as pool:
+            res = pool.map(_episode_worker, [(args.slot, args.spawn, args.seed, args.repeat, o) for o in outs])
+    print(f"episode recording: task slot {args.slot} spawn {args.spawn} seed {args.seed}, {args.procs} concurrent "
+          f"process(es), LP_NUM_THREADS={os.environ['LP_NUM_THREADS']}, load average {os.getloadavg()[0]:.1f} on "
+          f"{os.cpu_count()} CPUs")
+    for i, runs in enumerate(res):
+        cpu = sorted(1000 * c / n for c, _, n in runs)
+        wall = sorted(1000 * w / n for _, w, n in runs)
+        print(f"  process {i}: {runs[0][2]} frames; CPU ms/frame best {cpu[0]:.2f} median {cpu[len(cpu) // 2]:.2f}; "
+              f"wall ms/frame best {wall[0]:.2f} median {wall[len(wall) // 2]:.2f}")
+    return 0
 
 
 def main(argv=None) -> int:
@@ -30,7 +80,11 @@ def main(argv=None) -> int:
     ap.add_argument("--no-cull", action="store_true", help="draw every chunk in every view")
     ap.add_argument("--png", choices=("auto", "isal", "opencv"), default="auto",
                     help="16-bit PNG deflate: ISA-L (isal package) or OpenCV's zlib (default: ISA-L if installed)")
+    ap.add_argument("--episode", action="store_true", help="time phase 2 of dataset generation instead")
+    ap.add_argument("--procs", type=int, default=1, help="--episode: concurrent recording processes")
     args = ap.parse_args(argv)
+    if args.episode:
+        return episode_bench(args)
 
     cpus = sorted(os.sched_getaffinity(0))
     cpu = args.cpu if args.cpu is not None else cpus[-1]

@@ -21,6 +21,8 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass, field
+
+import cv2
 import numpy as np
 
 from datagen import recording as R
@@ -235,16 +237,20 @@ def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarr
         cal = {c.name: S.CameraCalibration(c.width, c.height, c.K, c.T_base_cam) for c in renderer.rig}
     header = _header(espec, scene, row, cfg, cal, bev_spec, grid)
     f = frames
+    if renderer is not None:  # recycled: fresh megabytes every frame cost page faults
+        bgr_stack = np.empty((len(renderer.rig) * renderer.H, renderer.W, 3), np.uint8)
     with EpisodeWriter(espec.path, header) as w:
         for k in range(len(f["t"])):
             x, y, yaw, v, steer, accel, yaw_rate = (float(a) for a in f["state"][k])
             vs = VehicleState(x, y, yaw, v, steer, accel, yaw_rate, Gear(int(f["gear"][k])))
             im, gn = imu(vs), gnss(vs, scene.config)
-            rgb = depth = None
-            if renderer is not None:
-                views = renderer.render((x, y, yaw))
-                rgb = {n: c.rgb for n, c in views.items()}
-                depth = {n: c.depth for n, c in views.items()}
+            bgr = depth = None
+            if renderer is not None:  # the stacked read-back, one colour conversion, no splitting
+                rgba, z = renderer.render_stacked((x, y, yaw))
+                cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR, dst=bgr_stack)
+                H = renderer.H
+                bgr = {n: bgr_stack[i * H:(i + 1) * H] for i, n in enumerate(renderer.names)}
+                depth = {n: z[i * H:(i + 1) * H] for i, n in enumerate(renderer.names)}
             ctl = f["controls"][k]
             w.write_frame(FrameRecord(
                 index=k, t=float(f["t"][k]), x=x, y=y, yaw=yaw, speed=v, accel=accel, steer=steer, yaw_rate=yaw_rate,
@@ -253,7 +259,7 @@ def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarr
                 imu_accel=tuple(float(a) for a in im.accel), imu_gyro=tuple(float(a) for a in im.gyro),
                 compass=float(im.compass), latitude=gn.latitude, longitude=gn.longitude, altitude=gn.altitude,
                 motion=int(f["motion"][k]), valid=bool(f["valid"][k]), shot=int(f["shot"][k]),
-                gear_clean=int(f["gear_clean"][k]), shift=bool(f["shift"][k]), rgb=rgb, depth=depth,
+                gear_clean=int(f["gear_clean"][k]), shift=bool(f["shift"][k]), bgr=bgr, depth=depth,
                 bev=bev((x, y, yaw))))
     return {"episode_id": espec.episode_id, "bytes": os.path.getsize(espec.path), "frames": int(len(f["t"])),
             "wall_s": time.perf_counter() - t0}

@@ -23,6 +23,7 @@ from typing import Any, Mapping, Sequence
 
 import cv2
 import foxglove
+import numba as nb
 import numpy as np
 from foxglove import channels as fch
 from foxglove import messages as fm
@@ -100,7 +101,9 @@ class FrameRecord:
     ints; ``motion`` +1 forward / -1 reverse / 0 stationary. ``imu_accel``/``imu_gyro`` (3,) in
     ``base_link``; GNSS in degrees / metres. ``rgb``: camera -> (H, W, 3) uint8; ``depth``: camera
     -> (H, W) float32 z-depth [m] (non-finite or beyond 65.535 m is written as 0 = no return);
-    ``bev``: (rows, cols) uint8 class ids."""
+    ``bev``: (rows, cols) uint8 class ids. ``bgr``: instead of ``rgb``, camera -> (H, W, 3) BGR or
+    (H, W, 4) BGRA uint8 (OpenCV's order, what the JPEG encoder takes without a conversion; the
+    same JPEG bytes); when both are given, ``bgr`` is encoded."""
 
     index: int
     t: float
@@ -131,6 +134,7 @@ class FrameRecord:
     rgb: Mapping[str, np.ndarray] | None = None
     depth: Mapping[str, np.ndarray] | None = None
     bev: np.ndarray | None = field(default=None, repr=False)
+    bgr: Mapping[str, np.ndarray] | None = field(default=None, repr=False)
 
 
 def file_descriptor_set(desc) -> bytes:
@@ -187,18 +191,36 @@ def metadata_strings(md: Mapping[str, Any]) -> dict[str, str]:
 
 def encode_jpeg(rgb: np.ndarray, quality: int = S.JPEG_QUALITY) -> bytes:
     """(H, W, 3) uint8 RGB -> JPEG bytes."""
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    return encode_jpeg_bgr(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), quality)
+
+
+def encode_jpeg_bgr(bgr: np.ndarray, quality: int = S.JPEG_QUALITY) -> bytes:
+    """(H, W, 3) BGR or (H, W, 4) BGRA uint8 (OpenCV's channel order; alpha is ignored) -> JPEG
+    bytes, the same bytes as :func:`encode_jpeg` of the RGB image."""
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
     if not ok:
         raise RuntimeError("JPEG encoding failed")
     return buf.tobytes()
 
 
+@nb.njit(cache=True, fastmath=False, nogil=True)
+def _mm_kernel(d: np.ndarray, scale: np.float32, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    for i in range(d.shape[0]):
+        for j in range(d.shape[1]):
+            m = np.rint(d[i, j] * scale)  # float32 product, rounded half to even (as numpy's rint)
+            out[i, j] = np.uint16(m) if m > 0 and m <= 65535 else 0  # NaN and inf fail the test
+
+
 def depth_to_mm(depth: np.ndarray) -> np.ndarray:
-    """(H, W) float depth [m] -> uint16 millimetres; non-finite, <= 0 or > 65.535 m -> 0 (no return)."""
+    """(H, W) float depth [m] -> uint16 millimetres (little-endian), ``rint(float32(depth) *
+    1000)``; non-finite, <= 0 or > 65.535 m -> 0 (no return). One compiled pass (the numpy
+    expression it replaces is the reference in ``tests/test_render_encode_fast.py``)."""
     d = np.asarray(depth, dtype=np.float32)
-    mm = np.rint(d * S.DEPTH_SCALE)
-    mm[~np.isfinite(mm) | (mm <= 0) | (mm > 65535)] = 0
-    return mm.astype("<u2")
+    if d.ndim != 2:
+        raise ValueError(f"depth must be (H, W), not {d.shape}")
+    out = np.empty(d.shape, "<u2")
+    _mm_kernel(d, np.float32(S.DEPTH_SCALE), out)
+    return out
 
 
 class _ProtoChannel:
@@ -418,13 +440,17 @@ class EpisodeWriter:
     def _write_camera(self, cam, r: FrameRecord, stamp, ns, ch_img, ch_depth, ch_cal) -> None:
         cal = self.header.calibration[cam]
         frame = S.camera_frame(cam)
-        if r.rgb is None or cam not in r.rgb or r.depth is None or cam not in r.depth:
+        bgr = r.bgr is not None and cam in r.bgr
+        images = r.bgr if bgr else r.rgb
+        if images is None or cam not in images or r.depth is None or cam not in r.depth:
             raise ValueError(f"frame {r.index}: camera {cam} has no image or depth")
-        rgb, depth = r.rgb[cam], r.depth[cam]
-        if rgb.shape != (cal.height, cal.width, 3) or depth.shape != (cal.height, cal.width):
-            raise ValueError(f"frame {r.index}: camera {cam} image {rgb.shape} / depth {depth.shape} do not match "
+        img, depth = images[cam], r.depth[cam]
+        ok_shape = img.shape[:2] == (cal.height, cal.width) and img.ndim == 3 and img.shape[2] in ((3, 4) if bgr else (3,))
+        if not ok_shape or depth.shape != (cal.height, cal.width):
+            raise ValueError(f"frame {r.index}: camera {cam} image {img.shape} / depth {depth.shape} do not match "
                              f"its calibration {cal.width} x {cal.height}")
-        ch_img.log(fm.CompressedImage(timestamp=stamp, frame_id=frame, data=encode_jpeg(rgb), format="jpeg"), log_time=ns)
+        jpeg = encode_jpeg_bgr(img) if bgr else encode_jpeg(img)
+        ch_img.log(fm.CompressedImage(timestamp=stamp, frame_id=frame, data=jpeg, format="jpeg"), log_time=ns)
         ch_depth.log(fm.RawImage(timestamp=stamp, frame_id=frame, width=cal.width, height=cal.height, encoding="16UC1",
                                  step=2 * cal.width, data=depth_to_mm(depth).tobytes()), log_time=ns)
         _, _, K, P = self._cam_tf[cam]

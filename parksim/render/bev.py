@@ -1,7 +1,7 @@
 """The ego-centred top-down ground-truth raster (the model's auxiliary BEV target).
 
 E2E Parking's BEV: 200 x 200 cells of 0.1 m (+-10 m) around the ego. The raster is drawn straight
-from the scene's boxes (every cell whose centre lies inside a box; numpy only, no GL).
+from the scene's boxes (every cell whose centre lies inside a box; numpy and numba, no GL).
 
 Layout: row 0 is the far front (+x of ``base_link``), column 0 the far left (+y); the cell
 ``(i, j)`` is centred at ``x = forward_offset + (N/2 - 0.5 - i) * res``, ``y = (N/2 - 0.5 - j) * res``
@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from parksim.geometry import box_corners
@@ -55,21 +56,88 @@ class BevSpec:
         return np.stack([x, y], -1)
 
 
+_jit = nb.njit(cache=True, fastmath=False, nogil=True)
+
+
+@_jit
+def _cross(q: np.ndarray, a: int, b: int, row: float, col: float) -> float:  # pragma: no cover - compiled
+    """Edge ``a -> b`` of ``q`` crossed with ``(col, row) - q[a]``: the reference formula, term by term."""
+    return (q[b, 0] - q[a, 0]) * (row - q[a, 1]) - (q[b, 1] - q[a, 1]) * (col - q[a, 0])
+
+
+@_jit
+def _side_span(q: np.ndarray, row: float, c0: int, c1: int, sign: float) -> tuple:  # pragma: no cover - compiled
+    """The columns ``[lo, hi]`` of ``c0..c1`` where ``sign * cross >= 0`` for every edge (empty
+    when lo > hi). For a fixed row each edge's cross product is monotonic in the column, even
+    rounded (it is ``A - e_y * (col - q_x)`` and rounding is monotonic), so each edge keeps a
+    prefix or a suffix of the columns; its exact end is found from an estimate by stepping with
+    the exact test."""
+    k = q.shape[0]
+    lo, hi = c0, c1
+    for a in range(k):
+        b = a + 1 if a + 1 < k else 0
+        ey = q[b, 1] - q[a, 1]
+        if sign * ey == 0.0 or ey != ey:  # constant along the row (or NaN): all or nothing
+            v = sign * _cross(q, a, b, row, float(c0))
+            if not v >= 0:
+                return 1, 0
+            continue
+        t = q[a, 0] + (q[b, 0] - q[a, 0]) * (row - q[a, 1]) / ey  # where the cross product is zero
+        if sign * ey > 0:  # decreasing in the column: keeps a prefix, find its last column
+            j = int(math.floor(t)) if t == t and abs(t) < 1e9 else (c1 if t > 0 else c0 - 1)
+            j = min(max(j, c0 - 1), c1)
+            while j < c1 and sign * _cross(q, a, b, row, float(j + 1)) >= 0:
+                j += 1
+            while j >= c0 and not sign * _cross(q, a, b, row, float(j)) >= 0:
+                j -= 1
+            hi = min(hi, j)
+        else:  # increasing: keeps a suffix, find its first column
+            j = int(math.ceil(t)) if t == t and abs(t) < 1e9 else (c0 if t < 0 else c1 + 1)
+            j = min(max(j, c0), c1 + 1)
+            while j > c0 and sign * _cross(q, a, b, row, float(j - 1)) >= 0:
+                j -= 1
+            while j <= c1 and not sign * _cross(q, a, b, row, float(j)) >= 0:
+                j += 1
+            lo = max(lo, j)
+        if lo > hi:
+            return 1, 0
+    return lo, hi
+
+
+@_jit
+def _fill_kernel(img: np.ndarray, polys_pix: np.ndarray, value: int) -> None:  # pragma: no cover - compiled
+    n_rows, n_cols = img.shape
+    n_poly, k = polys_pix.shape[0], polys_pix.shape[1]
+    for p in range(n_poly):
+        q = polys_pix[p]
+        xmin, ymin, xmax, ymax = q[0, 0], q[0, 1], q[0, 0], q[0, 1]
+        for a in range(1, k):
+            xmin, xmax = min(xmin, q[a, 0]), max(xmax, q[a, 0])
+            ymin, ymax = min(ymin, q[a, 1]), max(ymax, q[a, 1])
+        c0, r0 = max(int(math.floor(xmin)), 0), max(int(math.floor(ymin)), 0)
+        c1, r1 = min(int(math.ceil(xmax)), n_cols - 1), min(int(math.ceil(ymax)), n_rows - 1)
+        for r in range(r0, r1 + 1):
+            row = float(r)
+            # inside = every cross product >= 0 (one span) or every one <= 0 (another span)
+            plo, phi = _side_span(q, row, c0, c1, 1.0)
+            nlo, nhi = _side_span(q, row, c0, c1, -1.0)
+            for c in range(plo, phi + 1):
+                img[r, c] = value
+            for c in range(nlo, nhi + 1):
+                img[r, c] = value
+
+
 def _fill(img: np.ndarray, polys_pix: np.ndarray, value: int) -> None:
     """Set the cells whose centres lie inside any of the convex polygons (N, K, 2) given in
-    continuous (col, row) pixel coordinates."""
-    n_rows, n_cols = img.shape
-    lo = np.maximum(np.floor(polys_pix.min(1)).astype(int), 0)
-    hi = np.minimum(np.ceil(polys_pix.max(1)).astype(int), (n_cols - 1, n_rows - 1))
-    for q, (c0, r0), (c1, r1) in zip(polys_pix, lo, hi):
-        if c0 > c1 or r0 > r1:
-            continue
-        cols = np.arange(c0, c1 + 1, dtype=float)[None, None, :]
-        rows = np.arange(r0, r1 + 1, dtype=float)[None, :, None]
-        e = np.roll(q, -1, axis=0) - q
-        cross = e[:, 0, None, None] * (rows - q[:, 1, None, None]) - e[:, 1, None, None] * (cols - q[:, 0, None, None])
-        inside = np.all(cross >= 0, axis=0) | np.all(cross <= 0, axis=0)
-        img[r0:r1 + 1, c0:c1 + 1][inside] = value
+    continuous (col, row) pixel coordinates: cell ``(r, c)`` is inside when the cross products
+    ``e_k x (p - q_k)`` of every edge ``e_k = q_{k+1} - q_k`` are all >= 0 or all <= 0 (so a
+    centre on an edge is inside). Compiled with numba (float64, no fast-math: the same numbers
+    as the numpy formula ``tests/test_render_bev_fill.py`` checks it against)."""
+    polys = np.ascontiguousarray(polys_pix, dtype=np.float64)
+    if polys.ndim != 3 or polys.shape[-1] != 2:
+        raise ValueError(f"polygons must be (N, K, 2), not {polys.shape}")
+    if len(polys) and polys.shape[1]:
+        _fill_kernel(img, polys, int(value))
 
 
 class BevRasterizer:

@@ -21,7 +21,11 @@ ground and the sky, which a car on flat ground always sees the same way, are cop
 per-camera background instead of being drawn (that alone saved ~1.4 ms; CDT-triangulating the
 whole ground instead had cost 2.5 ms in slivers); the ego is lit in its vertex shader; and
 read-back memory is recycled (fresh megabytes each frame cost ~1.5 ms in page faults).
-``LP_NUM_THREADS`` defaults to 0 (rasterise on the calling thread): run one process per core.
+``LP_NUM_THREADS`` defaults to 0 (rasterise on the calling thread; a value set by the user is
+kept): run one process per core. Measured while recording episodes (bench/bench_render.py
+--episode), rasteriser threads (1 or 2) never lowered the CPU time per frame, neither for one
+process nor for two concurrent ones, and often raised it by 1-3 ms. :meth:`Renderer.render_stacked`
+hands back the read-back itself (no per-view splitting), the cheapest for a recorder.
 """
 
 from __future__ import annotations
@@ -139,7 +143,8 @@ class _Frame:
 
     def free(self) -> bool:
         # one reference from this object, one from getrefcount's argument: no view is alive
-        return sys.getrefcount(self.z) <= 2 and sys.getrefcount(self.rgb) <= 2 and sys.getrefcount(self.sem) <= 2
+        return (sys.getrefcount(self.rgba) <= 2 and sys.getrefcount(self.z) <= 2 and sys.getrefcount(self.rgb) <= 2
+                and sys.getrefcount(self.sem) <= 2)
 
 
 def create_context():
@@ -429,14 +434,26 @@ class Renderer:
             self._pool.append(f)
         return f
 
-    def render(self, pose) -> dict[str, CameraImage]:
-        """The views at the rear-axle ``pose`` (x, y, yaw) in ``map``: name -> :class:`CameraImage`.
-        The arrays belong to the caller: later frames never overwrite them."""
+    def render_stacked(self, pose) -> tuple[np.ndarray, np.ndarray]:
+        """The views at the rear-axle ``pose`` as read back, stacked in rig order (view ``i`` is
+        rows ``i * H`` to ``(i + 1) * H``): ``rgba`` (V * H, W, 4) uint8 sRGB with the semantic
+        class in alpha, and ``z`` (V * H, W) float32 optical-frame z [m]. The cheapest read-back
+        (no splitting); the arrays belong to the caller, as with :meth:`render`."""
         f = self._frame()
+        self._read(f, pose)
+        return f.rgba, f.z
+
+    def _read(self, f: _Frame, pose) -> None:
         with self.ctx:
             self._draw(pose)
             self.fbo.read_into(f.rgba, components=4, attachment=0)
             self.fbo.read_into(f.z, components=1, attachment=1, dtype="f4")
+
+    def render(self, pose) -> dict[str, CameraImage]:
+        """The views at the rear-axle ``pose`` (x, y, yaw) in ``map``: name -> :class:`CameraImage`.
+        The arrays belong to the caller: later frames never overwrite them."""
+        f = self._frame()
+        self._read(f, pose)
         V, H, W = len(self.rig), self.H, self.W
         cv2.cvtColor(f.rgba, cv2.COLOR_RGBA2RGB, dst=f.rgb.reshape(V * H, W, 3))
         cv2.extractChannel(f.rgba, 3, dst=f.sem.reshape(V * H, W))
