@@ -79,7 +79,7 @@ def integrate_pose(x, y, yaw, v, steer, wheelbase: float, dt: float):
     Arguments broadcast (scalars or arrays); returns ``(x, y, yaw)``. The arc radius is
     ``wheelbase / tan(steer)``, so a constant steer traces a circle of that radius.
     """
-    if all(type(a) is float for a in (x, y, yaw, v, steer)):
+    if all(type(a) is float for a in (x, y, yaw, v, steer, wheelbase, dt)):
         return _integrate_pose_f(x, y, yaw, v, steer, wheelbase, dt)
     x, y, yaw, v, steer = (np.asarray(a, dtype=float) for a in (x, y, yaw, v, steer))
     ds = v * dt
