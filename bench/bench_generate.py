@@ -28,7 +28,7 @@ def breakdown(render: bool) -> None:
 
     from datagen import dataset_job as J
     from datagen import schema as S
-    from datagen.episode_writer import depth_to_mm, encode_jpeg
+    from parksim.render.encode import depth_to_mm, encode_jpeg
     from parksim.config import SimConfig
     from parksim.render.bev import BevRasterizer
     from parksim.tasks import Task, make_scene

@@ -21,9 +21,7 @@ from importlib.metadata import version as _pkg_version
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-import cv2
 import foxglove
-import numba as nb
 import numpy as np
 from foxglove import channels as fch
 from foxglove import messages as fm
@@ -33,6 +31,7 @@ from scipy.spatial.transform import Rotation
 
 from datagen import schema as S
 from datagen.proto import parksim_episode_pb2 as pb
+from parksim.render.encode import depth_to_mm, encode_jpeg, encode_jpeg_bgr  # noqa: F401  (re-exported)
 
 CHUNK_SIZE = 1 << 20
 ZSTD_LEVEL = 1  # fast; depth images compress almost as well as at level 3 (bench/bench_generate.py)
@@ -186,40 +185,6 @@ def metadata_strings(md: Mapping[str, Any]) -> dict[str, str]:
             out[k] = repr(v)
         else:
             out[k] = str(v)
-    return out
-
-
-def encode_jpeg(rgb: np.ndarray, quality: int = S.JPEG_QUALITY) -> bytes:
-    """(H, W, 3) uint8 RGB -> JPEG bytes."""
-    return encode_jpeg_bgr(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), quality)
-
-
-def encode_jpeg_bgr(bgr: np.ndarray, quality: int = S.JPEG_QUALITY) -> bytes:
-    """(H, W, 3) BGR or (H, W, 4) BGRA uint8 (OpenCV's channel order; alpha is ignored) -> JPEG
-    bytes, the same bytes as :func:`encode_jpeg` of the RGB image."""
-    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
-    if not ok:
-        raise RuntimeError("JPEG encoding failed")
-    return buf.tobytes()
-
-
-@nb.njit(cache=True, fastmath=False, nogil=True)
-def _mm_kernel(d: np.ndarray, scale: np.float32, out: np.ndarray) -> None:  # pragma: no cover - compiled
-    for i in range(d.shape[0]):
-        for j in range(d.shape[1]):
-            m = np.rint(d[i, j] * scale)  # float32 product, rounded half to even (as numpy's rint)
-            out[i, j] = np.uint16(m) if m > 0 and m <= 65535 else 0  # NaN and inf fail the test
-
-
-def depth_to_mm(depth: np.ndarray) -> np.ndarray:
-    """(H, W) float depth [m] -> uint16 millimetres (little-endian), ``rint(float32(depth) *
-    1000)``; non-finite, <= 0 or > 65.535 m -> 0 (no return). One compiled pass (the numpy
-    expression it replaces is the reference in ``tests/test_render_encode_fast.py``)."""
-    d = np.asarray(depth, dtype=np.float32)
-    if d.ndim != 2:
-        raise ValueError(f"depth must be (H, W), not {d.shape}")
-    out = np.empty(d.shape, "<u2")
-    _mm_kernel(d, np.float32(S.DEPTH_SCALE), out)
     return out
 
 
@@ -449,7 +414,7 @@ class EpisodeWriter:
         if not ok_shape or depth.shape != (cal.height, cal.width):
             raise ValueError(f"frame {r.index}: camera {cam} image {img.shape} / depth {depth.shape} do not match "
                              f"its calibration {cal.width} x {cal.height}")
-        jpeg = encode_jpeg_bgr(img) if bgr else encode_jpeg(img)
+        jpeg = encode_jpeg_bgr(img, S.JPEG_QUALITY) if bgr else encode_jpeg(img, S.JPEG_QUALITY)
         ch_img.log(fm.CompressedImage(timestamp=stamp, frame_id=frame, data=jpeg, format="jpeg"), log_time=ns)
         ch_depth.log(fm.RawImage(timestamp=stamp, frame_id=frame, width=cal.width, height=cal.height, encoding="16UC1",
                                  step=2 * cal.width, data=depth_to_mm(depth).tobytes()), log_time=ns)

@@ -15,6 +15,7 @@ import struct
 import zlib
 
 import cv2
+import numba as nb
 import numpy as np
 
 try:  # optional: 4-5x faster deflate
@@ -28,13 +29,24 @@ MAX_MM = 65535
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
+@nb.njit(cache=True, fastmath=False, nogil=True)
+def _mm_kernel(d: np.ndarray, scale: np.float32, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    for i in range(d.shape[0]):
+        for j in range(d.shape[1]):
+            m = np.rint(d[i, j] * scale)  # float32 product, rounded half to even (as numpy's rint)
+            out[i, j] = np.uint16(m) if m > 0 and m <= MAX_MM else 0  # NaN and inf fail the test
+
+
 def depth_to_mm(depth: np.ndarray) -> np.ndarray:
-    """float32 z [m] -> uint16 millimetres rounded to nearest; 0 where not finite or out of range."""
-    m = np.multiply(depth, np.float32(1000.0), dtype=np.float32)
-    m[~(m < MAX_MM + 0.5)] = 0.0  # also catches inf and nan
-    m[m < 0] = 0.0
-    m += np.float32(0.5)
-    return m.astype(np.uint16)
+    """(H, W) float z-depth [m] -> uint16 millimetres (little-endian), ``rint(float32(depth) * 1000)``;
+    non-finite, <= 0 or > 65.535 m -> 0 (no return). One compiled pass (the numpy expression it
+    replaced is the reference in ``tests/test_render_encode_fast.py``)."""
+    d = np.asarray(depth, dtype=np.float32)
+    if d.ndim != 2:
+        raise ValueError(f"depth must be (H, W), not {d.shape}")
+    out = np.empty(d.shape, "<u2")
+    _mm_kernel(d, np.float32(1000.0), out)
+    return out
 
 
 def mm_to_depth(mm: np.ndarray) -> np.ndarray:
@@ -46,7 +58,13 @@ def mm_to_depth(mm: np.ndarray) -> np.ndarray:
 
 def encode_jpeg(rgb: np.ndarray, quality: int = 90) -> bytes:
     """(H, W, 3) uint8 RGB -> JPEG bytes."""
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    return encode_jpeg_bgr(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), quality)
+
+
+def encode_jpeg_bgr(bgr: np.ndarray, quality: int = 90) -> bytes:
+    """(H, W, 3) BGR or (H, W, 4) BGRA uint8 (OpenCV's channel order; alpha is ignored) -> JPEG
+    bytes, the same bytes as :func:`encode_jpeg` of the RGB image."""
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise RuntimeError("OpenCV could not encode the JPEG")
     return buf.tobytes()
