@@ -4,7 +4,7 @@
                                       [--checkpoint CKPT ...] [--steps 100] [--no-pin]
 
 Each planner drives real tasks (slot 3 spawn 16, then further spawns when an episode ends) through
-``model.closed_loop.drive``: the cameras are rendered at every 5 Hz step and the planner is called through
+``model.closed_loop.runner.drive``: the cameras are rendered at every 5 Hz step and the planner is called through
 ``Planner.predict`` (input building, resize, autoregressive decoding, motion branch). The process is
 pinned to one core with one torch thread. Printed per planner: median / p90 / max of the planner call,
 the render time and the whole step (render + planner + 10 physics steps with the tracking controller),
@@ -23,8 +23,8 @@ import time
 import numpy as np
 import torch
 
-from model.baselines import build_model
-from model.closed_loop import ClosedLoopConfig, ModelPolicy, drive
+from model.nets.factory import build_model
+from model.closed_loop.runner import ClosedLoopConfig, ModelPolicy, drive
 from model.configs import get_config
 from model.predict import Planner
 from parksim.tasks import Task, make_scene
@@ -81,7 +81,7 @@ def main() -> None:
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     torch.set_num_threads(1)
     cfg = ClosedLoopConfig(max_time=60.0, settle_time=4.0, compare_expert=False)
-    from model.features import CameraModel
+    from model.data.features import CameraModel
     from parksim.render import e2e_parking_rig
 
     rig = {c.name: CameraModel(c.width, c.height, c.K, c.T_base_cam) for c in e2e_parking_rig(cfg.sim.vehicle)}

@@ -4,7 +4,7 @@
     python bench/bench_generate.py --tasks 562         # the paper's full set
     python bench/bench_generate.py --workers 1 --no-render
 
-It runs ``datagen.generate.generate`` into a fresh directory (deleted afterwards unless
+It runs ``datagen.generation.generate.generate`` into a fresh directory (deleted afterwards unless
 ``--keep``), then prints the two phases and the end-to-end figures, and a per-frame breakdown of
 one episode on one core (simulation, renderer set-up, rendering, BEV, encoding and writing).
 """
@@ -26,8 +26,8 @@ def breakdown(render: bool) -> None:
     """One episode, one core: where the time goes."""
     import numpy as np
 
-    from datagen import dataset_job as J
-    from datagen import schema as S
+    from datagen.generation import job as J
+    from datagen.dataset import schema as S
     from parksim.render.encode import depth_to_mm, encode_jpeg
     from parksim.config import SimConfig
     from parksim.render.bev import BevRasterizer
@@ -90,9 +90,9 @@ def main() -> None:
     ap.add_argument("--no-breakdown", action="store_true")
     args = ap.parse_args()
 
-    from datagen.filtering import format_table
-    from datagen.generate import GenerateOptions, generate
-    from datagen.workers import default_workers
+    from datagen.dataset.filtering import format_table
+    from datagen.generation.generate import GenerateOptions, generate
+    from datagen.generation.workers import default_workers
 
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_gen_"))
     workers = args.workers or default_workers()

@@ -21,11 +21,11 @@ import time
 import numpy as np
 import torch
 
-from model.baselines import build_model
+from model.nets.factory import build_model
 from model.configs import get_config
-from model.losses import compute_losses
+from model.training.losses import compute_losses
 from model.predict import Planner
-from model.synthetic import e2e_rig, synthetic_batch
+from model.data.synthetic import e2e_rig, synthetic_batch
 
 
 def bench_train(cfg, rig, steps: int, threads: int) -> tuple[float, float]:

@@ -34,7 +34,7 @@ def _pin_one_core() -> None:
 
 
 def bench_reeds_shepp(n: int = 2000) -> None:
-    from datagen import reeds_shepp as rs
+    from datagen.planning import reeds_shepp as rs
 
     R = 2.875 / math.tan(math.radians(30))
     rng = np.random.default_rng(0)
@@ -96,9 +96,9 @@ def bench_reeds_shepp(n: int = 2000) -> None:
 
 
 def bench_grid(seeds) -> None:
-    from datagen import heuristics
-    from datagen.hybrid_astar import plan, warm_up
-    from datagen.planner_scenario import Scenario
+    from datagen.planning import heuristics
+    from datagen.planning.hybrid_astar import plan, warm_up
+    from datagen.planning.scenario import Scenario
     from parksim.tasks import Task, make_scene, scenario_dict
 
     warm_up()
@@ -134,8 +134,8 @@ def bench_grid(seeds) -> None:
 
 
 def bench_episode(n: int) -> None:
-    from datagen.episode import run_episode
-    from datagen.grid_eval import driver_name_for
+    from datagen.driving.episode import run_episode
+    from datagen.generation.grid_eval import driver_name_for
     from parksim.tasks import Task
 
     run_episode(Task("0", 16, 0), "steady", 0)  # warm-up

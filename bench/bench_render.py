@@ -30,7 +30,7 @@ def _episode_worker(args) -> list[tuple[float, float, int]]:
     """Phase 2 of one episode, ``repeat`` times after one untimed warm-up (renderer set-up, numba
     caches): [(cpu_s, wall_s, frames)]."""
     slot, spawn, seed, repeat, out = args
-    from datagen import dataset_job as J
+    from datagen.generation import job as J
 
     cfg = J.JobConfig(render=True)
     spec = J.RawSpec(0, slot, spawn, seed, "steady", 0)
@@ -51,7 +51,7 @@ def episode_bench(args) -> int:
 
     os.environ.setdefault("LP_NUM_THREADS", "0")
     for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-        os.environ.setdefault(k, "1")  # as datagen.workers sets them
+        os.environ.setdefault(k, "1")  # as datagen.generation.workers sets them
     with tempfile.TemporaryDirectory() as tmp:
         outs = [os.path.join(tmp, str(i)) for i in range(args.procs)]
         for o in outs:

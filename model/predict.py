@@ -6,10 +6,10 @@
                     planner predicts no heading); pred.motion (Q,) int8 +1 forward / -1 reverse;
                     pred.valid (Q,) bool (False from the predicted end of the manoeuvre on)
 
-``predict`` builds its inputs with :func:`model.features.inputs_from_frame` — the same functions the
+``predict`` builds its inputs with :func:`model.data.features.inputs_from_frame` — the same functions the
 training samples went through. ``predict_batch`` runs a collated batch of the training Dataset.
 Planners without a motion branch (ParkingE2E-style, TransFuser-style) get their motion states from the
-geometry of the predicted path (``model.metrics.motion_from_path``).
+geometry of the predicted path (``model.evaluation.metrics.motion_from_path``).
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from model.baselines import build_model
+from model.nets.factory import build_model
 from model.configs import ExperimentConfig
-from model.features import calibration_from_arrays, inputs_from_frame
-from model.metrics import motion_from_path, motion_from_probs
+from model.data.features import calibration_from_arrays, inputs_from_frame
+from model.evaluation.metrics import motion_from_path, motion_from_probs
 from parksim.errors import UserError
 
 CHECKPOINT_FORMAT = "parksim.model/1"

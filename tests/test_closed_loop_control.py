@@ -1,15 +1,15 @@
-"""The closed loop's tracking controller (model.closed_loop_control) and the expert driven through the loop."""
+"""The closed loop's tracking controller (model.closed_loop.control) and the expert driven through the loop."""
 
 import math
 
 import numpy as np
 import pytest
 
-from model.closed_loop import ClosedLoopConfig, drive
-from model.closed_loop_control import (LocalPlan, TrackerState, make_segment, plan_from_prediction, segment_path,
+from model.closed_loop.runner import ClosedLoopConfig, drive
+from model.closed_loop.control import (LocalPlan, TrackerState, make_segment, plan_from_prediction, segment_path,
                                        track_step, tracking_profile)
-from model.closed_loop_expert import ExpertPolicy
-from model.metrics import motion_from_path
+from model.closed_loop.expert import ExpertPolicy
+from model.evaluation.metrics import motion_from_path
 from parksim.config import VehicleConfig
 from parksim.geometry import pose_from_frame
 from parksim.tasks import Task, make_scene

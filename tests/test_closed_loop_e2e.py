@@ -8,12 +8,12 @@ import os
 import cv2
 import pytest
 
-from model.cli_closed_loop import register
-from model.closed_loop import OUTCOMES, ClosedLoopConfig, run_closed_loop
-from model.closed_loop_metrics import markdown_table, summarize
+from model.closed_loop.cli import register
+from model.closed_loop.runner import OUTCOMES, ClosedLoopConfig, run_closed_loop
+from model.closed_loop.metrics import markdown_table, summarize
 from model.configs import get_config
-from model.synthetic import NpzEpisodeReader, write_synthetic_episode
-from model.train import train
+from model.data.synthetic import NpzEpisodeReader, write_synthetic_episode
+from model.training.train import train
 from parksim.errors import UserError
 from parksim.tasks import Task
 

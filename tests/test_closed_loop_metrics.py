@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from model.cli_closed_loop import int_list
-from model.closed_loop import ClosedLoopConfig, end_outcome, tasks_for
-from model.closed_loop_metrics import markdown_table, summarize, summarize_by_set, update_report
+from model.closed_loop.cli import int_list
+from model.closed_loop.runner import ClosedLoopConfig, end_outcome, tasks_for
+from model.closed_loop.metrics import markdown_table, summarize, summarize_by_set, update_report
 from parksim.errors import UserError
 from parksim.tasks import Task, make_scene
 

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from datagen import schema as S
-from datagen.episode_reader import EpisodeReader
-from datagen.generate import GenerateOptions, generate, load_rows
+from datagen.dataset import schema as S
+from datagen.dataset.reader import EpisodeReader
+from datagen.generation.generate import GenerateOptions, generate, load_rows
 
 N_TASKS = 4  # quota 0 / 1 / 1 / 2
 BATCH = 8
@@ -104,7 +104,7 @@ def test_resimulated_episodes_are_identical(reference, tmp_path):
 
 
 def _spawn(out: Path) -> subprocess.Popen:
-    code = ("import sys; from datagen.generate import GenerateOptions, generate; "
+    code = ("import sys; from datagen.generation.generate import GenerateOptions, generate; "
             f"generate(GenerateOptions(tasks={N_TASKS}, out=sys.argv[1], seed=0, batch_size={BATCH}, workers=2, "
             f"progress=False, **{FAST!r}))")
     return subprocess.Popen([sys.executable, "-c", code, str(out)], cwd=ROOT, start_new_session=True,
@@ -154,7 +154,7 @@ def test_ray_backend_on_a_local_instance(reference, tmp_path):
         import ray  # noqa: F401  (CI installs the `ray` extra: the Ray backend must be tested there)
     else:
         pytest.importorskip("ray")
-    from datagen.ray_backend import shutdown
+    from datagen.generation.ray_backend import shutdown
 
     out, _ = reference
     try:
@@ -176,7 +176,7 @@ def _cli(monkeypatch):
 
     import parksim.cli
 
-    eps = [EntryPoint(n, f"datagen.cli_dataset:register_{n}", "parksim.commands") for n in ("generate", "stats", "replay")]
+    eps = [EntryPoint(n, f"datagen.generation.cli:register_{n}", "parksim.commands") for n in ("generate", "stats", "replay")]
     monkeypatch.setattr(parksim.cli, "entry_points", lambda group: eps if group == "parksim.commands" else [])
     return parksim.cli.main
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from datagen.workers import MAX_CRASHES, run_local
+from datagen.generation.workers import MAX_CRASHES, run_local
 
 
 def square_or_die(i: int, marker: str, die_on: int) -> int:

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from datagen import filtering as F
-from datagen import recording as R
+from datagen.dataset import filtering as F
+from datagen.dataset import recording as R
 
 D, N, RV, P = R.GEAR_D, R.GEAR_N, R.GEAR_R, R.GEAR_P
 

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from datagen import schema as S
-from datagen.proto import parksim_episode_pb2 as pb
+from datagen.dataset import schema as S
+from datagen.dataset.proto import parksim_episode_pb2 as pb
 
 ROOT = Path(__file__).resolve().parent.parent
-PROTO_DIR = ROOT / "datagen" / "proto"
+PROTO_DIR = ROOT / "datagen" / "dataset" / "proto"
 
 
 def test_generated_protobuf_is_up_to_date(tmp_path):
@@ -26,7 +26,7 @@ def test_generated_protobuf_is_up_to_date(tmp_path):
     checked_in = (PROTO_DIR / "parksim_episode_pb2.py").read_text()
     grab = re.compile(r"AddSerializedFile\((b'.*?')\)\n", re.S)
     assert ast.literal_eval(grab.search(fresh).group(1)) == pb.DESCRIPTOR.serialized_pb, \
-        "datagen/proto/parksim_episode_pb2.py is stale: regenerate it (see the command in the .proto)"
+        "datagen/dataset/proto/parksim_episode_pb2.py is stale: regenerate it (see the command in the .proto)"
     assert ast.literal_eval(grab.search(checked_in).group(1)) == pb.DESCRIPTOR.serialized_pb
 
 

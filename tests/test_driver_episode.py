@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from datagen.controller import Hands, SegmentRef, hands_step, steer_target
-from datagen.drivers import get_profile
-from datagen.episode import OUTCOMES, EpisodeConfig, motion_shots, run_episode
-from datagen.path import Path
+from datagen.driving.controller import Hands, SegmentRef, hands_step, steer_target
+from datagen.driving.drivers import get_profile
+from datagen.driving.episode import OUTCOMES, EpisodeConfig, motion_shots, run_episode
+from datagen.planning.path import Path
 from parksim.config import SimConfig, SpawnConfig
 from parksim.errors import InvalidSpawn
 from parksim.lot import Obstacle

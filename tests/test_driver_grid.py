@@ -5,8 +5,8 @@ import json
 
 import pytest
 
-from datagen.grid_eval import driver_name_for, evaluate_grid
-from datagen.drivers import PROFILES
+from datagen.generation.grid_eval import driver_name_for, evaluate_grid
+from datagen.driving.drivers import PROFILES
 
 
 def test_grid_report_on_a_small_grid():
@@ -27,7 +27,7 @@ def test_round_robin_uses_every_driver_per_slot():
 
 def test_plan_command_through_parksim_cli(tmp_path, capsys):
     if "plan" not in {e.name for e in entry_points(group="parksim.commands")}:
-        pytest.skip("entry point `plan = datagen.cli_plan:register` not registered yet")
+        pytest.skip("entry point `plan = datagen.planning.cli:register` not registered yet")
     from parksim.cli import main
     from parksim.tasks import Task, make_scene, scenario_dict
 

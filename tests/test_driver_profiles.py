@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from datagen.drivers import PROFILES, DriverProfile, driver_for, get_profile
-from datagen.driver_planning import planner_config
+from datagen.driving.drivers import PROFILES, DriverProfile, driver_for, get_profile
+from datagen.driving.route import planner_config
 from parksim.errors import UserError
 
 

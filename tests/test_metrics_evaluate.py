@@ -1,7 +1,7 @@
 """Evaluation end to end on synthetic episodes: the JSON equals an independent recomputation from the dump.
 
 The planners are freshly initialised tiny networks (no training needed to check the bookkeeping); the
-episodes are ``model.synthetic`` ones read through the real dataset path.
+episodes are ``model.data.synthetic`` ones read through the real dataset path.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 import torch
 
-from model.baselines import build_model
+from model.nets.factory import build_model
 from model.configs import get_config
-from model.evaluate import EvalOptions, dump_predictions, evaluate, evaluate_planner, load_predictions, write_outputs
+from model.evaluation.evaluate import EvalOptions, dump_predictions, evaluate, evaluate_planner, load_predictions, write_outputs
 from model.predict import Planner
-from model.synthetic import NpzEpisodeReader, e2e_rig, write_synthetic_episode
+from model.data.synthetic import NpzEpisodeReader, e2e_rig, write_synthetic_episode
 from parksim.errors import UserError
 from test_metrics_reference import assert_matches_reference
 
@@ -76,7 +76,7 @@ def test_json_equals_recomputation_from_dump(variant, data_dir, cache_dir, tmp_p
     assert (result["ahe_deg"] is not None) == heading
     assert result["motion_source"] == ("head" if heading else "path")
     assert np.isnan(d["pred_yaw"]).all() != heading
-    from model.cli_evaluate import _table
+    from model.evaluation.cli import _table
 
     lines = _table(result).splitlines()
     assert lines[1].startswith("all") and len(lines) == 2 + len(result["by_shots"])
@@ -99,7 +99,7 @@ def test_max_samples_and_report(data_dir, cache_dir, tmp_path):
 
 
 def test_evaluate_from_trained_checkpoint(data_dir, cache_dir, tmp_path):
-    from model.train import train
+    from model.training.train import train
 
     cfg = _planner("sunnyparking").cfg
     train(cfg, data_dir, tmp_path / "run", max_steps=2, cache_dir=cache_dir, device="cpu", opener=NpzEpisodeReader,
@@ -125,7 +125,7 @@ def test_split_without_episodes_is_a_user_error(data_dir, cache_dir):
 
 
 def test_cli_arguments_and_errors(tmp_path):
-    from model.cli_evaluate import handler, register
+    from model.evaluation.cli import handler, register
 
     parser = argparse.ArgumentParser(prog="parksim")
     register(parser.add_subparsers())

@@ -1,4 +1,4 @@
-"""Golden values of model.metrics on hand-built trajectories; every expected figure is worked out in a comment."""
+"""Golden values of model.evaluation.metrics on hand-built trajectories; every expected figure is worked out in a comment."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from model import metrics as M
+from model.evaluation import metrics as M
 
 Q = 30
 

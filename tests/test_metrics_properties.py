@@ -1,4 +1,4 @@
-"""Property tests of model.metrics (hypothesis), plus independent oracles for Hausdorff and the Fourier term."""
+"""Property tests of model.evaluation.metrics (hypothesis), plus independent oracles for Hausdorff and the Fourier term."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.distance import directed_hausdorff
 
-from model import metrics as M
+from model.evaluation import metrics as M
 
 coords = st.floats(-20.0, 20.0, allow_nan=False, allow_infinity=False)
 

@@ -1,7 +1,7 @@
 """An independent, loop-by-loop recomputation of the evaluation figures from prediction arrays.
 
-``reference_summary`` shares no code with ``model.metrics``: plain Python loops, numpy's FFT and GEOS
-(shapely) for the Hausdorff distance. The tests here compare it with ``model.metrics.summarize`` on
+``reference_summary`` shares no code with ``model.evaluation.metrics``: plain Python loops, numpy's FFT and GEOS
+(shapely) for the Hausdorff distance. The tests here compare it with ``model.evaluation.metrics.summarize`` on
 synthetic predictions; ``test_metrics_evaluate.py`` compares it with the JSON of a real evaluation run.
 """
 
@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 import shapely
 
-from model import metrics as M
+from model.evaluation import metrics as M
 from parksim.geometry import wrap_angle
 
-SUBDIV = 16  # model.metrics' default densification: the tolerance of the Hausdorff comparison
+SUBDIV = 16  # model.evaluation.metrics' default densification: the tolerance of the Hausdorff comparison
 
 
 def _geom(points):
@@ -109,7 +109,7 @@ def reference_shift_table(rows: list[dict]) -> dict:
 
 
 def reference_summary(d: dict) -> tuple[dict, float]:
-    """(the reference figures, the Hausdorff tolerance to allow for model.metrics' densification)."""
+    """(the reference figures, the Hausdorff tolerance to allow for model.evaluation.metrics' densification)."""
     rows = reference_samples(d)
     out = reference_block(rows)
     out["shift_table"] = reference_shift_table(rows)

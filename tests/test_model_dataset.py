@@ -1,4 +1,4 @@
-"""The Dataset over episodes and its preprocessed cache (model.dataset)."""
+"""The Dataset over episodes and its preprocessed cache (model.data.dataset)."""
 
 import os
 
@@ -8,10 +8,10 @@ import torch
 from dataclasses import replace
 
 from model.configs import get_config
-from model.dataset import EpisodeCache, EpisodeDataset, EpochSampler, load_split
-from model.features import prepare_images
-from model.samples import future_targets, sample_frames, target_in_ego
-from model.synthetic import NpzEpisodeReader, write_synthetic_episode, write_synthetic_mcap
+from model.data.dataset import EpisodeCache, EpisodeDataset, EpochSampler, load_split
+from model.data.features import prepare_images
+from model.data.samples import future_targets, sample_frames, target_in_ego
+from model.data.synthetic import NpzEpisodeReader, write_synthetic_episode, write_synthetic_mcap
 
 CFG = get_config("tiny")
 
@@ -140,7 +140,7 @@ def test_dataloader_workers_give_the_same_batches(npz_dir):
 
 
 def test_real_episode_files_through_the_episode_reader(tmp_path):
-    from datagen.episode_reader import EpisodeReader
+    from datagen.dataset.reader import EpisodeReader
 
     write_synthetic_mcap(tmp_path / "a.mcap", 1, shots=3, split="train", width=200, height=150)
     eps = load_split(tmp_path, "train", CFG)

@@ -1,4 +1,4 @@
-"""Training losses (model.losses)."""
+"""Training losses (model.training.losses)."""
 
 import math
 
@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from model.configs import get_config
-from model.features import DEPTH_IGNORE
-from model.losses import depth_loss, motion_losses, near_shift, token_losses
-from model.tokens import serialize_waypoints
+from model.data.features import DEPTH_IGNORE
+from model.training.losses import depth_loss, motion_losses, near_shift, token_losses
+from model.nets.tokens import serialize_waypoints
 
 
 def test_near_shift_window_around_true_shift_points():
@@ -73,7 +73,7 @@ def test_token_losses_ignore_pad_and_the_expected_value_term_is_in_metres():
 
 
 def test_soft_token_ce_tends_to_the_hard_one_and_spreads_with_sigma():
-    from model.losses import soft_token_ce
+    from model.training.losses import soft_token_ce
 
     t = get_config("tiny").tokens
     torch.manual_seed(0)

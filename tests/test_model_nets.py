@@ -1,14 +1,14 @@
-"""Networks: incremental decoding, shapes, every variant trains a step and predicts (model.layers, yukui, baselines)."""
+"""Networks: incremental decoding, shapes, every variant trains a step and predicts (model.nets.layers, yukui, baselines)."""
 
 import numpy as np
 import pytest
 import torch
 
-from model.baselines import build_model
+from model.nets.factory import build_model
 from model.configs import get_config
-from model.layers import Decoder
-from model.losses import compute_losses
-from model.synthetic import synthetic_batch as _synthetic_batch
+from model.nets.layers import Decoder
+from model.training.losses import compute_losses
+from model.data.synthetic import synthetic_batch as _synthetic_batch
 
 
 @pytest.fixture(autouse=True)

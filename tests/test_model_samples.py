@@ -1,11 +1,11 @@
-"""Sample building (model.samples): future waypoints in the ego frame, padding, target noise."""
+"""Sample building (model.data.samples): future waypoints in the ego frame, padding, target noise."""
 
 import math
 
 import numpy as np
 import pytest
 
-from model.samples import (episode_shots, future_targets, noisy_target, sample_frames, shift_points, target_in_ego,
+from model.data.samples import (episode_shots, future_targets, noisy_target, sample_frames, shift_points, target_in_ego,
                            valid_slice)
 
 

@@ -1,4 +1,4 @@
-"""Waypoint / motion serialization (model.tokens)."""
+"""Waypoint / motion serialization (model.nets.tokens)."""
 
 import math
 
@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from model.configs import TokenConfig
-from model.tokens import (BACKWARD, FORWARD, IGNORE, deserialize_waypoints, motion_classes, serialize_motion_prob,
+from model.nets.tokens import (BACKWARD, FORWARD, IGNORE, deserialize_waypoints, motion_classes, serialize_motion_prob,
                           serialize_waypoints, token_to_value, value_to_token)
 
 T = TokenConfig()

@@ -1,4 +1,4 @@
-"""Training, checkpoints, resume, the Planner and the `train` command (model.train, predict, cli_train)."""
+"""Training, checkpoints, resume, the Planner and the `train` command (model.training.train, predict, cli_train)."""
 
 import argparse
 import csv
@@ -14,8 +14,8 @@ import torch
 
 from model.configs import get_config, with_overrides
 from model.predict import Planner, load_checkpoint
-from model.synthetic import NpzEpisodeReader, e2e_rig, write_synthetic_episode, write_synthetic_mcap
-from model.train import lr_factor, teacher_prob, train
+from model.data.synthetic import NpzEpisodeReader, e2e_rig, write_synthetic_episode, write_synthetic_mcap
+from model.training.train import lr_factor, teacher_prob, train
 from parksim.errors import UserError
 
 CFG = get_config("tiny")
@@ -135,7 +135,7 @@ def test_bad_checkpoints_are_user_errors(tmp_path):
 
 
 def _cli(argv):
-    from model.cli_train import register
+    from model.training.cli import register
 
     parser = argparse.ArgumentParser(prog="parksim")
     register(parser.add_subparsers(dest="command"))
@@ -167,8 +167,8 @@ DDP_SCRIPT = """
 import sys, torch
 torch.set_num_threads(1)
 from model.configs import get_config
-from model.synthetic import NpzEpisodeReader
-from model.train import train
+from model.data.synthetic import NpzEpisodeReader
+from model.training.train import train
 s = train(get_config("tiny"), sys.argv[1], sys.argv[2], max_steps=4, opener=NpzEpisodeReader, pattern="*.npz",
           progress=False)
 print("STEPS", s["steps"], s["world_size"])
@@ -176,7 +176,7 @@ print("STEPS", s["steps"], s["world_size"])
 
 
 def test_ddp_over_local_processes(data, tmp_path):
-    from model.train import train_processes
+    from model.training.train import train_processes
 
     s = train_processes(2, 1, CFG, data, tmp_path / "run", max_steps=3, opener=NpzEpisodeReader, pattern="*.npz",
                         progress=False)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import shapely
 
-from datagen.collision import (car_geometry, clearance, first_hit, pack_obstacles, path_collision_free,
+from datagen.planning.collision import (car_geometry, clearance, first_hit, pack_obstacles, path_collision_free,
                                pose_hits, sweep_inflation)
 from parksim.geometry import box_corners
 

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from datagen import cli_plan
-from datagen.collision import path_collision_free
-from datagen.hybrid_astar import PlannerConfig, plan
-from datagen.planner_scenario import Scenario
+from datagen.planning import cli as cli_plan
+from datagen.planning.collision import path_collision_free
+from datagen.planning.hybrid_astar import PlannerConfig, plan
+from datagen.planning.scenario import Scenario
 from parksim.errors import UserError
 from parksim.tasks import Task, make_scene, scenario_dict
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from datagen import reeds_shepp as rs
+from datagen.planning import reeds_shepp as rs
 from parksim.vehicle import inverse_kinematics
 
 R = 2.875 / math.tan(math.radians(30))

@@ -1,0 +1,165 @@
+"""``parksim replay``: a video (or one still) of an episode file, and its summary.
+
+Each video frame: the 2 x 2 camera mosaic (front, left / right, rear; 800 x 600) beside a
+600 x 600 top-down view of the lot around the manoeuvre — parked cars and curbs, the target slot
+and goal footprint, the whole trajectory coloured by motion state (forward green, reverse orange,
+stationary grey), the gear-shift points (numbered magenta rings), the ego footprint at this
+frame — and a HUD (time, speed, gear, steering angle, motion label, shot, valid slice).
+Video: OpenCV's ``mp4v`` writer at the recording rate (real time). Drawn with OpenCV only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from datagen.dataset import schema as S
+from datagen.dataset.reader import EpisodeReader, Frame, FrameTable
+from parksim.errors import UserError
+
+TILE_W, TILE_H = S.IMAGE_WIDTH, S.IMAGE_HEIGHT
+VIEW = 600  # top-down view, pixels square
+HUD_H = 96  # the HUD band at the top of the top-down view
+MOSAIC = (("front", "left"), ("right", "rear"))
+MOTION_BGR = {1: (60, 180, 60), -1: (0, 140, 255), 0: (150, 150, 150)}
+GEAR_NAMES = {0: "P", 1: "R", 2: "N", 3: "D"}
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+
+def _box(x, y, yaw, length, width) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    loc = np.array([[length / 2, width / 2], [-length / 2, width / 2], [-length / 2, -width / 2], [length / 2, -width / 2]])
+    return np.stack([x + c * loc[:, 0] - s * loc[:, 1], y + s * loc[:, 0] + c * loc[:, 1]], -1)
+
+
+class TopDown:
+    """The static top-down background of an episode and the map -> pixel transform."""
+
+    def __init__(self, ep: EpisodeReader, tl: FrameTable):
+        task = ep.task
+        self.vehicle = ep.scenario["vehicle"]
+        pts = np.vstack([tl.pose[:, :2], task["slot_corners"]])
+        lo, hi = pts.min(0) - 5.0, pts.max(0) + 5.0
+        span = float(max(hi - lo))
+        self.c = (lo + hi) / 2
+        self.scale = (VIEW - HUD_H) / span  # px per metre (the map sits below the HUD)
+        img = np.full((VIEW, VIEW, 3), (205, 207, 207), np.uint8)
+        for ob in ep.obstacles:
+            col = {"car": (110, 110, 120), "curb": (150, 158, 158), "wall": (90, 90, 90), "pillar": (64, 64, 64)}.get(ob["kind"], (120, 120, 120))
+            poly = self.px(_box(ob["x"], ob["y"], ob["yaw"], ob["length"], ob["width"]))
+            cv2.fillPoly(img, [poly], col, cv2.LINE_AA)
+            cv2.polylines(img, [poly], True, (40, 40, 40), 1, cv2.LINE_AA)
+        cv2.polylines(img, [self.px(task["slot_corners"])], True, (40, 200, 40), 2, cv2.LINE_AA)
+        cv2.polylines(img, [self.px(self.footprint(task["goal"]))], True, (40, 200, 40), 1, cv2.LINE_AA)
+        p = self.px(tl.pose[:, :2])
+        for i in range(len(p) - 1):
+            cv2.line(img, tuple(p[i]), tuple(p[i + 1]), MOTION_BGR[int(tl.motion[i + 1])], 2, cv2.LINE_AA)
+        for k, i in enumerate(np.flatnonzero(tl.shift), start=1):
+            cv2.circle(img, tuple(p[i]), 7, (200, 0, 200), 2, cv2.LINE_AA)
+            cv2.putText(img, str(k), (int(p[i][0]) + 8, int(p[i][1]) - 8), _FONT, 0.45, (200, 0, 200), 1, cv2.LINE_AA)
+        cv2.circle(img, tuple(p[0]), 5, (200, 80, 0), -1, cv2.LINE_AA)
+        bar = 5.0 * self.scale
+        cv2.line(img, (12, VIEW - 14), (12 + int(bar), VIEW - 14), (0, 0, 0), 2)
+        cv2.putText(img, "5 m", (14, VIEW - 20), _FONT, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        self.background = img
+
+    def px(self, xy) -> np.ndarray:
+        """(N, 2) map metres -> (N, 2) int32 pixels (x right, y up on screen)."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        u = (xy[:, 0] - self.c[0]) * self.scale + VIEW / 2
+        v = (VIEW + HUD_H) / 2 - (xy[:, 1] - self.c[1]) * self.scale
+        return np.round(np.stack([u, v], -1)).astype(np.int32)
+
+    def footprint(self, pose) -> np.ndarray:
+        x, y, yaw = (float(v) for v in pose)
+        v = self.vehicle
+        off = v["length"] / 2 - v["rear_overhang"]
+        return _box(x + off * math.cos(yaw), y + off * math.sin(yaw), yaw, v["length"], v["width"])
+
+
+def compose(td: TopDown, tl: FrameTable, fr: Frame, n_shots: int) -> np.ndarray:
+    """(600, 1400, 3) BGR video frame for frame ``fr``."""
+    i = fr.index
+    mosaic = np.zeros((2 * TILE_H, 2 * TILE_W, 3), np.uint8)
+    for r, row in enumerate(MOSAIC):
+        for c, cam in enumerate(row):
+            tile = mosaic[r * TILE_H:(r + 1) * TILE_H, c * TILE_W:(c + 1) * TILE_W]
+            if cam in fr.rgb:
+                tile[:] = cv2.cvtColor(fr.rgb[cam], cv2.COLOR_RGB2BGR)
+            else:
+                cv2.putText(tile, "no image", (140, 150), _FONT, 0.8, (200, 200, 200), 2, cv2.LINE_AA)
+            cv2.putText(tile, cam, (8, 22), _FONT, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
+            cv2.putText(tile, cam, (8, 22), _FONT, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+    view = td.background.copy()
+    poly = td.px(td.footprint(tl.pose[i]))
+    cv2.fillPoly(view, [poly], (200, 120, 30), cv2.LINE_AA)
+    cv2.polylines(view, [poly], True, (0, 0, 0), 1, cv2.LINE_AA)
+    x, y, yaw = tl.pose[i]
+    tip = td.px([[x + 3.6 * math.cos(yaw), y + 3.6 * math.sin(yaw)]])[0]
+    cv2.line(view, tuple(td.px([[x, y]])[0]), tuple(tip), (255, 255, 255), 1, cv2.LINE_AA)
+    motion = {1: "forward", -1: "reverse", 0: "stationary"}[int(tl.motion[i])]
+    hud = [f"t {tl.t[i]:6.1f} s   frame {i}/{len(tl) - 1}",
+           f"speed {tl.speed[i] * 3.6:+6.2f} km/h   gear {GEAR_NAMES.get(int(tl.gear[i]), '?')}",
+           f"steer {math.degrees(tl.steer[i]):+6.1f} deg   {motion}",
+           f"shot {int(tl.shot[i])}/{n_shots}" + ("   valid slice" if tl.valid[i] else "   outside slice")]
+    cv2.rectangle(view, (0, 0), (VIEW, HUD_H), (255, 255, 255), -1)
+    for k, line in enumerate(hud):
+        cv2.putText(view, line, (8, 20 + 22 * k), _FONT, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+    return np.hstack([mosaic, view])
+
+
+def replay(path: str, out: str | None = None, frame: int | None = None, png: str | None = None) -> str:
+    """Write the replay video (``out``, default ``<episode>.mp4``) or, with ``frame``, one PNG."""
+    with EpisodeReader(path) as ep:
+        tl = ep.timeline()
+        td = TopDown(ep, tl)
+        shots = int(ep.metadata.get("shots", 0))
+        if frame is not None:
+            if not 0 <= frame < ep.num_frames:
+                raise UserError(f"--frame {frame} out of range: the episode has frames 0-{ep.num_frames - 1}")
+            target = png or str(Path(path).with_suffix("")) + f"_frame{frame}.png"
+            for fr in ep.frames(images=True, depth=False):
+                if fr.index == frame:
+                    if not cv2.imwrite(target, compose(td, tl, fr, shots)):
+                        raise UserError(f"cannot write {target}")
+                    return target
+            raise UserError(f"frame {frame} not found")  # pragma: no cover - num_frames was checked
+        target = out or str(Path(path).with_suffix(".mp4"))
+        fps = float(ep.metadata.get("record_hz", 5.0))
+        vw = cv2.VideoWriter(target, cv2.VideoWriter_fourcc(*"mp4v"), fps, (2 * TILE_W + VIEW, 2 * TILE_H))
+        if not vw.isOpened():
+            raise UserError(f"cannot open a video writer for {target} (OpenCV mp4v)")
+        try:
+            for fr in ep.frames(images=True, depth=False):
+                vw.write(compose(td, tl, fr, shots))
+        finally:
+            vw.release()
+        return target
+
+
+def format_summary(ep: EpisodeReader) -> str:
+    s = ep.summary()
+    topics = s.pop("topics")
+    lines = [f"{k:<15} {v}" for k, v in s.items()]
+    lines.append("topics:")
+    lines += [f"  {t:<28} {n} messages" for t, n in topics.items()]
+    cfg = ep.metadata.get("config")
+    if cfg:
+        lines.append(f"config          {json.dumps(cfg, sort_keys=True)[:200]}...")
+    return "\n".join(lines)
+
+
+def cmd_replay(args) -> int:
+    if args.png and args.frame is None:
+        raise UserError("--png needs --frame K")
+    if args.summary:
+        with EpisodeReader(args.episode) as ep:
+            print(format_summary(ep))
+        return 0
+    target = replay(args.episode, args.out, args.frame, args.png)
+    print(f"wrote {target}")
+    return 0

@@ -1,0 +1,162 @@
+"""The episode file format shared by :mod:`datagen.dataset.writer` and :mod:`datagen.dataset.reader`.
+
+One MCAP file per episode. This module names every topic, frame and metadata key, holds the
+``SCHEMA_VERSION`` and the compatibility rule, and the small plain-data types both sides use.
+``data_schema.md`` at the repository root documents all of it; keep the two in step.
+
+Compatibility rule (semantic versioning of the *file format*, not of the code):
+
+* a reader accepts any file whose schema **major** version equals its own; a newer **minor**
+  version only adds topics, fields or metadata keys, which an older reader ignores;
+* a different major version is refused with :class:`EpisodeFormatError`, whose message says how
+  to get a matching file or reader.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from parksim.errors import UserError
+
+SCHEMA_VERSION = "1.0.0"
+PROFILE = "parksim.episode"  # the MCAP header profile
+EPISODE_METADATA = "episode"  # the name of the MCAP metadata record
+SCENARIO_ATTACHMENT = "scenario.json"  # parksim.scenario/1, media type application/json
+
+CAMERAS = ("front", "left", "right", "rear")
+IMAGE_WIDTH, IMAGE_HEIGHT = 400, 300
+DEPTH_SCALE = 1000.0  # depth RawImage units per metre (16UC1 millimetres); 0 = no return
+JPEG_QUALITY = 90
+
+# Frames (docs/architecture.md)
+FRAME_MAP = "map"
+FRAME_BASE = "base_link"
+
+
+def camera_frame(cam: str) -> str:
+    """The optical frame of camera ``cam``: x right, y down, z forward."""
+    return f"camera_{cam}_optical"
+
+
+def topic_image(cam: str) -> str:
+    return f"/camera/{cam}/image"  # foxglove.CompressedImage (jpeg)
+
+
+def topic_depth(cam: str) -> str:
+    return f"/camera/{cam}/depth"  # foxglove.RawImage (16UC1, mm)
+
+
+def topic_calibration(cam: str) -> str:
+    return f"/camera/{cam}/calibration"  # foxglove.CameraCalibration
+
+
+TOPIC_TF = "/tf"  # foxglove.FrameTransforms: map->base_link and base_link->camera_*_optical
+TOPIC_POSE = "/ego/pose"  # foxglove.PoseInFrame (rear axle in map)
+TOPIC_STATE = "/ego/state"  # parksim.EgoState
+TOPIC_CHASSIS = "/ego/chassis"  # parksim.Chassis
+TOPIC_IMU = "/ego/imu"  # parksim.Imu
+TOPIC_GNSS = "/ego/gnss"  # foxglove.LocationFix
+TOPIC_MOTION = "/ego/motion"  # parksim.MotionState
+TOPIC_BEV = "/bev"  # foxglove.Grid (ego-centred BEV ground truth)
+TOPIC_TASK = "/task"  # parksim.Task (once, at t = 0)
+TOPIC_OBSTACLES = "/scene/obstacles"  # foxglove.SceneUpdate (once, at t = 0)
+TOPIC_TARGET = "/scene/target_slot"  # foxglove.SceneUpdate (once, at t = 0)
+TOPIC_EGO_BOX = "/scene/ego"  # foxglove.SceneUpdate (once, frame-locked to base_link)
+
+PER_FRAME_TOPICS = (TOPIC_TF, TOPIC_POSE, TOPIC_STATE, TOPIC_CHASSIS, TOPIC_IMU, TOPIC_GNSS, TOPIC_MOTION)
+CAMERA_TOPICS = tuple(t for c in CAMERAS for t in (topic_image(c), topic_depth(c), topic_calibration(c)))
+STATIC_TOPICS = (TOPIC_TASK, TOPIC_OBSTACLES, TOPIC_TARGET, TOPIC_EGO_BOX)
+
+METADATA_KEYS = ("episode_id", "task", "slot", "spawn", "seed", "reverse_in", "driver", "shots", "config",
+                 "schema_version", "code_version", "split", "record_hz", "num_frames", "rendered", "outcome",
+                 "valid_start", "valid_end", "avg_speed_kmh", "slice_frames", "traj_len_m", "gear_shifts",
+                 "foxglove_sdk", "bev", "physics_hz", "pos_err_m", "yaw_err_deg")
+INT_KEYS = ("spawn", "seed", "shots", "num_frames", "valid_start", "valid_end", "slice_frames", "gear_shifts")
+FLOAT_KEYS = ("record_hz", "avg_speed_kmh", "traj_len_m", "physics_hz", "pos_err_m", "yaw_err_deg")
+BOOL_KEYS = ("reverse_in", "rendered")
+JSON_KEYS = ("config", "bev")
+
+
+class EpisodeFormatError(UserError):
+    """An episode file that cannot be read: truncated, corrupt, foreign or of an incompatible schema.
+
+    The message is one line naming the file and the problem.
+    """
+
+
+_VERSION_RE = re.compile(r"^(\d+)\.(\d+)\.(\d+)$")
+
+
+def parse_version(v: str) -> tuple[int, int, int]:
+    m = _VERSION_RE.match(str(v).strip())
+    if not m:
+        raise ValueError(f"not a schema version: {v!r}")
+    return int(m.group(1)), int(m.group(2)), int(m.group(3))
+
+
+def check_compatible(file_version: str, source: str = "episode") -> None:
+    """Raise :class:`EpisodeFormatError` unless a file of ``file_version`` can be read here."""
+    try:
+        major, minor, _ = parse_version(file_version)
+    except ValueError:
+        raise EpisodeFormatError(f"{source}: unreadable schema version {file_version!r}; not a parksim episode") from None
+    mine = parse_version(SCHEMA_VERSION)
+    if major != mine[0]:
+        hint = ("regenerate the dataset with this code (`parksim generate`)" if major < mine[0] else
+                "upgrade parksim to a release that reads data schema "
+                f"{major}.x, or regenerate the dataset with this code (`parksim generate`)")
+        raise EpisodeFormatError(f"{source}: written with data schema {file_version}, but this reader reads "
+                                 f"{mine[0]}.x only; {hint}")
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """A pinhole camera: ``width`` x ``height`` pixels, intrinsics ``K`` (3, 3) float64 in pixels and
+    extrinsics ``T_base_cam`` (4, 4) float64 mapping points in ``camera_<name>_optical`` (x right,
+    y down, z forward) to ``base_link``: ``p_base = T_base_cam @ p_cam``."""
+
+    width: int
+    height: int
+    K: np.ndarray
+    T_base_cam: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "K", np.asarray(self.K, dtype=np.float64).reshape(3, 3))
+        object.__setattr__(self, "T_base_cam", np.asarray(self.T_base_cam, dtype=np.float64).reshape(4, 4))
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError("camera size must be positive")
+
+
+def episode_name(index: int, slot: str, spawn: int, seed: int, driver: str) -> str:
+    """The file name of chosen episode ``index`` (stable: a function of the chosen task only)."""
+    return f"ep{index:04d}_T{slot}_J{spawn:02d}_S{seed}_{driver}.mcap"
+
+
+def task_id(slot: str, spawn: int, seed: int) -> str:
+    """A task's identifier, e.g. ``"T3_J12_S0"`` (slot 3, spawn cell 12, scene seed 0)."""
+    return f"T{slot}_J{spawn:02d}_S{seed}"
+
+
+@lru_cache(maxsize=1)
+def code_version() -> str:
+    """``<package version>+src.<12 hex>``: the installed version and a hash of the ``parksim`` and
+    ``datagen`` sources, so two files from the same code carry the same string."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        ver = version("parksim")
+    except PackageNotFoundError:
+        ver = "0+unknown"
+    root = Path(__file__).resolve().parents[2]
+    h = hashlib.sha256()
+    for pkg in ("parksim", "datagen"):
+        for f in sorted((root / pkg).rglob("*.py")):
+            h.update(str(f.relative_to(root)).encode())
+            h.update(f.read_bytes())
+    return f"{ver}+src.{h.hexdigest()[:12]}"

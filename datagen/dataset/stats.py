@@ -1,0 +1,136 @@
+"""``parksim stats DIR``: the paper's filtering table and figures for a generated dataset.
+
+Reads ``raw.jsonl`` and ``selection.json`` of a generation directory and writes ``stats/``:
+
+* ``filtering_table.txt`` / ``.json``: per category the [p10, p90] thresholds of average speed,
+  slice length and trajectory length (beside the paper's), the raw, kept and chosen counts,
+  the quota and the rejection reasons;
+* ``distributions.png``: like the paper's distribution figure — one row per category, one column
+  per statistic, histograms of the raw pool's successful episodes with the kept range shaded and
+  the chosen episodes overlaid;
+* ``start_points.png``: the start points of the chosen episodes with every target slot moved to
+  the centre (slot frame: x across the slot's mouth, y out of the slot toward the aisle),
+  coloured by category, like the paper's start-point map.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from datagen.dataset import filtering as F  # noqa: E402
+from parksim.errors import UserError  # noqa: E402
+
+CAT_COLORS = {1: "#1f77b4", 2: "#2ca02c", 3: "#ff7f0e", 4: "#d62728"}
+
+
+def load(dir_: str | Path) -> tuple[list[dict], F.Selection, dict]:
+    """The raw pool (rows of the pool prefix, raw order), its selection and ``selection.json``."""
+    from datagen.generation.generate import load_rows
+
+    d = Path(dir_)
+    sj = d / "selection.json"
+    if not (d / "raw.jsonl").exists() or not sj.exists():
+        raise UserError(f"{d} is not a finished generation directory (no raw.jsonl / selection.json); "
+                        "run `parksim generate --out DIR` first")
+    saved = json.loads(sj.read_text())
+    rows = load_rows(d / "raw.jsonl")
+    pool = [rows[i] for i in range(saved["pool_size"]) if i in rows]
+    if len(pool) != saved["pool_size"]:
+        raise UserError(f"{d}/raw.jsonl lacks rows of the recorded pool ({len(pool)} of {saved['pool_size']})")
+    run = json.loads((d / "run.json").read_text()) if (d / "run.json").exists() else {}
+    sel = F.select(pool, int(run.get("tasks", sum(saved["quota"].values()))))
+    if [r["index"] for r in sel.chosen] != saved["chosen"]:
+        raise UserError(f"{d}: selection.json does not match raw.jsonl (re-run `parksim generate` on it)")
+    return pool, sel, saved
+
+
+def table_json(sel: F.Selection) -> dict:
+    return {"quota": sel.quota, "raw": sel.raw, "kept": sel.kept, "chosen": sel.chosen_counts,
+            "rejections": sel.rejections, "pool_size": sel.pool_size,
+            "thresholds": {str(c): {s: list(v) for s, v in th.items()} for c, th in sel.thresholds.items()},
+            "paper_thresholds": {str(c): {s: list(v) for s, v in th.items()} for c, th in F.PAPER_THRESHOLDS.items()},
+            "paper_counts": F.PAPER_COUNTS,
+            "chosen_means": {str(c): {s: float(np.mean([r[s] for r in sel.chosen if r["shots"] == c]))
+                                      for s in F.STATS} for c in F.CATEGORIES
+                             if any(r["shots"] == c for r in sel.chosen)}}
+
+
+def plot_distributions(pool: list[dict], sel: F.Selection, path: Path) -> None:
+    fig, axes = plt.subplots(4, 3, figsize=(12, 11), dpi=110)
+    chosen = {r["index"] for r in sel.chosen}
+    for i, c in enumerate(F.CATEGORIES):
+        rows = [r for r in pool if r.get("outcome") == "success" and r.get("shots") == c]
+        for j, s in enumerate(F.STATS):
+            ax = axes[i, j]
+            vals = np.array([r[s] for r in rows], float)
+            if len(vals):
+                bins = np.histogram_bin_edges(vals, bins=min(30, max(5, len(vals) // 4)))
+                ax.hist(vals, bins=bins, color="#bbbbbb", label="raw (successful)")
+                ax.hist([r[s] for r in rows if r["index"] in chosen], bins=bins, color=CAT_COLORS[c], alpha=0.8,
+                        label="chosen")
+                if c in sel.thresholds:
+                    a, b = sel.thresholds[c][s]
+                    ax.axvspan(a, b, color=CAT_COLORS[c], alpha=0.12, label="[p10, p90]")
+            if c in F.PAPER_THRESHOLDS:
+                for v in F.PAPER_THRESHOLDS[c][s]:
+                    ax.axvline(v, color="k", ls="--", lw=0.8)
+            ax.set_title(f"{c}-shot ({c - 1} gear shift{'s' if c != 2 else ''}): {F.STAT_LABELS[s]}", fontsize=9)
+            if i == 0 and j == 0:
+                ax.legend(fontsize=7)
+    fig.suptitle("Distributions of the valid-slice statistics by category (dashed: the paper's thresholds)")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_start_points(rows: list[dict], path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(8, 7), dpi=110)
+    w, d = 3.1, 5.5
+    for dx in (-2, -1, 0, 1, 2):
+        x0 = dx * 3.2
+        ax.add_patch(plt.Rectangle((x0 - w / 2, -d / 2), w, d, fill=dx == 0, fc="#9f9", ec="k" if dx else "g", lw=0.8))
+    for c in F.CATEGORIES:
+        pts = np.array([r["start_rel"] for r in rows if r["shots"] == c and "start_rel" in r], float).reshape(-1, 3)
+        if len(pts):
+            # slot frame: x out of the slot; draw "out of the slot" upward and along the aisle to the right
+            ax.scatter(-pts[:, 1], pts[:, 0], s=10, c=CAT_COLORS[c], label=f"{c}-shot ({len(pts)})", alpha=0.8)
+            # heading (cos, sin) in the slot frame drawn in the same rotated axes
+            ax.quiver(-pts[:, 1], pts[:, 0], -np.sin(pts[:, 2]), np.cos(pts[:, 2]), color=CAT_COLORS[c], scale=40,
+                      width=0.002, alpha=0.5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("along the aisle [m]")
+    ax.set_ylabel("out of the slot [m]")
+    ax.set_title("Start points (rear axle) of the chosen episodes, target slot at the centre")
+    ax.legend(fontsize=8, loc="lower right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_stats(dir_: str | Path) -> str:
+    """Write ``stats/`` for a generation directory and return the filtering table's text."""
+    d = Path(dir_)
+    pool, sel, _ = load(d)
+    out = d / "stats"
+    out.mkdir(exist_ok=True)
+    text = F.format_table(sel)
+    (out / "filtering_table.txt").write_text(text + "\n")
+    (out / "filtering_table.json").write_text(json.dumps(table_json(sel), indent=1))
+    plot_distributions(pool, sel, out / "distributions.png")
+    plot_start_points(list(sel.chosen), out / "start_points.png")
+    return text
+
+
+def cmd_stats(args) -> int:
+    text = write_stats(args.dir)
+    print(text)
+    print(f"wrote {Path(args.dir) / 'stats'}/ (filtering_table.txt/.json, distributions.png, start_points.png)")
+    return 0

@@ -1,0 +1,423 @@
+"""Write one episode as an MCAP file: the only module that uses ``foxglove-sdk``.
+
+Each :class:`EpisodeWriter` owns one ``foxglove.Context()`` (the SDK's default context would send
+every message to every open writer, and drop messages logged while none is open) and one MCAP
+sink: zstd chunks of about 1 MiB, CRCs on chunks, data section, summary and attachments.
+Foxglove's own schemas carry images, depth, calibration, transforms, pose, GNSS, the scene and
+the BEV; ``datagen/dataset/proto/parksim_episode.proto`` carries the rest. Every message's ``log_time``
+(and its ``timestamp`` field) is the simulation time of its frame, and frames are written in time
+order. The file is written as ``<name>.mcap.tmp``, fsynced, and renamed to ``<name>.mcap`` only
+when complete; on an exception the temporary file is removed. The topics are listed in
+``data_schema.md`` and :mod:`datagen.dataset.schema`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from importlib.metadata import version as _pkg_version
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import foxglove
+import numpy as np
+from foxglove import channels as fch
+from foxglove import messages as fm
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+from google.protobuf import descriptor_pb2
+from scipy.spatial.transform import Rotation
+
+from datagen.dataset import schema as S
+from datagen.dataset.proto import parksim_episode_pb2 as pb
+from parksim.render.encode import depth_to_mm, encode_jpeg, encode_jpeg_bgr  # noqa: F401  (re-exported)
+
+CHUNK_SIZE = 1 << 20
+ZSTD_LEVEL = 1  # fast; depth images compress almost as well as at level 3 (bench/bench_generate.py)
+
+
+@dataclass(frozen=True)
+class BevGrid:
+    """Geometry of the BEV raster (the same for every frame of an episode).
+
+    A raster ``bev[r, c]`` (``rows`` x ``cols`` uint8 class ids) covers ``base_link`` so that cell
+    ``(r, c)`` has its centre at ``origin + (r + 0.5) * row_axis * resolution + (c + 0.5) *
+    col_axis * resolution``; ``origin`` (2,) [m] is the raster corner, ``row_axis`` and
+    ``col_axis`` (2,) unit vectors in ``base_link``. ``classes`` names the class ids.
+    """
+
+    rows: int
+    cols: int
+    resolution: float
+    origin: tuple[float, float]
+    row_axis: tuple[float, float]
+    col_axis: tuple[float, float]
+    classes: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class ObstacleBox:
+    """A static obstacle for ``/scene/obstacles``: class, id, catalogue model, centre pose (map),
+    3D box size [m] and RGB colour in [0, 1]."""
+
+    id: str
+    kind: str
+    model: str
+    x: float
+    y: float
+    yaw: float
+    length: float
+    width: float
+    height: float
+    color: tuple[float, float, float] = (0.5, 0.5, 0.5)
+
+
+@dataclass(frozen=True)
+class EpisodeHeader:
+    """Everything written once per episode.
+
+    ``metadata``: the ``episode`` record (values are turned into strings: ints/floats as text,
+    bools as ``true``/``false``, dicts and lists as JSON). ``scenario``: the parksim.scenario/1
+    dict (attached as ``scenario.json``). ``task``: a filled ``parksim.Task`` message (its
+    timestamp is set here). ``calibration``: per camera, or ``None`` for an episode without
+    images. ``ego_box``: ``(center_offset, length, width, height)`` of the ego body [m].
+    """
+
+    metadata: Mapping[str, Any]
+    scenario: Mapping[str, Any]
+    task: pb.Task
+    obstacles: Sequence[ObstacleBox]
+    ego_box: tuple[float, float, float, float]
+    calibration: Mapping[str, S.CameraCalibration] | None = None
+    bev_grid: BevGrid | None = None
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """One recorded frame. Pose: rear axle in ``map`` [m, m, rad]; speeds m/s, accelerations
+    m/s^2, angles rad; ``gear``/``gear_command``/``gear_clean`` as :class:`parksim.vehicle.Gear`
+    ints; ``motion`` +1 forward / -1 reverse / 0 stationary. ``imu_accel``/``imu_gyro`` (3,) in
+    ``base_link``; GNSS in degrees / metres. ``rgb``: camera -> (H, W, 3) uint8; ``depth``: camera
+    -> (H, W) float32 z-depth [m] (non-finite or beyond 65.535 m is written as 0 = no return);
+    ``bev``: (rows, cols) uint8 class ids. ``bgr``: instead of ``rgb``, camera -> (H, W, 3) BGR or
+    (H, W, 4) BGRA uint8 (OpenCV's order, what the JPEG encoder takes without a conversion; the
+    same JPEG bytes); when both are given, ``bgr`` is encoded."""
+
+    index: int
+    t: float
+    x: float
+    y: float
+    yaw: float
+    speed: float
+    accel: float
+    steer: float
+    yaw_rate: float
+    gear: int
+    clearance: float
+    throttle: float
+    brake: float
+    steer_command: float
+    gear_command: int
+    imu_accel: tuple[float, float, float]
+    imu_gyro: tuple[float, float, float]
+    compass: float
+    latitude: float
+    longitude: float
+    altitude: float
+    motion: int
+    valid: bool
+    shot: int
+    gear_clean: int
+    shift: bool
+    rgb: Mapping[str, np.ndarray] | None = None
+    depth: Mapping[str, np.ndarray] | None = None
+    bev: np.ndarray | None = field(default=None, repr=False)
+    bgr: Mapping[str, np.ndarray] | None = field(default=None, repr=False)
+
+
+def file_descriptor_set(desc) -> bytes:
+    """Serialized ``FileDescriptorSet`` of message descriptor ``desc`` with its dependencies."""
+    fds = descriptor_pb2.FileDescriptorSet()
+    seen: set[str] = set()
+
+    def add(fd) -> None:
+        if fd.name in seen:
+            return
+        seen.add(fd.name)
+        for dep in fd.dependencies:
+            add(dep)
+        fd.CopyToProto(fds.file.add())
+
+    add(desc.file)
+    return fds.SerializeToString()
+
+
+def _ns(t: float) -> int:
+    return int(round(t * 1e9))
+
+
+def _stamp_fox(ns: int) -> fm.Timestamp:
+    return fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+_IDENTITY9 = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+
+
+def _quat_yaw(yaw: float) -> fm.Quaternion:
+    return fm.Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+
+def _quat_matrix(R: np.ndarray) -> fm.Quaternion:
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return fm.Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
+
+
+def metadata_strings(md: Mapping[str, Any]) -> dict[str, str]:
+    """The ``episode`` record as MCAP metadata (string -> string)."""
+    out = {}
+    for k, v in md.items():
+        if isinstance(v, bool):
+            out[k] = "true" if v else "false"
+        elif isinstance(v, (dict, list, tuple)):
+            out[k] = json.dumps(v, sort_keys=True)
+        elif isinstance(v, float):
+            out[k] = repr(v)
+        else:
+            out[k] = str(v)
+    return out
+
+
+class _ProtoChannel:
+    def __init__(self, topic: str, cls, ctx: foxglove.Context):
+        schema = foxglove.Schema(name=cls.DESCRIPTOR.full_name, encoding="protobuf",
+                                 data=file_descriptor_set(cls.DESCRIPTOR))
+        self.ch = foxglove.Channel(topic, schema=schema, message_encoding="protobuf", context=ctx)
+
+    def log(self, msg, ns: int) -> None:
+        self.ch.log(msg.SerializeToString(), log_time=ns)
+
+
+class EpisodeWriter:
+    """Context manager writing one episode file atomically.
+
+    >>> with EpisodeWriter(path, header) as w:   # doctest: +SKIP
+    ...     for rec in frames:
+    ...         w.write_frame(rec)
+
+    ``path`` must end in ``.mcap``; nothing exists at ``path`` until the ``with`` block ends
+    without an exception.
+    """
+
+    def __init__(self, path: str | os.PathLike, header: EpisodeHeader):
+        self.path = Path(path)
+        if self.path.suffix != ".mcap":
+            raise ValueError(f"episode files end in .mcap: {self.path}")
+        self.tmp = self.path.with_name(self.path.name + ".tmp")
+        self.header = header
+        self._last_ns = -1
+        self._frames = 0
+        self._writer = None
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    def __enter__(self) -> "EpisodeWriter":
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.tmp.exists():
+            self.tmp.unlink()
+        self.ctx = foxglove.Context()
+        opts = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=CHUNK_SIZE, profile=S.PROFILE,
+                                compression_level=ZSTD_LEVEL, compression_threads=0,
+                                calculate_chunk_crcs=True, calculate_data_section_crc=True,
+                                calculate_summary_section_crc=True, calculate_attachment_crcs=True)
+        self._writer = foxglove.open_mcap(str(self.tmp), context=self.ctx, writer_options=opts)
+        self._make_channels()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    def close(self) -> None:
+        """Finish the file (metadata, attachment, summary), fsync it and rename it into place."""
+        if self._frames == 0:
+            self.abort()
+            raise ValueError("an episode needs at least one frame")
+        h = self.header
+        md = dict(h.metadata)
+        md.setdefault("num_frames", self._frames)
+        md.setdefault("schema_version", S.SCHEMA_VERSION)
+        md.setdefault("foxglove_sdk", _pkg_version("foxglove-sdk"))
+        self._writer.write_metadata(S.EPISODE_METADATA, metadata_strings(md))
+        self._writer.attach(log_time=0, create_time=0, name=S.SCENARIO_ATTACHMENT, media_type="application/json",
+                            data=json.dumps(h.scenario, sort_keys=True).encode())
+        self._writer.close()
+        self._writer = None
+        with open(self.tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(self.tmp, self.path)
+
+    def abort(self) -> None:
+        """Drop the partial file."""
+        if self._writer is not None:
+            try:
+                self._writer.close()
+            finally:
+                self._writer = None
+        self.tmp.unlink(missing_ok=True)
+
+    # -- channels -------------------------------------------------------------------------------
+    def _make_channels(self) -> None:
+        ctx = self.ctx
+        self.ch_tf = fch.FrameTransformsChannel(S.TOPIC_TF, context=ctx)
+        self.ch_pose = fch.PoseInFrameChannel(S.TOPIC_POSE, context=ctx)
+        self.ch_state = _ProtoChannel(S.TOPIC_STATE, pb.EgoState, ctx)
+        self.ch_chassis = _ProtoChannel(S.TOPIC_CHASSIS, pb.Chassis, ctx)
+        self.ch_imu = _ProtoChannel(S.TOPIC_IMU, pb.Imu, ctx)
+        self.ch_gnss = fch.LocationFixChannel(S.TOPIC_GNSS, context=ctx)
+        self.ch_motion = _ProtoChannel(S.TOPIC_MOTION, pb.MotionState, ctx)
+        self.ch_task = _ProtoChannel(S.TOPIC_TASK, pb.Task, ctx)
+        self.ch_obstacles = fch.SceneUpdateChannel(S.TOPIC_OBSTACLES, context=ctx)
+        self.ch_target = fch.SceneUpdateChannel(S.TOPIC_TARGET, context=ctx)
+        self.ch_ego = fch.SceneUpdateChannel(S.TOPIC_EGO_BOX, context=ctx)
+        self.ch_bev = fch.GridChannel(S.TOPIC_BEV, context=ctx) if self.header.bev_grid is not None else None
+        self.cams: dict[str, tuple] = {}
+        self._cam_tf: dict[str, tuple] = {}  # static per episode: translation, quaternion, K, P lists
+        for cam, cal in (self.header.calibration or {}).items():
+            self.cams[cam] = (fch.CompressedImageChannel(S.topic_image(cam), context=ctx),
+                              fch.RawImageChannel(S.topic_depth(cam), context=ctx),
+                              fch.CameraCalibrationChannel(S.topic_calibration(cam), context=ctx))
+            T = cal.T_base_cam
+            self._cam_tf[cam] = (tuple(float(v) for v in T[:3, 3]), _quat_matrix(T[:3, :3]),
+                                 cal.K.reshape(-1).tolist(), np.hstack([cal.K, np.zeros((3, 1))]).reshape(-1).tolist())
+
+    # -- static messages ------------------------------------------------------------------------
+    def _write_static(self, ns: int) -> None:
+        h = self.header
+        stamp = _stamp_fox(ns)
+        task = pb.Task()
+        task.CopyFrom(h.task)
+        task.timestamp.FromNanoseconds(ns)
+        self.ch_task.log(task, ns)
+        ents = []
+        for ob in h.obstacles:
+            ents.append(fm.SceneEntity(
+                timestamp=stamp, frame_id=S.FRAME_MAP, id=ob.id,
+                metadata=[fm.KeyValuePair(key="kind", value=ob.kind), fm.KeyValuePair(key="model", value=ob.model)],
+                cubes=[fm.CubePrimitive(
+                    pose=fm.Pose(position=fm.Vector3(x=ob.x, y=ob.y, z=ob.height / 2), orientation=_quat_yaw(ob.yaw)),
+                    size=fm.Vector3(x=ob.length, y=ob.width, z=ob.height),
+                    color=fm.Color(r=ob.color[0], g=ob.color[1], b=ob.color[2], a=1.0))]))
+        self.ch_obstacles.log(fm.SceneUpdate(entities=ents), log_time=ns)
+        corners = [fm.Point3(x=p.x, y=p.y, z=0.02) for p in h.task.slot_corners]
+        g = h.task.goal
+        c_off, length, width, height = h.ego_box
+        goal_c = (g.x + c_off * math.cos(g.yaw), g.y + c_off * math.sin(g.yaw))
+        target = fm.SceneEntity(
+            timestamp=stamp, frame_id=S.FRAME_MAP, id="target_slot",
+            metadata=[fm.KeyValuePair(key="slot", value=h.task.slot), fm.KeyValuePair(key="slot_name", value=h.task.slot_name)],
+            lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineLoop, thickness=0.1, points=corners,
+                                    color=fm.Color(r=0.1, g=0.9, b=0.2, a=1.0))],
+            cubes=[fm.CubePrimitive(
+                pose=fm.Pose(position=fm.Vector3(x=goal_c[0], y=goal_c[1], z=0.01), orientation=_quat_yaw(g.yaw)),
+                size=fm.Vector3(x=length, y=width, z=0.02), color=fm.Color(r=0.1, g=0.9, b=0.2, a=0.3))])
+        self.ch_target.log(fm.SceneUpdate(entities=[target]), log_time=ns)
+        ego = fm.SceneEntity(
+            timestamp=stamp, frame_id=S.FRAME_BASE, id="ego", frame_locked=True,
+            cubes=[fm.CubePrimitive(pose=fm.Pose(position=fm.Vector3(x=c_off, y=0.0, z=height / 2),
+                                                 orientation=fm.Quaternion(w=1.0)),
+                                    size=fm.Vector3(x=length, y=width, z=height),
+                                    color=fm.Color(r=0.12, g=0.47, b=0.71, a=0.6))])
+        self.ch_ego.log(fm.SceneUpdate(entities=[ego]), log_time=ns)
+
+    # -- frames ---------------------------------------------------------------------------------
+    def write_frame(self, r: FrameRecord) -> None:
+        """Write one frame (frames must come in time order, indices 0, 1, 2, ...)."""
+        ns = _ns(r.t)
+        if ns <= self._last_ns:
+            raise ValueError(f"frame {r.index} at t={r.t} s is not after the previous frame")
+        if r.index != self._frames:
+            raise ValueError(f"frame index {r.index}, expected {self._frames}")
+        if self._frames == 0:
+            self._write_static(ns)
+        self._last_ns = ns
+        self._frames += 1
+        stamp = _stamp_fox(ns)
+        h = self.header
+
+        tfs = [fm.FrameTransform(timestamp=stamp, parent_frame_id=S.FRAME_MAP, child_frame_id=S.FRAME_BASE,
+                                 translation=fm.Vector3(x=r.x, y=r.y, z=0.0), rotation=_quat_yaw(r.yaw))]
+        for cam, (t, q, _, _) in self._cam_tf.items():
+            tfs.append(fm.FrameTransform(timestamp=stamp, parent_frame_id=S.FRAME_BASE,
+                                         child_frame_id=S.camera_frame(cam),
+                                         translation=fm.Vector3(x=t[0], y=t[1], z=t[2]), rotation=q))
+        self.ch_tf.log(fm.FrameTransforms(transforms=tfs), log_time=ns)
+        self.ch_pose.log(fm.PoseInFrame(timestamp=stamp, frame_id=S.FRAME_MAP,
+                                        pose=fm.Pose(position=fm.Vector3(x=r.x, y=r.y, z=0.0),
+                                                     orientation=_quat_yaw(r.yaw))), log_time=ns)
+        m = pb.EgoState(frame_id=S.FRAME_MAP, frame=r.index, x=r.x, y=r.y, yaw=r.yaw, speed=r.speed, accel=r.accel,
+                        steer=r.steer, yaw_rate=r.yaw_rate, gear=int(r.gear), clearance=r.clearance)
+        m.timestamp.FromNanoseconds(ns)
+        self.ch_state.log(m, ns)
+        m = pb.Chassis(frame=r.index, speed=r.speed, accel=r.accel, throttle=r.throttle, brake=r.brake, steer=r.steer,
+                       steer_command=r.steer_command, gear=int(r.gear), gear_command=int(r.gear_command))
+        m.timestamp.FromNanoseconds(ns)
+        self.ch_chassis.log(m, ns)
+        m = pb.Imu(frame_id=S.FRAME_BASE, frame=r.index, compass=r.compass,
+                   linear_acceleration=pb.Vector3(x=r.imu_accel[0], y=r.imu_accel[1], z=r.imu_accel[2]),
+                   angular_velocity=pb.Vector3(x=r.imu_gyro[0], y=r.imu_gyro[1], z=r.imu_gyro[2]))
+        m.timestamp.FromNanoseconds(ns)
+        self.ch_imu.log(m, ns)
+        self.ch_gnss.log(fm.LocationFix(timestamp=stamp, frame_id=S.FRAME_BASE, latitude=r.latitude,
+                                        longitude=r.longitude, altitude=r.altitude), log_time=ns)
+        label = {1: pb.MOTION_FORWARD, -1: pb.MOTION_REVERSE, 0: pb.MOTION_STATIONARY}[int(r.motion)]
+        m = pb.MotionState(frame=r.index, label=label, valid=bool(r.valid), shot=int(r.shot),
+                           gear_clean=int(r.gear_clean), shift=bool(r.shift))
+        m.timestamp.FromNanoseconds(ns)
+        self.ch_motion.log(m, ns)
+        if self.ch_bev is not None:
+            self._write_bev(r, stamp, ns)
+        for cam, (ch_img, ch_depth, ch_cal) in self.cams.items():
+            self._write_camera(cam, r, stamp, ns, ch_img, ch_depth, ch_cal)
+
+    def _write_bev(self, r: FrameRecord, stamp, ns: int) -> None:
+        g = self.header.bev_grid
+        if r.bev is None or r.bev.shape != (g.rows, g.cols):
+            raise ValueError(f"frame {r.index}: BEV raster missing or not {g.rows} x {g.cols}")
+        # Grid cells run along +x of the grid pose (columns) and +y (rows); a raster whose axes form
+        # a left-handed pair is flipped so that the grid pose stays a rotation.
+        row_ax, col_ax = np.asarray(g.row_axis, float), np.asarray(g.col_axis, float)
+        data = np.ascontiguousarray(r.bev, dtype=np.uint8)
+        origin = np.asarray(g.origin, float)
+        if col_ax[0] * row_ax[1] - col_ax[1] * row_ax[0] < 0:  # left-handed: flip rows
+            data = data[::-1]
+            origin = origin + row_ax * g.rows * g.resolution
+            row_ax = -row_ax
+        yaw = math.atan2(col_ax[1], col_ax[0])
+        self.ch_bev.log(fm.Grid(
+            timestamp=stamp, frame_id=S.FRAME_BASE,
+            pose=fm.Pose(position=fm.Vector3(x=float(origin[0]), y=float(origin[1]), z=0.03), orientation=_quat_yaw(yaw)),
+            column_count=g.cols, cell_size=fm.Vector2(x=g.resolution, y=g.resolution), row_stride=g.cols,
+            cell_stride=1, fields=[fm.PackedElementField(name="class", offset=0, type=fm.PackedElementFieldNumericType.Uint8)],
+            data=np.ascontiguousarray(data).tobytes()), log_time=ns)
+
+    def _write_camera(self, cam, r: FrameRecord, stamp, ns, ch_img, ch_depth, ch_cal) -> None:
+        cal = self.header.calibration[cam]
+        frame = S.camera_frame(cam)
+        bgr = r.bgr is not None and cam in r.bgr
+        images = r.bgr if bgr else r.rgb
+        if images is None or cam not in images or r.depth is None or cam not in r.depth:
+            raise ValueError(f"frame {r.index}: camera {cam} has no image or depth")
+        img, depth = images[cam], r.depth[cam]
+        ok_shape = img.shape[:2] == (cal.height, cal.width) and img.ndim == 3 and img.shape[2] in ((3, 4) if bgr else (3,))
+        if not ok_shape or depth.shape != (cal.height, cal.width):
+            raise ValueError(f"frame {r.index}: camera {cam} image {img.shape} / depth {depth.shape} do not match "
+                             f"its calibration {cal.width} x {cal.height}")
+        jpeg = encode_jpeg_bgr(img, S.JPEG_QUALITY) if bgr else encode_jpeg(img, S.JPEG_QUALITY)
+        ch_img.log(fm.CompressedImage(timestamp=stamp, frame_id=frame, data=jpeg, format="jpeg"), log_time=ns)
+        ch_depth.log(fm.RawImage(timestamp=stamp, frame_id=frame, width=cal.width, height=cal.height, encoding="16UC1",
+                                 step=2 * cal.width, data=depth_to_mm(depth).tobytes()), log_time=ns)
+        _, _, K, P = self._cam_tf[cam]
+        ch_cal.log(fm.CameraCalibration(timestamp=stamp, frame_id=frame, width=cal.width, height=cal.height,
+                                        distortion_model="plumb_bob", D=[0.0] * 5, K=K, R=_IDENTITY9, P=P), log_time=ns)

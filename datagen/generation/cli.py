@@ -1,0 +1,90 @@
+"""The dataset's sub-commands of ``parksim`` (entry-point group ``parksim.commands``)::
+
+    generate = "datagen.generation.cli:register_generate"
+    stats = "datagen.generation.cli:register_stats"
+    replay = "datagen.generation.cli:register_replay"
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from parksim.errors import UserError
+
+DEFAULT_TASKS = 8  # with no --tasks: a small set that finishes in about a minute on 2 cores
+DEFAULT_OUT = "out/dataset"
+
+
+def register_generate(subparsers) -> None:
+    p = subparsers.add_parser(
+        "generate", help="generate the filtered multi-shot parking dataset (MCAP episodes)",
+        description="Simulate raw tasks, apply the paper's filter and quota, then record the chosen episodes "
+                    "(four cameras, depth, chassis, labels) as MCAP files. Resumable: run it again on the same --out.")
+    p.add_argument("--tasks", type=int, default=None,
+                   help=f"episodes to keep (562 = the paper's set; default {DEFAULT_TASKS}, about a minute)")
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
+    p.add_argument("--seed", type=int, default=0, help="master seed of the raw-task draw (default 0)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--no-render", action="store_true", help="record without camera images and depth (fast)")
+    p.add_argument("--ray", metavar="ADDRESS", default=None,
+                   help="run on Ray: 'local' for a private local instance, 'auto' or ray://host:port for a cluster "
+                        "(--out must be shared storage)")
+    p.add_argument("--record-hz", type=float, default=5.0, help="recording rate, Hz (default 5, the paper's)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_generate)
+
+
+def cmd_generate(args) -> int:
+    from datagen.generation.generate import GenerateOptions, generate
+
+    opts = GenerateOptions(tasks=args.tasks or DEFAULT_TASKS, out=Path(args.out), seed=args.seed, workers=args.workers,
+                           render=not args.no_render, ray=args.ray, record_hz=args.record_hz,
+                           progress=not args.quiet)
+    try:
+        rep = generate(opts)
+    finally:
+        if args.ray:
+            from datagen.generation.ray_backend import shutdown
+
+            shutdown()
+    from datagen.dataset.filtering import format_table
+
+    print(format_table(rep.selection))
+    t = rep.seconds
+    mb = rep.bytes / 2**20
+    print(f"{rep.episodes} episodes in {opts.out / 'episodes'} ({rep.written} written now, {rep.kept} kept from before), "
+          f"{rep.frames} frames, {mb:.1f} MiB ({mb / max(rep.episodes, 1):.2f} MiB per episode); "
+          f"{rep.raw_simulated} raw tasks simulated; {t['total']:.1f} s (simulate {t['simulate']:.1f} s, "
+          f"record {t['record']:.1f} s)")
+    print(f"manifest: {opts.out / 'manifest.csv'}; stats: {opts.out / 'stats'}/")
+    return 0
+
+
+def register_stats(subparsers) -> None:
+    p = subparsers.add_parser("stats", help="print the filtering table of a generated dataset and write its plots")
+    p.add_argument("dir", help="a directory written by `parksim generate`")
+    p.set_defaults(func=_cmd_stats)
+
+
+def _cmd_stats(args) -> int:
+    from datagen.dataset.stats import cmd_stats
+
+    if not Path(args.dir).is_dir():
+        raise UserError(f"no such directory: {args.dir}")
+    return cmd_stats(args)
+
+
+def register_replay(subparsers) -> None:
+    p = subparsers.add_parser("replay", help="render an episode file as a video (camera mosaic + top-down view)")
+    p.add_argument("episode", help="an episode .mcap file")
+    p.add_argument("--out", help="output video (.mp4; default: next to the episode)")
+    p.add_argument("--frame", type=int, help="write only frame K as a still PNG")
+    p.add_argument("--png", help="the still's file name (with --frame)")
+    p.add_argument("--summary", action="store_true", help="print the episode's facts and exit")
+    p.set_defaults(func=_cmd_replay)
+
+
+def _cmd_replay(args) -> int:
+    from datagen.dataset.replay import cmd_replay
+
+    return cmd_replay(args)

@@ -1,0 +1,111 @@
+"""``parksim plan``: solve a ``parksim.scenario/1`` file with the Hybrid A* expert.
+
+Entry point (``pyproject.toml``, group ``parksim.commands``)::
+
+    plan = "datagen.planning.cli:register"
+
+``parksim plan --scenario scenario.json --json`` prints one JSON object
+``{"success", "solve_time_s", "length_m", "gear_switches", "collision_free", "path": [[x, y, yaw,
+direction], ...], "reason", "expansions"}`` (path rows at most 0.1 m apart, the last one exactly at
+the goal). ``--png out.png`` draws the path over the lot. An unsolved scenario prints
+``success: false`` and exits 1; a missing or malformed file is a one-line error (exit 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import numpy as np
+
+from datagen.planning.hybrid_astar import PlanResult, PlannerConfig, plan, warm_up
+from datagen.planning.scenario import Scenario
+from parksim.errors import UserError
+
+
+def register(subparsers) -> None:
+    """Add the ``plan`` sub-command to ``parksim``'s parser."""
+    p = subparsers.add_parser("plan", help="plan a collision-free multi-shot path for a scenario JSON (Hybrid A*)")
+    p.add_argument("--scenario", required=True, help="parksim.scenario/1 JSON (from `parksim task --export`)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--png", help="draw the path over the lot into this PNG")
+    p.add_argument("--timeout", type=float, default=5.0, help="time limit in seconds (default 5)")
+    p.add_argument("--preset", default="default", help=f"planner preset: {', '.join(sorted(PlannerConfig.PRESETS))}")
+    p.set_defaults(func=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    """Run the command; returns the exit code (0 solved, 1 unsolved)."""
+    if not (args.timeout > 0 and math.isfinite(args.timeout)):
+        raise UserError(f"--timeout must be a positive number of seconds, got {args.timeout}")
+    scn = Scenario.load(args.scenario)
+    warm_up()  # JIT loading is not part of the solve time
+    res = plan(scn, PlannerConfig.preset(args.preset), timeout_s=args.timeout)
+    if args.png:
+        draw_plan(scn, res, args.png)
+    if args.json:
+        print(json.dumps(res.to_json()))
+    else:
+        if res.success:
+            print(f"solved in {res.solve_time_s * 1e3:.1f} ms: {res.length_m:.2f} m, {res.path.n_shots} shots "
+                  f"({res.gear_switches} gear switches), collision-free: {res.collision_free}")
+        else:
+            print(f"no path: {res.reason} ({res.solve_time_s:.2f} s, {res.expansions} expansions)")
+        if args.png:
+            print(f"wrote {args.png}")
+    return 0 if res.success else 1
+
+
+def draw_plan(scn: Scenario, res: PlanResult, out: str) -> None:
+    """Top-down PNG: obstacles, start (green) and goal (red) footprints, the path coloured by
+    direction (blue forward, orange reverse), footprints every ~1 m and the cusps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
+
+    from parksim.geometry import box_corners
+
+    v = scn.vehicle
+    kind_color = {"car": "#8a8f99", "curb": "#9e9e96", "wall": "#5a5a5a", "pillar": "#404040"}
+
+    def fp(pose):
+        x, y, t = pose[:3]
+        return box_corners(x + v.center_offset * math.cos(t), y + v.center_offset * math.sin(t), t, v.length, v.width)
+
+    fig, ax = plt.subplots(figsize=(11, 7), dpi=120)
+    b = scn.bounds
+    ax.add_patch(Polygon([(b[0], b[1]), (b[2], b[1]), (b[2], b[3]), (b[0], b[3])], fc="#d7d7d3", ec="k", zorder=0))
+    for o in scn.raw_obstacles:
+        ax.add_patch(Polygon(box_corners(o["x"], o["y"], o["yaw"], o["length"], o["width"]),
+                             fc=kind_color.get(o.get("kind"), "#777"), ec="k", lw=0.4, zorder=1))
+    ax.add_patch(Polygon(fp(scn.start), fc="#2ca02c", ec="k", alpha=0.6, zorder=3, label="start"))
+    ax.add_patch(Polygon(fp(scn.goal), fc="none", ec="#d62728", lw=1.5, zorder=4, label="goal"))
+    pts = [scn.start[:2], scn.goal[:2]]
+    if res.path is not None:
+        rows = res.path.rows()
+        pts.append(rows[:, :2])
+        for a, bb, d in res.path.segments():
+            col = "#1f77b4" if d > 0 else "#ff7f0e"
+            ax.plot(rows[a:bb + 1, 0], rows[a:bb + 1, 1], color=col, lw=1.6, zorder=5)
+        for i in range(0, len(rows), 10):
+            ax.add_patch(Polygon(fp(rows[i]), fc="none", ec="#1f77b4" if rows[i, 3] > 0 else "#ff7f0e",
+                                 lw=0.4, alpha=0.6, zorder=4))
+        c = res.path.cusps
+        ax.scatter(rows[c, 0], rows[c, 1], c="k", s=18, zorder=6, label="gear switch")
+        title = (f"{res.path.n_shots}-shot, {res.length_m:.1f} m, {res.solve_time_s * 1e3:.1f} ms, "
+                 f"collision-free: {res.collision_free}")
+    else:
+        title = f"no path: {res.reason}"
+    allp = np.vstack(pts)
+    lo, hi = allp.min(0) - 8, allp.max(0) + 8
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_title(title)
+    ax.legend(loc="upper right", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)

@@ -1,0 +1,110 @@
+"""The datagen expert as a closed-loop policy: the reference row of ``parksim closed-loop``.
+
+:class:`ExpertPolicy` plans the task once with the expert's planner as a driver plans it
+(:func:`datagen.driving.route.plan_for_driver`: Hybrid A* with Reeds-Shepp expansion and that
+driver's route preferences) and, at every policy tick, hands the loop the next ``window`` metres of
+its path from where the car is -- in ``base_link``, with the path's direction as motion states --
+exactly the :class:`model.closed_loop.control.LocalPlan` a trained planner gives. The same tracking
+controller then drives both, so the two rows differ only in the planner.
+
+Progress along the path goes by direction segment: when the car stands at the end of a segment it
+moves on to the next one, or -- if it stopped more than ``replan_pos_dev`` / ``replan_yaw_dev`` away
+from the gear-change point, or stood at the path's end outside the success tolerance -- it re-plans
+from where the car stands (a correction shot, as the datagen drivers make them), at most
+``max_replans`` times. A failed plan raises :class:`ExpertPlanningFailed` (the task's outcome is then
+``planner_failure``; it is never replaced by anything).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from datagen.driving.controller import SegmentRef
+from datagen.driving.route import plan_for_driver
+from datagen.driving.drivers import DriverProfile
+from datagen.planning.scenario import Scenario
+from model.closed_loop.control import LocalPlan
+from parksim.geometry import pose_to_frame
+from parksim.tasks import Scene, scenario_dict
+
+
+class ExpertPlanningFailed(RuntimeError):
+    """The expert's planner found no path (from the start or for a correction)."""
+
+
+class ExpertPolicy:
+    """See the module docstring. ``profile`` sets the route preferences (the tracking profile of the
+    loop); ``plan_timeout`` [s] bounds each solve; ``window`` [m] is the look-ahead handed to the loop;
+    ``min_segment`` [m] the loop's :func:`model.closed_loop.control.segment_path` setting (a segment with
+    that little left counts as driven, as the tracker skips such a rest)."""
+
+    name = "expert"
+
+    def __init__(self, scene: Scene, profile: DriverProfile, plan_timeout: float = 8.0, max_replans: int = 6,
+                 replan_pos_dev: float = 0.25, replan_yaw_dev: float = math.radians(5.0), window: float = 8.0,
+                 min_segment: float = 0.15):
+        self.scene, self.profile, self.min_segment = scene, profile, min_segment
+        self.plan_timeout, self.max_replans, self.window = plan_timeout, max_replans, window
+        self.replan_pos_dev, self.replan_yaw_dev = replan_pos_dev, replan_yaw_dev
+        self.wheelbase = scene.config.vehicle.wheelbase
+        self.scn = Scenario.from_dict(scenario_dict(scene))
+        self.replans = 0
+        self.plan_times: list[float] = []
+        self._new_path(scene.start.as_array(), 0, 0.0)
+
+    # ------------------------------------------------------------------ planning
+    def _new_path(self, pose, start_dir: int, start_steer: float) -> None:
+        t0 = time.perf_counter()
+        res = plan_for_driver(self.scn.with_start([float(v) for v in pose]), self.profile, start_dir=start_dir,
+                              start_steer=start_steer, timeout_s=self.plan_timeout)
+        self.plan_times.append(time.perf_counter() - t0)
+        if not res.success:
+            what = "initial plan" if not self.plan_times[:-1] else f"correction plan {self.replans}"
+            raise ExpertPlanningFailed(f"{what}: {res.reason}")
+        self.path = res.path
+        self.segs = self.path.segments()
+        self.k, self.row = 0, 0
+        self._ref = None
+
+    def _segment_ref(self) -> SegmentRef:
+        if self._ref is None:
+            a, b, _ = self.segs[self.k]
+            self._ref = SegmentRef.from_path(self.path, a, b, self.wheelbase)
+        return self._ref
+
+    # ------------------------------------------------------------------ the policy call
+    def plan(self, pose, speed: float, steer: float) -> LocalPlan:
+        """The next ``window`` metres of the expert's path from rear-axle ``pose`` (map), as a LocalPlan."""
+        pose = np.asarray(pose, dtype=np.float64)
+        for _ in range(len(self.segs) + 2):  # advance over segments the car has finished
+            ref = self._segment_ref()
+            s, row, _, _ = ref.project(pose[0], pose[1], self.row)
+            self.row = row
+            stopped = abs(speed) < 0.02
+            # standing at its end: within what the tracker would skip (min_segment), or near a longer one's end
+            if not (stopped and ref.length - s <= max(self.min_segment, min(0.3, 0.5 * ref.length))):
+                break
+            end = ref.poses[-1]
+            dev = math.hypot(pose[0] - end[0], pose[1] - end[1])
+            dyaw = abs((pose[2] - end[2] + math.pi) % (2 * math.pi) - math.pi)
+            last = self.k == len(self.segs) - 1
+            if not last and dev <= self.replan_pos_dev and dyaw <= self.replan_yaw_dev:
+                self.k, self.row, self._ref = self.k + 1, 0, None
+                continue
+            # stopped off the gear-change point, or at the end outside the tolerance: correct
+            if self.replans >= self.max_replans:
+                return LocalPlan.hold()
+            self.replans += 1
+            self._new_path(pose, ref.direction, steer)
+        a, b, _ = self.segs[self.k]
+        first = min(a + self.row + 1, b)
+        s = self.path.s
+        last = int(np.searchsorted(s, s[first] + self.window, side="right")) - 1
+        last = max(first, min(last, len(s) - 1))
+        rows = np.arange(first, last + 1)
+        local = pose_to_frame(self.path.poses[rows], pose)
+        open_end = bool(last < len(s) - 1 and last not in set(self.path.cusps.tolist()))
+        return LocalPlan(local, self.path.direction[rows].astype(np.int8), open_end)

@@ -1,0 +1,114 @@
+"""Replays of closed-loop episodes: OpenCV mp4, the 2 x 2 camera mosaic beside a top-down view.
+
+One frame per policy tick (5 frames per second of simulated time, so the video plays in real
+time). The cameras are re-rendered from the recorded poses (the renderer is deterministic, so they
+are the images the planner saw). The top-down view shows the lot around the target slot (32 m x
+24 m, north up): parked cars in their colours, curbs and walls, the target slot (red) and goal
+footprint (green outline), the driven trace, the ego (blue) and the plan made at that tick (green
+dots forward, orange reverse).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from parksim.geometry import box_corners
+from parksim.render.mosaic import MOSAIC_LAYOUT
+
+VIEW_W, VIEW_H = 32.0, 24.0  # metres shown in the top-down view
+PX_PER_M = 25.0
+
+
+def _label(img: np.ndarray, text: str) -> np.ndarray:
+    out = img.copy()
+    cv2.rectangle(out, (0, 0), (8 + 11 * len(text), 24), (0, 0, 0), -1)
+    cv2.putText(out, text, (5, 17), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
+    return out
+
+
+class TopDown:
+    """A fixed map-frame window around the target slot; ``draw`` returns an RGB frame."""
+
+    def __init__(self, scene):
+        lot = scene.lot
+        self.scene = scene
+        self.cx = scene.slot.x
+        self.cy = (lot.aisle[1] + lot.aisle[3]) / 2
+        self.w, self.h = int(VIEW_W * PX_PER_M), int(VIEW_H * PX_PER_M)
+        base = np.full((self.h, self.w, 3), (175, 175, 170), np.uint8)
+        for seg in lot.line_segments:
+            cv2.line(base, self.px(seg[0]), self.px(seg[1]), (255, 255, 255), 2, cv2.LINE_AA)
+        cv2.polylines(base, [self.poly(scene.slot.corners())], True, (220, 30, 30), 3, cv2.LINE_AA)
+        for ob in scene.obstacles:
+            col = tuple(int(255 * c) for c in ob.color) if ob.kind == "car" else (110, 110, 105)
+            cv2.fillPoly(base, [self.poly(ob.corners())], col, cv2.LINE_AA)
+            cv2.polylines(base, [self.poly(ob.corners())], True, (30, 30, 30), 1, cv2.LINE_AA)
+        cv2.polylines(base, [self.poly(self.footprint(scene.goal.as_array()))], True, (30, 160, 40), 2, cv2.LINE_AA)
+        self.base = base
+
+    def px(self, p) -> tuple[int, int]:
+        return (int(round((p[0] - self.cx) * PX_PER_M + self.w / 2)), int(round(self.h / 2 - (p[1] - self.cy) * PX_PER_M)))
+
+    def poly(self, pts) -> np.ndarray:
+        return np.array([self.px(p) for p in pts], np.int32)
+
+    def footprint(self, pose) -> np.ndarray:
+        v = self.scene.config.vehicle
+        x, y, yaw = pose
+        return box_corners(x + v.center_offset * math.cos(yaw), y + v.center_offset * math.sin(yaw), yaw, v.length,
+                           v.width)
+
+    def draw(self, poses: np.ndarray, plan_xy: np.ndarray, plan_motion: np.ndarray, text: list[str]) -> np.ndarray:
+        img = self.base.copy()
+        if len(poses) > 1:
+            cv2.polylines(img, [self.poly(poses[:, :2])], False, (40, 70, 200), 2, cv2.LINE_AA)
+        fp = self.poly(self.footprint(poses[-1]))
+        cv2.fillPoly(img, [fp], (40, 110, 230), cv2.LINE_AA)
+        cv2.polylines(img, [fp], True, (0, 0, 0), 1, cv2.LINE_AA)
+        for p, m in zip(plan_xy, plan_motion):
+            cv2.circle(img, self.px(p), 3, (30, 200, 60) if m > 0 else (250, 140, 20), -1, cv2.LINE_AA)
+        if text:
+            cv2.rectangle(img, (0, 0), (max(12 * len(t) for t in text) + 16, 10 + 22 * len(text)), (0, 0, 0), -1)
+        for i, line in enumerate(text):
+            cv2.putText(img, line, (8, 22 + 22 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+        return img
+
+
+def camera_grid(views: dict, gap: int = 4) -> np.ndarray:
+    """2 x 2 labelled RGB mosaic (front | rear over left | right)."""
+    rows = []
+    for names in MOSAIC_LAYOUT:
+        a, b = (_label(views[n].rgb, n) for n in names)
+        rows.append(np.hstack([a, np.full((a.shape[0], gap, 3), 255, np.uint8), b]))
+    return np.vstack([rows[0], np.full((gap, rows[0].shape[1], 3), 255, np.uint8), rows[1]])
+
+
+def write_replay(path: str, scene, renderer, trace, result: dict, fps: float = 5.0) -> str:
+    """Write the episode in ``trace`` (:class:`model.closed_loop.runner.Trace`) to ``path`` (mp4); returns ``path``."""
+    top = TopDown(scene)
+    gears = {0: "P", 1: "R", 2: "N", 3: "D"}
+    writer = None
+    poses = np.asarray(trace.pose, dtype=np.float64).reshape(-1, 3)
+    try:
+        for i in range(len(poses)):
+            cams = camera_grid(renderer.render(poses[i]))
+            text = [f"{result.get('policy')}  slot {scene.task.slot}  spawn {scene.task.spawn}  seed {scene.task.seed}",
+                    f"t {trace.t[i]:5.1f} s   v {trace.v[i]:+.2f} m/s   gear {gears.get(trace.gear[i], '?')}",
+                    f"outcome: {result['outcome']}"]
+            td = top.draw(poses[:i + 1], trace.plan_xy[i], trace.plan_motion[i], text)
+            td = cv2.resize(td, (int(round(td.shape[1] * cams.shape[0] / td.shape[0])), cams.shape[0]))
+            frame = np.hstack([cams, np.full((cams.shape[0], 8, 3), 255, np.uint8), td])
+            frame = frame[: frame.shape[0] // 2 * 2, : frame.shape[1] // 2 * 2]
+            if writer is None:
+                writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps,
+                                         (frame.shape[1], frame.shape[0]))
+                if not writer.isOpened():
+                    raise RuntimeError(f"OpenCV cannot write {path}")
+            writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+    finally:
+        if writer is not None:
+            writer.release()
+    return str(path)

@@ -1,0 +1,93 @@
+"""Sample building (ground truth only): frame j of an episode -> the next Q waypoints and motion states.
+
+The paper's problem definition: for frame j of episode i the inputs are the four images and the target
+slot pose S_i; the targets are T'_{i,j} = {P_{i, j+b}}_{b=1..Q} and M'_{i,j} = {M_{i, j+b}}_{b=1..Q}.
+Here every pose is expressed in ``base_link`` of frame j (rear axle on the ground, x forward, y left),
+and only the episode's valid slice counts: waypoints past its last frame are padding, marked by
+``valid = False`` and filled with the last valid waypoint (the paper's ``min(j + b, N_i)``), so the
+arrays stay finite while losses and metrics ignore them.
+
+All functions are pure numpy; randomness comes from a ``numpy.random.Generator`` passed in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from parksim.geometry import pose_to_frame, wrap_angle
+
+
+@dataclass(frozen=True)
+class FutureTargets:
+    """Ground truth of one sample. waypoints (Q, 3) x, y [m], yaw [rad] in base_link of frame j;
+    motion (Q,) int8 +1 forward / -1 reverse / 0 stationary; valid (Q,) bool prefix mask."""
+
+    waypoints: np.ndarray
+    motion: np.ndarray
+    valid: np.ndarray
+
+
+def valid_slice(valid: np.ndarray) -> tuple[int, int]:
+    """(first, last) frame index of the valid slice; ValueError when it is empty or not contiguous."""
+    idx = np.flatnonzero(np.asarray(valid, dtype=bool))
+    if idx.size == 0:
+        raise ValueError("episode has no valid frames")
+    if idx[-1] - idx[0] + 1 != idx.size:
+        raise ValueError("episode's valid frames are not one contiguous slice")
+    return int(idx[0]), int(idx[-1])
+
+
+def sample_frames(valid: np.ndarray, frame_stride: int = 1) -> np.ndarray:
+    """Frames that make samples: every ``frame_stride``-th frame of the valid slice that has at least one
+    future frame inside it (the slice's last frame has nothing left to predict). Returns int64 (S,)."""
+    first, last = valid_slice(valid)
+    return np.arange(first, last, frame_stride, dtype=np.int64)
+
+
+def future_targets(poses: np.ndarray, motion: np.ndarray, valid: np.ndarray, j: int, horizon: int) -> FutureTargets:
+    """Waypoints and motion states of frames j+1 .. j+Q, in the ego frame of frame j.
+
+    poses (N, 3) rear-axle x, y, yaw in map; motion (N,) int (+1, -1, 0); valid (N,) the episode's valid
+    slice (j must lie inside it).
+    """
+    first, last = valid_slice(valid)
+    if not first <= j <= last:
+        raise ValueError(f"frame {j} is outside the valid slice [{first}, {last}]")
+    idx = j + 1 + np.arange(horizon)
+    ok = idx <= last
+    src = np.minimum(idx, last)
+    wp = pose_to_frame(np.asarray(poses, dtype=np.float64)[src], np.asarray(poses, dtype=np.float64)[j])
+    m = np.asarray(motion)[src].astype(np.int8)
+    m = np.where(ok, m, 0).astype(np.int8)
+    return FutureTargets(wp.astype(np.float32), m, ok)
+
+
+def target_in_ego(goal: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """The target slot pose (goal rear-axle pose in map, (3,)) in base_link of ``pose`` (3,). (3,) float32."""
+    return pose_to_frame(np.asarray(goal, dtype=np.float64), np.asarray(pose, dtype=np.float64)).astype(np.float32)
+
+
+def noisy_target(target: np.ndarray, rng: np.random.Generator, noise_xy: float, noise_yaw: float) -> np.ndarray:
+    """Training augmentation: uniform noise of +-noise_xy [m] on x, y and +-noise_yaw [rad] on yaw."""
+    d = rng.uniform(-1.0, 1.0, size=3) * np.array([noise_xy, noise_xy, noise_yaw])
+    out = np.asarray(target, dtype=np.float64) + d
+    out[2] = wrap_angle(out[2])
+    return out.astype(np.float32)
+
+
+def shift_points(motion: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Gear-shift mask of one or many motion rows (..., Q): True at the first directional waypoint whose
+    direction differs from the previous directional valid waypoint (stationary waypoints skipped), the
+    same rule as ``model.evaluation.metrics.shift_mask``."""
+    from model.evaluation.metrics import shift_mask
+
+    m = np.asarray(motion)
+    v = np.asarray(valid, dtype=bool)
+    return shift_mask(m.reshape(-1, m.shape[-1]), v.reshape(-1, v.shape[-1])).reshape(m.shape)
+
+
+def episode_shots(motion: np.ndarray, valid: np.ndarray) -> int:
+    """1 + the number of gear shifts of an episode's valid slice (motion (N,), valid (N,))."""
+    return 1 + int(shift_points(np.asarray(motion)[None], np.asarray(valid, dtype=bool)[None]).sum())

@@ -1,0 +1,1 @@
+"""Training: losses, the training loop with its schedule, checkpoints and DDP, and ``parksim train``."""

@@ -1,0 +1,104 @@
+"""``parksim train``: train a planner from generated episodes.
+
+    parksim train --data DIR --config NAME --out RUN [--epochs E] [--max-steps N] [--resume]
+                  [--batch-size B] [--workers W] [--cache DIR] [--device cpu|cuda] [--procs P] [--threads T]
+                  [--seed S]
+
+NAME is ``PRESET[/VARIANT]`` (``model.configs``: presets paper, cpu, tiny; variants sunnyparking,
+parking_e2e, transfuser, set1..set8) or a ``config.json`` written by an earlier run. On the CPU the command
+runs DDP over ``--procs`` local processes of ``--threads`` threads (default: one single-threaded process
+per core, up to 8 and at least 2 samples per process), which uses a small or shared machine best. Under
+``torchrun --nproc_per_node=N -m parksim.cli train ...`` (GPUs, or several machines) torchrun's processes
+are the DDP ranks.
+Registered through the ``parksim.commands`` entry point ``train = "model.training.cli:register"``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from parksim.errors import UserError
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("train", help="train SunnyParking or a baseline on generated episodes")
+    p.add_argument("--data", required=True, help="directory of generated episodes (*.mcap)")
+    p.add_argument("--config", required=True, help="PRESET[/VARIANT], e.g. cpu, cpu/transfuser, paper/set3, "
+                                                   "or a config.json")
+    p.add_argument("--out", required=True, help="run directory (checkpoints, metrics.csv)")
+    p.add_argument("--epochs", type=int, help="number of epochs (default: the preset's)")
+    p.add_argument("--max-steps", type=int, help="stop after this many optimiser steps in total (the learning-rate "
+                                                 "schedule still spans --epochs, so --resume continues it)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from checkpoint_last.pt")
+    p.add_argument("--batch-size", type=int, help="global batch size (default: the preset's)")
+    p.add_argument("--workers", type=int, help="DataLoader and preprocessing worker processes")
+    p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
+    p.add_argument("--device", help="cpu, cuda or cuda:N (default: CUDA when present)")
+    p.add_argument("--procs", type=int, help="CPU training processes (DDP over gloo; default: one per core, "
+                                            "at most 8); 1 on CUDA (use torchrun for several GPUs)")
+    p.add_argument("--threads", type=int, help="torch threads per process (default: cores / processes)")
+    p.add_argument("--seed", type=int, help="training seed (default: the preset's)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def resolve_config(name: str):
+    """A named config, or one read from a JSON file."""
+    from model.configs import ExperimentConfig, get_config
+
+    if name.endswith(".json"):
+        path = Path(name)
+        if not path.is_file():
+            raise UserError(f"no such config file: {path}")
+        try:
+            return ExperimentConfig.from_dict(json.loads(path.read_text()))
+        except (ValueError, TypeError) as e:
+            raise UserError(f"{path}: not a valid config ({e})") from None
+    try:
+        return get_config(name)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+
+
+def run(args) -> int:
+    import torch
+
+    from model.configs import with_overrides
+    from model.training.train import train, train_processes
+
+    for flag in ("epochs", "max_steps", "batch_size", "threads", "procs"):
+        v = getattr(args, flag)
+        if v is not None and v < 1:
+            raise UserError(f"--{flag.replace('_', '-')} must be at least 1")
+    if args.workers is not None and args.workers < 0:
+        raise UserError("--workers must be >= 0")
+    if not Path(args.data).is_dir():
+        raise UserError(f"no such data directory: {args.data}")
+    if args.device and args.device.startswith("cuda") and not torch.cuda.is_available():
+        raise UserError("--device cuda: no CUDA device here")
+    cfg = with_overrides(resolve_config(args.config), epochs=args.epochs, batch_size=args.batch_size,
+                         num_workers=args.workers, seed=args.seed)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    cuda = (args.device or ("cuda" if torch.cuda.is_available() else "cpu")).startswith("cuda")
+    common = dict(max_steps=args.max_steps, resume=args.resume, cache_dir=args.cache, progress=not args.no_progress)
+    if "WORLD_SIZE" in os.environ:  # launched by torchrun: this process is one rank
+        world = int(os.environ["WORLD_SIZE"])
+        torch.set_num_threads(args.threads or max(1, cores // world))
+        summary = train(cfg, args.data, args.out, device=args.device, **common)
+    else:
+        procs = args.procs or (1 if cuda else max(1, min(cores, 8, cfg.train.batch_size // 2)))
+        if procs > 1 and cuda:
+            raise UserError("--procs > 1 trains on CPU processes; for several GPUs use torchrun --nproc_per_node")
+        threads = args.threads or max(1, cores // procs)
+        if procs > 1:
+            summary = train_processes(procs, threads, cfg, args.data, args.out, **common)
+        else:
+            torch.set_num_threads(threads)
+            summary = train(cfg, args.data, args.out, device=args.device, **common)
+    if int(os.environ.get("RANK", 0)) == 0:
+        best = summary["best_val_l2_m"]
+        print(f"trained {summary['variant']} for {summary['steps']} steps in {summary['elapsed_s'] / 60:.1f} min"
+              + (f"; best val L2 {best:.3f} m" if best is not None else "") + f" -> {args.out}")
+    return 0

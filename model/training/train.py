@@ -1,0 +1,348 @@
+"""Training: Adam, cosine schedule with linear warm-up to ``min_lr``, gradient clipping, mixed precision on
+CUDA, scheduled sampling, checkpoints, per-epoch CSV metrics, and DDP under ``torchrun`` (gloo on CPU,
+NCCL on CUDA).
+
+A run directory holds ``config.json``, ``metrics.csv`` (one row per epoch), ``checkpoint_last.pt``
+(after every epoch, every ``ckpt_every_s`` seconds and at the end) and ``checkpoint_best.pt`` (lowest
+validation L2; only with a ``val`` split), and ``summary.json`` at the end. ``resume=True`` continues
+from ``checkpoint_last.pt`` (model, optimiser, schedule, scaler, position inside the epoch) with the
+stored configuration; the data order, the target noise, dropout and the scheduled-sampling draws are all
+functions of (seed, epoch or step, rank), so an interrupted and resumed run ends with the same weights as
+an uninterrupted one. ``max_steps`` only stops early: the learning-rate schedule always spans every epoch.
+``train_processes`` runs DDP over local CPU processes without torchrun.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+from tqdm import tqdm
+
+from model.nets.factory import build_model
+from model.configs import ExperimentConfig
+from model.data.dataset import EpisodeDataset, EpochSampler, load_split
+from model.data.features import calibration_to_arrays
+from model.training.losses import compute_losses
+from model.evaluation.metrics import summarize
+from model.predict import CHECKPOINT_FORMAT, Planner, load_checkpoint, to_device
+from parksim.errors import UserError
+
+METRIC_COLUMNS = ("l2_m", "fourier_diff", "hausdorff_m", "ahe_deg", "motion_accuracy", "shift_error_m",
+                  "shift_count_accuracy")
+LOSS_PARTS = ("depth", "token_ce", "waypoint", "motion_ce", "smooth")
+CSV_COLUMNS = (("epoch", "step", "lr", "teacher_prob", "train_loss") + tuple(f"train_{p}" for p in LOSS_PARTS)
+               + ("val_loss",) + tuple(f"val_{p}" for p in LOSS_PARTS) + tuple(f"val_{m}" for m in METRIC_COLUMNS)
+               + ("val_samples", "epoch_time_s", "samples_per_s", "elapsed_s"))
+
+
+def lr_factor(step: int, total: int, warmup: int, lr: float, min_lr: float) -> float:
+    """Multiplier of the base lr at optimiser step ``step``: linear warm-up over ``warmup`` steps, then a
+    cosine from 1 down to min_lr / lr at ``total``."""
+    if step < warmup:
+        return (step + 1) / warmup
+    t = min(max(step - warmup, 0) / max(total - warmup, 1), 1.0)
+    floor = min_lr / lr
+    return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * t))
+
+
+def teacher_prob(progress: float, cfg: ExperimentConfig) -> float:
+    """Probability of feeding the ground-truth token (1 without scheduled sampling); progress in [0, 1]."""
+    t = cfg.train
+    if not t.scheduled_sampling:
+        return 1.0
+    return float(np.clip((t.ss_end - progress) / (t.ss_end - t.ss_start), 0.0, 1.0))
+
+
+def _dist_env() -> tuple[int, int, int]:
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)), int(os.environ.get("LOCAL_RANK", 0))
+
+
+def _save(obj: dict, path: Path) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _fmt(v) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return ""
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+@torch.no_grad()
+def validate(model: torch.nn.Module, ds: EpisodeDataset, cfg: ExperimentConfig, device, max_samples: int,
+             batch_size: int) -> dict:
+    """Teacher-forced losses and open-loop metrics (autoregressive predictions, ``model.evaluation.metrics``) on up to
+    ``max_samples`` evenly spaced validation samples."""
+    n = len(ds)
+    idx = np.unique(np.linspace(0, n - 1, min(max_samples, n)).round().astype(int)) if max_samples else np.arange(n)
+    loader = torch.utils.data.DataLoader(torch.utils.data.Subset(ds, idx.tolist()), batch_size=batch_size)
+    was = model.training
+    model.eval()
+    planner = Planner(model, cfg, device=device)
+    sums, count = {}, 0
+    preds = {k: [] for k in ("pred_xy", "pred_yaw", "pred_motion", "gt_xy", "gt_yaw", "gt_motion", "valid", "shots")}
+    for batch in loader:
+        b = to_device(batch, device)
+        total, parts = compute_losses(model(b), b, cfg)
+        k = b["images"].shape[0]
+        for name, v in {"loss": float(total), **parts}.items():
+            sums[name] = sums.get(name, 0.0) + v * k
+        count += k
+        p = planner.predict_batch(batch)
+        preds["pred_xy"].append(p["pred_xy"])
+        preds["pred_yaw"].append(p["pred_yaw"])
+        preds["pred_motion"].append(p["pred_motion"])
+        preds["gt_xy"].append(batch["waypoints"][..., :2].numpy())
+        preds["gt_yaw"].append(batch["waypoints"][..., 2].numpy())
+        preds["gt_motion"].append(batch["motion"].numpy())
+        preds["valid"].append(batch["valid"].numpy())
+        preds["shots"].append(batch["shots"].numpy())
+    model.train(was)
+    a = {k: np.concatenate(v) for k, v in preds.items()}
+    summary = summarize(a["pred_xy"], a["gt_xy"], a["pred_yaw"], a["gt_yaw"], a["pred_motion"], a["gt_motion"],
+                        a["valid"], a["shots"])
+    out = {f"val_{k}": v / count for k, v in sums.items()}
+    out.update({f"val_{m}": summary.get(m) for m in METRIC_COLUMNS})
+    out["val_samples"] = count
+    return out
+
+
+def run_config(cfg: ExperimentConfig, out: Path, resume: bool) -> tuple[ExperimentConfig, dict | None]:
+    """The configuration to train and the checkpoint to resume from (None for a new run); UserError when
+    ``out`` holds a run and ``resume`` is off, or resuming finds no checkpoint or another config."""
+    last = Path(out) / "checkpoint_last.pt"
+    if not resume:
+        if last.exists():
+            raise UserError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+        return cfg, None
+    if not last.exists():
+        raise UserError(f"--resume: no {last}")
+    ck = load_checkpoint(last)
+    stored = ExperimentConfig.from_dict(ck["config"])
+    if cfg.name != stored.name:
+        raise UserError(f"--resume: {out} was trained with config {stored.name!r}, not {cfg.name!r}")
+    train_cfg = {**ck["config"]["train"], "epochs": cfg.train.epochs}
+    return ExperimentConfig.from_dict({**ck["config"], "train": train_cfg}), ck
+
+
+def load_data(cfg: ExperimentConfig, data_dir, cache_dir=None, opener=None, progress: bool = False,
+              pattern: str = "*.mcap"):
+    """(train, val) cached episodes under ``data_dir`` (preprocessing what is missing); UserError without
+    training episodes."""
+    def _load(split):
+        try:
+            return load_split(data_dir, split, cfg, cache_dir, workers=cfg.train.num_workers, opener=opener,
+                              progress=progress, pattern=pattern)
+        except FileNotFoundError as e:
+            raise UserError(str(e)) from None
+    train_eps, val_eps = _load("train"), _load("val")
+    if not train_eps:
+        raise UserError(f"no episodes of the train split under {data_dir}")
+    return train_eps, val_eps
+
+
+def _step_seed(seed: int, rank: int, step: int) -> int:
+    return (seed * 1_000_003 + rank * 7_919 + step * 2) % (2 ** 63)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _spawned(rank: int, world: int, port: int, threads: int, kwargs: dict) -> None:
+    os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1",
+                      MASTER_PORT=str(port))
+    torch.set_num_threads(threads)
+    train(**kwargs)
+
+
+def train_processes(nprocs: int, threads: int, cfg: ExperimentConfig, data_dir, out_dir, resume: bool = False,
+                    cache_dir=None, opener=None, pattern: str = "*.mcap", progress: bool = True, **kwargs) -> dict:
+    """:func:`train` with DDP over ``nprocs`` local CPU processes of ``threads`` torch threads each (what
+    ``torchrun --nproc_per_node`` does, without it). Single-threaded ranks keep a shared or busy machine
+    efficient: several threads per process wait on each other whenever one is descheduled. The run
+    directory is checked and the data preprocessed here first, so user errors surface as UserError."""
+    run_config(cfg, Path(out_dir), resume)
+    load_data(cfg, data_dir, cache_dir, opener, progress, pattern)
+    kw = dict(cfg=cfg, data_dir=str(data_dir), out_dir=str(out_dir), resume=resume, cache_dir=cache_dir,
+              device="cpu", opener=opener, pattern=pattern, progress=progress, **kwargs)
+    try:
+        mp.start_processes(_spawned, args=(nprocs, _free_port(), threads, kw), nprocs=nprocs, start_method="spawn")
+    except mp.ProcessRaisedException as e:
+        lines = [ln for ln in str(e).strip().splitlines() if ln.strip()]
+        raise RuntimeError(f"a training process failed: {lines[-1] if lines else e}") from None
+    return json.loads((Path(out_dir) / "summary.json").read_text())
+
+
+def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None, resume: bool = False,
+          cache_dir=None, device: str | None = None, opener=None, pattern: str = "*.mcap",
+          progress: bool = True, log=print) -> dict:
+    """Train ``cfg`` on the ``train`` split under ``data_dir`` into ``out_dir``; returns the summary dict."""
+    rank, world, local_rank = _dist_env()
+    if device is None:
+        device = f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu"
+    device = torch.device(device)
+    if world > 1 and not dist.is_initialized():
+        if device.type == "cuda":
+            torch.cuda.set_device(device)
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    main = rank == 0
+    out = Path(out_dir)
+    last = out / "checkpoint_last.pt"
+    cfg, ck = run_config(cfg, out, resume)
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(cfg.to_json() + "\n")
+    tc = cfg.train
+
+    # data: rank 0 preprocesses, the others then read the finished cache
+    t_data = time.time()
+    if main:
+        train_eps, val_eps = load_data(cfg, data_dir, cache_dir, opener, progress, pattern)
+    if world > 1:
+        dist.barrier()
+    if not main:
+        train_eps, val_eps = load_data(cfg, data_dir, cache_dir, opener, False, pattern)
+    train_ds = EpisodeDataset(train_eps, cfg, train=True, seed=tc.seed)
+    val_ds = EpisodeDataset(val_eps, cfg, train=False) if val_eps else None
+    sampler = EpochSampler(len(train_ds), tc.seed, True, rank, world)
+    per_rank_batch = max(tc.batch_size // world, 1)
+    loader = torch.utils.data.DataLoader(
+        train_ds, batch_size=per_rank_batch, sampler=sampler, num_workers=tc.num_workers,
+        drop_last=len(sampler) >= per_rank_batch, pin_memory=device.type == "cuda",
+        persistent_workers=tc.num_workers > 0)
+    steps_per_epoch = max(len(sampler) // per_rank_batch, 1)
+    total = tc.epochs * steps_per_epoch  # the schedule spans every epoch; max_steps only stops early
+    stop = total if max_steps is None else min(total, max_steps)
+
+    torch.manual_seed(tc.seed)
+    net = build_model(cfg).to(device)
+    model = torch.nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None
+                                                      ) if world > 1 else net
+    opt = torch.optim.Adam(net.parameters(), lr=tc.lr)
+    warmup = int(tc.warmup_frac * total)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, total, warmup, tc.lr, tc.min_lr))
+    use_amp = tc.amp and device.type == "cuda"
+    scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
+    gen = torch.Generator()
+    step, epoch, epoch_step, best, history, elapsed0 = 0, 0, 0, math.inf, [], 0.0
+    if ck is not None:
+        net.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        sched.load_state_dict(ck["scheduler"])
+        scaler.load_state_dict(ck["scaler"])
+        step, epoch, epoch_step = ck["step"], ck["epoch"], ck["epoch_step"]
+        best, history, elapsed0 = ck["best"], list(ck["history"]), ck["elapsed_s"]
+        if epoch_step >= steps_per_epoch:
+            epoch, epoch_step = epoch + 1, 0
+    calib = {k: torch.from_numpy(v)
+             for k, v in calibration_to_arrays(train_ds.calibration(0), cfg.data.cameras).items()}
+
+    def checkpoint(path: Path) -> None:
+        _save({"format": CHECKPOINT_FORMAT, "config": cfg.to_dict(), "model": net.state_dict(),
+               "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "scaler": scaler.state_dict(),
+               "step": step, "epoch": epoch, "epoch_step": epoch_step,
+               "best": best, "history": history, "elapsed_s": elapsed0 + time.time() - t_start,
+               "calibration": calib, "variant": cfg.variant}, path)
+
+    if main and not (out / "metrics.csv").exists():
+        with open(out / "metrics.csv", "w", newline="") as f:
+            csv.writer(f).writerow(CSV_COLUMNS)
+    if main:
+        log(f"train: {cfg.name} ({sum(p.numel() for p in net.parameters()) / 1e6:.2f}M parameters) on {device}"
+            f"{f' x{world}' if world > 1 else ''}; {len(train_ds)} train / {len(val_ds) if val_ds else 0} val samples;"
+            f" {steps_per_epoch} steps/epoch, {total} steps" + (f" (stopping at {stop})" if stop < total else "")
+            + f"; data ready in {time.time() - t_data:.0f} s")
+    t_start = last_ckpt = time.time()
+    done = step >= stop
+    while not done and epoch < tc.epochs:
+        sampler.set_epoch(epoch, epoch_step * per_rank_batch)
+        model.train()
+        sums, n_seen, t_epoch = {}, 0, time.time()
+        bar = tqdm(total=steps_per_epoch, initial=epoch_step, desc=f"epoch {epoch + 1}/{tc.epochs}",
+                   disable=not (progress and main), dynamic_ncols=True)
+        p_teacher = teacher_prob(step / max(total, 1), cfg)
+        for batch in loader:
+            if epoch_step >= steps_per_epoch:
+                break
+            b = to_device(batch, device)
+            p_teacher = teacher_prob(step / max(total, 1), cfg)
+            # dropout and sampling draws are a function of (seed, rank, step): a resumed run repeats them
+            torch.manual_seed(_step_seed(tc.seed, rank, step))
+            gen.manual_seed(_step_seed(tc.seed, rank, step) + 1)
+            with torch.autocast(device.type, dtype=torch.float16, enabled=use_amp):
+                loss, parts = compute_losses(model(b, p_teacher, gen), b, cfg)
+            opt.zero_grad(set_to_none=True)
+            scaler.scale(loss).backward()
+            scaler.unscale_(opt)
+            torch.nn.utils.clip_grad_norm_(net.parameters(), tc.grad_clip)
+            scaler.step(opt)
+            scaler.update()
+            sched.step()
+            lv = float(loss.detach())
+            if not math.isfinite(lv):
+                raise FloatingPointError(f"loss became {lv} at step {step}")
+            k = b["images"].shape[0]
+            for name, v in {"loss": lv, **parts}.items():
+                sums[name] = sums.get(name, 0.0) + v * k
+            n_seen += k
+            step, epoch_step = step + 1, epoch_step + 1
+            bar.update()
+            bar.set_postfix(loss=f"{sums['loss'] / n_seen:.3f}", lr=f"{sched.get_last_lr()[0]:.1e}")
+            if main and time.time() - last_ckpt > tc.ckpt_every_s:
+                checkpoint(last)
+                last_ckpt = time.time()
+            if step >= stop:
+                done = True
+                break
+        bar.close()
+        epoch_time = time.time() - t_epoch
+        row = {"epoch": epoch + 1, "step": step, "lr": sched.get_last_lr()[0], "teacher_prob": p_teacher,
+               "epoch_time_s": epoch_time, "samples_per_s": n_seen * world / max(epoch_time, 1e-9)}
+        row.update({("train_loss" if k == "loss" else f"train_{k}"): v / max(n_seen, 1) for k, v in sums.items()})
+        if main:
+            if val_ds is not None:
+                row.update(validate(net, val_ds, cfg, device, tc.val_samples, per_rank_batch))
+                score = row.get("val_l2_m")
+                if score is not None and score < best:
+                    best = score
+                    checkpoint(out / "checkpoint_best.pt")
+            row["elapsed_s"] = elapsed0 + time.time() - t_start
+            history.append({k: row.get(k) for k in CSV_COLUMNS})
+            with open(out / "metrics.csv", "a", newline="") as f:
+                csv.writer(f).writerow([_fmt(row.get(c)) for c in CSV_COLUMNS])
+            msg = f"epoch {epoch + 1}: train loss {row.get('train_loss', float('nan')):.4f}"
+            if val_ds is not None:
+                l2 = row.get("val_l2_m")
+                msg += f", val loss {row['val_loss']:.4f}, val L2 {l2:.3f} m" if l2 is not None else ""
+            log(msg)
+            checkpoint(last)
+            last_ckpt = time.time()
+        if world > 1:
+            dist.barrier()
+        if epoch_step >= steps_per_epoch:
+            epoch, epoch_step = epoch + 1, 0
+    elapsed = elapsed0 + time.time() - t_start
+    summary = {"config": cfg.name, "variant": cfg.variant, "steps": step, "epochs_done": epoch, "elapsed_s": elapsed,
+               "train_samples": len(train_ds), "val_samples": len(val_ds) if val_ds else 0,
+               "best_val_l2_m": None if not math.isfinite(best) else best, "world_size": world, "device": str(device),
+               "last": history[-1] if history else None}
+    if main:
+        (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    if world > 1:
+        dist.barrier()
+        dist.destroy_process_group()
+    return summary
