@@ -7,7 +7,6 @@ never resolved. The minimum clearance (footprint to nearest obstacle) comes from
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -16,6 +15,7 @@ import pymunk
 import shapely
 
 from parksim.config import VehicleConfig
+from parksim.footprint import local_footprint, to_map
 from parksim.lot import Obstacle
 
 
@@ -35,11 +35,8 @@ class Contact:
 
 
 def ego_local_corners(vcfg: VehicleConfig) -> list[tuple[float, float]]:
-    """Footprint corners in ``base_link`` (rear axle origin), counter-clockwise."""
-    f = vcfg.length - vcfg.rear_overhang
-    r = -vcfg.rear_overhang
-    w = vcfg.width / 2
-    return [(f, w), (r, w), (r, -w), (f, -w)]
+    """Footprint corners in ``base_link`` (rear axle origin), counter-clockwise (:func:`local_footprint`)."""
+    return [tuple(p) for p in local_footprint(vcfg.length, vcfg.width, vcfg.rear_overhang).tolist()]
 
 
 class ContactChecker:
@@ -76,12 +73,7 @@ class ContactChecker:
         """(4, 2) ego footprint corners in ``map`` for a rear-axle pose."""
         key = (x, y, yaw)
         if key != self._fp_pose:  # the simulator asks twice per step for the same pose
-            c, s = math.cos(yaw), math.sin(yaw)
-            loc = self._local
-            fp = np.empty((4, 2))
-            fp[:, 0] = x + c * loc[:, 0] - s * loc[:, 1]
-            fp[:, 1] = y + s * loc[:, 0] + c * loc[:, 1]
-            self._fp_pose, self._fp = key, fp
+            self._fp_pose, self._fp = key, to_map(self._local, x, y, yaw)
         return self._fp.copy()
 
     def query(self, x: float, y: float, yaw: float) -> Contact:
@@ -103,9 +95,7 @@ class ContactChecker:
         """``(distance [m], index)`` of the obstacle nearest to the footprint at ``(x, y, yaw)``
         (the first one on a tie). Exact: shapely measures only the obstacles whose bounding-circle
         lower bound can beat the smallest centre-to-centre distance, an upper bound on the answer."""
-        c, s = math.cos(yaw), math.sin(yaw)
-        ex, ey = self._ego_c
-        centre = np.array([x + c * ex - s * ey, y + s * ex + c * ey])
+        centre = to_map(self._ego_c[None], x, y, yaw)[0]
         dc = np.hypot(*(self._centres - centre).T)  # both centres lie inside their convex shapes
         cand = np.flatnonzero(dc - self._radii - self._ego_r <= dc.min())
         d = shapely.distance(self._polys[cand], shapely.polygons(self.footprint(x, y, yaw)))

@@ -20,7 +20,8 @@ import shapely
 
 from parksim.config import SimConfig
 from parksim.errors import InvalidSpawn, UserError
-from parksim.geometry import box_corners, wrap_angle, wrap_angle_f
+from parksim.footprint import ego_footprint, rear_axle_from_centre
+from parksim.geometry import wrap_angle, wrap_angle_f
 from parksim.lot import Lot, Obstacle, Slot, build_lot
 
 SCENARIO_SCHEMA = "parksim.scenario/1"
@@ -111,8 +112,8 @@ def park_static_cars(lot: Lot, target: Slot, rng: np.random.Generator) -> tuple[
 def goal_pose(slot: Slot, cfg: SimConfig, reverse_in: bool = True) -> Pose:
     """The rear-axle pose with the body centred in ``slot``: reverse-in faces out of the slot."""
     yaw = slot.yaw if reverse_in else wrap_angle(slot.yaw + math.pi)
-    off = cfg.vehicle.center_offset
-    return Pose(slot.x - off * math.cos(yaw), slot.y - off * math.sin(yaw), float(yaw))
+    x, y = rear_axle_from_centre(slot.x, slot.y, float(yaw), cfg.vehicle.center_offset)
+    return Pose(x, y, float(yaw))
 
 
 def spawn_cell(cfg: SimConfig, spawn: int) -> tuple[float, float]:
@@ -136,17 +137,14 @@ def make_scene(task: Task, cfg: SimConfig | None = None, lot: Lot | None = None)
     jyaw = rng.uniform(-cfg.spawn.yaw_jitter, cfg.spawn.yaw_jitter) if cfg.spawn.yaw_jitter > 0 else 0.0
     aisle_c = (lot.aisle[1] + lot.aisle[3]) / 2
     cx, cy, yaw = float(slot.x + oy + jy), float(aisle_c + ox + jx), float(jyaw)
-    off = cfg.vehicle.center_offset
-    start = Pose(cx - off * math.cos(yaw), cy - off * math.sin(yaw), yaw)
+    start = Pose(*rear_axle_from_centre(cx, cy, yaw, cfg.vehicle.center_offset), yaw)
     obstacles = cars + lot.static
     issue = _spawn_issue(start, cfg, lot, obstacles)
     return Scene(task, cfg, lot, slot, cars, obstacles, start, goal_pose(slot, cfg, task.reverse_in), (ox, oy), issue)
 
 
 def _spawn_issue(start: Pose, cfg: SimConfig, lot: Lot, obstacles) -> str | None:
-    v = cfg.vehicle
-    fp = box_corners(start.x + v.center_offset * math.cos(start.yaw), start.y + v.center_offset * math.sin(start.yaw),
-                     start.yaw, v.length, v.width)
+    fp = ego_footprint(start.as_array(), cfg.vehicle)
     x0, y0, x1, y1 = lot.aisle
     if fp[:, 0].min() < x0 or fp[:, 0].max() > x1 or fp[:, 1].min() < y0 or fp[:, 1].max() > y1:
         return "spawn footprint leaves the access aisle"

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
-from parksim.geometry import box_corners  # noqa: E402
+from parksim.footprint import body_centre, footprint_corners  # noqa: E402
 from parksim.tasks import Pose, Scene, make_scene, Task  # noqa: E402
 
 KIND_COLORS = {"curb": "#9e9e96", "wall": "#5a5a5a", "pillar": "#404040"}
@@ -22,8 +22,8 @@ def draw_ego(ax, pose, scene: Scene, color="#1f77b4", alpha=0.9, label=None, zor
     """Draw the ego footprint at rear-axle ``pose`` (x, y, yaw) with a heading tick."""
     v = scene.config.vehicle
     x, y, yaw = (float(p) for p in pose)
-    cx, cy = x + v.center_offset * math.cos(yaw), y + v.center_offset * math.sin(yaw)
-    ax.add_patch(Polygon(box_corners(cx, cy, yaw, v.length, v.width), closed=True, fc=color, ec="k",
+    cx, cy = body_centre(x, y, yaw, v.center_offset)
+    ax.add_patch(Polygon(footprint_corners(x, y, yaw, v.length, v.width, v.center_offset), closed=True, fc=color, ec="k",
                          lw=0.6, alpha=alpha, zorder=zorder, label=label))
     ax.plot([cx, cx + 0.45 * v.length * math.cos(yaw)], [cy, cy + 0.45 * v.length * math.sin(yaw)],
             color="w", lw=1.0, zorder=zorder + 1)
@@ -72,8 +72,7 @@ def plot_lot(scene: Scene, out: str, *, title: str | None = None, paths=()) -> N
     fig, ax = plt.subplots(figsize=(12, 7), dpi=130)
     draw_scene(ax, scene)
     grid = spawn_grid_points(scene)
-    off = scene.config.vehicle.center_offset
-    ax.scatter(grid[:, 0] + off * np.cos(grid[:, 2]), grid[:, 1] + off * np.sin(grid[:, 2]), s=6, c="#1f3fff",
+    ax.scatter(*body_centre(grid[:, 0], grid[:, 1], grid[:, 2], scene.config.vehicle.center_offset), s=6, c="#1f3fff",
                zorder=6, label="spawn grid (body centres)")
     for poses, color, label in paths:
         poses = np.asarray(poses)

@@ -20,6 +20,8 @@ import numpy as np
 from datagen.dataset import schema as S
 from datagen.dataset.reader import EpisodeReader, Frame, FrameTable
 from parksim.errors import UserError
+from parksim.footprint import center_offset
+from parksim.topdown import TopDownView
 
 TILE_W, TILE_H = S.IMAGE_WIDTH, S.IMAGE_HEIGHT
 VIEW = 600  # top-down view, pixels square
@@ -28,12 +30,6 @@ MOSAIC = (("front", "left"), ("right", "rear"))
 MOTION_BGR = {1: (60, 180, 60), -1: (0, 140, 255), 0: (150, 150, 150)}
 GEAR_NAMES = {0: "P", 1: "R", 2: "N", 3: "D"}
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
-
-
-def _box(x, y, yaw, length, width) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    loc = np.array([[length / 2, width / 2], [-length / 2, width / 2], [-length / 2, -width / 2], [length / 2, -width / 2]])
-    return np.stack([x + c * loc[:, 0] - s * loc[:, 1], y + s * loc[:, 0] + c * loc[:, 1]], -1)
 
 
 class TopDown:
@@ -47,14 +43,13 @@ class TopDown:
         span = float(max(hi - lo))
         self.c = (lo + hi) / 2
         self.scale = (VIEW - HUD_H) / span  # px per metre (the map sits below the HUD)
+        self.view = TopDownView(self.c, self.scale, VIEW / 2, (VIEW + HUD_H) / 2)
         img = np.full((VIEW, VIEW, 3), (205, 207, 207), np.uint8)
         for ob in ep.obstacles:
             col = {"car": (110, 110, 120), "curb": (150, 158, 158), "wall": (90, 90, 90), "pillar": (64, 64, 64)}.get(ob["kind"], (120, 120, 120))
-            poly = self.px(_box(ob["x"], ob["y"], ob["yaw"], ob["length"], ob["width"]))
-            cv2.fillPoly(img, [poly], col, cv2.LINE_AA)
-            cv2.polylines(img, [poly], True, (40, 40, 40), 1, cv2.LINE_AA)
-        cv2.polylines(img, [self.px(task["slot_corners"])], True, (40, 200, 40), 2, cv2.LINE_AA)
-        cv2.polylines(img, [self.px(self.footprint(task["goal"]))], True, (40, 200, 40), 1, cv2.LINE_AA)
+            self.view.box(img, ob["x"], ob["y"], ob["yaw"], ob["length"], ob["width"], col, edge=(40, 40, 40))
+        self.view.outline(img, task["slot_corners"], (40, 200, 40), 2)
+        self.view.outline(img, self.footprint(task["goal"]), (40, 200, 40), 1)
         p = self.px(tl.pose[:, :2])
         for i in range(len(p) - 1):
             cv2.line(img, tuple(p[i]), tuple(p[i + 1]), MOTION_BGR[int(tl.motion[i + 1])], 2, cv2.LINE_AA)
@@ -69,16 +64,12 @@ class TopDown:
 
     def px(self, xy) -> np.ndarray:
         """(N, 2) map metres -> (N, 2) int32 pixels (x right, y up on screen)."""
-        xy = np.asarray(xy, float).reshape(-1, 2)
-        u = (xy[:, 0] - self.c[0]) * self.scale + VIEW / 2
-        v = (VIEW + HUD_H) / 2 - (xy[:, 1] - self.c[1]) * self.scale
-        return np.round(np.stack([u, v], -1)).astype(np.int32)
+        return self.view.px(xy)
 
     def footprint(self, pose) -> np.ndarray:
-        x, y, yaw = (float(v) for v in pose)
+        """(4, 2) ego footprint [m, map] at the rear-axle ``pose`` (x, y, yaw)."""
         v = self.vehicle
-        off = v["length"] / 2 - v["rear_overhang"]
-        return _box(x + off * math.cos(yaw), y + off * math.sin(yaw), yaw, v["length"], v["width"])
+        return TopDownView.ego_corners(pose, v["length"], v["width"], center_offset(v["length"], v["rear_overhang"]))
 
 
 def compose(td: TopDown, tl: FrameTable, fr: Frame, n_shots: int) -> np.ndarray:
@@ -95,9 +86,7 @@ def compose(td: TopDown, tl: FrameTable, fr: Frame, n_shots: int) -> np.ndarray:
             cv2.putText(tile, cam, (8, 22), _FONT, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
             cv2.putText(tile, cam, (8, 22), _FONT, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
     view = td.background.copy()
-    poly = td.px(td.footprint(tl.pose[i]))
-    cv2.fillPoly(view, [poly], (200, 120, 30), cv2.LINE_AA)
-    cv2.polylines(view, [poly], True, (0, 0, 0), 1, cv2.LINE_AA)
+    td.view.fill(view, td.footprint(tl.pose[i]), (200, 120, 30), edge=(0, 0, 0))
     x, y, yaw = tl.pose[i]
     tip = td.px([[x + 3.6 * math.cos(yaw), y + 3.6 * math.sin(yaw)]])[0]
     cv2.line(view, tuple(td.px([[x, y]])[0]), tuple(tip), (255, 255, 255), 1, cv2.LINE_AA)

@@ -31,6 +31,7 @@ from scipy.spatial.transform import Rotation
 
 from datagen.dataset import schema as S
 from datagen.dataset.proto import parksim_episode_pb2 as pb
+from parksim.footprint import body_centre
 from parksim.render.encode import depth_to_mm, encode_jpeg, encode_jpeg_bgr  # noqa: F401  (re-exported)
 
 CHUNK_SIZE = 1 << 20
@@ -313,7 +314,7 @@ class EpisodeWriter:
         corners = [fm.Point3(x=p.x, y=p.y, z=0.02) for p in h.task.slot_corners]
         g = h.task.goal
         c_off, length, width, height = h.ego_box
-        goal_c = (g.x + c_off * math.cos(g.yaw), g.y + c_off * math.sin(g.yaw))
+        goal_c = body_centre(g.x, g.y, g.yaw, c_off)
         target = fm.SceneEntity(
             timestamp=stamp, frame_id=S.FRAME_MAP, id="target_slot",
             metadata=[fm.KeyValuePair(key="slot", value=h.task.slot), fm.KeyValuePair(key="slot_name", value=h.task.slot_name)],

@@ -31,7 +31,7 @@ import numpy as np
 from datagen.driving.drivers import DriverProfile
 from datagen.planning.path import Path
 from parksim.config import VehicleConfig
-from parksim.geometry import clamp
+from parksim.geometry import clamp, wrap_angle_f
 from parksim.vehicle import VehicleState, pedals_for_accel
 
 K_E = 1.0  # lateral gain [1/m^2] at tracking_gain 1
@@ -128,7 +128,7 @@ def steer_target(vs: VehicleState, ref: SegmentRef, hint: int, prof: DriverProfi
                  ) -> tuple[float, float, int, float, float]:
     """Road-wheel angle the driver aims for: ``(delta [rad], s, row, e [m], th [rad])``."""
     s, row, e, yaw = ref.project(vs.x, vs.y, hint)
-    th = (vs.yaw - yaw + math.pi) % (2 * math.pi) - math.pi
+    th = wrap_angle_f(vs.yaw - yaw)
     s_prev = min(ref.length, max(0.0, s) + abs(vs.v) * prof.preview + 0.15)
     k_ref = ref.at(s_prev, ref.curvature)
     g = prof.tracking_gain

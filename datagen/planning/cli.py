@@ -66,6 +66,7 @@ def draw_plan(scn: Scenario, res: PlanResult, out: str) -> None:
     import matplotlib.pyplot as plt
     from matplotlib.patches import Polygon
 
+    from parksim.footprint import footprint_corners
     from parksim.geometry import box_corners
 
     v = scn.vehicle
@@ -73,7 +74,7 @@ def draw_plan(scn: Scenario, res: PlanResult, out: str) -> None:
 
     def fp(pose):
         x, y, t = pose[:3]
-        return box_corners(x + v.center_offset * math.cos(t), y + v.center_offset * math.sin(t), t, v.length, v.width)
+        return footprint_corners(float(x), float(y), float(t), v.length, v.width, v.center_offset)
 
     fig, ax = plt.subplots(figsize=(11, 7), dpi=120)
     b = scn.bounds

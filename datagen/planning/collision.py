@@ -49,12 +49,36 @@ def car_geometry(length: float, width: float, rear_overhang: float) -> np.ndarra
     return np.array([0.5 * length, 0.5 * width, 0.5 * length - rear_overhang], dtype=np.float64)
 
 
+@_jit
+def body_reach(length, rear_overhang):
+    """``a`` of the module docstring [m]: the larger of the rear overhang and the rear axle -> front
+    bumper distance (the farthest any body point lies from the rear axle along x)."""
+    return max(rear_overhang, length - rear_overhang)
+
+
+@_jit
+def sweep_half_arc(ds, curvature, reach, half_width):
+    """``l / 2`` of the module docstring [m]: half the longest arc any body point travels over ``ds``
+    metres of rear-axle arc at ``curvature`` [1/m], for a body of ``reach`` (:func:`body_reach`) and
+    ``half_width`` [m]. The one formula of the swept-area growth (every planner check uses it)."""
+    k = abs(curvature)
+    return 0.5 * ds * math.sqrt((k * reach) ** 2 + (1.0 + k * half_width) ** 2)
+
+
+@_jit
+def sweep_half_arcs(ds, curvatures, reach, half_width):
+    """:func:`sweep_half_arc` for every element of the float64 array ``curvatures`` (same shape out)."""
+    flat = curvatures.ravel()
+    out = np.empty(flat.shape[0])
+    for i in range(flat.shape[0]):
+        out[i] = sweep_half_arc(ds, flat[i], reach, half_width)
+    return out.reshape(curvatures.shape)
+
+
 def sweep_inflation(ds: float, curvature: float, length: float, width: float, rear_overhang: float) -> float:
     """Half the longest arc any body point travels between samples ``ds`` apart at ``curvature``
     (see the module docstring): growing each sampled footprint by this covers the swept area."""
-    a = max(rear_overhang, length - rear_overhang)
-    k = abs(curvature)
-    return 0.5 * ds * math.sqrt((k * a) ** 2 + (1.0 + k * width / 2.0) ** 2)
+    return float(sweep_half_arc(ds, curvature, body_reach(length, rear_overhang), width / 2.0))
 
 
 @_jit
@@ -122,7 +146,8 @@ def path_inflation(path, margin, length, width, rear_overhang):
     the sweep term covers the motion to each neighbour sample (the larger of the two gaps)."""
     n = path.shape[0]
     out = np.empty(n)
-    a = max(rear_overhang, length - rear_overhang)
+    a = body_reach(length, rear_overhang)
+    w2 = width / 2.0
     for i in range(n):
         best = 0.0
         for j in (i - 1, i + 1):
@@ -134,7 +159,7 @@ def path_inflation(path, margin, length, width, rear_overhang):
                 dth = abs(path[j, 2] - path[i, 2])
                 dth = min(dth, 2 * math.pi - dth)
                 arc = max(ds, dth / k) if k > 1e-9 else ds
-                v = 0.5 * arc * math.sqrt((k * a) ** 2 + (1.0 + k * width / 2.0) ** 2)
+                v = sweep_half_arc(arc, k, a, w2)
                 if v > best:
                     best = v
         out[i] = margin + best

@@ -27,7 +27,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from datagen.planning.collision import clearances, grow_obstacles, path_collision_free, pose_hits
+from datagen.planning.collision import (body_reach, clearances, grow_obstacles, path_collision_free, pose_hits,
+                                        sweep_half_arcs)
 from datagen.planning.heuristics import holonomic_map
 from datagen.planning.path import Path
 from datagen.planning.kernels import best_shot, build_primitives, expand, state_key
@@ -178,8 +179,8 @@ def _search(scn: Scenario, obs: np.ndarray, cfg: PlannerConfig, t0: float, limit
     steers = np.linspace(-delta, delta, cfg.n_steer)
     local, pdir, psteer, pcurv = build_primitives(cfg.step, cfg.sample_ds, steers, v.wheelbase)
     ds_p = cfg.step / local.shape[1]
-    a = max(v.rear_overhang, v.length - v.rear_overhang)
-    pinfl = margin + 0.5 * ds_p * np.sqrt((np.abs(pcurv) * a) ** 2 + (1 + np.abs(pcurv) * v.width / 2) ** 2)
+    pinfl = margin + sweep_half_arcs(ds_p, np.ascontiguousarray(pcurv, dtype=np.float64),
+                                     body_reach(v.length, v.rear_overhang), v.width / 2.0)
     psfrac = psteer / delta
     w = cfg.window
     win = (max(bounds[0], min(goal[0] - w, scn.start[0] - 4)), max(bounds[1], min(goal[1] - w, scn.start[1] - 4)),

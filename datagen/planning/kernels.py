@@ -12,7 +12,7 @@ import math
 import numba as nb
 import numpy as np
 
-from datagen.planning.collision import pose_hits
+from datagen.planning.collision import body_reach, pose_hits, sweep_half_arc
 from datagen.planning.heuristics import holo_lookup
 from datagen.planning.reeds_shepp import LEFT, MAX_CANDIDATES, NOP, RIGHT, WORDS, rs_candidates, rs_length, rs_sample
 
@@ -135,15 +135,14 @@ def best_shot(pose, prev_dir, prev_steer_frac, goal, radius, costs, car, obs, bo
     for i in range(n):
         cst[i] = word_cost(words[i], lens[i], prev_dir, prev_steer_frac, costs[0], costs[1], costs[2], costs[3])
     order = np.argsort(cst)
-    a = max(dims[2], dims[0] - dims[2])
+    a = body_reach(dims[0], dims[2])
     w2 = dims[1] / 2.0
     for r in range(min(n, max_checks)):
         i = order[r]
         smp = rs_sample(pose, radius, words[i], lens[i], ds)
         free = True
         for q in range(smp.shape[0]):
-            k = abs(smp[q, 4])
-            infl = margin + 0.5 * ds * math.sqrt((k * a) ** 2 + (1.0 + k * w2) ** 2)
+            infl = margin + sweep_half_arc(ds, smp[q, 4], a, w2)
             if pose_hits(smp[q, 0], smp[q, 1], smp[q, 2], car, infl, obs, bounds) != -1:
                 free = False
                 break

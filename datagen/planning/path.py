@@ -8,10 +8,11 @@ car stops and changes gear: ``direction[i] != direction[i + 1]``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from parksim.geometry import wrap_angle
 
 
 @dataclass(frozen=True)
@@ -78,7 +79,7 @@ class Path:
 
     def rows(self) -> np.ndarray:
         """(N, 5) ``x, y, yaw (wrapped), direction, curvature``."""
-        yaw = (self.poses[:, 2] + math.pi) % (2 * math.pi) - math.pi
+        yaw = wrap_angle(self.poses[:, 2])
         return np.column_stack([self.poses[:, 0], self.poses[:, 1], yaw, self.direction, self.curvature])
 
     def to_json_list(self) -> list[list[float]]:

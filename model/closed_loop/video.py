@@ -10,13 +10,12 @@ dots forward, orange reverse).
 
 from __future__ import annotations
 
-import math
 
 import cv2
 import numpy as np
 
-from parksim.geometry import box_corners
 from parksim.render.mosaic import MOSAIC_LAYOUT
+from parksim.topdown import TopDownView
 
 VIEW_W, VIEW_H = 32.0, 24.0  # metres shown in the top-down view
 PX_PER_M = 25.0
@@ -38,38 +37,35 @@ class TopDown:
         self.cx = scene.slot.x
         self.cy = (lot.aisle[1] + lot.aisle[3]) / 2
         self.w, self.h = int(VIEW_W * PX_PER_M), int(VIEW_H * PX_PER_M)
+        self.view = view = TopDownView((self.cx, self.cy), PX_PER_M, self.w / 2, self.h / 2)
         base = np.full((self.h, self.w, 3), (175, 175, 170), np.uint8)
         for seg in lot.line_segments:
-            cv2.line(base, self.px(seg[0]), self.px(seg[1]), (255, 255, 255), 2, cv2.LINE_AA)
-        cv2.polylines(base, [self.poly(scene.slot.corners())], True, (220, 30, 30), 3, cv2.LINE_AA)
+            cv2.line(base, view.point(seg[0]), view.point(seg[1]), (255, 255, 255), 2, cv2.LINE_AA)
+        view.outline(base, scene.slot.corners(), (220, 30, 30), 3)
         for ob in scene.obstacles:
             col = tuple(int(255 * c) for c in ob.color) if ob.kind == "car" else (110, 110, 105)
-            cv2.fillPoly(base, [self.poly(ob.corners())], col, cv2.LINE_AA)
-            cv2.polylines(base, [self.poly(ob.corners())], True, (30, 30, 30), 1, cv2.LINE_AA)
-        cv2.polylines(base, [self.poly(self.footprint(scene.goal.as_array()))], True, (30, 160, 40), 2, cv2.LINE_AA)
+            view.fill(base, ob.corners(), col, edge=(30, 30, 30))
+        view.outline(base, self.footprint(scene.goal.as_array()), (30, 160, 40), 2)
         self.base = base
 
     def px(self, p) -> tuple[int, int]:
-        return (int(round((p[0] - self.cx) * PX_PER_M + self.w / 2)), int(round(self.h / 2 - (p[1] - self.cy) * PX_PER_M)))
+        return self.view.point(p)
 
     def poly(self, pts) -> np.ndarray:
-        return np.array([self.px(p) for p in pts], np.int32)
+        return self.view.px(pts)
 
     def footprint(self, pose) -> np.ndarray:
+        """(4, 2) ego footprint [m, map] at the rear-axle ``pose`` (x, y, yaw)."""
         v = self.scene.config.vehicle
-        x, y, yaw = pose
-        return box_corners(x + v.center_offset * math.cos(yaw), y + v.center_offset * math.sin(yaw), yaw, v.length,
-                           v.width)
+        return TopDownView.ego_corners(pose, v.length, v.width, v.center_offset)
 
     def draw(self, poses: np.ndarray, plan_xy: np.ndarray, plan_motion: np.ndarray, text: list[str]) -> np.ndarray:
         img = self.base.copy()
         if len(poses) > 1:
-            cv2.polylines(img, [self.poly(poses[:, :2])], False, (40, 70, 200), 2, cv2.LINE_AA)
-        fp = self.poly(self.footprint(poses[-1]))
-        cv2.fillPoly(img, [fp], (40, 110, 230), cv2.LINE_AA)
-        cv2.polylines(img, [fp], True, (0, 0, 0), 1, cv2.LINE_AA)
+            self.view.outline(img, poses[:, :2], (40, 70, 200), 2, closed=False)
+        self.view.fill(img, self.footprint(poses[-1]), (40, 110, 230), edge=(0, 0, 0))
         for p, m in zip(plan_xy, plan_motion):
-            cv2.circle(img, self.px(p), 3, (30, 200, 60) if m > 0 else (250, 140, 20), -1, cv2.LINE_AA)
+            cv2.circle(img, self.view.point(p), 3, (30, 200, 60) if m > 0 else (250, 140, 20), -1, cv2.LINE_AA)
         if text:
             cv2.rectangle(img, (0, 0), (max(12 * len(t) for t in text) + 16, 10 + 22 * len(text)), (0, 0, 0), -1)
         for i, line in enumerate(text):

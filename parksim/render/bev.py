@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from parksim.footprint import footprint_corners
 from parksim.geometry import box_corners
 
 BEV_NONE, BEV_DRIVABLE, BEV_VEHICLE, BEV_TARGET = 0, 1, 2, 3
@@ -184,7 +185,7 @@ class BevRasterizer:
         cars = near(self._cars)
         if spec.include_ego:
             v = self.scene.config.vehicle
-            ego = box_corners(x + v.center_offset * c, y + v.center_offset * s, yaw, v.length, v.width)[None]
+            ego = footprint_corners(x, y, yaw, v.length, v.width, v.center_offset)[None]
             cars = np.concatenate([cars, ego])
         _fill(img, pix(cars), BEV_VEHICLE)
         return img
