@@ -56,7 +56,7 @@ def bench_infer(cfg, rig, frames: int, threads: int) -> tuple[float, float, floa
     model = build_model(cfg)
     planner = Planner(model, cfg, rig)
     rng = np.random.default_rng(1)
-    images = {c: rng.integers(0, 256, (300, 400, 3), dtype=np.uint8) for c in cfg.data.cameras}
+    images = {c: rng.integers(0, 256, (rig[c].height, rig[c].width, 3), dtype=np.uint8) for c in cfg.data.cameras}
     target = np.array([4.0, -5.0, 1.5], np.float32)
     times, cpu = [], []
     for i in range(frames + 3):

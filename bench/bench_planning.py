@@ -25,6 +25,9 @@ from collections import Counter
 
 import numpy as np
 
+from parksim.config import SpawnConfig, VehicleConfig
+from parksim.lot import N_TARGETS
+
 
 def _pin_one_core() -> None:
     try:
@@ -36,7 +39,8 @@ def _pin_one_core() -> None:
 def bench_reeds_shepp(n: int = 2000) -> None:
     from datagen.planning import reeds_shepp as rs
 
-    R = 2.875 / math.tan(math.radians(30))
+    v = VehicleConfig()
+    R = v.wheelbase / math.tan(v.max_steer)
     rng = np.random.default_rng(0)
     pairs = [(np.array([*rng.uniform(-10, 10, 2), rng.uniform(-3, 3)]), np.array([*rng.uniform(-10, 10, 2),
                                                                                   rng.uniform(-3, 3)]))
@@ -105,8 +109,8 @@ def bench_grid(seeds) -> None:
     scns = []
     invalid = 0
     for seed in seeds:
-        for slot in range(16):
-            for sp in range(33):
+        for slot in range(N_TARGETS):
+            for sp in range(SpawnConfig().n_cells):
                 scene = make_scene(Task(str(slot), sp, seed))
                 if scene.spawn_issue:
                     invalid += 1

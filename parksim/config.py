@@ -148,6 +148,11 @@ class LotConfig(_Serialisable):
     head_in_probability: float = 0.5
     yaw_jitter_sigma: float = math.radians(3.0)
     yaw_jitter_clip: float = math.radians(8.0)
+
+    @property
+    def n_targets(self) -> int:
+        """Target slots of the layout: every other slot of rows 1 and 2 (``n_cols // 2`` + ``(n_cols + 1) // 2``)."""
+        return self.n_cols // 2 + (self.n_cols + 1) // 2
     lateral_offset_sigma: float = 0.08
     lateral_offset_clip: float = 0.2
     depth_offset_sigma: float = 0.08

@@ -25,7 +25,7 @@ from parksim.errors import UserError
 from parksim.geometry import box_corners
 
 N_ROWS = 4
-N_TARGETS = 16
+N_TARGETS = LotConfig().n_targets  # target slots of the default lot (16)
 
 
 @dataclass(frozen=True)

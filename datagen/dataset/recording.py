@@ -22,10 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from parksim.vehicle import Gear
+
 MOTION_THRESHOLD = 0.05  # m/s, the paper's forward / reverse threshold
 STANDSTILL = 1e-3  # m/s: |v| at or below this is "speed zero" for the end of the slice
 THROTTLE_EPS = 1e-3
-GEAR_P, GEAR_R, GEAR_N, GEAR_D = 0, 1, 2, 3  # parksim.vehicle.Gear values
+GEAR_P, GEAR_R, GEAR_N, GEAR_D = (int(g) for g in (Gear.P, Gear.R, Gear.N, Gear.D))
 
 
 def frame_steps(n_steps: int, physics_hz: float, record_hz: float) -> np.ndarray:

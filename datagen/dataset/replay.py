@@ -22,13 +22,14 @@ from datagen.dataset.reader import EpisodeReader, Frame, FrameTable
 from parksim.errors import UserError
 from parksim.footprint import center_offset
 from parksim.topdown import TopDownView
+from parksim.vehicle import Gear
 
 TILE_W, TILE_H = S.IMAGE_WIDTH, S.IMAGE_HEIGHT
 VIEW = 600  # top-down view, pixels square
 HUD_H = 96  # the HUD band at the top of the top-down view
 MOSAIC = (("front", "left"), ("right", "rear"))
 MOTION_BGR = {1: (60, 180, 60), -1: (0, 140, 255), 0: (150, 150, 150)}
-GEAR_NAMES = {0: "P", 1: "R", 2: "N", 3: "D"}
+GEAR_NAMES = {int(g): g.name for g in Gear}
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 

@@ -44,9 +44,12 @@ from datagen.generation import job as job
 from datagen.dataset import filtering as F
 from datagen.dataset import schema as S
 from datagen.dataset.reader import EpisodeFormatError, EpisodeReader
+from parksim.config import SimConfig
 from parksim.errors import UserError
+from parksim.lot import N_TARGETS
 
-ROUND = 16 * 33  # target slots x spawn cells
+N_SPAWNS = SimConfig().spawn.n_cells  # spawn cells per target slot (33)
+ROUND = N_TARGETS * N_SPAWNS  # target slots x spawn cells
 MANIFEST_FIELDS = ("episode_id", "file", "split", "task", "slot", "spawn", "seed", "driver", "driver_seed", "shots",
                    "gear_shifts", "num_frames", "frame_start", "frame_end", "slice_frames", "avg_speed_kmh",
                    "traj_len_m", "duration_s", "episode_s", "pos_err_m", "yaw_err_deg", "min_clearance_m", "bytes",
@@ -92,7 +95,7 @@ def raw_spec(i: int, seed: int, drivers: tuple[str, ...]) -> job.RawSpec:
     """The raw task at raw index ``i`` (see the module doc)."""
     r, pos = divmod(i, ROUND)
     cell = int(np.random.default_rng([seed, r, 7]).permutation(ROUND)[pos])
-    slot, spawn = divmod(cell, 33)
+    slot, spawn = divmod(cell, N_SPAWNS)
     return job.RawSpec(index=i, slot=str(slot), spawn=spawn, seed=1000 * seed + r,
                        driver=drivers[(pos + r) % len(drivers)], driver_seed=(seed << 20) + i)
 

@@ -27,7 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from parksim.config import SpawnConfig
+from parksim.lot import N_TARGETS
+
 DRIVER_ORDER_SALT = 7
+N_SPAWNS = SpawnConfig().n_cells  # spawn cells per slot (33)
 
 
 def driver_name_for(slot: int, spawn: int, seed: int) -> str:
@@ -35,7 +39,7 @@ def driver_name_for(slot: int, spawn: int, seed: int) -> str:
     from datagen.driving.drivers import PROFILES
 
     names = list(PROFILES)
-    return names[(slot * 33 + spawn + seed * DRIVER_ORDER_SALT) % len(names)]
+    return names[(slot * N_SPAWNS + spawn + seed * DRIVER_ORDER_SALT) % len(names)]
 
 
 def _slot_job(args) -> list[dict]:
@@ -127,7 +131,7 @@ def _hist(c: Counter) -> str:
     return ", ".join(f"{k}-shot {v} ({100 * v / n:.1f} %)" for k, v in sorted(c.items()))
 
 
-def evaluate_grid(slots=range(16), seeds=(0,), spawns=range(33), drive: bool = True, workers: int = 1,
+def evaluate_grid(slots=range(N_TARGETS), seeds=(0,), spawns=range(SpawnConfig().n_cells), drive: bool = True, workers: int = 1,
                   progress: bool = False) -> GridReport:
     """Run the grid (see the module docstring); ``workers > 1`` uses that many processes."""
     jobs = [(int(s), int(seed), list(spawns), drive) for seed in seeds for s in slots]
@@ -150,7 +154,7 @@ def evaluate_grid(slots=range(16), seeds=(0,), spawns=range(33), drive: bool = T
 
 def _add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="scene seeds (default 0 1)")
-    p.add_argument("--slots", type=int, nargs="+", default=list(range(16)), help="target slots (default all)")
+    p.add_argument("--slots", type=int, nargs="+", default=list(range(N_TARGETS)), help="target slots (default all)")
     p.add_argument("--planner-only", action="store_true", help="plan only, do not drive")
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     p.add_argument("--json", help="write every per-task record to this JSON file")

@@ -16,6 +16,7 @@ import numpy as np
 
 from parksim.render.mosaic import MOSAIC_LAYOUT
 from parksim.topdown import TopDownView
+from parksim.vehicle import Gear
 
 VIEW_W, VIEW_H = 32.0, 24.0  # metres shown in the top-down view
 PX_PER_M = 25.0
@@ -85,7 +86,7 @@ def camera_grid(views: dict, gap: int = 4) -> np.ndarray:
 def write_replay(path: str, scene, renderer, trace, result: dict, fps: float = 5.0) -> str:
     """Write the episode in ``trace`` (:class:`model.closed_loop.runner.Trace`) to ``path`` (mp4); returns ``path``."""
     top = TopDown(scene)
-    gears = {0: "P", 1: "R", 2: "N", 3: "D"}
+    gears = {int(g): g.name for g in Gear}
     writer = None
     poses = np.asarray(trace.pose, dtype=np.float64).reshape(-1, 3)
     try:

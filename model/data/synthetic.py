@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datagen.dataset.recording import motion_labels
 from model.data.features import CameraModel, bev_index, calibration_from_arrays, calibration_to_arrays
 
 # (x, y, z) in base_link [m], yaw (CCW from +x) and pitch (positive up) [deg] — E2E Parking's rig with
@@ -87,7 +88,7 @@ def multi_shot_poses(rng: np.random.Generator, dt: float = 0.2, shots: int = 2):
     poses += [pose.copy()] * 2
     speeds += [0.0, 0.0]
     speed = np.array(speeds)
-    motion = np.where(speed > 0.05, 1, np.where(speed < -0.05, -1, 0)).astype(np.int8)
+    motion = motion_labels(speed)
     valid = np.ones(len(speed), bool)
     valid[:2] = valid[-2:] = False
     return np.array(poses), speed, motion, valid
