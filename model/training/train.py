@@ -20,7 +20,9 @@ import math
 import os
 import socket
 import time
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import torch
@@ -170,7 +172,7 @@ def _spawned(rank: int, world: int, port: int, threads: int, kwargs: dict) -> No
 
 
 def train_processes(nprocs: int, threads: int, cfg: ExperimentConfig, data_dir, out_dir, resume: bool = False,
-                    cache_dir=None, opener=None, pattern: str = "*.mcap", progress: bool = True, **kwargs) -> dict:
+                    cache_dir=None, opener=None, pattern: str = "*.mcap", progress: bool = True, **kwargs) -> "TrainSummary":
     """:func:`train` with DDP over ``nprocs`` local CPU processes of ``threads`` torch threads each (what
     ``torchrun --nproc_per_node`` does, without it). Single-threaded ranks keep a shared or busy machine
     efficient: several threads per process wait on each other whenever one is descheduled. The run
@@ -184,14 +186,110 @@ def train_processes(nprocs: int, threads: int, cfg: ExperimentConfig, data_dir, 
     except mp.ProcessRaisedException as e:
         lines = [ln for ln in str(e).strip().splitlines() if ln.strip()]
         raise RuntimeError(f"a training process failed: {lines[-1] if lines else e}") from None
-    return json.loads((Path(out_dir) / "summary.json").read_text())
+    return TrainSummary.from_dict(json.loads((Path(out_dir) / "summary.json").read_text()))
 
 
-def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None, resume: bool = False,
-          cache_dir=None, device: str | None = None, opener=None, pattern: str = "*.mcap",
-          progress: bool = True, log=print) -> dict:
-    """Train ``cfg`` on the ``train`` split under ``data_dir`` into ``out_dir``; returns the summary dict."""
+@dataclass(frozen=True)
+class TrainOptions:
+    """How to run one training (not what to train: that is the :class:`ExperimentConfig`).
+
+    ``max_steps``: stop after this many optimiser steps (None: train every epoch; the schedule always
+    spans every epoch); ``resume``: continue ``checkpoint_last.pt``; ``cache_dir``: the preprocessed
+    episode cache (default next to the data); ``device``: torch device (None: this rank's CUDA device, else
+    CPU); ``opener``/``pattern``: how episode files are found and opened; ``progress``: tqdm bars;
+    ``log``: where the one-line progress messages go.
+    """
+
+    max_steps: int | None = None
+    resume: bool = False
+    cache_dir: str | os.PathLike | None = None
+    device: str | None = None
+    opener: Callable | None = None
+    pattern: str = "*.mcap"
+    progress: bool = True
+    log: Callable[[str], object] = print
+
+    def __post_init__(self) -> None:
+        if self.max_steps is not None and self.max_steps < 1:
+            raise UserError("max_steps must be at least 1")
+
+
+@dataclass(frozen=True)
+class TrainSummary:
+    """What a training run did (written as ``summary.json``): the config and variant names, optimiser
+    ``steps``, finished ``epochs_done``, wall time ``elapsed_s`` [s] (over resumes), sample counts, the best
+    validation L2 [m] (None without a val split), the DDP world size, the device and the last CSV row."""
+
+    config: str
+    variant: str
+    steps: int
+    epochs_done: int
+    elapsed_s: float
+    train_samples: int
+    val_samples: int
+    best_val_l2_m: float | None
+    world_size: int
+    device: str
+    last: dict | None
+
+    def to_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainSummary":
+        return cls(**{f.name: d[f.name] for f in fields(cls)})
+
+    def __getitem__(self, key: str):
+        """``summary["steps"]``: the dict-style reads of the command-line front end."""
+        if key not in {f.name for f in fields(self)}:
+            raise KeyError(key)
+        return getattr(self, key)
+
+
+@dataclass
+class _Run:
+    """One training session: what :func:`_setup` builds and the loop mutates (the position in the schedule,
+    the best score and the history are what a checkpoint stores)."""
+
+    cfg: ExperimentConfig
+    out: Path
+    device: torch.device
+    rank: int
+    world: int
+    train_ds: EpisodeDataset
+    val_ds: EpisodeDataset | None
+    sampler: EpochSampler
+    loader: torch.utils.data.DataLoader
+    per_rank_batch: int
+    steps_per_epoch: int
+    total: int
+    stop: int
+    net: torch.nn.Module
+    model: torch.nn.Module
+    opt: torch.optim.Optimizer
+    sched: torch.optim.lr_scheduler.LambdaLR
+    scaler: torch.amp.GradScaler
+    use_amp: bool
+    gen: torch.Generator
+    calib: dict
+    step: int = 0
+    epoch: int = 0
+    epoch_step: int = 0
+    best: float = math.inf
+    history: list = field(default_factory=list)
+    elapsed0: float = 0.0
+    t_start: float = 0.0
+    last_ckpt: float = 0.0
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def _setup(cfg: ExperimentConfig, data_dir, opts: TrainOptions, out: Path) -> _Run:
+    """Process group, run directory, data, model, optimiser, schedule and (when resuming) their stored state."""
     rank, world, local_rank = _dist_env()
+    device = opts.device
     if device is None:
         device = f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu"
     device = torch.device(device)
@@ -200,9 +298,7 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
             torch.cuda.set_device(device)
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     main = rank == 0
-    out = Path(out_dir)
-    last = out / "checkpoint_last.pt"
-    cfg, ck = run_config(cfg, out, resume)
+    cfg, ck = run_config(cfg, out, opts.resume)
     if main:
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(cfg.to_json() + "\n")
@@ -211,11 +307,11 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
     # data: rank 0 preprocesses, the others then read the finished cache
     t_data = time.time()
     if main:
-        train_eps, val_eps = load_data(cfg, data_dir, cache_dir, opener, progress, pattern)
+        train_eps, val_eps = load_data(cfg, data_dir, opts.cache_dir, opts.opener, opts.progress, opts.pattern)
     if world > 1:
         dist.barrier()
     if not main:
-        train_eps, val_eps = load_data(cfg, data_dir, cache_dir, opener, False, pattern)
+        train_eps, val_eps = load_data(cfg, data_dir, opts.cache_dir, opts.opener, False, opts.pattern)
     train_ds = EpisodeDataset(train_eps, cfg, train=True, seed=tc.seed)
     val_ds = EpisodeDataset(val_eps, cfg, train=False) if val_eps else None
     sampler = EpochSampler(len(train_ds), tc.seed, True, rank, world)
@@ -226,7 +322,7 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
         persistent_workers=tc.num_workers > 0)
     steps_per_epoch = max(len(sampler) // per_rank_batch, 1)
     total = tc.epochs * steps_per_epoch  # the schedule spans every epoch; max_steps only stops early
-    stop = total if max_steps is None else min(total, max_steps)
+    stop = total if opts.max_steps is None else min(total, opts.max_steps)
 
     torch.manual_seed(tc.seed)
     net = build_model(cfg).to(device)
@@ -237,112 +333,146 @@ def train(cfg: ExperimentConfig, data_dir, out_dir, max_steps: int | None = None
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, total, warmup, tc.lr, tc.min_lr))
     use_amp = tc.amp and device.type == "cuda"
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
-    gen = torch.Generator()
-    step, epoch, epoch_step, best, history, elapsed0 = 0, 0, 0, math.inf, [], 0.0
+    calib = {k: torch.from_numpy(v)
+             for k, v in calibration_to_arrays(train_ds.calibration(0), cfg.data.cameras).items()}
+    run = _Run(cfg, out, device, rank, world, train_ds, val_ds, sampler, loader, per_rank_batch, steps_per_epoch,
+               total, stop, net, model, opt, sched, scaler, use_amp, torch.Generator(), calib)
     if ck is not None:
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
         scaler.load_state_dict(ck["scaler"])
-        step, epoch, epoch_step = ck["step"], ck["epoch"], ck["epoch_step"]
-        best, history, elapsed0 = ck["best"], list(ck["history"]), ck["elapsed_s"]
-        if epoch_step >= steps_per_epoch:
-            epoch, epoch_step = epoch + 1, 0
-    calib = {k: torch.from_numpy(v)
-             for k, v in calibration_to_arrays(train_ds.calibration(0), cfg.data.cameras).items()}
-
-    def checkpoint(path: Path) -> None:
-        _save({"format": CHECKPOINT_FORMAT, "config": cfg.to_dict(), "model": net.state_dict(),
-               "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "scaler": scaler.state_dict(),
-               "step": step, "epoch": epoch, "epoch_step": epoch_step,
-               "best": best, "history": history, "elapsed_s": elapsed0 + time.time() - t_start,
-               "calibration": calib, "variant": cfg.variant}, path)
-
+        run.step, run.epoch, run.epoch_step = ck["step"], ck["epoch"], ck["epoch_step"]
+        run.best, run.history, run.elapsed0 = ck["best"], list(ck["history"]), ck["elapsed_s"]
+        if run.epoch_step >= steps_per_epoch:
+            run.epoch, run.epoch_step = run.epoch + 1, 0
     if main and not (out / "metrics.csv").exists():
         with open(out / "metrics.csv", "w", newline="") as f:
             csv.writer(f).writerow(CSV_COLUMNS)
     if main:
-        log(f"train: {cfg.name} ({sum(p.numel() for p in net.parameters()) / 1e6:.2f}M parameters) on {device}"
-            f"{f' x{world}' if world > 1 else ''}; {len(train_ds)} train / {len(val_ds) if val_ds else 0} val samples;"
-            f" {steps_per_epoch} steps/epoch, {total} steps" + (f" (stopping at {stop})" if stop < total else "")
-            + f"; data ready in {time.time() - t_data:.0f} s")
-    t_start = last_ckpt = time.time()
-    done = step >= stop
-    while not done and epoch < tc.epochs:
-        sampler.set_epoch(epoch, epoch_step * per_rank_batch)
-        model.train()
-        sums, n_seen, t_epoch = {}, 0, time.time()
-        bar = tqdm(total=steps_per_epoch, initial=epoch_step, desc=f"epoch {epoch + 1}/{tc.epochs}",
-                   disable=not (progress and main), dynamic_ncols=True)
-        p_teacher = teacher_prob(step / max(total, 1), cfg)
-        for batch in loader:
-            if epoch_step >= steps_per_epoch:
-                break
-            b = to_device(batch, device)
-            p_teacher = teacher_prob(step / max(total, 1), cfg)
-            # dropout and sampling draws are a function of (seed, rank, step): a resumed run repeats them
-            torch.manual_seed(_step_seed(tc.seed, rank, step))
-            gen.manual_seed(_step_seed(tc.seed, rank, step) + 1)
-            with torch.autocast(device.type, dtype=torch.float16, enabled=use_amp):
-                loss, parts = compute_losses(model(b, p_teacher, gen), b, cfg)
-            opt.zero_grad(set_to_none=True)
-            scaler.scale(loss).backward()
-            scaler.unscale_(opt)
-            torch.nn.utils.clip_grad_norm_(net.parameters(), tc.grad_clip)
-            scaler.step(opt)
-            scaler.update()
-            sched.step()
-            lv = float(loss.detach())
-            if not math.isfinite(lv):
-                raise FloatingPointError(f"loss became {lv} at step {step}")
-            k = b["images"].shape[0]
-            for name, v in {"loss": lv, **parts}.items():
-                sums[name] = sums.get(name, 0.0) + v * k
-            n_seen += k
-            step, epoch_step = step + 1, epoch_step + 1
-            bar.update()
-            bar.set_postfix(loss=f"{sums['loss'] / n_seen:.3f}", lr=f"{sched.get_last_lr()[0]:.1e}")
-            if main and time.time() - last_ckpt > tc.ckpt_every_s:
-                checkpoint(last)
-                last_ckpt = time.time()
-            if step >= stop:
-                done = True
-                break
-        bar.close()
-        epoch_time = time.time() - t_epoch
-        row = {"epoch": epoch + 1, "step": step, "lr": sched.get_last_lr()[0], "teacher_prob": p_teacher,
-               "epoch_time_s": epoch_time, "samples_per_s": n_seen * world / max(epoch_time, 1e-9)}
-        row.update({("train_loss" if k == "loss" else f"train_{k}"): v / max(n_seen, 1) for k, v in sums.items()})
-        if main:
-            if val_ds is not None:
-                row.update(validate(net, val_ds, cfg, device, tc.val_samples, per_rank_batch))
-                score = row.get("val_l2_m")
-                if score is not None and score < best:
-                    best = score
-                    checkpoint(out / "checkpoint_best.pt")
-            row["elapsed_s"] = elapsed0 + time.time() - t_start
-            history.append({k: row.get(k) for k in CSV_COLUMNS})
-            with open(out / "metrics.csv", "a", newline="") as f:
-                csv.writer(f).writerow([_fmt(row.get(c)) for c in CSV_COLUMNS])
-            msg = f"epoch {epoch + 1}: train loss {row.get('train_loss', float('nan')):.4f}"
-            if val_ds is not None:
-                l2 = row.get("val_l2_m")
-                msg += f", val loss {row['val_loss']:.4f}, val L2 {l2:.3f} m" if l2 is not None else ""
-            log(msg)
-            checkpoint(last)
-            last_ckpt = time.time()
-        if world > 1:
+        opts.log(f"train: {cfg.name} ({sum(p.numel() for p in net.parameters()) / 1e6:.2f}M parameters) on {device}"
+                 f"{f' x{world}' if world > 1 else ''}; {len(train_ds)} train / {len(val_ds) if val_ds else 0} val "
+                 f"samples; {steps_per_epoch} steps/epoch, {total} steps" + (f" (stopping at {stop})" if stop < total else "")
+                 + f"; data ready in {time.time() - t_data:.0f} s")
+    return run
+
+
+def _checkpoint(run: _Run, path: Path) -> None:
+    """Write everything a resume needs (model, optimiser, schedule, scaler, position, best, history)."""
+    _save({"format": CHECKPOINT_FORMAT, "config": run.cfg.to_dict(), "model": run.net.state_dict(),
+           "optimizer": run.opt.state_dict(), "scheduler": run.sched.state_dict(), "scaler": run.scaler.state_dict(),
+           "step": run.step, "epoch": run.epoch, "epoch_step": run.epoch_step,
+           "best": run.best, "history": run.history, "elapsed_s": run.elapsed0 + time.time() - run.t_start,
+           "calibration": run.calib, "variant": run.cfg.variant}, path)
+
+
+def _step(run: _Run, batch: dict, p_teacher: float) -> tuple[float, dict, int]:
+    """One optimiser step on ``batch``; returns ``(loss, loss parts, batch size)``. Dropout and sampling
+    draws are a function of (seed, rank, step), so a resumed run repeats them."""
+    tc = run.cfg.train
+    b = to_device(batch, run.device)
+    torch.manual_seed(_step_seed(tc.seed, run.rank, run.step))
+    run.gen.manual_seed(_step_seed(tc.seed, run.rank, run.step) + 1)
+    with torch.autocast(run.device.type, dtype=torch.float16, enabled=run.use_amp):
+        loss, parts = compute_losses(run.model(b, p_teacher, run.gen), b, run.cfg)
+    run.opt.zero_grad(set_to_none=True)
+    run.scaler.scale(loss).backward()
+    run.scaler.unscale_(run.opt)
+    torch.nn.utils.clip_grad_norm_(run.net.parameters(), tc.grad_clip)
+    run.scaler.step(run.opt)
+    run.scaler.update()
+    run.sched.step()
+    lv = float(loss.detach())
+    if not math.isfinite(lv):
+        raise FloatingPointError(f"loss became {lv} at step {run.step}")
+    return lv, parts, b["images"].shape[0]
+
+
+def _epoch(run: _Run, progress: bool) -> tuple[dict, bool]:
+    """Train from the current position to the end of the epoch (or to ``stop``); returns the epoch's
+    metrics row (train part) and whether the run reached ``stop``."""
+    tc = run.cfg.train
+    run.sampler.set_epoch(run.epoch, run.epoch_step * run.per_rank_batch)
+    run.model.train()
+    sums, n_seen, t_epoch, done = {}, 0, time.time(), False
+    bar = tqdm(total=run.steps_per_epoch, initial=run.epoch_step, desc=f"epoch {run.epoch + 1}/{tc.epochs}",
+               disable=not (progress and run.main), dynamic_ncols=True)
+    p_teacher = teacher_prob(run.step / max(run.total, 1), run.cfg)
+    for batch in run.loader:
+        if run.epoch_step >= run.steps_per_epoch:
+            break
+        p_teacher = teacher_prob(run.step / max(run.total, 1), run.cfg)
+        lv, parts, k = _step(run, batch, p_teacher)
+        for name, v in {"loss": lv, **parts}.items():
+            sums[name] = sums.get(name, 0.0) + v * k
+        n_seen += k
+        run.step, run.epoch_step = run.step + 1, run.epoch_step + 1
+        bar.update()
+        bar.set_postfix(loss=f"{sums['loss'] / n_seen:.3f}", lr=f"{run.sched.get_last_lr()[0]:.1e}")
+        if run.main and time.time() - run.last_ckpt > tc.ckpt_every_s:
+            _checkpoint(run, run.out / "checkpoint_last.pt")
+            run.last_ckpt = time.time()
+        if run.step >= run.stop:
+            done = True
+            break
+    bar.close()
+    epoch_time = time.time() - t_epoch
+    row = {"epoch": run.epoch + 1, "step": run.step, "lr": run.sched.get_last_lr()[0], "teacher_prob": p_teacher,
+           "epoch_time_s": epoch_time, "samples_per_s": n_seen * run.world / max(epoch_time, 1e-9)}
+    row.update({("train_loss" if k == "loss" else f"train_{k}"): v / max(n_seen, 1) for k, v in sums.items()})
+    return row, done
+
+
+def _end_epoch(run: _Run, row: dict, log) -> None:
+    """On rank 0: validate, keep the best checkpoint, append the CSV row, log, write ``checkpoint_last.pt``."""
+    if run.val_ds is not None:
+        row.update(validate(run.net, run.val_ds, run.cfg, run.device, run.cfg.train.val_samples, run.per_rank_batch))
+        score = row.get("val_l2_m")
+        if score is not None and score < run.best:
+            run.best = score
+            _checkpoint(run, run.out / "checkpoint_best.pt")
+    row["elapsed_s"] = run.elapsed0 + time.time() - run.t_start
+    run.history.append({k: row.get(k) for k in CSV_COLUMNS})
+    with open(run.out / "metrics.csv", "a", newline="") as f:
+        csv.writer(f).writerow([_fmt(row.get(c)) for c in CSV_COLUMNS])
+    msg = f"epoch {run.epoch + 1}: train loss {row.get('train_loss', float('nan')):.4f}"
+    if run.val_ds is not None:
+        l2 = row.get("val_l2_m")
+        msg += f", val loss {row['val_loss']:.4f}, val L2 {l2:.3f} m" if l2 is not None else ""
+    log(msg)
+    _checkpoint(run, run.out / "checkpoint_last.pt")
+    run.last_ckpt = time.time()
+
+
+def train(cfg: ExperimentConfig, data_dir, out_dir, opts: TrainOptions | None = None, **options) -> TrainSummary:
+    """Train ``cfg`` on the ``train`` split under ``data_dir`` into ``out_dir``; returns the run's summary.
+
+    ``opts`` is a :class:`TrainOptions`; its fields may instead be given as keywords (``max_steps=3``)."""
+    if opts is None:
+        opts = TrainOptions(**options)
+    elif options:
+        raise TypeError("pass either a TrainOptions or its fields as keywords, not both")
+    out = Path(out_dir)
+    run = _setup(cfg, data_dir, opts, out)
+    run.t_start = run.last_ckpt = time.time()
+    done = run.step >= run.stop
+    while not done and run.epoch < run.cfg.train.epochs:
+        row, done = _epoch(run, opts.progress)
+        if run.main:
+            _end_epoch(run, row, opts.log)
+        if run.world > 1:
             dist.barrier()
-        if epoch_step >= steps_per_epoch:
-            epoch, epoch_step = epoch + 1, 0
-    elapsed = elapsed0 + time.time() - t_start
-    summary = {"config": cfg.name, "variant": cfg.variant, "steps": step, "epochs_done": epoch, "elapsed_s": elapsed,
-               "train_samples": len(train_ds), "val_samples": len(val_ds) if val_ds else 0,
-               "best_val_l2_m": None if not math.isfinite(best) else best, "world_size": world, "device": str(device),
-               "last": history[-1] if history else None}
-    if main:
-        (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    if world > 1:
+        if run.epoch_step >= run.steps_per_epoch:
+            run.epoch, run.epoch_step = run.epoch + 1, 0
+    summary = TrainSummary(
+        config=run.cfg.name, variant=run.cfg.variant, steps=run.step, epochs_done=run.epoch,
+        elapsed_s=run.elapsed0 + time.time() - run.t_start, train_samples=len(run.train_ds),
+        val_samples=len(run.val_ds) if run.val_ds else 0,
+        best_val_l2_m=None if not math.isfinite(run.best) else run.best, world_size=run.world,
+        device=str(run.device), last=run.history[-1] if run.history else None)
+    if run.main:
+        (out / "summary.json").write_text(json.dumps(summary.to_dict(), indent=1) + "\n")
+    if run.world > 1:
         dist.barrier()
         dist.destroy_process_group()
     return summary
