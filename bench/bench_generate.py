@@ -36,7 +36,8 @@ def breakdown(render: bool) -> None:
     cfg = J.JobConfig(render=render)
     spec = J.RawSpec(0, "3", 16, 0, "steady", 0)
     t0 = time.perf_counter()
-    row, frames = J.simulate_raw(spec, cfg)
+    raw_row, frames = J.simulate_raw(spec, cfg)
+    row = raw_row.to_dict()
     t_sim = time.perf_counter() - t0
     n = len(frames["t"])
     scene = make_scene(Task("3", 16, 0), SimConfig())
@@ -74,7 +75,7 @@ def breakdown(render: bool) -> None:
     res = J.write_episode(es, cfg, {k: np.asarray(v) for k, v in frames.items()})
     t_write = time.perf_counter() - t0
     print(f"  record the episode (render + BEV + encode + zstd + write): {t_write:.2f} s = "
-          f"{t_write / n * 1e3:.2f} ms/frame, {res['bytes'] / 2**20:.1f} MiB ({res['bytes'] / n / 1024:.0f} kB/frame, "
+          f"{t_write / n * 1e3:.2f} ms/frame, {res.bytes / 2**20:.1f} MiB ({res.bytes / n / 1024:.0f} kB/frame, "
           f"schema {S.SCHEMA_VERSION})")
     shutil.rmtree(out)
 

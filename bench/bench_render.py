@@ -34,14 +34,15 @@ def _episode_worker(args) -> list[tuple[float, float, int]]:
 
     cfg = J.JobConfig(render=True)
     spec = J.RawSpec(0, slot, spawn, seed, "steady", 0)
-    row, frames = J.simulate_raw(spec, cfg)
+    raw_row, frames = J.simulate_raw(spec, cfg)
+    row = raw_row.to_dict()
     es = J.EpisodeSpec(spec, "ep0000", "train", os.path.join(out, "ep.mcap"), dict(row))
     J.write_episode(es, cfg, frames)
     runs = []
     for _ in range(repeat):
         w0, c0 = time.perf_counter(), time.process_time()
         res = J.write_episode(es, cfg, frames)
-        runs.append((time.process_time() - c0, time.perf_counter() - w0, res["frames"]))
+        runs.append((time.process_time() - c0, time.perf_counter() - w0, res.frames))
     return runs
 
 

@@ -222,10 +222,10 @@ def phase1(opts: GenerateOptions, run: Callable) -> F.Selection:
 
     with open(raw_path, "a") as log:
         def on_result(i, result) -> None:
-            row, frames = result
+            raw_row, frames = result
             if frames is not None:  # the frames first: a row in raw.jsonl implies its frames file
                 _save_frames(sim_dir / f"{i:06d}.npz", frames)
-            rows[i] = row
+            rows[i] = row = raw_row.to_dict()
             log.write(json.dumps(row, sort_keys=True) + "\n")
             log.flush()
             bar.update()
@@ -314,13 +314,13 @@ def phase2(opts: GenerateOptions, run: Callable, eps: list[job.EpisodeSpec]) -> 
     bar.update(kept)
     failures: list[str] = []
 
-    def on_result(key, res) -> None:
-        if res.get("error"):
-            failures.append(f"{key}: {res['error']}")
+    def on_result(key, res: job.WriteResult) -> None:
+        if res.error:
+            failures.append(f"{key}: {res.error}")
         bar.update()
 
-    def crash(key) -> dict:
-        return {"error": "crashed its worker 3 times"}
+    def crash(key) -> job.WriteResult:
+        return job.WriteResult(error="crashed its worker 3 times")
 
     # grouped by scene (slot, scene seed): a worker reuses its renderer within a group
     todo.sort(key=lambda e: (e.raw.seed, int(e.raw.slot), e.raw.index))

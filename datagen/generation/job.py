@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import cv2
 import numpy as np
@@ -94,9 +94,87 @@ def _simulate(spec: RawSpec, cfg: JobConfig) -> tuple[Scene, EpisodeResult | Non
         return scene, None, str(e)
 
 
-def failure_row(spec: RawSpec, outcome: str, reason: str = "") -> dict:
+@dataclass(frozen=True)
+class DriveStats:
+    """What a driven raw task measured (phase 1): the valid-slice statistics of
+    :class:`datagen.dataset.recording.SliceStats` (``gear_shifts``, ``frame_start``/``frame_end``/``slice_frames``
+    [frames], ``avg_speed_kmh``, ``traj_len_m`` [m], ``duration_s`` [s]), the runner's ``motion_shots``, the
+    recorded ``num_frames``, ``episode_s`` [s] simulated, final ``pos_err_m`` [m] / ``yaw_err_deg`` [deg],
+    ``min_clearance_m`` [m], ``replans``, ``start_rel`` (x, y, yaw of the start in the slot's frame [m, rad]),
+    planner ``plan_s`` and worker ``wall_s`` [s] (wall clock: never compared) and the driver ``profile``."""
+
+    gear_shifts: int
+    motion_shots: int
+    num_frames: int
+    frame_start: int
+    frame_end: int
+    slice_frames: int
+    avg_speed_kmh: float
+    traj_len_m: float
+    duration_s: float
+    episode_s: float
+    pos_err_m: float
+    yaw_err_deg: float
+    min_clearance_m: float
+    replans: int
+    start_rel: list
+    plan_s: float
+    wall_s: float
+    profile: dict
+
+
+_SPEC_KEYS = tuple(f.name for f in fields(RawSpec))
+_DRIVE_KEYS = tuple(f.name for f in fields(DriveStats))
+
+
+@dataclass(frozen=True)
+class RawRow:
+    """The phase-1 row of one raw task: its :class:`RawSpec`, the ``outcome`` and ``reason``, the
+    ``shots`` of a successful episode (None otherwise) and, when it was driven, its :class:`DriveStats`.
+    ``to_dict`` is the flat JSON object of ``raw.jsonl`` (what filtering, stats and the manifest read)."""
+
+    spec: RawSpec
+    outcome: str
+    reason: str = ""
+    shots: int | None = None
+    drive: DriveStats | None = None
+
+    def to_dict(self) -> dict:
+        row = {**asdict(self.spec), "outcome": self.outcome, "reason": self.reason, "shots": self.shots}
+        if self.drive is not None:
+            row.update({k: getattr(self.drive, k) for k in _DRIVE_KEYS})
+        return row
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RawRow":
+        drive = DriveStats(**{k: d[k] for k in _DRIVE_KEYS}) if "num_frames" in d else None
+        return cls(RawSpec(**{k: d[k] for k in _SPEC_KEYS}), d["outcome"], d.get("reason", ""), d.get("shots"), drive)
+
+
+@dataclass(frozen=True)
+class WriteResult:
+    """What phase 2 did with one episode: ``episode_id``, file ``bytes``, ``frames`` written and worker
+    ``wall_s`` [s], or an ``error`` (then nothing was written)."""
+
+    episode_id: str = ""
+    bytes: int = 0
+    frames: int = 0
+    wall_s: float = 0.0
+    error: str = ""
+
+    def to_dict(self) -> dict:
+        if self.error:
+            return {"error": self.error}
+        return {"episode_id": self.episode_id, "bytes": self.bytes, "frames": self.frames, "wall_s": self.wall_s}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "WriteResult":
+        return cls(**{f.name: d[f.name] for f in fields(cls) if f.name in d})
+
+
+def failure_row(spec: RawSpec, outcome: str, reason: str = "") -> RawRow:
     """A phase-1 row for a task that produced no usable episode."""
-    return {**asdict(spec), "outcome": outcome, "reason": reason, "shots": None}
+    return RawRow(spec, outcome, reason)
 
 
 def _arrays(res: EpisodeResult, record_hz: float, physics_hz: float):
@@ -109,13 +187,12 @@ def _arrays(res: EpisodeResult, record_hz: float, physics_hz: float):
     return steps, stats
 
 
-def summarize(spec: RawSpec, scene: Scene, res: EpisodeResult, cfg: JobConfig) -> dict:
+def summarize(spec: RawSpec, scene: Scene, res: EpisodeResult, cfg: JobConfig) -> RawRow:
     """The phase-1 row of a driven episode."""
-    row = {**asdict(spec), "outcome": res.outcome, "reason": res.reason}
     steps, stats = _arrays(res, cfg.record_hz, scene.config.physics_hz)
     s = scene.slot
     rel = pose_to_frame(scene.start.as_array(), np.array([s.x, s.y, s.yaw]))
-    row.update(shots=stats.shots if res.success else None, gear_shifts=stats.gear_shifts,
+    drive = DriveStats(gear_shifts=stats.gear_shifts,
                motion_shots=res.n_shots, num_frames=int(len(steps)), frame_start=stats.frame_start,
                frame_end=stats.frame_end, slice_frames=stats.slice_frames, avg_speed_kmh=stats.avg_speed_kmh,
                traj_len_m=stats.traj_len_m, duration_s=stats.duration_s, episode_s=float(res.t[-1]),
@@ -123,7 +200,7 @@ def summarize(spec: RawSpec, scene: Scene, res: EpisodeResult, cfg: JobConfig) -
                min_clearance_m=float(res.clearance.min()), replans=max(0, len(res.plans) - 1),
                start_rel=[float(x) for x in rel], plan_s=float(sum(i["solve_time_s"] for i in res.plan_info)),
                wall_s=float(res.wall_time_s), profile=res.profile)
-    return row
+    return RawRow(spec, res.outcome, res.reason, stats.shots if res.success else None, drive)
 
 
 FRAME_KEYS = ("t", "state", "gear", "controls", "control_gear", "clearance", "motion", "valid", "shot", "gear_clean",
@@ -144,7 +221,7 @@ def frame_data(res: EpisodeResult, cfg: JobConfig, physics_hz: float) -> dict[st
             "valid": lab.valid, "shot": lab.shot, "gear_clean": lab.gear_clean, "shift": lab.shift}
 
 
-def simulate_raw(spec: RawSpec, cfg: JobConfig) -> tuple[dict, dict[str, np.ndarray] | None]:
+def simulate_raw(spec: RawSpec, cfg: JobConfig) -> tuple[RawRow, dict[str, np.ndarray] | None]:
     """Phase 1: one raw task -> ``(row, frames)`` (never raises for a bad task: the row's outcome
     says what happened; ``frames`` is ``None`` unless the episode succeeded)."""
     scene, res, issue = _simulate(spec, cfg)
@@ -208,10 +285,9 @@ def _renderer(scene: Scene, key):
     return _RENDERER[1]
 
 
-def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarray] | None = None) -> dict:
+def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarray] | None = None) -> WriteResult:
     """Phase 2: render and write ``espec.path`` from phase 1's ``frames`` (or re-simulate and check
-    against phase 1 when ``frames`` is ``None``). Returns ``{"episode_id", "bytes", "frames",
-    "wall_s"}`` or ``{"error": ...}``."""
+    against phase 1 when ``frames`` is ``None``)."""
     from parksim.render.bev import BevRasterizer
 
     t0 = time.perf_counter()
@@ -221,12 +297,12 @@ def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarr
     if frames is None:
         scene, res, issue = _simulate(raw, cfg)
         if res is None:
-            return {"error": f"{espec.episode_id}: {issue}"}
-        again = summarize(raw, scene, res, cfg)
+            return WriteResult(error=f"{espec.episode_id}: {issue}")
+        again = summarize(raw, scene, res, cfg).to_dict()
         for k in DETERMINISM_KEYS:
             if again[k] != espec.expect[k]:
-                return {"error": f"{espec.episode_id}: re-simulation differs from phase 1 ({k} {again[k]!r} != "
-                                 f"{espec.expect[k]!r}): the episode is not deterministic"}
+                return WriteResult(error=f"{espec.episode_id}: re-simulation differs from phase 1 ({k} {again[k]!r} != "
+                                         f"{espec.expect[k]!r}): the episode is not deterministic")
         row = {**again, **espec.expect}
         frames = frame_data(res, cfg, scene.config.physics_hz)
     bev_spec, grid = _bev_layout()
@@ -261,5 +337,4 @@ def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarr
                 motion=int(f["motion"][k]), valid=bool(f["valid"][k]), shot=int(f["shot"][k]),
                 gear_clean=int(f["gear_clean"][k]), shift=bool(f["shift"][k]), bgr=bgr, depth=depth,
                 bev=bev((x, y, yaw))))
-    return {"episode_id": espec.episode_id, "bytes": os.path.getsize(espec.path), "frames": int(len(f["t"])),
-            "wall_s": time.perf_counter() - t0}
+    return WriteResult(espec.episode_id, os.path.getsize(espec.path), int(len(f["t"])), time.perf_counter() - t0)
