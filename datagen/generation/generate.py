@@ -44,9 +44,12 @@ from datagen.generation import job as job
 from datagen.dataset import filtering as F
 from datagen.dataset import schema as S
 from datagen.dataset.reader import EpisodeFormatError, EpisodeReader
+from parksim.config import SimConfig
 from parksim.errors import UserError
+from parksim.lot import N_TARGETS
 
-ROUND = 16 * 33  # target slots x spawn cells
+N_SPAWNS = SimConfig().spawn.n_cells  # spawn cells per target slot (33)
+ROUND = N_TARGETS * N_SPAWNS  # target slots x spawn cells
 MANIFEST_FIELDS = ("episode_id", "file", "split", "task", "slot", "spawn", "seed", "driver", "driver_seed", "shots",
                    "gear_shifts", "num_frames", "frame_start", "frame_end", "slice_frames", "avg_speed_kmh",
                    "traj_len_m", "duration_s", "episode_s", "pos_err_m", "yaw_err_deg", "min_clearance_m", "bytes",
@@ -92,7 +95,7 @@ def raw_spec(i: int, seed: int, drivers: tuple[str, ...]) -> job.RawSpec:
     """The raw task at raw index ``i`` (see the module doc)."""
     r, pos = divmod(i, ROUND)
     cell = int(np.random.default_rng([seed, r, 7]).permutation(ROUND)[pos])
-    slot, spawn = divmod(cell, 33)
+    slot, spawn = divmod(cell, N_SPAWNS)
     return job.RawSpec(index=i, slot=str(slot), spawn=spawn, seed=1000 * seed + r,
                        driver=drivers[(pos + r) % len(drivers)], driver_seed=(seed << 20) + i)
 
@@ -219,10 +222,10 @@ def phase1(opts: GenerateOptions, run: Callable) -> F.Selection:
 
     with open(raw_path, "a") as log:
         def on_result(i, result) -> None:
-            row, frames = result
+            raw_row, frames = result
             if frames is not None:  # the frames first: a row in raw.jsonl implies its frames file
                 _save_frames(sim_dir / f"{i:06d}.npz", frames)
-            rows[i] = row
+            rows[i] = row = raw_row.to_dict()
             log.write(json.dumps(row, sort_keys=True) + "\n")
             log.flush()
             bar.update()
@@ -311,13 +314,13 @@ def phase2(opts: GenerateOptions, run: Callable, eps: list[job.EpisodeSpec]) -> 
     bar.update(kept)
     failures: list[str] = []
 
-    def on_result(key, res) -> None:
-        if res.get("error"):
-            failures.append(f"{key}: {res['error']}")
+    def on_result(key, res: job.WriteResult) -> None:
+        if res.error:
+            failures.append(f"{key}: {res.error}")
         bar.update()
 
-    def crash(key) -> dict:
-        return {"error": "crashed its worker 3 times"}
+    def crash(key) -> job.WriteResult:
+        return job.WriteResult(error="crashed its worker 3 times")
 
     # grouped by scene (slot, scene seed): a worker reuses its renderer within a group
     todo.sort(key=lambda e: (e.raw.seed, int(e.raw.slot), e.raw.index))
