@@ -1,13 +1,15 @@
 """Episode runner: task + driver + seed -> plan -> drive parksim at the physics rate -> record.
 
 ``run_episode(task, driver, seed)`` builds the task's scene, lets the driver plan the route
-(:mod:`datagen.driving.route`), and drives :class:`parksim.sim.Simulator` one physics step at a
-time (the driver acts every physics step, 50 Hz by default) through throttle, brake, steering and
-gear: per direction segment a gear change with a pause (and, if the driver does that, steering
-while stopped), a wait of the reaction time, tracking to a stop at the segment's end
-(:mod:`datagen.driving.controller`). A stop far from the planned gear-change point, or a final stop
-outside the success tolerance, makes the driver re-plan from where the car stands and drive
-again -- correction shots -- until success, a contact, or the time limit.
+(:mod:`datagen.driving.route`), and drives :class:`parksim.sim.Simulator` on the rollout loop
+(:mod:`parksim.rollout`) one physics step at a time: the driver is a policy acting every physics
+step (50 Hz by default) through throttle, brake, steering and gear, a phase machine
+(:class:`datagen.driving.phases.PhaseDriver`): per direction segment a gear change with a pause (and,
+if the driver does that, steering while stopped), a wait of the reaction time, tracking to a stop at
+the segment's end (:mod:`datagen.driving.controller`). A stop far from the planned gear-change point,
+or a final stop outside the success tolerance, makes the driver re-plan from where the car stands
+(:class:`datagen.driving.replan.ReplanRule`) and drive again -- correction shots -- until success, a
+contact, or the time limit. A per-physics-step hook of the loop records the time series.
 
 Outcomes (never hidden or replaced): ``success`` (stopped with position error < 0.25 m and
 heading error < 2.5 deg, no contact at any physics step), ``collision`` (the footprint touched an
@@ -22,21 +24,19 @@ net), so the same arguments drive the same episode.
 
 from __future__ import annotations
 
-import math
 import time
 import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from datagen.driving.controller import Hands, SegmentRef, hands_step, speed_reference, steer_target
-from datagen.driving.route import plan_for_driver
 from datagen.driving.drivers import DriverProfile, get_profile
-from datagen.planning.hybrid_astar import PlanResult
+from datagen.driving.phases import Phase, PhaseDriver
+from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
 from datagen.planning.path import Path
 from datagen.planning.scenario import Scenario
 from parksim.config import SimConfig
-from parksim.geometry import clamp
+from parksim.rollout import EndRules, Ending, Rollout, RolloutState, run
 from parksim.sim import Simulator, SimState
 from parksim.tasks import Scene, Task, make_scene, require_valid, scenario_dict
 from parksim.vehicle import Controls, Gear
@@ -44,25 +44,31 @@ from parksim.vehicle import Controls, Gear
 OUTCOMES = ("success", "collision", "timeout", "planner_failure")
 STATE_COLUMNS = ("x", "y", "yaw", "v", "steer", "accel", "yaw_rate")
 CONTROL_COLUMNS = ("throttle", "brake", "steer")
-PHASES = ("shift", "wait", "drive", "stop", "park")
+PHASES = tuple(p.name.lower() for p in Phase)  # ("shift", "wait", "drive", "stop", "park")
 
 
 @dataclass(frozen=True)
 class EpisodeConfig:
     """Limits of one episode: sim time [s], correction re-plans, planner time per plan [s], the
     deviation at a gear-change stop that makes the driver re-plan [m, rad] (on top of the distance
-    the driver meant to stop early), and how long the car stands in P at the end [s]."""
+    the driver meant to stop early; the re-plan fields default to :data:`DEFAULT_REPLAN`, the one
+    rule), and how long the car stands in P at the end [s]."""
 
     max_time: float = 150.0
-    max_replans: int = 8
+    max_replans: int = DEFAULT_REPLAN.max_replans
     plan_timeout: float = 8.0
-    replan_pos_dev: float = 0.25
-    replan_yaw_dev: float = math.radians(5.0)
+    replan_pos_dev: float = DEFAULT_REPLAN.pos_dev
+    replan_yaw_dev: float = DEFAULT_REPLAN.yaw_dev
     park_hold: float = 0.6
 
     def __post_init__(self) -> None:
         if not (self.max_time > 0 and self.max_replans >= 0 and self.plan_timeout > 0 and self.park_hold >= 0):
             raise ValueError("episode limits must be positive")
+        ReplanRule(self.max_replans, self.replan_pos_dev, self.replan_yaw_dev)  # checks the re-plan fields
+
+    @property
+    def replan(self) -> ReplanRule:
+        return ReplanRule(self.max_replans, self.replan_pos_dev, self.replan_yaw_dev)
 
 
 @dataclass(frozen=True)
@@ -164,121 +170,31 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
     base = get_profile(driver) if isinstance(driver, str) else driver
     rng = np.random.default_rng([int(seed), scene.slot.index, scene.task.spawn, _driver_index(base.name)])
     prof = base.sample(rng)
-    vcfg = cfg.vehicle
-    dt = cfg.physics_dt
     sim = Simulator(scene)
     scn = Scenario.from_dict(scenario_dict(scene))
-    st = sim.initial_state(Gear.P)
+    drv = PhaseDriver(scn, prof, rng, ep.replan, ep.plan_timeout, ep.park_hold, cfg.vehicle, cfg.physics_dt)
     rec = _Recorder()
-    cur = sim.observe(st)  # contact info of the current state ``st``
-    plans: list[Path] = []
-    infos: list[dict] = []
 
-    def finish(outcome: str, reason: str, last: Controls) -> EpisodeResult:
-        info = sim.observe(st)
-        rec.add(st, last, info.clearance, info.collided, PHASES.index("park"), max(0, len(plans) - 1))
-        t, state, gear, controls, cgear, clr, contact, phase, pidx = rec.arrays()
-        n_shots, sw = motion_shots(state[:, 3])
-        return EpisodeResult(scene.task, base.name, int(seed), outcome, reason, dt, t, state, gear, controls, cgear,
-                             clr, contact, phase, pidx, tuple(plans), tuple(infos), info.pos_err, info.yaw_err,
-                             n_shots, sw, prof.to_dict(), cfg.to_dict(), time.perf_counter() - t_wall)
+    def record(before: RolloutState, c: Controls, after: RolloutState) -> None:
+        rec.add(before.sim, c, before.info.clearance, before.info.collided, int(drv.phase), drv.plan_index)
 
-    def new_plan(start_dir: int, why: str) -> PlanResult:
-        v = st.vehicle
-        res = plan_for_driver(scn.with_start([v.x, v.y, v.yaw]), prof, start_dir=start_dir, start_steer=v.steer,
-                              timeout_s=ep.plan_timeout)
-        infos.append({"success": res.success, "reason": res.reason, "solve_time_s": res.solve_time_s,
-                      "expansions": res.expansions, "t": st.t, "why": why, **res.stats})
-        if res.success:
-            plans.append(res.path)
-        return res
-
-    hold = Controls(0.0, 1.0, 0.0, Gear.P)
-    res = new_plan(0, "start")
-    if not res.success:
-        return finish("planner_failure", f"initial plan: {res.reason}", hold)
-
-    hands = Hands(steer=st.vehicle.steer, brake=1.0)
-    last_dir = 0
-    replans = 0
-    while True:
-        path = plans[-1]
-        segs = path.segments()
-        k = 0
-        replan_reason = ""
-        while k < len(segs):
-            a, b, d = segs[k]
-            ref = SegmentRef.from_path(path, a, b, vcfg.wheelbase)
-            final = k == len(segs) - 1
-            early = 0.0 if final else min(prof.stop_early, 0.3 * ref.length)
-            stop_s = ref.length - early
-            stop_s += clamp(rng.normal(0.0, prof.stop_noise), -3 * prof.stop_noise, 3 * prof.stop_noise)
-            stop_s = clamp(stop_s, 0.05, ref.length + 0.3)
-            gear = Gear.D if d > 0 else Gear.R
-            pause = prof.shift_pause * (1.0 if gear != st.vehicle.gear else 0.3)
-            phase, t_phase, row = 0, 0.0, 0
-            while True:
-                if st.t >= ep.max_time:
-                    return finish("timeout", f"no success within {ep.max_time:.0f} s", hold)
-                vs = st.vehicle
-                delta, s, row, e, th = steer_target(vs, ref, row, prof, vcfg)
-                if phase == 0:  # shift: stand on the brake, dial in steering, change gear
-                    target = prof.dry_steer * delta if ref.length > 0.3 else vs.steer
-                    hands = hands_step(hands, target, 0.0, vs, prof, vcfg, dt, rng, hold=True)
-                    if t_phase >= pause and vs.gear == gear:
-                        phase, t_phase = 1, 0.0
-                elif phase == 1:  # reaction before moving off
-                    hands = hands_step(hands, prof.dry_steer * delta, 0.0, vs, prof, vcfg, dt, rng, hold=True)
-                    if t_phase >= prof.reaction_delay:
-                        phase, t_phase = 2, 0.0
-                elif phase == 2:  # drive the segment
-                    v_ref = speed_reference(ref, s, stop_s, hands.steer, prof)
-                    hands = hands_step(hands, delta, v_ref, vs, prof, vcfg, dt, rng)
-                    if v_ref <= 0.0:
-                        phase, t_phase = 3, 0.0
-                else:  # brake to a standstill
-                    hands = hands_step(hands, delta if abs(vs.v) > 0.02 else hands.steer, 0.0, vs, prof, vcfg, dt,
-                                       rng)
-                    if vs.v == 0.0 and t_phase > 0.2:
-                        break
-                c = Controls(hands.throttle, hands.brake, clamp(hands.steer / vcfg.max_steer, -1.0, 1.0), gear)
-                rec.add(st, c, cur.clearance, cur.collided, phase, len(plans) - 1)
-                st, cur = sim.step_physics(st, c)
-                inf = cur
-                t_phase += dt
-                if inf.collided or inf.out_of_bounds:
-                    what = ", ".join(inf.contact_ids) if inf.collided else "the lot bounds"
-                    return finish("collision", f"contact with {what} at t={st.t:.2f} s", c)
-            last_dir = d
-            k += 1
-            if not final:
-                vs = st.vehicle
-                end = ref.poses[-1]
-                dev = math.hypot(vs.x - end[0], vs.y - end[1])
-                dyaw = abs((vs.yaw - end[2] + math.pi) % (2 * math.pi) - math.pi)
-                if dev > ep.replan_pos_dev + early or dyaw > ep.replan_yaw_dev:
-                    replan_reason = f"stopped {dev:.2f} m / {math.degrees(dyaw):.1f} deg off the turning point"
-                    break
-        info = sim.observe(st)
-        if not replan_reason and info.success:
-            break
-        if not replan_reason:
-            replan_reason = f"final stop off by {info.pos_err:.2f} m / {math.degrees(info.yaw_err):.1f} deg"
-        if replans >= ep.max_replans:
-            return finish("timeout", f"not parked after {replans} corrections (pos {info.pos_err:.2f} m, "
-                                     f"yaw {math.degrees(info.yaw_err):.1f} deg)", hold)
-        replans += 1
-        res = new_plan(last_dir, replan_reason)
-        if not res.success:
-            return finish("planner_failure", f"correction plan {replans}: {res.reason}", hold)
-    # park: shift to P and hold
-    t_end = st.t + ep.park_hold
-    while st.t < t_end - 1e-9:
-        hands = hands_step(hands, hands.steer, 0.0, st.vehicle, prof, vcfg, dt, rng, hold=True)
-        c = Controls(hands.throttle, hands.brake, clamp(hands.steer / vcfg.max_steer, -1.0, 1.0), Gear.P)
-        rec.add(st, c, cur.clearance, cur.collided, PHASES.index("park"), len(plans) - 1)
-        st, cur = sim.step_physics(st, c)
-        inf = cur
-        if inf.collided:
-            return finish("collision", f"contact with {', '.join(inf.contact_ids)} at t={st.t:.2f} s", c)
-    return finish("success", "", hold)
+    rollout = Rollout(sim, EndRules(max_time=ep.max_time, success=False), drv.period,
+                      state=sim.initial_state(Gear.P), on_physics=[record])
+    end = run(rollout, drv)
+    st, info = end.sim, end.info
+    last = Controls(0.0, 1.0, 0.0, Gear.P)  # the final hold
+    if end.ending in (Ending.COLLISION, Ending.OUTBOUND):
+        what = ", ".join(info.contact_ids) if info.collided else "the lot bounds"
+        outcome, reason, last = "collision", f"contact with {what} at t={st.t:.2f} s", end.state.last_controls
+    elif end.ending is Ending.TIME_LIMIT:
+        outcome, reason = "timeout", f"no success within {ep.max_time:.0f} s"
+    elif end.ending is Ending.POLICY:
+        outcome, reason = end.label, end.reason
+    else:  # the rules above are the only ones this rollout has
+        raise AssertionError(f"unexpected end of an episode: {end.ending}")
+    rec.add(st, last, info.clearance, info.collided, int(Phase.PARK), drv.plan_index)
+    t, state, gear, controls, cgear, clr, contact, phase, pidx = rec.arrays()
+    n_shots, sw = motion_shots(state[:, 3])
+    return EpisodeResult(scene.task, base.name, int(seed), outcome, reason, cfg.physics_dt, t, state, gear, controls,
+                         cgear, clr, contact, phase, pidx, tuple(drv.plans), tuple(drv.plan_info), info.pos_err,
+                         info.yaw_err, n_shots, sw, prof.to_dict(), cfg.to_dict(), time.perf_counter() - t_wall)

@@ -10,14 +10,13 @@ controller then drives both, so the two rows differ only in the planner.
 Progress along the path goes by direction segment: when the car stands at the end of a segment it
 moves on to the next one, or -- if it stopped more than ``replan_pos_dev`` / ``replan_yaw_dev`` away
 from the gear-change point, or stood at the path's end outside the success tolerance -- it re-plans
-from where the car stands (a correction shot, as the datagen drivers make them), at most
-``max_replans`` times. A failed plan raises :class:`ExpertPlanningFailed` (the task's outcome is then
+from where the car stands (a correction shot), by the datagen drivers' own rule
+(:class:`datagen.driving.replan.ReplanRule`, at most ``max_replans`` times). A failed plan raises :class:`ExpertPlanningFailed` (the task's outcome is then
 ``planner_failure``; it is never replaced by anything).
 """
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -25,9 +24,11 @@ import numpy as np
 from datagen.driving.controller import SegmentRef
 from datagen.driving.route import plan_for_driver
 from datagen.driving.drivers import DriverProfile
+from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
 from datagen.planning.scenario import Scenario
 from model.closed_loop.control import LocalPlan
 from parksim.geometry import pose_to_frame
+from parksim.rollout import Observation
 from parksim.tasks import Scene, scenario_dict
 
 
@@ -37,18 +38,18 @@ class ExpertPlanningFailed(RuntimeError):
 
 class ExpertPolicy:
     """See the module docstring. ``profile`` sets the route preferences (the tracking profile of the
-    loop); ``plan_timeout`` [s] bounds each solve; ``window`` [m] is the look-ahead handed to the loop;
+    loop); ``plan_timeout`` [s] bounds each solve; ``replan`` is the re-plan rule; ``window`` [m] is the
+    look-ahead handed to the loop;
     ``min_segment`` [m] the loop's :func:`model.closed_loop.control.segment_path` setting (a segment with
     that little left counts as driven, as the tracker skips such a rest)."""
 
     name = "expert"
+    cameras = False  # it plans from the state alone
 
-    def __init__(self, scene: Scene, profile: DriverProfile, plan_timeout: float = 8.0, max_replans: int = 6,
-                 replan_pos_dev: float = 0.25, replan_yaw_dev: float = math.radians(5.0), window: float = 8.0,
-                 min_segment: float = 0.15):
+    def __init__(self, scene: Scene, profile: DriverProfile, plan_timeout: float = 8.0,
+                 replan: ReplanRule = DEFAULT_REPLAN, window: float = 8.0, min_segment: float = 0.15):
         self.scene, self.profile, self.min_segment = scene, profile, min_segment
-        self.plan_timeout, self.max_replans, self.window = plan_timeout, max_replans, window
-        self.replan_pos_dev, self.replan_yaw_dev = replan_pos_dev, replan_yaw_dev
+        self.plan_timeout, self.rule, self.window = plan_timeout, replan, window
         self.wheelbase = scene.config.vehicle.wheelbase
         self.scn = Scenario.from_dict(scenario_dict(scene))
         self.replans = 0
@@ -76,9 +77,10 @@ class ExpertPolicy:
         return self._ref
 
     # ------------------------------------------------------------------ the policy call
-    def plan(self, pose, speed: float, steer: float) -> LocalPlan:
-        """The next ``window`` metres of the expert's path from rear-axle ``pose`` (map), as a LocalPlan."""
-        pose = np.asarray(pose, dtype=np.float64)
+    def plan(self, obs: Observation) -> LocalPlan:
+        """The next ``window`` metres of the expert's path from the car's rear-axle pose (map), as a LocalPlan."""
+        vs = obs.state.vehicle
+        pose, speed, steer = np.asarray(vs.pose, dtype=np.float64), vs.v, vs.steer
         for _ in range(len(self.segs) + 2):  # advance over segments the car has finished
             ref = self._segment_ref()
             s, row, _, _ = ref.project(pose[0], pose[1], self.row)
@@ -87,15 +89,13 @@ class ExpertPolicy:
             # standing at its end: within what the tracker would skip (min_segment), or near a longer one's end
             if not (stopped and ref.length - s <= max(self.min_segment, min(0.3, 0.5 * ref.length))):
                 break
-            end = ref.poses[-1]
-            dev = math.hypot(pose[0] - end[0], pose[1] - end[1])
-            dyaw = abs((pose[2] - end[2] + math.pi) % (2 * math.pi) - math.pi)
+            dev, dyaw = self.rule.deviation(pose, ref.poses[-1])
             last = self.k == len(self.segs) - 1
-            if not last and dev <= self.replan_pos_dev and dyaw <= self.replan_yaw_dev:
+            if not last and not self.rule.off_point(dev, dyaw):
                 self.k, self.row, self._ref = self.k + 1, 0, None
                 continue
             # stopped off the gear-change point, or at the end outside the tolerance: correct
-            if self.replans >= self.max_replans:
+            if self.rule.exhausted(self.replans):
                 return LocalPlan.hold()
             self.replans += 1
             self._new_path(pose, ref.direction, steer)
