@@ -9,15 +9,20 @@ Observation (``Dict``):
   * ``cameras`` (only with ``cameras=True``): ``front/left/right/rear`` RGB (300, 400, 3) uint8.
 
 Action (``Dict``): ``throttle``, ``brake`` in [0, 1], ``steer`` in [-1, 1] (fraction of the 30 deg
-limit, + left), ``gear`` in {0 P, 1 R, 2 N, 3 D}. One ``step`` is one control period.
+limit, + left), ``gear`` in {0 P, 1 R, 2 N, 3 D}. One ``step`` is one control period
+(``physics_hz / control_hz`` physics steps with the same controls).
 
-Episodes end (``terminated``) on success, collision or leaving the lot; ``truncated`` after
-``max_steps``. ``info`` carries ``success``, ``collided``, ``contact_ids``, ``clearance``,
-``out_of_bounds``, ``pos_err``, ``yaw_err``, ``gear_refused`` and the ``task``.
+The env runs on the rollout loop (:mod:`parksim.rollout`, a policy with the control period): episodes
+end (``terminated``) by its rules on success, collision or leaving the lot -- at the physics step it
+happens, which is then the step's last -- and are ``truncated`` after ``max_steps`` (its time limit).
+``info`` carries ``success``, ``collided``, ``contact_ids``, ``clearance`` (the smallest over the
+step's physics steps), ``out_of_bounds``, ``pos_err``, ``yaw_err``, ``gear_refused`` and the
+``task``. Registered with gymnasium as ``ParkSim/Parking-v0`` (see :mod:`parksim`).
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, Sequence
 
 import gymnasium as gym
@@ -28,6 +33,7 @@ from parksim.config import SimConfig
 from parksim.errors import UserError
 from parksim.geometry import pose_to_frame
 from parksim.lot import build_lot
+from parksim.rollout import EndRules, Rollout, RolloutState
 from parksim.sim import SimState, Simulator
 from parksim.tasks import Task, make_scene
 from parksim.vehicle import Controls, Gear
@@ -49,7 +55,9 @@ class ParkingEnv(gym.Env):
             raise UserError("ParkingEnv needs at least one slot")
         for s in self.slots:
             self.lot.slot_by_label(s)
-        self.max_steps = max_steps
+        if int(max_steps) != max_steps or max_steps < 1:
+            raise UserError(f"ParkingEnv max_steps must be a positive whole number, got {max_steps}")
+        self.max_steps = int(max_steps)
         self.cameras = cameras
         self.render_mode = render_mode
         self.rewards = (reward_success, reward_collision, step_cost)
@@ -70,9 +78,14 @@ class ParkingEnv(gym.Env):
             "gear": spaces.Discrete(4),
         })
         self._sim: Simulator | None = None
-        self._state: SimState | None = None
+        self._rollout: Rollout | None = None
         self._renderer = None
         self._steps = 0
+        self._period_min = (float("inf"), "")  # smallest clearance [m] of this step and its obstacle
+
+    @property
+    def _state(self) -> SimState:
+        return self._rollout.state.sim
 
     # -- helpers -----------------------------------------------------------------------------
     def _observe(self, info) -> dict[str, Any]:
@@ -85,9 +98,13 @@ class ParkingEnv(gym.Env):
             "clearance": np.array([min(info.clearance, 50.0)], np.float32),
         }
         if self.cameras:
-            views = self._renderer.render(v.pose)
+            views = self._rollout.observe(cameras=True).cameras
             obs["cameras"] = {n: views[n].rgb for n in ("front", "left", "right", "rear")}
         return obs
+
+    def _track_clearance(self, before: RolloutState, c: Controls, after: RolloutState) -> None:
+        if after.info.clearance < self._period_min[0]:
+            self._period_min = (after.info.clearance, after.info.nearest)
 
     def _info(self, info, gear_refused: bool = False) -> dict[str, Any]:
         t = self._sim.scene.task
@@ -112,7 +129,6 @@ class ParkingEnv(gym.Env):
         else:
             raise RuntimeError("no valid spawn found in 100 draws")
         self._sim = Simulator(scene)
-        self._state = self._sim.initial_state(Gear.P)
         self._steps = 0
         if self.cameras:
             if self._renderer is not None:
@@ -120,21 +136,32 @@ class ParkingEnv(gym.Env):
             from parksim.render import Renderer
 
             self._renderer = Renderer(scene)
-        info = self._sim.observe(self._state)
+        cfg = self.config
+        period = cfg.substeps
+        # truncation after max_steps control periods: the time limit half a period before the next one
+        rules = EndRules(max_time=(self.max_steps - 0.5) * period * cfg.physics_dt, success=True)
+        self._rollout = Rollout(self._sim, rules, period, state=self._sim.initial_state(Gear.P),
+                                on_physics=[self._track_clearance], renderer=self._renderer)
+        info = self._rollout.state.info
         return self._observe(info), self._info(info)
 
     def step(self, action):
         if self._sim is None:
             raise RuntimeError("call reset() before step()")
+        if not self._rollout.needs_action():
+            raise RuntimeError("the episode has ended: call reset()")
         c = Controls(float(np.clip(np.asarray(action["throttle"]).reshape(-1)[0], 0, 1)),
                      float(np.clip(np.asarray(action["brake"]).reshape(-1)[0], 0, 1)),
                      float(np.clip(np.asarray(action["steer"]).reshape(-1)[0], -1, 1)),
                      Gear(int(action["gear"])))
-        self._state, info = self._sim.step(self._state, c)
+        self._period_min = (float("inf"), "")
+        end = self._rollout.step(c)
+        info = self._rollout.state.info
+        info = replace(info, clearance=self._period_min[0], nearest=self._period_min[1])
         self._steps += 1
         gear_refused = self._state.vehicle.gear != c.gear
         terminated = bool(info.success or info.collided or info.out_of_bounds)
-        truncated = bool(self._steps >= self.max_steps and not terminated)
+        truncated = bool(end is not None and not terminated)
         r_ok, r_col, cost = self.rewards
         reward = -cost + (r_ok if info.success else 0.0) + (r_col if (info.collided or info.out_of_bounds) else 0.0)
         return self._observe(info), float(reward), terminated, truncated, self._info(info, gear_refused)

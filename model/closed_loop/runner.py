@@ -12,17 +12,21 @@ recording rate the planners were trained at):
 4. step :class:`parksim.sim.Simulator` at its physics rate (50 Hz) with the tracking controller
    until the next policy tick.
 
+The policy runs on the one rollout loop (:mod:`parksim.rollout`): :class:`PlannerDriver` is the rollout
+policy (the planner at each tick, :class:`Follow` -- the tracker -- at every physics step), the
+camera views come with the tick's observation, and the trace for the video is a tick hook.
+
 An episode ends on **success** (stopped, position error < 0.25 m, heading error < 2.5 deg, no
 contact), **collision** (contact at any physics step), **outbound** (the footprint left the lot, or
 the body centre went farther than ``outbound_radius`` from the target slot's centre), or at the time
 limit -- or earlier once the car has stood still for ``settle_time`` (a deterministic planner that
-stands keeps standing). Such an end is classified as E2E Parking does at its timeout: **target_fail**
+stands keeps standing); these are the loop's ending rules. Such an end is classified as E2E Parking does at its timeout: **target_fail**
 when the car stands with its body centre inside the target slot (outside the tolerance),
 **non_target_success** when it stands parked in another slot (body centre inside it, heading within
 10 deg of its axis either way), else **timeout**. The expert (``--checkpoint expert``) can also end
 in **planner_failure**; a worker that crashed gives **crash**. Nothing is ever re-labelled.
 
-:func:`evaluate_task` is the per-task function (task -> result dict) that the process pool runs; each
+:func:`evaluate_task` is the per-task function (task -> :class:`TaskResult`, typed; its ``to_dict()`` is the JSON form) that the process pool runs; each
 worker builds its own planner (cached) and renderer and uses one torch thread. The model's result also
 holds the expert's run of the same task (its gear shifts are the comparison the report makes).
 """
@@ -32,25 +36,27 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from datagen.driving.episode import motion_shots
+from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
 from model.closed_loop.control import (LocalPlan, TrackerState, make_segment, plan_from_prediction, track_step,
                                        tracking_profile)
 from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
+from model.closed_loop.results import OUTCOMES, DriveResult, ExpertRun, TaskResult
 from model.data.samples import target_in_ego
 from parksim.config import SimConfig
 from parksim.errors import UserError
 from parksim.geometry import pose_from_frame, wrap_angle
-from parksim.sim import Simulator
+from parksim.rollout import EndRules, Ending, Observation, PolicyEnd, Rollout, RolloutState, run
+from parksim.sim import Simulator, SimState
 from parksim.tasks import Scene, Task, make_scene
+from parksim.vehicle import Controls
 
 EXPERT = "expert"
-OUTCOMES = ("success", "target_fail", "non_target_success", "collision", "outbound", "timeout",
-            "planner_failure", "crash")
 SLOT_SETS = {"train": tuple(str(i) for i in range(16)), "heldout": tuple(f"H{i}" for i in range(16))}
 PARKED_YAW_TOL = math.radians(10.0)
 
@@ -65,7 +71,9 @@ class ClosedLoopConfig:
     ``min_segment``: a shorter leading run before a reversal is skipped; ``driver``: the datagen driver
     profile whose tracking settings (and, for the expert, route preferences) are used;
     ``compare_expert``: also drive the expert on each model task; ``video_dir``: write a replay of
-    each failed task there; ``device``: torch device of the planner."""
+    each failed task there; ``device``: torch device of the planner; ``expert_max_replans``: the expert's
+    correction limit (default: the one re-plan rule's, :data:`datagen.driving.replan.DEFAULT_REPLAN`, as
+    for the datagen episodes)."""
 
     policy_hz: float = 5.0
     max_time: float = 60.0
@@ -77,7 +85,7 @@ class ClosedLoopConfig:
     sim_preset: str = "default"
     compare_expert: bool = True
     expert_plan_timeout: float = 8.0
-    expert_max_replans: int = 6
+    expert_max_replans: int = DEFAULT_REPLAN.max_replans
     video_dir: str | None = None
     device: str = "cpu"
 
@@ -117,7 +125,10 @@ def tasks_for(slots: str | list[str], spawns, seeds) -> list[Task]:
 
 # ---------------------------------------------------------------------------------------------- policies
 class ModelPolicy:
-    """A trained planner behind the loop: renders the cameras and calls ``Planner.predict``."""
+    """A trained planner behind the loop: asks for the cameras (rendered by :meth:`render`, which the
+    loop calls) and calls ``Planner.predict``. ``render_s`` / ``infer_s``: wall times [s] per tick."""
+
+    cameras = True
 
     def __init__(self, planner, scene: Scene):
         from model.data.features import CameraModel
@@ -131,14 +142,19 @@ class ModelPolicy:
         self.render_s: list[float] = []
         self.infer_s: list[float] = []
 
-    def plan(self, pose, speed: float, steer: float) -> LocalPlan:
+    def render(self, pose) -> dict:
+        """The four camera views at rear-axle ``pose`` (map), timed."""
         t0 = time.perf_counter()
         views = self.renderer.render(pose)
-        images = {n: v.rgb for n, v in views.items()}
+        self.render_s.append(time.perf_counter() - t0)
+        return views
+
+    def plan(self, obs: Observation) -> LocalPlan:
+        pose = obs.state.vehicle.pose
+        images = {n: v.rgb for n, v in obs.cameras.items()}
         t1 = time.perf_counter()
         pred = self.planner.predict(images, target_in_ego(self.goal, pose), self.calibration)
         self.infer_s.append(time.perf_counter() - t1)
-        self.render_s.append(t1 - t0)
         return plan_from_prediction(pred.waypoints, pred.motion, pred.valid)
 
     def close(self) -> None:
@@ -196,69 +212,101 @@ class Trace:
     plan_xy: list = field(default_factory=list)
     plan_motion: list = field(default_factory=list)
 
+    def on_tick(self, state: RolloutState, action: "Follow") -> None:
+        """The rollout loop's tick hook: the pose and the plan of this tick."""
+        vs, plan = state.sim.vehicle, action.plan
+        self.t.append(state.sim.t)
+        self.pose.append(vs.pose)
+        self.v.append(vs.v)
+        self.gear.append(int(vs.gear))
+        self.plan_xy.append(pose_from_frame(plan.poses, vs.pose)[:, :2] if len(plan.poses) else np.zeros((0, 2)))
+        self.plan_motion.append(np.asarray(plan.motion))
 
-def drive(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int = 0, trace: Trace | None = None) -> dict:
-    """Drive ``policy`` (an object with ``plan(pose, speed, steer) -> LocalPlan``) on ``scene`` until the
-    episode ends; returns the outcome dict (keys in :func:`evaluate_task`)."""
+
+class Follow:
+    """The action of one policy tick: the tracking controller following ``seg`` (None: stand) at every
+    physics step until the next tick (a :class:`parksim.rollout.Actuator`); ``plan`` is the tick's plan."""
+
+    def __init__(self, tracker: "Tracker", seg, plan: LocalPlan):
+        self.tracker, self.seg, self.plan = tracker, seg, plan
+
+    def controls(self, state: SimState) -> Controls:
+        return self.tracker.step(self.seg, state.vehicle)
+
+
+class Tracker:
+    """The tracking controller's memory across ticks (:class:`model.closed_loop.control.TrackerState`)."""
+
+    def __init__(self, ts: TrackerState, prof, vcfg, dt: float, rng: np.random.Generator, shift_pause: float):
+        self.ts, self.prof, self.vcfg, self.dt, self.rng, self.shift_pause = ts, prof, vcfg, dt, rng, shift_pause
+
+    def follow(self, seg, plan: LocalPlan) -> Follow:
+        ts = self.ts
+        self.ts = TrackerState(ts.hands, ts.gear, ts.stand_t, 0)  # a new segment: projection from its start
+        return Follow(self, seg, plan)
+
+    def step(self, seg, vs) -> Controls:
+        self.ts, c = track_step(self.ts, seg, vs, self.prof, self.vcfg, self.dt, self.rng, self.shift_pause)
+        return c
+
+
+class PlannerDriver:
+    """A planner (an object with ``plan(obs) -> LocalPlan`` and ``cameras``) as a rollout policy: at
+    each tick its plan's first direction segment, followed by the tracker until the next tick. An
+    :class:`ExpertPlanningFailed` ends the episode (``planner_failure``). ``call_s``: wall time of each
+    call [s] (a planner that renders adds its last ``render_s``)."""
+
+    def __init__(self, planner, tracker: Tracker, period: int, vcfg, min_segment: float):
+        self.planner, self.tracker, self.period, self.vcfg, self.min_segment = planner, tracker, period, vcfg, min_segment
+        self.cameras = bool(getattr(planner, "cameras", False))
+        self.call_s: list[float] = []
+
+    def act(self, obs: Observation) -> Follow | PolicyEnd:
+        t0 = time.perf_counter()
+        try:
+            plan = self.planner.plan(obs)
+        except ExpertPlanningFailed as e:
+            return PolicyEnd("planner_failure", str(e))
+        dt = time.perf_counter() - t0
+        self.call_s.append(dt + (self.planner.render_s[-1] if self.cameras else 0.0))
+        return self.tracker.follow(make_segment(plan, obs.state.vehicle.pose, self.vcfg, self.min_segment), plan)
+
+
+def drive(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int = 0, trace: Trace | None = None) -> DriveResult:
+    """Drive ``policy`` (an object with ``plan(obs: parksim.rollout.Observation) -> LocalPlan``; with
+    ``cameras = True`` the observation holds the camera views, rendered by its ``render(pose)``) on
+    ``scene`` on the rollout loop until the episode ends; returns the :class:`DriveResult`."""
     sim = Simulator(scene)
     scfg = scene.config
     vcfg, dt = scfg.vehicle, scfg.physics_dt
     n_sub = int(round(scfg.physics_hz / cfg.policy_hz))
-    prof = tracking_profile(cfg.driver)
     rng = np.random.default_rng([seed, scene.slot.index, scene.task.spawn, 77])
     st = sim.initial_state()
-    ts = TrackerState(gear=st.vehicle.gear)
-    speeds, call_s = [0.0], []
-    slot_c = np.array([scene.slot.x, scene.slot.y])
-    off = vcfg.center_offset
-    outcome, reason, still = None, "", 0.0
-    info = sim.observe(st)
-    while outcome is None:
-        vs = st.vehicle
-        if st.t >= cfg.max_time - 1e-9 or still >= cfg.settle_time:
-            outcome = end_outcome(scene, vs.pose, vs.v)
-            reason = (f"stood still {still:.1f} s" if still >= cfg.settle_time else f"time limit {cfg.max_time:g} s")
-            break
-        t0 = time.perf_counter()
-        try:
-            plan = policy.plan(vs.pose, vs.v, vs.steer)
-        except ExpertPlanningFailed as e:
-            outcome, reason = "planner_failure", str(e)
-            break
-        call_s.append(time.perf_counter() - t0)
-        seg = make_segment(plan, vs.pose, vcfg, cfg.min_segment)
-        if trace is not None:
-            trace.t.append(st.t)
-            trace.pose.append(vs.pose)
-            trace.v.append(vs.v)
-            trace.gear.append(int(vs.gear))
-            trace.plan_xy.append(pose_from_frame(plan.poses, vs.pose)[:, :2] if len(plan.poses) else np.zeros((0, 2)))
-            trace.plan_motion.append(np.asarray(plan.motion))
-        ts = TrackerState(ts.hands, ts.gear, ts.stand_t, 0)
-        for _ in range(n_sub):
-            ts, c = track_step(ts, seg, st.vehicle, prof, vcfg, dt, rng, cfg.shift_pause)
-            st, info = sim.step_physics(st, c)
-            v = st.vehicle
-            speeds.append(v.v)
-            still = still + dt if abs(v.v) < scfg.stop_speed else 0.0
-            centre = np.array([v.x + off * math.cos(v.yaw), v.y + off * math.sin(v.yaw)])
-            if info.collided:
-                outcome, reason = "collision", f"contact with {', '.join(info.contact_ids)} at t={st.t:.2f} s"
-            elif info.out_of_bounds or np.hypot(*(centre - slot_c)) > cfg.outbound_radius:
-                outcome, reason = "outbound", f"left the lot / the {cfg.outbound_radius:g} m area at t={st.t:.2f} s"
-            elif info.success:
-                outcome = "success"
-            if outcome is not None:
-                break
+    tracker = Tracker(TrackerState(gear=st.vehicle.gear), tracking_profile(cfg.driver), vcfg, dt, rng, cfg.shift_pause)
+    driver = PlannerDriver(policy, tracker, n_sub, vcfg, cfg.min_segment)
+    speeds = [0.0]
+    rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
+                     outbound_radius=cfg.outbound_radius)
+    rollout = Rollout(sim, rules, n_sub, state=st, on_physics=[lambda b, c, a: speeds.append(a.sim.vehicle.v)],
+                      on_tick=[trace.on_tick] if trace is not None else [],
+                      renderer=policy if driver.cameras else None)
+    end = run(rollout, driver)
+    st, info = end.sim, end.info
     v = st.vehicle
+    if end.ending in (Ending.SETTLED, Ending.TIME_LIMIT):
+        outcome = end_outcome(scene, v.pose, v.v)
+    elif end.ending is Ending.OUTBOUND:
+        outcome = "outbound"
+    elif end.ending is Ending.POLICY:
+        outcome = end.label
+    else:
+        outcome = end.ending.value  # success, collision
+    reason = end.reason
+    if end.ending is Ending.OUTBOUND:
+        reason = f"left the lot / the {cfg.outbound_radius:g} m area at t={st.t:.2f} s"
     n_shots, shifts = motion_shots(np.asarray(speeds))
-    return {"outcome": outcome, "reason": reason, "time_s": round(st.t, 6),
-            "parking_time_s": round(st.t, 6) if outcome == "success" else None,
-            "pos_err_m": info.pos_err, "yaw_err_deg": math.degrees(info.yaw_err), "gear_shifts": shifts,
-            "n_shots": n_shots, "policy_calls": len(call_s),
-            "call_ms_mean": 1000 * float(np.mean(call_s)) if call_s else None,
-            "call_ms_max": 1000 * float(np.max(call_s)) if call_s else None,
-            "final_pose": [v.x, v.y, v.yaw], "final_speed": v.v}
+    return DriveResult(outcome, reason, round(st.t, 6), info.pos_err, math.degrees(info.yaw_err), shifts, n_shots,
+                       tuple(driver.call_s), (v.x, v.y, v.yaw), v.v)
 
 
 # ---------------------------------------------------------------------------------------------- per task
@@ -280,90 +328,81 @@ def _planner(checkpoint: str, device: str):
 
 
 def _expert(scene: Scene, cfg: ClosedLoopConfig) -> ExpertPolicy:
-    return ExpertPolicy(scene, tracking_profile(cfg.driver), cfg.expert_plan_timeout, cfg.expert_max_replans,
-                        min_segment=cfg.min_segment)
+    rule = ReplanRule(cfg.expert_max_replans, DEFAULT_REPLAN.pos_dev, DEFAULT_REPLAN.yaw_dev)
+    return ExpertPolicy(scene, tracking_profile(cfg.driver), cfg.expert_plan_timeout, rule, min_segment=cfg.min_segment)
 
 
-def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> dict:
-    """One task -> its result dict. ``task`` is ``(slot, spawn, seed)``; ``checkpoint`` a path or
-    ``"expert"``. Keys: ``slot``, ``spawn``, ``seed``, ``slot_set``, ``policy``, ``outcome``, ``reason``,
-    ``time_s``, ``parking_time_s`` (successes), final ``pos_err_m`` / ``yaw_err_deg``, ``gear_shifts``,
-    ``n_shots``, ``policy_calls``, ``call_ms_mean`` / ``call_ms_max`` (the policy call: for a model the
-    render plus the planner), ``infer_ms_mean`` / ``infer_ms_max`` (the planner call alone),
-    ``render_ms_mean``, for the expert ``plan_solve_s`` (all its solves) and ``replans``, ``expert`` (the
-    expert's outcome, gear shifts and time on the task, or None), ``gear_shift_diff`` (model - expert,
-    when both parked), ``calibration_mismatch``, ``video``, ``wall_s``, ``skipped`` (the spawn's issue
-    for an invalid spawn: nothing else is then filled in)."""
+def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> TaskResult:
+    """One task -> its :class:`TaskResult`. ``task`` is ``(slot, spawn, seed)``; ``checkpoint`` a path or
+    ``"expert"``. Its ``to_dict()`` keys: ``slot``, ``spawn``, ``seed``, ``slot_set``, ``policy``, ``outcome``,
+    ``reason``, ``time_s``, ``parking_time_s`` (successes), final ``pos_err_m`` / ``yaw_err_deg``,
+    ``gear_shifts``, ``n_shots``, ``policy_calls``, ``call_ms_mean`` / ``call_ms_max`` (the policy call: for
+    a model the render plus the planner), ``final_pose``, ``final_speed``, ``infer_ms_mean`` /
+    ``infer_ms_max`` (the planner call alone), ``render_ms_mean``, ``expert`` (the expert's outcome, gear
+    shifts and time on the task, or None), ``gear_shift_diff`` (model - expert, when both parked), for the
+    expert ``plan_solve_s`` (all its solves) and ``replans``, ``calibration_mismatch``, ``skipped`` (the
+    spawn's issue for an invalid spawn: nothing else is then filled in), ``video``, ``wall_s``."""
     t_wall = time.perf_counter()
     slot, spawn, seed = task
     scene = make_scene(Task(slot, int(spawn), int(seed)), cfg.sim)
-    base = {"slot": scene.task.slot, "spawn": int(spawn), "seed": int(seed), "slot_set": slot_set_of(slot),
-            "policy": EXPERT if checkpoint == EXPERT else None}
+    who = dict(slot=scene.task.slot, spawn=int(spawn), seed=int(seed), slot_set=slot_set_of(slot))
     if scene.spawn_issue:
-        return {**base, "outcome": None, "skipped": scene.spawn_issue}
+        return TaskResult(**who, policy=EXPERT if checkpoint == EXPERT else None, skipped=scene.spawn_issue)
     trace = Trace() if cfg.video_dir else None
     renderer_for_video = None
-    mismatch = False
     if checkpoint == EXPERT:
         try:
             policy = _expert(scene, cfg)
         except ExpertPlanningFailed as e:
-            res = {**base, "outcome": "planner_failure", "reason": str(e), "time_s": 0.0, "parking_time_s": None,
-                   "gear_shifts": 0, "n_shots": 0, "policy_calls": 0}
-            return {**res, "skipped": None, "wall_s": time.perf_counter() - t_wall}
-        res = drive(scene, policy, cfg, int(seed), trace)
-        res.update(infer_ms_mean=res["call_ms_mean"], infer_ms_max=res["call_ms_max"], render_ms_mean=None,
-                   expert=None, gear_shift_diff=None, plan_solve_s=float(sum(policy.plan_times)),
-                   replans=policy.replans)
+            return TaskResult(**who, policy=EXPERT, outcome="planner_failure", reason=str(e),
+                              wall_s=time.perf_counter() - t_wall)
+        d = drive(scene, policy, cfg, int(seed), trace)
+        res = TaskResult(**who, policy=EXPERT, outcome=d.outcome, reason=d.reason, drive=d,
+                         plan_solve_s=float(sum(policy.plan_times)), replans=policy.replans)
     else:
         planner = _planner(checkpoint, cfg.device)
-        base["policy"] = planner.name
         policy = ModelPolicy(planner, scene)
-        mismatch = calibration_mismatch(planner, policy.calibration)
         renderer_for_video = policy.renderer
-        res = drive(scene, policy, cfg, int(seed), trace)
-        infer = policy.infer_s
-        res.update(infer_ms_mean=1000 * float(np.mean(infer)) if infer else None,
-                   infer_ms_max=1000 * float(np.max(infer)) if infer else None,
-                   render_ms_mean=1000 * float(np.mean(policy.render_s)) if policy.render_s else None)
-        res["expert"], res["gear_shift_diff"] = None, None
+        d = drive(scene, policy, cfg, int(seed), trace)
+        expert = None
         if cfg.compare_expert:
             try:
                 e = drive(scene, _expert(scene, cfg), cfg, int(seed))
+                expert = ExpertRun(e.outcome, e.gear_shifts, e.time_s, e.reason)
             except ExpertPlanningFailed as err:
-                e = {"outcome": "planner_failure", "reason": str(err), "gear_shifts": None, "time_s": 0.0}
-            res["expert"] = {k: e.get(k) for k in ("outcome", "gear_shifts", "time_s", "reason")}
-            if e["outcome"] == "success" and res["outcome"] == "success":
-                res["gear_shift_diff"] = res["gear_shifts"] - e["gear_shifts"]
-    res = {**base, **res, "calibration_mismatch": mismatch, "skipped": None, "video": None}
+                expert = ExpertRun("planner_failure", None, 0.0, str(err))
+        res = TaskResult(**who, policy=planner.name, outcome=d.outcome, reason=d.reason, drive=d,
+                         infer_s=tuple(policy.infer_s), render_s=tuple(policy.render_s), expert=expert,
+                         calibration_mismatch=calibration_mismatch(planner, policy.calibration))
+    video = None
     try:
-        if cfg.video_dir and res["outcome"] != "success":
+        if cfg.video_dir and res.outcome != "success":
             from model.closed_loop.video import write_replay
 
             if renderer_for_video is None:
                 from parksim.render import Renderer
 
                 renderer_for_video = Renderer(scene)
-            name = f"{base['policy']}_slot{base['slot']}_spawn{spawn:02d}_seed{seed}_{res['outcome']}.mp4"
+            name = f"{res.policy}_slot{res.slot}_spawn{spawn:02d}_seed{seed}_{res.outcome}.mp4"
             os.makedirs(cfg.video_dir, exist_ok=True)
-            res["video"] = write_replay(os.path.join(cfg.video_dir, name), scene, renderer_for_video, trace, res)
+            video = write_replay(os.path.join(cfg.video_dir, name), scene, renderer_for_video, trace, res.to_dict())
     finally:
         if renderer_for_video is not None:
             renderer_for_video.close()
-    res["wall_s"] = time.perf_counter() - t_wall
-    return res
+    return replace(res, video=video, wall_s=time.perf_counter() - t_wall)
 
 
-def crash_result(task: tuple, checkpoint: str) -> dict:
+def crash_result(task: tuple, checkpoint: str) -> TaskResult:
     slot, spawn, seed = task
-    return {"slot": Task(slot, int(spawn), int(seed)).slot, "spawn": int(spawn), "seed": int(seed),
-            "slot_set": slot_set_of(slot), "policy": EXPERT if checkpoint == EXPERT else None, "outcome": "crash",
-            "reason": "the worker process died three times on this task", "skipped": None}
+    return TaskResult(Task(slot, int(spawn), int(seed)).slot, int(spawn), int(seed), slot_set_of(slot),
+                      EXPERT if checkpoint == EXPERT else None, outcome="crash", crashed=True,
+                      reason="the worker process died three times on this task")
 
 
 def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, workers: int = 1,
                     progress: bool = True) -> list[dict]:
-    """Evaluate every task (on ``workers`` processes; 1 = in this process) -> result dicts in task order."""
+    """Evaluate every task (on ``workers`` processes; 1 = in this process) -> their result dicts
+    (:meth:`TaskResult.to_dict`, the JSON form) in task order."""
     from tqdm import tqdm
 
     if checkpoint != EXPERT and not Path(checkpoint).is_file():
@@ -376,8 +415,8 @@ def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, w
     out: dict[int, dict] = {}
     bar = tqdm(total=len(items), desc="closed loop", unit="task", disable=not progress, dynamic_ncols=True)
 
-    def on_result(i, res):
-        out[i] = res
+    def on_result(i, res: TaskResult):
+        out[i] = res.to_dict()
         ok = sum(r.get("outcome") == "success" for r in out.values())
         bar.update()
         bar.set_postfix(success=f"{ok}/{sum(r.get('outcome') is not None for r in out.values())}")
