@@ -38,12 +38,12 @@ class _Timed(ModelPolicy):
         self.ticks: list[float] = []
         self._last = None
 
-    def plan(self, pose, speed, steer):
-        now = time.perf_counter()
+    def render(self, pose):
+        now = time.perf_counter()  # the loop renders first at each tick
         if self._last is not None:
             self.ticks.append(now - self._last)
         self._last = now
-        return super().plan(pose, speed, steer)
+        return super().render(pose)
 
 
 def bench(planner: Planner, steps: int, cfg: ClosedLoopConfig) -> dict:

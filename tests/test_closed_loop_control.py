@@ -109,8 +109,10 @@ class _Coarse:
         self.expert = ExpertPolicy(scene, tracking_profile())
         self.heading = heading
 
-    def plan(self, pose, speed, steer):
-        lp = self.expert.plan(pose, speed, steer)
+    cameras = False
+
+    def plan(self, obs):
+        lp = self.expert.plan(obs)
         if len(lp.poses) == 0:
             return lp
         p = lp.poses
@@ -135,8 +137,8 @@ def test_planner_shaped_output_of_the_expert_parks_in_the_loop(heading):
     cfg = ClosedLoopConfig(compare_expert=False)
     scene = make_scene(Task("5", 0, 100), cfg.sim)
     r = drive(scene, _Coarse(scene, heading), cfg, seed=100)
-    assert r["outcome"] == "success", r
-    assert r["pos_err_m"] < 0.25 and r["yaw_err_deg"] < 2.5 and r["gear_shifts"] >= 1
+    assert r.outcome == "success", r
+    assert r.pos_err_m < 0.25 and r.yaw_err_deg < 2.5 and r.gear_shifts >= 1
 
 
 @pytest.mark.parametrize("slot, spawn", [("H12", 10), ("11", 19)])  # 11/19: the path opens with a 0.3 m shot
@@ -145,5 +147,5 @@ def test_expert_policy_parks_through_the_loop(slot, spawn):
     scene = make_scene(Task(slot, spawn, 100), cfg.sim)
     pol = ExpertPolicy(scene, tracking_profile())
     r = drive(scene, pol, cfg, seed=100)
-    assert r["outcome"] == "success" and r["pos_err_m"] < 0.1 and r["gear_shifts"] >= 1, r
+    assert r.outcome == "success" and r.pos_err_m < 0.1 and r.gear_shifts >= 1, r
     assert pol.replans == 0

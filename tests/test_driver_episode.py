@@ -2,6 +2,7 @@
 physical; the same seed drives the same episode; failures are reported as what they are."""
 
 import dataclasses
+import hashlib
 import math
 
 import numpy as np
@@ -9,7 +10,9 @@ import pytest
 
 from datagen.driving.controller import Hands, SegmentRef, hands_step, steer_target
 from datagen.driving.drivers import get_profile
-from datagen.driving.episode import OUTCOMES, EpisodeConfig, motion_shots, run_episode
+from datagen.driving.episode import OUTCOMES, PHASES, EpisodeConfig, motion_shots, run_episode
+from datagen.driving.phases import Phase
+from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
 from datagen.planning.path import Path
 from parksim.config import SimConfig, SpawnConfig
 from parksim.errors import InvalidSpawn
@@ -50,6 +53,49 @@ def test_episode_parks_and_records_everything(episode):
     # the recorded poses follow from the recorded speed (the sim integrated them)
     step = np.hypot(*np.diff(r.state[:, :2], axis=0).T)
     assert np.allclose(step, np.abs(r.state[:-1, 3] + r.state[1:, 3]) / 2 * CFG.physics_dt, atol=2e-3)
+
+
+# sha256 of the arrays of run_episode(Task("5", 8, 0), "steady", 0), computed with the code before the
+# rollout loop and the phase machine (commit e435ed2): the port must drive the very same episode
+GOLDEN = {
+    "t": "73e129affefef6c714c226cdfee494032175637bd1eec2ab796121afeb29c33d",
+    "state": "0e8fecbf6672230ec8b7d90b48adffd6691a7fd95847d0a1bb287a70df15c490",
+    "gear": "4955d5e38a443cc4f1086386a94bc6196b27450284e0cf9226e930d4ff2c4cf6",
+    "controls": "203b149613d5ba366f3c53e8a4060d73ec9ca8e2ba84180927204a994ca36d3f",
+    "control_gear": "6f2bb0f8c0644ea01795c40d0f4b21748dbc5dc9b7c2b5c904657c1cdc83c9eb",
+    "clearance": "e90121ac876894855f1de552f01e9dfd25403acf8793225b42979d4551d9b8fb",
+    "contact": "d9795f81b33bb9341ac33acfa124ddf872cb580c9d462c928b838a5dcb3734f0",
+    "phase": "75f7d2b9fac8912c048769233be642ec865a38c7927156520d6cc51500765f2b",
+    "plan_index": "dec9d7d549b235f140075fe31dc857874d1b4abe699c21c8472bbf0b1a02e705",
+}
+
+
+def test_episode_is_the_golden_one(episode):
+    r = episode
+    got = {f: hashlib.sha256(np.ascontiguousarray(getattr(r, f)).tobytes()).hexdigest() for f in GOLDEN}
+    assert got == GOLDEN
+    assert (r.outcome, r.reason, r.n_shots, r.gear_switches, len(r.t)) == ("success", "", 3, 2, 1150)
+    assert PHASES == ("shift", "wait", "drive", "stop", "park") and [int(p) for p in Phase] == [0, 1, 2, 3, 4]
+    assert set(np.unique(r.phase)) <= {int(p) for p in Phase} and r.phase[-1] == Phase.PARK
+
+
+def test_replan_rule_is_the_one_default_of_both_paths():
+    from model.closed_loop.expert import ExpertPolicy
+    from model.closed_loop.runner import ClosedLoopConfig
+
+    ep = EpisodeConfig()
+    assert ep.replan == DEFAULT_REPLAN and ClosedLoopConfig().expert_max_replans == DEFAULT_REPLAN.max_replans
+    import inspect
+
+    assert inspect.signature(ExpertPolicy).parameters["replan"].default is DEFAULT_REPLAN
+    rule = ReplanRule(max_replans=2, pos_dev=0.25, yaw_dev=math.radians(5.0))
+    dev, dyaw = rule.deviation((1.0, 2.0, math.pi - 0.01), (1.3, 2.4, -math.pi + 0.02))
+    assert dev == pytest.approx(0.5) and dyaw == pytest.approx(0.03)  # across the +-pi seam
+    assert rule.off_point(dev, dyaw) and not rule.off_point(dev, dyaw, slack=0.3)
+    assert rule.off_point(0.0, math.radians(6.0), slack=1.0)
+    assert not rule.exhausted(1) and rule.exhausted(2)
+    with pytest.raises(ValueError):
+        ReplanRule(max_replans=-1)
 
 
 def test_same_seed_same_episode(episode):
