@@ -20,15 +20,15 @@ An episode ends on **success** (stopped, position error < 0.25 m, heading error 
 contact), **collision** (contact at any physics step), **outbound** (the footprint left the lot, or
 the body centre went farther than ``outbound_radius`` from the target slot's centre), or at the time
 limit -- or earlier once the car has stood still for ``settle_time`` (a deterministic planner that
-stands keeps standing); these are the loop's ending rules. Such an end is classified as E2E Parking does at its timeout: **target_fail**
-when the car stands with its body centre inside the target slot (outside the tolerance),
-**non_target_success** when it stands parked in another slot (body centre inside it, heading within
-10 deg of its axis either way), else **timeout**. The expert (``--checkpoint expert``) can also end
+stands keeps standing); these are the loop's ending rules. Such an end is classified as E2E Parking
+does at its timeout: **target_fail** when the car stands with its body centre inside the target slot
+(outside the tolerance), **non_target_success** when it stands parked in another slot (body centre
+inside it, heading within 10 deg of its axis either way), else **timeout**. The expert (``--checkpoint expert``) can also end
 in **planner_failure**; a worker that crashed gives **crash**. Nothing is ever re-labelled.
 
-:func:`evaluate_task` is the per-task function (task -> :class:`TaskResult`, typed; its ``to_dict()`` is the JSON form) that the process pool runs; each
-worker builds its own planner (cached) and renderer and uses one torch thread. The model's result also
-holds the expert's run of the same task (its gear shifts are the comparison the report makes).
+:func:`evaluate_task` is the per-task function (task -> :class:`TaskResult`; its ``to_dict()`` is the
+JSON form) that the process pool runs; each worker builds its own planner (cached) and renderer and
+uses one torch thread. The model's result also holds the expert's run of the same task (its gear shifts are the comparison the report makes).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
 from model.closed_loop.control import (LocalPlan, TrackerState, make_segment, plan_from_prediction, track_step,
                                        tracking_profile)
 from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
-from model.closed_loop.results import OUTCOMES, DriveResult, ExpertRun, TaskResult
+from model.closed_loop.results import OUTCOMES, DriveResult, ExpertRun, TaskResult  # noqa: F401 (OUTCOMES re-exported)
 from model.data.samples import target_in_ego
 from parksim.config import SimConfig
 from parksim.errors import UserError
@@ -257,7 +257,8 @@ class PlannerDriver:
     call [s] (a planner that renders adds its last ``render_s``)."""
 
     def __init__(self, planner, tracker: Tracker, period: int, vcfg, min_segment: float):
-        self.planner, self.tracker, self.period, self.vcfg, self.min_segment = planner, tracker, period, vcfg, min_segment
+        self.planner, self.tracker, self.period = planner, tracker, period
+        self.vcfg, self.min_segment = vcfg, min_segment
         self.cameras = bool(getattr(planner, "cameras", False))
         self.call_s: list[float] = []
 
