@@ -23,12 +23,13 @@ limit -- or earlier once the car has stood still for ``settle_time`` (a determin
 stands keeps standing); these are the loop's ending rules. Such an end is classified as E2E Parking
 does at its timeout: **target_fail** when the car stands with its body centre inside the target slot
 (outside the tolerance), **non_target_success** when it stands parked in another slot (body centre
-inside it, heading within 10 deg of its axis either way), else **timeout**. The expert (``--checkpoint expert``) can also end
-in **planner_failure**; a worker that crashed gives **crash**. Nothing is ever re-labelled.
+inside it, heading within 10 deg of its axis either way), else **timeout**. The expert
+(``--checkpoint expert``) can also end in **planner_failure**; a worker that crashed gives **crash**. Nothing is ever re-labelled.
 
 :func:`evaluate_task` is the per-task function (task -> :class:`TaskResult`; its ``to_dict()`` is the
 JSON form) that the process pool runs; each worker builds its own planner (cached) and renderer and
-uses one torch thread. The model's result also holds the expert's run of the same task (its gear shifts are the comparison the report makes).
+uses one torch thread. The model's result also holds the expert's run of the same task (its gear
+shifts are the comparison the report makes).
 """
 
 from __future__ import annotations
