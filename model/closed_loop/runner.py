@@ -24,7 +24,8 @@ stands keeps standing); these are the loop's ending rules. Such an end is classi
 does at its timeout: **target_fail** when the car stands with its body centre inside the target slot
 (outside the tolerance), **non_target_success** when it stands parked in another slot (body centre
 inside it, heading within 10 deg of its axis either way), else **timeout**. The expert
-(``--checkpoint expert``) can also end in **planner_failure**; a worker that crashed gives **crash**. Nothing is ever re-labelled.
+(``--checkpoint expert``) can also end in **planner_failure**; a worker that crashed gives **crash**.
+Nothing is ever re-labelled.
 
 :func:`evaluate_task` is the per-task function (task -> :class:`TaskResult`; its ``to_dict()`` is the
 JSON form) that the process pool runs; each worker builds its own planner (cached) and renderer and
