@@ -53,6 +53,20 @@ def load_checkpoint(path, map_location="cpu") -> dict:
     return ck
 
 
+def resolve_device(device: str) -> torch.device:
+    """A ``--device`` value -> a torch device: ``auto`` = CUDA when present, else CPU; otherwise a torch
+    device string (``cpu``, ``cuda``, ``cuda:N``). UserError when unknown or when CUDA is absent."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except RuntimeError:
+        raise UserError(f"unknown torch device {device!r}") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise UserError(f"device {device!r} asked for, but CUDA is not available here")
+    return dev
+
+
 def to_device(batch: dict, device) -> dict:
     """numpy / tensor values -> tensors on ``device`` (other values are kept)."""
     out = {}

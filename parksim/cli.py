@@ -3,30 +3,30 @@
 Core commands (``lot``, ``task``, ``render``) live here; commands of the layers above the
 simulator are discovered through the ``parksim.commands`` entry-point group (see
 ``docs/architecture.md``) so that this package never imports them by name.
+
+Building the parser imports only argparse-level modules (``parksim.cli_args`` and each command's
+``register``); every handler imports what it needs, so ``parksim --help`` starts at once.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from importlib.metadata import entry_points
+from typing import TYPE_CHECKING
 
-from parksim.config import SimConfig
+from parksim.cli_args import add_task_args
 from parksim.errors import UserError
+from parksim.render.cli import add_render_command
 
-
-def _add_task_args(p: argparse.ArgumentParser, spawn: bool = True) -> None:
-    p.add_argument("--slot", required=True, help="target slot 0-15, or held-out slot H0-H15")
-    if spawn:
-        p.add_argument("--spawn", type=int, default=16, help="spawn-grid cell 0-32 (default 16: the grid centre)")
-    p.add_argument("--seed", type=int, default=0, help="scene seed (parked cars and spawn jitter)")
-    p.add_argument("--head-in", action="store_true", help="park head-in instead of reverse-in")
+if TYPE_CHECKING:
+    from parksim.config import SimConfig
 
 
 def scene_from_args(args, cfg: SimConfig | None = None):
     """Build the scene named by ``--slot/--spawn/--seed/--head-in`` (UserError when invalid)."""
+    from parksim.config import SimConfig
     from parksim.tasks import Task, make_scene
 
     return make_scene(Task(args.slot, getattr(args, "spawn", 16), args.seed, not args.head_in), cfg or SimConfig())
@@ -64,20 +64,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="parksim", description="ParkSim: a CPU parking simulator and dataset generator.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     p = sub.add_parser("lot", help="draw the lot from above with a slot's spawn grid")
-    _add_task_args(p)
+    add_task_args(p)
     p.add_argument("--out", required=True, help="output PNG")
     p.set_defaults(func=_cmd_lot)
     p = sub.add_parser("task", help="export a task's planning problem (JSON) or 3D scene (glTF)")
-    _add_task_args(p)
+    add_task_args(p)
     p.add_argument("--export", help="write the parksim.scenario/1 JSON here")
     p.add_argument("--export-mesh", help="write the scene mesh (map frame) as .glb here")
     p.set_defaults(func=_cmd_task)
-    try:
-        from parksim.render.cli import add_render_command
-    except ImportError:  # the renderer needs moderngl; the rest of parksim does not
-        add_render_command = None
-    if add_render_command is not None:
-        add_render_command(sub)
+    add_render_command(sub)
     for ep in sorted(entry_points(group="parksim.commands"), key=lambda e: e.name):
         ep.load()(sub)
     return parser
@@ -87,8 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
-        parser.print_help()
-        return 0
+        parser.print_usage(sys.stderr)
+        print("parksim: error: choose a command (`parksim --help` lists them)", file=sys.stderr)
+        return 2
     try:
         return int(args.func(args) or 0)
     except UserError as e:

@@ -11,7 +11,7 @@ robin over the grid) and prints:
 * the histogram of driven shot counts (1- to 4-shot, and more);
 * planner solve-time median / p95 / max on one core, and the mean wall time of one episode.
 
-``--json out.json`` also writes every per-task record.
+``--out records.json`` also writes every per-task record.
 """
 
 from __future__ import annotations
@@ -22,10 +22,9 @@ import math
 import os
 import time
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
-import numpy as np
+from parksim.cli_args import add_int_list_arg, add_quiet_arg, add_seeds_arg, add_workers_arg, resolve_workers
 
 DRIVER_ORDER_SALT = 7
 
@@ -74,6 +73,8 @@ class GridReport:
     records: tuple[dict, ...]
 
     def table(self) -> str:
+        import numpy as np
+
         recs = self.records
         lines = ["slot  valid  planned  coll-free  driven-ok  collision  timeout  planner-fail"]
         tot = Counter()
@@ -139,6 +140,7 @@ def evaluate_grid(slots=range(16), seeds=(0,), spawns=range(33), drive: bool = T
                 print(f"  slot {j[0]} seed {j[1]} done", flush=True)
     else:
         import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("forkserver")) as ex:
             for out in ex.map(_slot_job, jobs):
@@ -149,11 +151,12 @@ def evaluate_grid(slots=range(16), seeds=(0,), spawns=range(33), drive: bool = T
 
 
 def _add_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="scene seeds (default 0 1)")
-    p.add_argument("--slots", type=int, nargs="+", default=list(range(16)), help="target slots (default all)")
+    add_seeds_arg(p, default=[0, 1])
+    add_int_list_arg(p, "--slots", default=list(range(16)), help="target slots (default all: 0-15)")
     p.add_argument("--planner-only", action="store_true", help="plan only, do not drive")
-    p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
-    p.add_argument("--json", help="write every per-task record to this JSON file")
+    add_workers_arg(p)
+    p.add_argument("--out", metavar="FILE.json", help="write every per-task record to this JSON file")
+    add_quiet_arg(p)
 
 
 def handle(args) -> int:
@@ -161,14 +164,16 @@ def handle(args) -> int:
 
     if any(not 0 <= s <= 15 for s in args.slots):
         raise UserError("--slots must lie in 0-15")
-    if args.workers < 1 or args.workers > (os.cpu_count() or 1) * 2:
+    workers = resolve_workers(args.workers)
+    if workers < 1 or workers > (os.cpu_count() or 1) * 2:
         raise UserError("--workers must be between 1 and twice the CPU count")
     t0 = time.perf_counter()
-    rep = evaluate_grid(args.slots, args.seeds, drive=not args.planner_only, workers=args.workers, progress=True)
+    rep = evaluate_grid(args.slots, args.seeds, drive=not args.planner_only, workers=workers,
+                        progress=not args.quiet)
     print(rep.table())
     print(f"total wall time {time.perf_counter() - t0:.0f} s")
-    if args.json:
-        with open(args.json, "w") as f:
+    if args.out:
+        with open(args.out, "w") as f:
             json.dump(list(rep.records), f, indent=0)
     return 0
 

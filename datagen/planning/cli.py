@@ -16,12 +16,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from datagen.planning.hybrid_astar import PlanResult, PlannerConfig, plan, warm_up
-from datagen.planning.scenario import Scenario
 from parksim.errors import UserError
+
+if TYPE_CHECKING:  # imported by the handler: building the parser stays cheap
+    from datagen.planning.hybrid_astar import PlanResult
+    from datagen.planning.scenario import Scenario
+
+# the names of ``PlannerConfig.PRESETS``, for the help text only (tests/test_cli_fast.py checks them)
+PRESET_NAMES = ("default", "fine")
 
 
 def register(subparsers) -> None:
@@ -31,12 +35,15 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--png", help="draw the path over the lot into this PNG")
     p.add_argument("--timeout", type=float, default=5.0, help="time limit in seconds (default 5)")
-    p.add_argument("--preset", default="default", help=f"planner preset: {', '.join(sorted(PlannerConfig.PRESETS))}")
+    p.add_argument("--preset", default="default", help=f"planner preset: {', '.join(PRESET_NAMES)} (default: default)")
     p.set_defaults(func=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code (0 solved, 1 unsolved)."""
+    from datagen.planning.hybrid_astar import PlannerConfig, plan, warm_up
+    from datagen.planning.scenario import Scenario
+
     if not (args.timeout > 0 and math.isfinite(args.timeout)):
         raise UserError(f"--timeout must be a positive number of seconds, got {args.timeout}")
     scn = Scenario.load(args.scenario)
@@ -61,6 +68,7 @@ def draw_plan(scn: Scenario, res: PlanResult, out: str) -> None:
     """Top-down PNG: obstacles, start (green) and goal (red) footprints, the path coloured by
     direction (blue forward, orange reverse), footprints every ~1 m and the cusps."""
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -8,23 +8,38 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 
+from parksim.cli_args import (add_device_arg, add_int_list_arg, add_quiet_arg, add_seeds_arg, add_workers_arg,
+                              parse_int_list, resolve_workers)
 from parksim.errors import UserError
 
+SLOT_SET_NAMES = ("train", "heldout", "all")
 
-def int_list(text: str, what: str) -> list[int]:
-    """``"0-32"``, ``"0,5,10"`` or ``"3"`` (ranges inclusive, mixed freely) -> sorted unique non-negative ints."""
-    out: set[int] = set()
-    for part in str(text).split(","):
-        part = part.strip()
-        m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
-        if not m or (m.group(2) is not None and int(m.group(2)) < int(m.group(1))):
-            raise UserError(f"--{what}: {part!r} is not a non-negative number or a range A-B")
-        lo = int(m.group(1))
-        out.update(range(lo, int(m.group(2) or lo) + 1))
-    return sorted(out)
+
+class SlotsAction(argparse.Action):
+    """``--slots``: one of :data:`SLOT_SET_NAMES`, or slot labels as a list and/or comma lists, numeric
+    slots also as ranges (``0-3 H12``, ``15,H12``) -> the set name or a list of labels."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parts = [p.strip() for tok in values for p in str(tok).split(",") if p.strip()]
+        if len(parts) == 1 and parts[0] in SLOT_SET_NAMES:
+            setattr(namespace, self.dest, parts[0])
+            return
+        labels: list[str] = []
+        for part in parts:
+            if part in SLOT_SET_NAMES:
+                raise argparse.ArgumentError(self, f"{part!r} is a slot set: give it alone")
+            if part[:1].isdigit():
+                try:
+                    labels += [str(i) for i in parse_int_list(part)]
+                except ValueError as e:
+                    raise argparse.ArgumentError(self, str(e)) from None
+            else:
+                labels.append(part)
+        if not labels:
+            raise argparse.ArgumentError(self, "no slot given")
+        setattr(namespace, self.dest, list(dict.fromkeys(labels)))
 
 
 def register(subparsers) -> None:
@@ -40,14 +55,13 @@ def register(subparsers) -> None:
     )
     p.add_argument("--checkpoint", required=True,
                    help="a checkpoint written by `parksim train`, or `expert` for the datagen expert (reference row)")
-    p.add_argument("--slots", default="train",
-                   help="train (target slots 0-15), heldout (H0-H15), all, or a comma list of slot labels "
-                        "(default: train)")
-    p.add_argument("--spawns", default="0-32", help="spawn cells, e.g. 0-32 or 0,16,32 (default: all 33)")
-    p.add_argument("--seeds", default="100",
-                   help="scene seeds, e.g. 100 or 100-102 (default 100: a seed `parksim generate` does not use "
-                        "for datasets below 52,800 raw tasks)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--slots", nargs="+", action=SlotsAction, default="train", metavar="SLOTS",
+                   help="train (target slots 0-15), heldout (H0-H15), all, or slot labels and ranges, e.g. "
+                        "15 H12, 0-3 or 15,H12 (default: train)")
+    add_int_list_arg(p, "--spawns", default=list(range(33)), help="spawn cells (default: all 33, 0-32)")
+    add_seeds_arg(p, default=[100], note=": a seed `parksim generate` does not use for datasets below 52,800 raw "
+                                         "tasks")
+    add_workers_arg(p, "rollout worker processes")
     p.add_argument("--max-time", type=float, default=60.0, help="time limit per task, simulated s (default 60)")
     p.add_argument("--settle-time", type=float, default=6.0,
                    help="end a task once the car has stood still this long, s (default 6)")
@@ -55,31 +69,38 @@ def register(subparsers) -> None:
                    help="datagen driver profile for the tracking controller and the expert's routes (default steady)")
     p.add_argument("--no-expert", action="store_true", help="do not drive the expert on each task for the "
                                                             "gear-shift comparison")
-    p.add_argument("--device", default="cpu", help="torch device of the planner (default cpu)")
+    add_device_arg(p)
     p.add_argument("--json", action="store_true", help="print JSON (summary per slot set and every task's result)")
     p.add_argument("--video", metavar="DIR", help="write an mp4 replay of every failed task here")
     p.add_argument("--report", metavar="FILE.md",
                    help="add this run's rows to a Markdown table (rows kept in FILE.md.json beside it)")
     p.add_argument("--name", help="the planner's name in the table (default: the checkpoint's variant)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_quiet_arg(p)
     p.set_defaults(func=handler)
 
 
+def _device(args: argparse.Namespace) -> str:
+    """The planner's torch device (``--device auto`` resolved); the expert needs none."""
+    from model.closed_loop.runner import EXPERT
+
+    if args.checkpoint == EXPERT:
+        return "cpu"
+    from model.predict import resolve_device
+
+    return str(resolve_device(args.device))
+
+
 def handler(args: argparse.Namespace) -> int:
-    from datagen.generation.workers import default_workers
     from model.closed_loop.runner import EXPERT, ClosedLoopConfig, config_dict, run_closed_loop, tasks_for
     from model.closed_loop.metrics import markdown_table, summarize_by_set, update_report
 
-    slots = args.slots if args.slots in ("train", "heldout", "all") else [s.strip() for s in args.slots.split(",")
-                                                                        if s.strip()]
-    spawns = int_list(args.spawns, "spawns")
-    seeds = int_list(args.seeds, "seeds")
-    workers = default_workers() if args.workers is None else args.workers
+    slots, spawns, seeds = args.slots, args.spawns, args.seeds
+    workers = resolve_workers(args.workers)
     if workers < 1:
         raise UserError("--workers must be at least 1")
     cfg = ClosedLoopConfig(max_time=args.max_time, settle_time=args.settle_time, driver=args.driver,
                            compare_expert=not args.no_expert and args.checkpoint != EXPERT,
-                           video_dir=args.video, device=args.device)
+                           video_dir=args.video, device=_device(args))
     tasks = tasks_for(slots, spawns, seeds)
     from parksim.config import SimConfig
 
@@ -91,7 +112,7 @@ def handler(args: argparse.Namespace) -> int:
     lot = build_lot(cfg.sim.lot)
     for t in {t.slot for t in tasks}:
         lot.slot_by_label(t)  # unknown labels -> UserError
-    results = run_closed_loop(args.checkpoint, tasks, cfg, workers=workers, progress=not args.no_progress)
+    results = run_closed_loop(args.checkpoint, tasks, cfg, workers=workers, progress=not args.quiet)
     summaries = summarize_by_set(results)
     name = args.name or next((r["policy"] for r in results if r.get("policy")), args.checkpoint)
     if args.report:

@@ -10,6 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
+from parksim.cli_args import add_device_arg, add_loader_workers_arg, add_quiet_arg
 from parksim.errors import UserError
 
 
@@ -32,12 +33,12 @@ def register(subparsers) -> None:
                    help="add this run to a report directory and rebuild its Markdown tables and PNGs")
     p.add_argument("--name", help="the run's name in the report (default: the checkpoint's config name)")
     p.add_argument("--batch-size", type=int, default=32, help="samples per forward pass (default 32)")
-    p.add_argument("--device", default="auto", help="torch device: auto (CUDA when present), cpu, cuda, cuda:1 ...")
-    p.add_argument("--workers", type=int, default=0, help="DataLoader / preprocessing worker processes (default 0)")
+    add_device_arg(p)
+    add_loader_workers_arg(p)
     p.add_argument("--cache", type=Path, help="preprocessed-shard cache directory (default: DATA/.model_cache)")
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
     p.add_argument("--max-samples", type=int, help="evaluate only the first N samples (for quick checks)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_quiet_arg(p)
     p.set_defaults(func=handler)
 
 
@@ -63,16 +64,16 @@ def handler(args: argparse.Namespace) -> int:
         raise UserError(f"checkpoint not found: {args.checkpoint}")
     if not args.data.is_dir():
         raise UserError(f"dataset directory not found: {args.data}")
-    if args.batch_size < 1 or args.workers < 0 or (args.max_samples is not None and args.max_samples < 1):
-        raise UserError("--batch-size and --max-samples must be >= 1 and --workers >= 0")
+    if args.batch_size < 1 or args.loader_workers < 0 or (args.max_samples is not None and args.max_samples < 1):
+        raise UserError("--batch-size and --max-samples must be >= 1 and --loader-workers >= 0")
     if args.threads is not None:
         if args.threads < 1:
             raise UserError("--threads must be >= 1")
         import torch
 
         torch.set_num_threads(args.threads)
-    opts = EvalOptions(batch_size=args.batch_size, device=args.device, workers=args.workers,
-                       max_samples=args.max_samples, progress=not args.no_progress)
+    opts = EvalOptions(batch_size=args.batch_size, device=args.device, workers=args.loader_workers,
+                       max_samples=args.max_samples, progress=not args.quiet)
     result, arrays = evaluate(args.checkpoint, args.data, args.split, opts, cache_dir=args.cache)
     write_outputs(result, arrays, dump=args.dump_predictions, report=args.report, name=args.name)
     print(json.dumps(result, indent=1, allow_nan=False) if args.json else _table(result))

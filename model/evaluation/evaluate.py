@@ -54,18 +54,6 @@ class EvalOptions:
             raise ValueError("batch_size and max_samples must be >= 1, workers >= 0")
 
 
-def resolve_device(device: str) -> torch.device:
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        dev = torch.device(device)
-    except RuntimeError:
-        raise UserError(f"unknown torch device {device!r}") from None
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise UserError(f"device {device!r} asked for, but CUDA is not available here")
-    return dev
-
-
 def model_info(cfg) -> dict:
     """The JSON ``model`` block of an :class:`model.configs.ExperimentConfig` (what the report needs)."""
     return {
@@ -205,7 +193,7 @@ def evaluate_planner(planner, data_dir, split: str = "test", opts: EvalOptions =
 def evaluate(checkpoint, data_dir, split: str = "test", opts: EvalOptions = EvalOptions(), **kwargs
              ) -> tuple[dict, dict]:
     """Load ``checkpoint`` (a ``parksim train`` checkpoint) and :func:`evaluate_planner` it."""
-    from model.predict import Planner, load_checkpoint
+    from model.predict import Planner, load_checkpoint, resolve_device
 
     planner = Planner.from_checkpoint(checkpoint, device=str(resolve_device(opts.device)))
     ck = load_checkpoint(checkpoint)

@@ -1,8 +1,8 @@
 """``parksim train``: train a planner from generated episodes.
 
     parksim train --data DIR --config NAME --out RUN [--epochs E] [--max-steps N] [--resume]
-                  [--batch-size B] [--workers W] [--cache DIR] [--device cpu|cuda] [--procs P] [--threads T]
-                  [--seed S]
+                  [--batch-size B] [--loader-workers W] [--cache DIR] [--device auto|cpu|cuda[:N]] [--procs P]
+                  [--threads T] [--seed S] [--quiet]
 
 NAME is ``PRESET[/VARIANT]`` (``model.configs``: presets paper, cpu, tiny; variants sunnyparking,
 parking_e2e, transfuser, set1..set8) or a ``config.json`` written by an earlier run. On the CPU the command
@@ -19,6 +19,7 @@ import json
 import os
 from pathlib import Path
 
+from parksim.cli_args import DEVICE_AUTO, add_device_arg, add_loader_workers_arg, add_quiet_arg
 from parksim.errors import UserError
 
 
@@ -33,14 +34,14 @@ def register(subparsers) -> None:
                                                  "schedule still spans --epochs, so --resume continues it)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from checkpoint_last.pt")
     p.add_argument("--batch-size", type=int, help="global batch size (default: the preset's)")
-    p.add_argument("--workers", type=int, help="DataLoader and preprocessing worker processes")
+    add_loader_workers_arg(p, default=None, default_text="the preset's")
     p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
-    p.add_argument("--device", help="cpu, cuda or cuda:N (default: CUDA when present)")
+    add_device_arg(p, "training")
     p.add_argument("--procs", type=int, help="CPU training processes (DDP over gloo; default: one per core, "
                                             "at most 8); 1 on CUDA (use torchrun for several GPUs)")
     p.add_argument("--threads", type=int, help="torch threads per process (default: cores / processes)")
     p.add_argument("--seed", type=int, help="training seed (default: the preset's)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_quiet_arg(p)
     p.set_defaults(func=run)
 
 
@@ -72,21 +73,22 @@ def run(args) -> int:
         v = getattr(args, flag)
         if v is not None and v < 1:
             raise UserError(f"--{flag.replace('_', '-')} must be at least 1")
-    if args.workers is not None and args.workers < 0:
-        raise UserError("--workers must be >= 0")
+    if args.loader_workers is not None and args.loader_workers < 0:
+        raise UserError("--loader-workers must be >= 0")
     if not Path(args.data).is_dir():
         raise UserError(f"no such data directory: {args.data}")
-    if args.device and args.device.startswith("cuda") and not torch.cuda.is_available():
+    device = None if args.device == DEVICE_AUTO else args.device  # None: train() picks CUDA when present
+    if device and device.startswith("cuda") and not torch.cuda.is_available():
         raise UserError("--device cuda: no CUDA device here")
     cfg = with_overrides(resolve_config(args.config), epochs=args.epochs, batch_size=args.batch_size,
-                         num_workers=args.workers, seed=args.seed)
+                         num_workers=args.loader_workers, seed=args.seed)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    cuda = (args.device or ("cuda" if torch.cuda.is_available() else "cpu")).startswith("cuda")
-    common = dict(max_steps=args.max_steps, resume=args.resume, cache_dir=args.cache, progress=not args.no_progress)
+    cuda = (device or ("cuda" if torch.cuda.is_available() else "cpu")).startswith("cuda")
+    common = dict(max_steps=args.max_steps, resume=args.resume, cache_dir=args.cache, progress=not args.quiet)
     if "WORLD_SIZE" in os.environ:  # launched by torchrun: this process is one rank
         world = int(os.environ["WORLD_SIZE"])
         torch.set_num_threads(args.threads or max(1, cores // world))
-        summary = train(cfg, args.data, args.out, device=args.device, **common)
+        summary = train(cfg, args.data, args.out, device=device, **common)
     else:
         procs = args.procs or (1 if cuda else max(1, min(cores, 8, cfg.train.batch_size // 2)))
         if procs > 1 and cuda:
@@ -96,7 +98,7 @@ def run(args) -> int:
             summary = train_processes(procs, threads, cfg, args.data, args.out, **common)
         else:
             torch.set_num_threads(threads)
-            summary = train(cfg, args.data, args.out, device=args.device, **common)
+            summary = train(cfg, args.data, args.out, device=device, **common)
     if int(os.environ.get("RANK", 0)) == 0:
         best = summary["best_val_l2_m"]
         print(f"trained {summary['variant']} for {summary['steps']} steps in {summary['elapsed_s'] / 60:.1f} min"

@@ -3,13 +3,34 @@
 ``Renderer(scene).render((x, y, yaw))`` -> ``{name: CameraImage}`` for the rear-axle pose in
 ``map``; ``e2e_parking_rig()`` gives the cameras' intrinsics and extrinsics; ``bev_raster`` the
 ego-centred ground-truth raster. See ``gl.py`` for the engine and ``rig.py`` for the frames.
+
+The names below are imported on first use (PEP 562): importing ``parksim.render.cli`` to build
+the ``parksim`` parser must not load trimesh, numba and OpenGL.
 """
 
-from parksim.render.bev import BEV_CLASS_NAMES, BevRasterizer, BevSpec, bev_raster
-from parksim.render.gl import CameraImage, Renderer, RendererUnavailable, create_context
-from parksim.render.rig import CAMERA_NAMES, Camera, CameraRig, e2e_parking_rig
-from parksim.render.scene_mesh import CLASS_NAMES, SceneMesh, build_scene_mesh
+from __future__ import annotations
 
-__all__ = ["BEV_CLASS_NAMES", "BevRasterizer", "BevSpec", "bev_raster", "CameraImage", "Renderer", "RendererUnavailable",
-           "create_context", "CAMERA_NAMES", "Camera", "CameraRig", "e2e_parking_rig", "CLASS_NAMES",
-           "SceneMesh", "build_scene_mesh"]
+import importlib
+
+_HOMES = {
+    "parksim.render.bev": ("BEV_CLASS_NAMES", "BevRasterizer", "BevSpec", "bev_raster"),
+    "parksim.render.gl": ("CameraImage", "Renderer", "RendererUnavailable", "create_context"),
+    "parksim.render.rig": ("CAMERA_NAMES", "Camera", "CameraRig", "e2e_parking_rig"),
+    "parksim.render.scene_mesh": ("CLASS_NAMES", "SceneMesh", "build_scene_mesh"),
+}
+_MODULE_OF = {name: mod for mod, names in _HOMES.items() for name in names}
+
+__all__ = [name for names in _HOMES.values() for name in names]
+
+
+def __getattr__(name: str):
+    mod = _MODULE_OF.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'parksim.render' has no attribute {name!r}")
+    value = getattr(importlib.import_module(mod), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -11,6 +11,7 @@ import math
 import os
 import sys
 
+from parksim.cli_args import add_task_args
 from parksim.errors import UserError
 
 MESH_FORMATS = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
@@ -81,10 +82,7 @@ def _cmd_render(args) -> int:
 def add_render_command(subparsers) -> argparse.ArgumentParser:
     """Add ``render`` to the ``parksim`` sub-command parsers; returns the new parser."""
     p = subparsers.add_parser("render", help="render the four camera views of a task's start (RGB + depth mosaic)")
-    p.add_argument("--slot", required=True, help="target slot 0-15, or held-out slot H0-H15")
-    p.add_argument("--spawn", type=int, default=16, help="spawn-grid cell 0-32 (default 16: the grid centre)")
-    p.add_argument("--seed", type=int, default=0, help="scene seed (parked cars and spawn jitter)")
-    p.add_argument("--head-in", action="store_true", help="the task parks head-in (changes only the goal)")
+    add_task_args(p, head_in_help="the task parks head-in (changes only the goal)")
     p.add_argument("--out", required=True, help="output image (.png or .jpg)")
     p.add_argument("--pose", help="render from this rear-axle pose instead of the start: x,y,yaw_deg in map")
     p.add_argument("--bev", action="store_true", help="add the ground-truth BEV raster beside the mosaic")

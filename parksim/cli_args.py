@@ -1,0 +1,139 @@
+"""The flags that several ``parksim`` sub-commands share, defined once.
+
+Every sub-command (``parksim.cli``, ``parksim.render.cli`` and those registered through the
+``parksim.commands`` entry points) adds its shared flags with these functions, so that one flag
+means one thing everywhere (README "Commands" lists the table):
+
+=====================  ===================================================================
+``--slot/--spawn/      one task: target slot label, spawn-grid cell, scene seed, head-in
+--seed/--head-in``     (``lot``, ``task``, ``render``)
+``--workers N``        simulation / rollout worker processes (default: all cores)
+``--loader-workers N`` DataLoader and preprocessing worker processes (default 0: in process)
+``--seeds``            scene seeds: a list and/or inclusive ranges, ``100 101``, ``100-103``,
+                       ``0,5-7`` (also used for ``--spawns``; ``--slots`` takes the same
+                       ranges where slots are numbers)
+``--device``           torch device: ``auto`` (CUDA when present, else CPU; the default),
+                       ``cpu``, ``cuda``, ``cuda:N``
+``--quiet``            no progress bars (``--no-progress`` is a hidden, deprecated alias)
+=====================  ===================================================================
+
+This module imports only the standard library: building the parser must stay cheap (``parksim
+--help`` in well under a second), so the heavy modules are imported inside the handlers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+
+DEVICE_AUTO = "auto"
+
+
+def default_workers() -> int:
+    """All the cores this process may use (the default of ``--workers``)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def parse_int_list(text: str) -> list[int]:
+    """``"0-32"``, ``"0,5,10"``, ``"3"`` or ``"0,5-7"`` (ranges inclusive, mixed freely) -> sorted unique
+    non-negative ints. ``ValueError`` (one line) when a part is neither a number nor a range ``A-B``."""
+    out: set[int] = set()
+    for part in str(text).split(","):
+        part = part.strip()
+        m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        if not m or (m.group(2) is not None and int(m.group(2)) < int(m.group(1))):
+            raise ValueError(f"{part!r} is not a non-negative number or a range A-B")
+        lo = int(m.group(1))
+        out.update(range(lo, int(m.group(2) or lo) + 1))
+    return sorted(out)
+
+
+class IntListAction(argparse.Action):
+    """``nargs="+"`` tokens, each a number, a range ``A-B`` or a comma list of those -> one sorted list
+    of unique ints in the namespace (``--seeds 100 101``, ``--seeds 100-103``, ``--seeds 100,102``)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        tokens = values if isinstance(values, list) else [values]
+        out: set[int] = set()
+        for tok in tokens:
+            try:
+                out.update(parse_int_list(tok))
+            except ValueError as e:
+                raise argparse.ArgumentError(self, str(e)) from None
+        setattr(namespace, self.dest, sorted(out))
+
+
+def add_int_list_arg(p: argparse.ArgumentParser, flag: str, default: list[int], help: str) -> None:
+    """A flag taking a list and/or ranges of non-negative ints (see :class:`IntListAction`)."""
+    p.add_argument(flag, nargs="+", action=IntListAction, default=list(default), metavar="N|A-B",
+                   help=f"{help}: numbers and/or inclusive ranges, e.g. 0 1, 0-3 or 0,5-7")
+
+
+def add_seeds_arg(p: argparse.ArgumentParser, default: list[int], note: str = "") -> None:
+    """``--seeds``: scene seeds as a list and/or ranges (``args.seeds``: sorted list of ints); ``note``
+    explains the default."""
+    add_int_list_arg(p, "--seeds", default, f"scene seeds (default {' '.join(map(str, default))}{note})")
+
+
+def positive_int(text: str) -> int:
+    """argparse ``type=``: an int >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    return v
+
+
+def non_negative_int(text: str) -> int:
+    """argparse ``type=``: an int >= 0."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
+def add_workers_arg(p: argparse.ArgumentParser, what: str = "simulation worker processes") -> None:
+    """``--workers N``: processes that simulate / roll out tasks (``args.workers``: None = all cores,
+    see :func:`resolve_workers`)."""
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N", help=f"{what} (default: all cores)")
+
+
+def resolve_workers(workers: int | None) -> int:
+    """The value of ``--workers``: None -> :func:`default_workers`."""
+    return default_workers() if workers is None else workers
+
+
+def add_loader_workers_arg(p: argparse.ArgumentParser, default: int | None = 0, default_text: str = "0") -> None:
+    """``--loader-workers N``: torch DataLoader and preprocessing worker processes."""
+    p.add_argument("--loader-workers", type=non_negative_int, default=default, metavar="N",
+                   help=f"DataLoader and preprocessing worker processes (default {default_text}; 0: in process)")
+
+
+def add_device_arg(p: argparse.ArgumentParser, what: str = "the planner") -> None:
+    """``--device``: torch device of ``what``; ``auto`` (the default) = CUDA when present, else CPU."""
+    p.add_argument("--device", default=DEVICE_AUTO,
+                   help=f"torch device of {what}: auto (CUDA when present, else CPU; default), cpu, cuda, cuda:N")
+
+
+def add_quiet_arg(p: argparse.ArgumentParser) -> None:
+    """``--quiet``: no progress bars (``args.quiet``); ``--no-progress`` is a hidden, deprecated alias."""
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--no-progress", dest="quiet", action="store_true", help=argparse.SUPPRESS)
+
+
+def add_task_args(p: argparse.ArgumentParser, spawn: bool = True, head_in_help: str | None = None) -> None:
+    """``--slot`` (required), ``--spawn``, ``--seed``, ``--head-in``: one task of the spawn grid."""
+    p.add_argument("--slot", required=True, help="target slot 0-15, or held-out slot H0-H15")
+    if spawn:
+        p.add_argument("--spawn", type=int, default=16, help="spawn-grid cell 0-32 (default 16: the grid centre)")
+    p.add_argument("--seed", type=int, default=0, help="scene seed (parked cars and spawn jitter)")
+    p.add_argument("--head-in", action="store_true", help=head_in_help or "park head-in instead of reverse-in")
