@@ -1,6 +1,6 @@
 """Render benchmark: frames per second for the four surround views (RGB + z-depth + semantics) on
-one core, then again including JPEG (q90) encoding of the four RGB views and 16-bit PNG encoding of
-the four depth views in millimetres.
+one core, then again including JPEG (q90) encoding of the four RGB views and the uint16 millimetre
+conversion of the four depth views (what the episode writer stores).
 
     python bench/bench_render.py [--frames 300] [--cpu N] [--slot 3 --spawn 16 --seed 0]
 
@@ -78,8 +78,6 @@ def main(argv=None) -> int:
     ap.add_argument("--spawn", type=int, default=16)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-cull", action="store_true", help="draw every chunk in every view")
-    ap.add_argument("--png", choices=("auto", "isal", "opencv"), default="auto",
-                    help="16-bit PNG deflate: ISA-L (isal package) or OpenCV's zlib (default: ISA-L if installed)")
     ap.add_argument("--episode", action="store_true", help="time phase 2 of dataset generation instead")
     ap.add_argument("--procs", type=int, default=1, help="--episode: concurrent recording processes")
     args = ap.parse_args(argv)
@@ -95,7 +93,7 @@ def main(argv=None) -> int:
 
     cv2.setNumThreads(1)
     from parksim.render import Renderer
-    from parksim.render.encode import PNG_ENCODER, encode_depth_png, encode_jpeg
+    from parksim.render.encode import depth_to_mm, encode_jpeg
     from parksim.tasks import Task, make_scene
 
     scene = make_scene(Task(args.slot, args.spawn, args.seed))
@@ -116,14 +114,13 @@ def main(argv=None) -> int:
             views = r.render(p)
             if encode:
                 for v in views.values():
-                    nbytes += len(encode_jpeg(v.rgb, 90)) + len(encode_depth_png(v.depth, args.png))
+                    nbytes += len(encode_jpeg(v.rgb, 90)) + depth_to_mm(v.depth).nbytes
         return n / (time.perf_counter() - w0), n / (time.process_time() - c0), nbytes / max(n, 1) / 4
 
     def line(label, runs):
         wall = sorted(x[0] for x in runs)
         cpu = sorted(x[1] for x in runs)
-        png = PNG_ENCODER if args.png == "auto" else args.png
-        extra = (f"; JPEG q90 + 16-bit PNG ({png} deflate) = {runs[0][2] / 1024:.1f} kB per view"
+        extra = (f"; JPEG q90 + raw uint16 depth = {runs[0][2] / 1024:.1f} kB per view"
                  if runs[0][2] else "")
         print(f"{label:18s}: best {cpu[-1]:6.1f} frames/s per CPU-second ({1000 / cpu[-1]:.2f} ms), median "
               f"{cpu[len(cpu) // 2]:6.1f}; wall best {wall[-1]:6.1f}, median {wall[len(wall) // 2]:6.1f} frames/s{extra}")

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from model.nets.factory import build_model
 from model.configs import ExperimentConfig
 from model.data.features import calibration_from_arrays, inputs_from_frame
 from model.evaluation.metrics import motion_from_path, motion_from_probs
+from model.nets.factory import build_model
 from parksim.errors import UserError
 
 CHECKPOINT_FORMAT = "parksim.model/1"
@@ -85,7 +85,7 @@ class Planner:
         self.model = model.to(self.device).eval()
 
     @classmethod
-    def from_checkpoint(cls, path, device: str | None = None, calibration: dict | None = None) -> "Planner":
+    def from_checkpoint(cls, path, device: str | None = None, calibration: dict | None = None) -> Planner:
         """Load a training checkpoint; ``calibration`` defaults to the rig stored with it (from training data)."""
         device = device or ("cuda" if torch.cuda.is_available() else "cpu")
         ck = load_checkpoint(path)

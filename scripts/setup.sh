@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One-shot set-up on a fresh machine: system GL libraries (headless EGL for the renderer),
-# a virtual environment in .venv, the CPU build of PyTorch, then ParkSim with its extras.
+# a virtual environment in .venv, the CPU build of PyTorch, then ParkSim with its extras at the
+# versions pinned in constraints.txt.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -22,5 +23,6 @@ fi
 .venv/bin/python -m pip install -q --upgrade pip
 # the CPU wheel of torch first (any other version would download a multi-GB CUDA build)
 .venv/bin/python -m pip install -q torch==2.13.0
-.venv/bin/python -m pip install -q -e ".[dev,ray]"
+# the exact versions CI tested (constraints.txt; regenerate with scripts/constraints.py)
+.venv/bin/python -m pip install -q -c constraints.txt -e ".[dev,ray,bench]"
 echo "setup: done (.venv)"

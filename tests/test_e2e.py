@@ -5,7 +5,6 @@ metrics against an independent computation on the dumped predictions."""
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -37,13 +36,13 @@ def test_generate_replay_train_evaluate(dataset, tmp_path):
 
     run = tmp_path / "run"
     _parksim("train", "--data", str(dataset), "--config", "tiny", "--out", str(run), "--max-steps", "3",
-             "--workers", "0", "--procs", "1", "--no-progress")
+             "--loader-workers", "0", "--procs", "1", "--quiet")
     ckpt = run / "checkpoint_last.pt"  # no val split among 2 episodes, so no "best"
     assert ckpt.is_file()
 
     npz = tmp_path / "preds.npz"
     js = _parksim("evaluate", "--checkpoint", str(ckpt), "--data", str(dataset), "--split", "train", "--json",
-                  "--dump-predictions", str(npz), "--no-progress")
+                  "--dump-predictions", str(npz), "--quiet")
     metrics = json.loads(js)
     d = np.load(npz)
     valid = d["valid"]

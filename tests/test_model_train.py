@@ -13,8 +13,8 @@ import pytest
 import torch
 
 from model.configs import get_config, with_overrides
-from model.predict import Planner, load_checkpoint
 from model.data.synthetic import NpzEpisodeReader, e2e_rig, write_synthetic_episode, write_synthetic_mcap
+from model.predict import Planner, load_checkpoint
 from model.training.train import lr_factor, teacher_prob, train
 from parksim.errors import UserError
 
@@ -149,7 +149,7 @@ def test_train_command_on_real_episode_files(tmp_path):
     threads = torch.get_num_threads()
     try:
         rc = _cli(["train", "--data", str(tmp_path / "data"), "--config", "tiny/parking_e2e", "--out",
-                   str(tmp_path / "run"), "--max-steps", "2", "--no-progress", "--workers", "0", "--threads", "1"])
+                   str(tmp_path / "run"), "--max-steps", "2", "--quiet", "--loader-workers", "0", "--threads", "1"])
     finally:
         torch.set_num_threads(threads)
     assert rc == 0 and (tmp_path / "run" / "checkpoint_best.pt").exists()

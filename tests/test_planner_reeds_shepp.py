@@ -20,7 +20,7 @@ def _random_pairs(n, seed=0):
 
 
 def test_shortest_length_matches_ompl():
-    ob = pytest.importorskip("ompl.base")
+    ob = pytest.importorskip("ompl.base", reason="OMPL is a benchmark reference: pip install -e '.[bench]'")
     space = ob.ReedsSheppStateSpace(R)
     a, b = space.allocState(), space.allocState()
     for s, g in _random_pairs(400):

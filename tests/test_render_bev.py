@@ -2,14 +2,20 @@
 
 import math
 
-import cv2
-
 import numpy as np
 import pytest
 
-from parksim.render.bev import (BEV_DRIVABLE, BEV_NONE, BEV_TARGET, BEV_VEHICLE, BevRasterizer, BevSpec, bev_masks,
-                                bev_raster)
-from parksim.render.encode import decode_depth_png, depth_to_mm, encode_depth_png, encode_jpeg, decode_jpeg, mm_to_depth
+from parksim.render.bev import (
+    BEV_DRIVABLE,
+    BEV_NONE,
+    BEV_TARGET,
+    BEV_VEHICLE,
+    BevRasterizer,
+    BevSpec,
+    bev_masks,
+    bev_raster,
+)
+from parksim.render.encode import decode_jpeg, depth_to_mm, encode_jpeg, mm_to_depth
 from parksim.render.gl import CameraImage
 from parksim.render.mosaic import colorize_depth, mosaic
 from parksim.tasks import Task, make_scene
@@ -68,9 +74,7 @@ def test_depth_mm_encoding_round_trips():
     mm = depth_to_mm(d)
     assert mm.dtype == np.uint16
     assert mm.tolist() == [[0, 500, 1234, 12500, 65535, 0, 0, 0]]
-    back = decode_depth_png(encode_depth_png(d))
-    assert np.array_equal(back, mm)
-    r = mm_to_depth(back)
+    r = mm_to_depth(mm)
     assert np.isinf(r[0, 0]) and r[0, 2] == pytest.approx(1.234)
 
 
@@ -87,21 +91,3 @@ def test_jpeg_and_mosaic():
     assert img.dtype == np.uint8 and img.shape[0] > 600 and img.shape[1] > 1600
     c = colorize_depth(depth)
     assert (c[:50] == 0).all() and c[50:].any()
-
-
-def test_isal_png_is_a_standard_lossless_16_bit_png():
-    pytest.importorskip("isal")
-    from PIL import Image
-    import io
-
-    from parksim.render.encode import png16
-
-    rng = np.random.default_rng(3)
-    for shape in ((300, 400), (7, 13), (1, 1)):
-        mm = rng.integers(0, 65536, size=shape, dtype=np.uint16)
-        mm.flat[0], mm.flat[-1] = 0, 65535
-        data = png16(mm)
-        assert np.array_equal(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED), mm)
-        with Image.open(io.BytesIO(data)) as im:  # an independent decoder
-            assert im.size == shape[::-1]
-            assert np.array_equal(np.asarray(im, dtype=np.uint16), mm)

@@ -14,9 +14,10 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 from collections import Counter, deque
+from collections.abc import Callable, Hashable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Callable, Hashable, Iterable
+from typing import Any
 
 from parksim.cli_args import default_workers  # noqa: F401  (re-exported: all the cores this process may use)
 

@@ -10,8 +10,15 @@ import argparse
 import json
 import sys
 
-from parksim.cli_args import (add_device_arg, add_int_list_arg, add_quiet_arg, add_seeds_arg, add_workers_arg,
-                              parse_int_list, resolve_workers)
+from parksim.cli_args import (
+    add_device_arg,
+    add_int_list_arg,
+    add_quiet_arg,
+    add_seeds_arg,
+    add_workers_arg,
+    parse_int_list,
+    resolve_workers,
+)
 from parksim.errors import UserError
 
 SLOT_SET_NAMES = ("train", "heldout", "all")

@@ -1,32 +1,16 @@
-"""Image encodings for recorded frames: RGB as JPEG, z-depth as 16-bit PNG in millimetres.
+"""Image encodings for recorded frames: RGB as JPEG, z-depth as raw uint16 millimetres.
 
 Depth follows the ROS / Foxglove ``16UC1`` convention: millimetres, 0 = no return (sky, nothing
-drawn, or beyond 65.535 m).
-
-The PNG's deflate stream dominates encoding: OpenCV (libpng + zlib, level 1, SUB filter) takes
-about 0.9 ms per 400 x 300 view. With ``isal`` (Intel ISA-L's deflate) installed, the same PNG
-(SUB-filtered rows, one IDAT chunk) is written here in about 0.2 ms and is a little smaller;
-without it OpenCV is used. Both are standard PNG files that decode to the same pixels.
+drawn, or beyond 65.535 m); the episode writer stores the raw little-endian array.
 """
 
 from __future__ import annotations
-
-import struct
-import zlib
 
 import cv2
 import numba as nb
 import numpy as np
 
-try:  # optional: 4-5x faster deflate
-    from isal import isal_zlib as _deflate
-except ImportError:  # pragma: no cover - exercised where isal is missing
-    _deflate = None
-
-PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
-PNG_ENCODER = "isal" if _deflate is not None else "opencv"
 MAX_MM = 65535
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True)
@@ -70,44 +54,6 @@ def encode_jpeg_bgr(bgr: np.ndarray, quality: int = 90) -> bytes:
     return buf.tobytes()
 
 
-def _chunk(kind: bytes, data: bytes) -> bytes:
-    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(data, zlib.crc32(kind)))
-
-
-def png16(mm: np.ndarray, level: int = 1) -> bytes:
-    """(H, W) uint16 -> a greyscale 16-bit PNG: every row SUB-filtered, deflated by ISA-L."""
-    if _deflate is None:
-        raise RuntimeError("png16 needs the isal package (pip install isal)")
-    h, w = mm.shape
-    be = np.ascontiguousarray(mm, dtype=">u2").view(np.uint8).reshape(h, 2 * w)
-    rows = np.empty((h, 2 * w + 1), np.uint8)
-    rows[:, 0] = 1  # filter type Sub: each byte minus the byte one pixel (2 bytes) to its left
-    rows[:, 1:3] = be[:, :2]
-    np.subtract(be[:, 2:], be[:, :-2], out=rows[:, 3:])
-    ihdr = struct.pack(">IIBBBBB", w, h, 16, 0, 0, 0, 0)  # 16-bit greyscale, no interlace
-    return (_PNG_SIGNATURE + _chunk(b"IHDR", ihdr) + _chunk(b"IDAT", _deflate.compress(rows.tobytes(), level))
-            + _chunk(b"IEND", b""))
-
-
-def encode_depth_png(depth: np.ndarray, encoder: str = "auto") -> bytes:
-    """(H, W) float32 z [m] -> 16-bit PNG bytes of millimetres. ``encoder``: ``"auto"`` (ISA-L
-    when installed, else OpenCV), ``"isal"`` or ``"opencv"``."""
-    if encoder not in ("auto", "isal", "opencv"):
-        raise ValueError(f"unknown PNG encoder {encoder!r}")
-    mm = depth_to_mm(depth)
-    if encoder == "isal" or (encoder == "auto" and _deflate is not None):
-        return png16(mm)
-    ok, buf = cv2.imencode(".png", mm, PNG_PARAMS)
-    if not ok:
-        raise RuntimeError("OpenCV could not encode the PNG")
-    return buf.tobytes()
-
-
 def decode_jpeg(data: bytes) -> np.ndarray:
     """JPEG bytes -> (H, W, 3) uint8 RGB."""
     return cv2.cvtColor(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-
-
-def decode_depth_png(data: bytes) -> np.ndarray:
-    """16-bit PNG bytes -> (H, W) uint16 millimetres."""
-    return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
