@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from model.closed_loop.cli import int_list
 from model.closed_loop.runner import ClosedLoopConfig, end_outcome, tasks_for
 from model.closed_loop.metrics import markdown_table, summarize, summarize_by_set, update_report
+from parksim.cli_args import parse_int_list
 from parksim.errors import UserError
 from parksim.tasks import Task, make_scene
 
@@ -102,11 +102,11 @@ def test_task_lists_and_number_lists():
     assert [t.slot for t in tasks_for(["h2", "7"], [0], [0])] == ["H2", "7"]
     with pytest.raises(UserError):
         tasks_for("nope", [0], [0])
-    assert int_list("0-3,7, 5", "spawns") == [0, 1, 2, 3, 5, 7]
-    assert int_list("100", "seeds") == [100]
+    assert parse_int_list("0-3,7, 5") == [0, 1, 2, 3, 5, 7]
+    assert parse_int_list("100") == [100]
     for bad in ("3-1", "x", "-2", "", "1,,2"):
-        with pytest.raises(UserError, match="--spawns"):
-            int_list(bad, "spawns")
+        with pytest.raises(ValueError, match="range A-B"):
+            parse_int_list(bad)
     with pytest.raises(UserError):
         ClosedLoopConfig(policy_hz=7.0)
     with pytest.raises(UserError):

@@ -1,7 +1,5 @@
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -61,24 +59,20 @@ def test_env_passes_the_checker():
     assert obs["ego"][0] > 0 and not term
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "parksim.cli", *args], capture_output=True, text=True)
-
-
-def test_cli_help_lot_and_task(tmp_path):
-    r = _cli("--help")
-    assert r.returncode == 0 and "lot" in r.stdout and "task" in r.stdout
+def test_cli_help_lot_and_task(tmp_path, run_parksim):
+    r = run_parksim("--help")
+    assert "lot" in r.stdout and "task" in r.stdout
     png = tmp_path / "lot.png"
-    assert _cli("lot", "--slot", "3", "--seed", "1", "--out", str(png)).returncode == 0
+    run_parksim("lot", "--slot", "3", "--seed", "1", "--out", png)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     js = tmp_path / "s.json"
-    assert _cli("task", "--slot", "H2", "--spawn", "4", "--seed", "2", "--export", str(js)).returncode == 0
+    run_parksim("task", "--slot", "H2", "--spawn", "4", "--seed", "2", "--export", js)
     assert json.loads(js.read_text())["schema"] == "parksim.scenario/1"
 
 
 @pytest.mark.parametrize("args, word", [(("--slot", "17", "--spawn", "0"), "slot"), (("--slot", "1", "--spawn", "33"), "spawn")])
-def test_cli_bad_task_is_one_line_error(tmp_path, args, word):
-    r = _cli("task", *args, "--export", str(tmp_path / "x.json"))
+def test_cli_bad_task_is_one_line_error(tmp_path, args, word, run_parksim):
+    r = run_parksim("task", *args, "--export", tmp_path / "x.json", ok=False)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("parksim: error:") and word in lines[0]

@@ -3,28 +3,24 @@ cameras, replay one, train a tiny SunnyParking a few steps, evaluate it, and che
 metrics against an independent computation on the dumped predictions."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-
-def _parksim(*args, timeout=600):
-    r = subprocess.run([sys.executable, "-c", "import sys; from parksim.cli import main; sys.exit(main())", *args],
-                       capture_output=True, text=True, timeout=timeout)
-    assert r.returncode == 0, f"parksim {' '.join(args)} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
-    return r.stdout
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
+def dataset(tmp_path_factory, run_parksim):
     out = tmp_path_factory.mktemp("e2e") / "data"
-    _parksim("generate", "--tasks", "2", "--out", str(out), "--workers", "2", "--quiet")
+    run_parksim("generate", "--tasks", "2", "--out", str(out), "--workers", "2", "--quiet")
     return out
 
 
-def test_generate_replay_train_evaluate(dataset, tmp_path):
+def test_generate_replay_train_evaluate(dataset, tmp_path, run_parksim):
+    def _parksim(*args):
+        return run_parksim(*args).stdout
+
     episodes = sorted((dataset / "episodes").glob("*.mcap"))
     assert len(episodes) == 2
 

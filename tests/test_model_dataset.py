@@ -16,13 +16,7 @@ from model.data.synthetic import NpzEpisodeReader, write_synthetic_episode, writ
 CFG = get_config("tiny")
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Small models on a shared machine: one torch thread is faster than oversubscribed cores."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture

@@ -11,13 +11,7 @@ from model.training.losses import compute_losses
 from model.data.synthetic import synthetic_batch as _synthetic_batch
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Small models on a shared machine: one torch thread is faster than oversubscribed cores."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def synthetic_batch(cfg, b=2, seed=0):

@@ -1,6 +1,5 @@
 """Training, checkpoints, resume, the Planner and the `train` command (model.training.train, predict, cli_train)."""
 
-import argparse
 import csv
 import math
 import os
@@ -21,13 +20,7 @@ from parksim.errors import UserError
 CFG = get_config("tiny")
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Small models on a shared machine: one torch thread is faster than oversubscribed cores."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
@@ -134,16 +127,12 @@ def test_bad_checkpoints_are_user_errors(tmp_path):
         load_checkpoint(tmp_path / "z.pt")
 
 
-def _cli(argv):
+def test_train_command_on_real_episode_files(tmp_path, run_command):
     from model.training.cli import register
 
-    parser = argparse.ArgumentParser(prog="parksim")
-    register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
+    def _cli(argv):
+        return run_command(register, argv)
 
-
-def test_train_command_on_real_episode_files(tmp_path):
     for s, split in ((0, "train"), (1, "val")):
         write_synthetic_mcap(tmp_path / "data" / f"ep{s}.mcap", s, shots=2, split=split, width=200, height=150)
     threads = torch.get_num_threads()

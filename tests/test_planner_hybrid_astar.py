@@ -1,7 +1,6 @@
 """Hybrid A*: real lot tasks solve to exactly the goal along a dense collision-free path; a
 blocked or walled-off goal fails cleanly and quickly; the `plan` command's JSON and exit codes."""
 
-import argparse
 import json
 import math
 
@@ -76,14 +75,10 @@ def test_margins_are_kept_and_config_is_checked():
         PlannerConfig.preset("nope")
 
 
-def _run_cli(argv):
-    p = argparse.ArgumentParser()
-    cli_plan.register(p.add_subparsers())
-    a = p.parse_args(["plan", *argv])
-    return a.func(a)
+def test_plan_command_json_png_and_exit_codes(tmp_path, capsys, run_command):
+    def _run_cli(argv):
+        return run_command(cli_plan.register, ["plan", *argv])
 
-
-def test_plan_command_json_png_and_exit_codes(tmp_path, capsys):
     f = tmp_path / "scenario.json"
     f.write_text(json.dumps(_scenario(2, 7)))
     png = tmp_path / "plan.png"

@@ -24,7 +24,7 @@ if TYPE_CHECKING:  # imported by the handler: building the parser stays cheap
     from datagen.planning.hybrid_astar import PlanResult
     from datagen.planning.scenario import Scenario
 
-# the names of ``PlannerConfig.PRESETS``, for the help text only (tests/test_cli_fast.py checks them)
+# the names of ``PlannerConfig.PRESETS``, for the help text only (tests/test_cli.py checks them)
 PRESET_NAMES = ("default", "fine")
 
 

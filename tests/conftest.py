@@ -1,0 +1,54 @@
+"""Fixtures shared by the test files.
+
+* ``run_parksim(*args, ok=True, timeout=600)``: the ``parksim`` command line in a fresh process, as a
+  user runs it (``subprocess.CompletedProcess``; ``ok`` asserts exit status 0 and shows the output
+  when not);
+* ``run_command(register, argv)``: one sub-command's ``register`` on a bare ``parksim`` parser, parsed
+  and run in this process; returns the handler's exit code (UserError propagates);
+* ``one_torch_thread``: torch limited to one thread for the test (small models on a shared machine
+  run faster than on oversubscribed cores); use it with ``pytest.mark.usefixtures``.
+
+Long end-to-end tests carry ``@pytest.mark.slow`` (``pytest -m "not slow"`` skips them; CI runs all).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+
+import pytest
+
+PARKSIM = [sys.executable, "-c", "import sys; from parksim.cli import main; sys.exit(main())"]
+
+
+@pytest.fixture(scope="session")
+def run_parksim():
+    def run(*args: str, ok: bool = True, timeout: float = 600) -> subprocess.CompletedProcess:
+        r = subprocess.run([*PARKSIM, *map(str, args)], capture_output=True, text=True, timeout=timeout)
+        if ok:
+            assert r.returncode == 0, f"parksim {' '.join(map(str, args))} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
+        return r
+
+    return run
+
+
+@pytest.fixture(scope="session")
+def run_command():
+    def run(register, argv: list[str]) -> int:
+        parser = argparse.ArgumentParser(prog="parksim")
+        register(parser.add_subparsers(dest="command"))
+        args = parser.parse_args([str(a) for a in argv])
+        return args.func(args)
+
+    return run
+
+
+@pytest.fixture
+def one_torch_thread():
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
