@@ -83,6 +83,7 @@ def _manifest(out: Path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow
 def test_one_worker_gives_identical_episodes(reference, tmp_path):
     out, _ = reference
     generate(_opts(tmp_path, workers=1))
@@ -91,6 +92,7 @@ def test_one_worker_gives_identical_episodes(reference, tmp_path):
         (out / "manifest.csv").read_text().replace(str(out), "")
 
 
+@pytest.mark.slow
 def test_resimulated_episodes_are_identical(reference, tmp_path):
     """Without phase 1's cached frames, phase 2 drives the chosen tasks again: same files."""
     import shutil
@@ -121,6 +123,7 @@ def _kill_when(proc: subprocess.Popen, cond, timeout: float = 240.0) -> None:
     proc.wait()
 
 
+@pytest.mark.slow
 def test_sigkill_and_restart_completes_with_no_invalid_file(reference, tmp_path):
     out, _ = reference
     # killed in phase 1, with some raw tasks done
@@ -149,6 +152,7 @@ def test_resume_refuses_other_options(reference):
         generate(GenerateOptions(tasks=N_TASKS + 1, out=out, seed=0, batch_size=BATCH, progress=False, **FAST))
 
 
+@pytest.mark.slow
 def test_ray_backend_on_a_local_instance(reference, tmp_path):
     if os.environ.get("CI"):
         import ray  # noqa: F401  (CI installs the `ray` extra: the Ray backend must be tested there)

@@ -68,6 +68,7 @@ def test_resume_needs_a_checkpoint_and_the_same_config(data, tmp_path):
         _train(data, tmp_path / "r", resume=True, cfg=get_config("tiny/transfuser"))
 
 
+@pytest.mark.slow
 def test_resumed_run_matches_an_uninterrupted_one(data, tmp_path):
     from dataclasses import replace
 
@@ -164,6 +165,7 @@ print("STEPS", s["steps"], s["world_size"])
 """
 
 
+@pytest.mark.slow
 def test_ddp_over_local_processes(data, tmp_path):
     from model.training.train import train_processes
 
