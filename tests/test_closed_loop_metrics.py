@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from model.closed_loop.runner import ClosedLoopConfig, end_outcome, tasks_for
 from model.closed_loop.metrics import markdown_table, summarize, summarize_by_set, update_report
+from model.closed_loop.runner import ClosedLoopConfig, end_outcome, tasks_for
 from parksim.cli_args import parse_int_list
 from parksim.errors import UserError
 from parksim.tasks import Task, make_scene

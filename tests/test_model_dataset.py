@@ -1,11 +1,11 @@
 """The Dataset over episodes and its preprocessed cache (model.data.dataset)."""
 
 import os
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
-from dataclasses import replace
 
 from model.configs import get_config
 from model.data.dataset import EpisodeCache, EpisodeDataset, EpochSampler, load_split

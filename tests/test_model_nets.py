@@ -4,12 +4,11 @@ import numpy as np
 import pytest
 import torch
 
-from model.nets.factory import build_model
 from model.configs import get_config
+from model.data.synthetic import synthetic_batch as _synthetic_batch
+from model.nets.factory import build_model
 from model.nets.layers import Decoder
 from model.training.losses import compute_losses
-from model.data.synthetic import synthetic_batch as _synthetic_batch
-
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
