@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from model.nets.factory import build_model
 from model.configs import ExperimentConfig
 from model.data.features import calibration_from_arrays, inputs_from_frame
 from model.evaluation.metrics import motion_from_path, motion_from_probs
+from model.nets.factory import build_model
 from parksim.errors import UserError
 
 CHECKPOINT_FORMAT = "parksim.model/1"
@@ -53,6 +53,20 @@ def load_checkpoint(path, map_location="cpu") -> dict:
     return ck
 
 
+def resolve_device(device: str) -> torch.device:
+    """A ``--device`` value -> a torch device: ``auto`` = CUDA when present, else CPU; otherwise a torch
+    device string (``cpu``, ``cuda``, ``cuda:N``). UserError when unknown or when CUDA is absent."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except RuntimeError:
+        raise UserError(f"unknown torch device {device!r}") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise UserError(f"device {device!r} asked for, but CUDA is not available here")
+    return dev
+
+
 def to_device(batch: dict, device) -> dict:
     """numpy / tensor values -> tensors on ``device`` (other values are kept)."""
     out = {}
@@ -71,7 +85,7 @@ class Planner:
         self.model = model.to(self.device).eval()
 
     @classmethod
-    def from_checkpoint(cls, path, device: str | None = None, calibration: dict | None = None) -> "Planner":
+    def from_checkpoint(cls, path, device: str | None = None, calibration: dict | None = None) -> Planner:
         """Load a training checkpoint; ``calibration`` defaults to the rig stored with it (from training data)."""
         device = device or ("cuda" if torch.cuda.is_available() else "cpu")
         ck = load_checkpoint(path)

@@ -3,29 +3,24 @@ cameras, replay one, train a tiny SunnyParking a few steps, evaluate it, and che
 metrics against an independent computation on the dumped predictions."""
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-
-def _parksim(*args, timeout=600):
-    r = subprocess.run([sys.executable, "-c", "import sys; from parksim.cli import main; sys.exit(main())", *args],
-                       capture_output=True, text=True, timeout=timeout)
-    assert r.returncode == 0, f"parksim {' '.join(args)} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
-    return r.stdout
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
+def dataset(tmp_path_factory, run_parksim):
     out = tmp_path_factory.mktemp("e2e") / "data"
-    _parksim("generate", "--tasks", "2", "--out", str(out), "--workers", "2", "--quiet")
+    run_parksim("generate", "--tasks", "2", "--out", str(out), "--workers", "2", "--quiet")
     return out
 
 
-def test_generate_replay_train_evaluate(dataset, tmp_path):
+def test_generate_replay_train_evaluate(dataset, tmp_path, run_parksim):
+    def _parksim(*args):
+        return run_parksim(*args).stdout
+
     episodes = sorted((dataset / "episodes").glob("*.mcap"))
     assert len(episodes) == 2
 
@@ -37,13 +32,13 @@ def test_generate_replay_train_evaluate(dataset, tmp_path):
 
     run = tmp_path / "run"
     _parksim("train", "--data", str(dataset), "--config", "tiny", "--out", str(run), "--max-steps", "3",
-             "--workers", "0", "--procs", "1", "--no-progress")
+             "--loader-workers", "0", "--procs", "1", "--quiet")
     ckpt = run / "checkpoint_last.pt"  # no val split among 2 episodes, so no "best"
     assert ckpt.is_file()
 
     npz = tmp_path / "preds.npz"
     js = _parksim("evaluate", "--checkpoint", str(ckpt), "--data", str(dataset), "--split", "train", "--json",
-                  "--dump-predictions", str(npz), "--no-progress")
+                  "--dump-predictions", str(npz), "--quiet")
     metrics = json.loads(js)
     d = np.load(npz)
     valid = d["valid"]

@@ -1,11 +1,11 @@
 """The Dataset over episodes and its preprocessed cache (model.data.dataset)."""
 
 import os
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
-from dataclasses import replace
 
 from model.configs import get_config
 from model.data.dataset import EpisodeCache, EpisodeDataset, EpochSampler, load_split
@@ -16,13 +16,7 @@ from model.data.synthetic import NpzEpisodeReader, write_synthetic_episode, writ
 CFG = get_config("tiny")
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Small models on a shared machine: one torch thread is faster than oversubscribed cores."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture

@@ -1,6 +1,5 @@
 """Training, checkpoints, resume, the Planner and the `train` command (model.training.train, predict, cli_train)."""
 
-import argparse
 import csv
 import math
 import os
@@ -13,21 +12,15 @@ import pytest
 import torch
 
 from model.configs import get_config, with_overrides
-from model.predict import Planner, load_checkpoint
 from model.data.synthetic import NpzEpisodeReader, e2e_rig, write_synthetic_episode, write_synthetic_mcap
+from model.predict import Planner, load_checkpoint
 from model.training.train import lr_factor, teacher_prob, train
 from parksim.errors import UserError
 
 CFG = get_config("tiny")
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Small models on a shared machine: one torch thread is faster than oversubscribed cores."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
@@ -75,6 +68,7 @@ def test_resume_needs_a_checkpoint_and_the_same_config(data, tmp_path):
         _train(data, tmp_path / "r", resume=True, cfg=get_config("tiny/transfuser"))
 
 
+@pytest.mark.slow
 def test_resumed_run_matches_an_uninterrupted_one(data, tmp_path):
     from dataclasses import replace
 
@@ -134,22 +128,18 @@ def test_bad_checkpoints_are_user_errors(tmp_path):
         load_checkpoint(tmp_path / "z.pt")
 
 
-def _cli(argv):
+def test_train_command_on_real_episode_files(tmp_path, run_command):
     from model.training.cli import register
 
-    parser = argparse.ArgumentParser(prog="parksim")
-    register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
+    def _cli(argv):
+        return run_command(register, argv)
 
-
-def test_train_command_on_real_episode_files(tmp_path):
     for s, split in ((0, "train"), (1, "val")):
         write_synthetic_mcap(tmp_path / "data" / f"ep{s}.mcap", s, shots=2, split=split, width=200, height=150)
     threads = torch.get_num_threads()
     try:
         rc = _cli(["train", "--data", str(tmp_path / "data"), "--config", "tiny/parking_e2e", "--out",
-                   str(tmp_path / "run"), "--max-steps", "2", "--no-progress", "--workers", "0", "--threads", "1"])
+                   str(tmp_path / "run"), "--max-steps", "2", "--quiet", "--loader-workers", "0", "--threads", "1"])
     finally:
         torch.set_num_threads(threads)
     assert rc == 0 and (tmp_path / "run" / "checkpoint_best.pt").exists()
@@ -175,6 +165,7 @@ print("STEPS", s["steps"], s["world_size"])
 """
 
 
+@pytest.mark.slow
 def test_ddp_over_local_processes(data, tmp_path):
     from model.training.train import train_processes
 
