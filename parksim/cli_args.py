@@ -67,9 +67,10 @@ class IntListAction(argparse.Action):
         setattr(namespace, self.dest, sorted(out))
 
 
-def add_int_list_arg(p: argparse.ArgumentParser, flag: str, default: list[int], help: str) -> None:
-    """A flag taking a list and/or ranges of non-negative ints (see :class:`IntListAction`)."""
-    p.add_argument(flag, nargs="+", action=IntListAction, default=list(default), metavar="N|A-B",
+def add_int_list_arg(p: argparse.ArgumentParser, flag: str, default: list[int] | None, help: str) -> None:
+    """A flag taking a list and/or ranges of non-negative ints (see :class:`IntListAction`); ``default`` None
+    leaves the choice to the handler."""
+    p.add_argument(flag, nargs="+", action=IntListAction, default=None if default is None else list(default), metavar="N|A-B",
                    help=f"{help}: numbers and/or inclusive ranges, e.g. 0 1, 0-3 or 0,5-7")
 
 
