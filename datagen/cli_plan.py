@@ -30,7 +30,9 @@ def register(subparsers) -> None:
     p.add_argument("--scenario", required=True, help="parksim.scenario/1 JSON (from `parksim task --export`)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--png", help="draw the path over the lot into this PNG")
-    p.add_argument("--timeout", type=float, default=5.0, help="time limit in seconds (default 5)")
+    p.add_argument("--timeout", type=float, default=30.0,
+                   help="wall-clock safety net in seconds: a solve past it fails (default 30; the search is "
+                        "bounded by expansions)")
     p.add_argument("--preset", default="default", help=f"planner preset: {', '.join(sorted(PlannerConfig.PRESETS))}")
     p.set_defaults(func=handle)
 

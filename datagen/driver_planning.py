@@ -8,6 +8,11 @@ reverse from there to the goal. If no staging route exists the plain goal is pla
 the result says so (``stats["staging"]``). If neither exists with the driver's clearance, the
 driver accepts a tighter squeeze: clearance x 0.6, then x 0.3 (``stats["margin_scale"]``). A
 failure of all of these is reported as a failure.
+
+What is tried depends on the task and the driver alone: each attempt is bounded by the planner's
+expansion budgets, all attempts of one call together by ``max_expansions`` (:data:`MAX_EXPANSIONS`).
+The wall-clock ``timeout_s`` is a safety net: an attempt that runs past it ends the call with a
+failure that says so (``timed_out``); the clock never moves planning on to another margin or goal.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import numpy as np
 
 from datagen.collision import path_collision_free
 from datagen.drivers import DriverProfile
-from datagen.hybrid_astar import PlannerConfig, PlanResult, plan
+from datagen.hybrid_astar import PlannerConfig, PlanResult, plan, warm_up
 from datagen.path import Path
 from datagen.planner_scenario import Scenario
 
@@ -33,33 +38,38 @@ def planner_config(profile: DriverProfile, base: PlannerConfig | None = None) ->
 
 
 MARGIN_SCALES = (1.0, 0.6, 0.3)
+# The expansions of one plan_for_driver call, all attempts together: the lot's tasks (1056 episodes of
+# raw seeds 0 and 1) use at most 224; one attempt may use up to 2 x 26000 (staging + plain goal), so this
+# lets the first margin scale and most of the second run in full, ~5-10 s on one core in the worst case.
+MAX_EXPANSIONS = 100_000
+TIME_LIMIT_S = 120.0  # the wall-clock safety net of one call (a reported failure, see the module docstring)
 
 
 def plan_for_driver(scn: Scenario, profile: DriverProfile, *, start_dir: int = 0, start_steer: float = 0.0,
-                    timeout_s: float = 3.0, staging: bool = True, base: PlannerConfig | None = None) -> PlanResult:
+                    timeout_s: float = TIME_LIMIT_S, staging: bool = True, base: PlannerConfig | None = None,
+                    max_expansions: int = MAX_EXPANSIONS) -> PlanResult:
     """Plan ``scn`` the way ``profile`` would (see the module docstring)."""
-    t_end = time.perf_counter() + timeout_s
-    spent, expansions = 0.0, 0
-    res = None
+    warm_up()  # compile before the clock starts
+    t0 = time.perf_counter()
+    deadline = t0 + timeout_s
+    used = 0
     for scale in MARGIN_SCALES:
-        left = t_end - time.perf_counter()
-        if left <= 0:
-            break
         prof = dataclasses.replace(profile, margin_car=profile.margin_car * scale)
-        res = _plan_once(scn, prof, start_dir, start_steer, left, staging, base)
-        spent += res.solve_time_s
-        expansions += res.expansions
-        if res.success:
+        res = _plan_once(scn, prof, start_dir, start_steer, deadline, staging, base, max_expansions - used)
+        used += res.expansions
+        if res.success or res.timed_out or used >= max_expansions:
             break
-    assert res is not None
-    return dataclasses.replace(res, solve_time_s=spent, expansions=expansions,
+    if not (res.success or res.timed_out) and used >= max_expansions:
+        res = dataclasses.replace(res, reason=f"{res.reason}; all {max_expansions} expansions of the budget used")
+    return dataclasses.replace(res, solve_time_s=time.perf_counter() - t0, expansions=used,
                                stats={**res.stats, "margin_scale": scale})
 
 
-def _plan_once(scn: Scenario, profile: DriverProfile, start_dir: int, start_steer: float, timeout_s: float,
-               staging: bool, base: PlannerConfig | None) -> PlanResult:
+def _plan_once(scn: Scenario, profile: DriverProfile, start_dir: int, start_steer: float, deadline: float,
+               staging: bool, base: PlannerConfig | None, budget: int) -> PlanResult:
     cfg = planner_config(profile, base)
     ell = profile.entry_straight if staging else 0.0
+    staged = 0  # expansions of a failed staging attempt
     if ell > 0.05:
         g = scn.goal
         stage = np.array([g[0] + ell * math.cos(g[2]), g[1] + ell * math.sin(g[2]), g[2]])
@@ -71,8 +81,8 @@ def _plan_once(scn: Scenario, profile: DriverProfile, start_dir: int, start_stee
         tail_ok = path_collision_free(np.vstack([[*stage, -1.0, 0.0], tail]), v.car, scn.obstacles, scn.bounds,
                                       v.dims, margin=0.0)
         if tail_ok:
-            res = plan(dataclasses.replace(scn, goal=stage), cfg, timeout_s=timeout_s, start_dir=start_dir,
-                       start_steer=start_steer)
+            res = plan(dataclasses.replace(scn, goal=stage), cfg, timeout_s=deadline - time.perf_counter(),
+                       start_dir=start_dir, start_steer=start_steer, max_expansions=budget)
             if res.success:
                 rows = np.vstack([res.path.rows(), tail])
                 rows[-1, :3] = g
@@ -80,6 +90,9 @@ def _plan_once(scn: Scenario, profile: DriverProfile, start_dir: int, start_stee
                 cf = path_collision_free(path.rows(), v.car, scn.obstacles, scn.bounds, v.dims, margin=0.0)
                 return dataclasses.replace(res, path=path, collision_free=cf,
                                            stats={**res.stats, "staging": True, "n_shots": path.n_shots})
-            timeout_s = max(0.2, timeout_s - res.solve_time_s)
-    res = plan(scn, cfg, timeout_s=timeout_s, start_dir=start_dir, start_steer=start_steer)
-    return dataclasses.replace(res, stats={**res.stats, "staging": False})
+            if res.timed_out or res.expansions >= budget:  # the safety net hit, or nothing left for the plain goal
+                return dataclasses.replace(res, stats={**res.stats, "staging": True})
+            staged = res.expansions
+    res = plan(scn, cfg, timeout_s=deadline - time.perf_counter(), start_dir=start_dir, start_steer=start_steer,
+               max_expansions=budget - staged)
+    return dataclasses.replace(res, expansions=staged + res.expansions, stats={**res.stats, "staging": False})

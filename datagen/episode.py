@@ -16,8 +16,10 @@ limit or correction limit reached) and ``planner_failure`` (no route from the st
 correction stop). Invalid spawns raise :class:`parksim.errors.InvalidSpawn` (callers skip them).
 
 Determinism: every random choice comes from ``numpy.random.default_rng([seed, slot, spawn,
-driver])``; planning is bounded by expansion counts (its wall-clock limit is a generous safety
-net), so the same arguments drive the same episode.
+driver])``; planning is bounded by expansion counts (``EpisodeConfig.plan_expansions`` per plan and
+the planner's per-search budgets), so the same arguments drive the same episode on any machine,
+cold or warm, idle or busy. The wall-clock ``plan_timeout`` is only a generous safety net: a plan
+that runs past it is a ``planner_failure`` whose reason names the time limit, never another plan.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from datagen.controller import Hands, SegmentRef, hands_step, speed_reference, steer_target
-from datagen.driver_planning import plan_for_driver
+from datagen.driver_planning import MAX_EXPANSIONS, TIME_LIMIT_S, plan_for_driver
 from datagen.drivers import DriverProfile, get_profile
 from datagen.hybrid_astar import PlanResult
 from datagen.path import Path
@@ -49,19 +51,23 @@ PHASES = ("shift", "wait", "drive", "stop", "park")
 
 @dataclass(frozen=True)
 class EpisodeConfig:
-    """Limits of one episode: sim time [s], correction re-plans, planner time per plan [s], the
-    deviation at a gear-change stop that makes the driver re-plan [m, rad] (on top of the distance
-    the driver meant to stop early), and how long the car stands in P at the end [s]."""
+    """Limits of one episode: sim time [s], correction re-plans, the wall-clock safety net of each
+    plan [s] (a reported failure, see the module docstring), the deviation at a gear-change stop that
+    makes the driver re-plan [m, rad] (on top of the distance the driver meant to stop early), how
+    long the car stands in P at the end [s], and the expansion budget of each plan (all its attempts,
+    :data:`datagen.driver_planning.MAX_EXPANSIONS`)."""
 
     max_time: float = 150.0
     max_replans: int = 8
-    plan_timeout: float = 8.0
+    plan_timeout: float = TIME_LIMIT_S
     replan_pos_dev: float = 0.25
     replan_yaw_dev: float = math.radians(5.0)
     park_hold: float = 0.6
+    plan_expansions: int = MAX_EXPANSIONS
 
     def __post_init__(self) -> None:
-        if not (self.max_time > 0 and self.max_replans >= 0 and self.plan_timeout > 0 and self.park_hold >= 0):
+        if not (self.max_time > 0 and self.max_replans >= 0 and self.plan_timeout > 0 and self.park_hold >= 0
+                and self.plan_expansions >= 1):
             raise ValueError("episode limits must be positive")
 
 
@@ -186,7 +192,7 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
     def new_plan(start_dir: int, why: str) -> PlanResult:
         v = st.vehicle
         res = plan_for_driver(scn.with_start([v.x, v.y, v.yaw]), prof, start_dir=start_dir, start_steer=v.steer,
-                              timeout_s=ep.plan_timeout)
+                              timeout_s=ep.plan_timeout, max_expansions=ep.plan_expansions)
         infos.append({"success": res.success, "reason": res.reason, "solve_time_s": res.solve_time_s,
                       "expansions": res.expansions, "t": st.t, "why": why, **res.stats})
         if res.success:

@@ -13,8 +13,14 @@ Reeds-Shepp words to the goal, cheapest first by the same cost model, and accept
 collision-free one: the path therefore ends *exactly* at the goal.
 
 If the search fails, the next entry of ``PlannerConfig.fallbacks`` (finer steps and cells) is
-tried within the same time limit (coarse to fine). The result reports the outcome; a failure is
-never replaced by anything.
+tried (coarse to fine). The result reports the outcome; a failure is never replaced by anything.
+
+Budgets: every search is bounded by its ``max_expansions`` (6000, then 20000 in the fallback) and
+:func:`plan` optionally by a cap on all its searches together, so the result depends on the
+scenario and the settings alone. The wall-clock ``timeout_s`` is only a safety net: a solve that
+runs past it stops and *fails* (``timed_out``, a reason that says so); it never makes the planner
+skip or try anything else. Numba's compilation (:func:`warm_up`, once per process) happens before
+the clock starts.
 """
 
 from __future__ import annotations
@@ -43,6 +49,10 @@ class PlannerConfig:
     ``margin_car`` (parked cars) and ``margin_static`` (curbs, walls, pillars) are clearances kept
     on top of the exact swept-area check, applied by growing the obstacles; each obstacle's growth
     is lowered to what the start and goal poses leave (minus 1 cm), never below 0.
+
+    ``max_expansions`` bounds each search (a fallback entry sets its own); ``timeout_s`` [s] is the
+    wall-clock safety net of one :func:`plan` call (see the module docstring): the largest search
+    the budgets allow (26000 expansions) takes ~1-3 s on one core, the lot's tasks solve in < 250.
     """
 
     xy_resolution: float = 0.5
@@ -64,7 +74,7 @@ class PlannerConfig:
     shot_every: int = 5
     shot_checks: int = 10
     max_expansions: int = 6000
-    timeout_s: float = 2.0
+    timeout_s: float = 30.0
     fallbacks: tuple[dict, ...] = (
         {"step": 0.5, "xy_resolution": 0.3, "yaw_resolution": math.radians(5.0), "heuristic_weight": 1.3,
          "max_expansions": 20000},
@@ -99,7 +109,8 @@ class PlannerConfig:
 @dataclass(frozen=True)
 class PlanResult:
     """Outcome of one solve. ``path`` is None unless ``success``; ``collision_free`` re-checks the
-    final path's swept area with zero margin; ``reason`` says why a solve failed."""
+    final path's swept area with zero margin; ``reason`` says why a solve failed; ``timed_out``: it
+    failed because it ran past its wall-clock safety net (not a property of the task)."""
 
     success: bool
     path: Path | None
@@ -109,6 +120,7 @@ class PlanResult:
     collision_free: bool = False
     margin_used: float = 0.0
     stats: dict = field(default_factory=dict)
+    timed_out: bool = False
 
     @property
     def length_m(self) -> float:
@@ -127,15 +139,20 @@ class PlanResult:
 
 
 def plan(scn: Scenario, cfg: PlannerConfig | None = None, timeout_s: float | None = None,
-         start_dir: int = 0, start_steer: float = 0.0) -> PlanResult:
+         start_dir: int = 0, start_steer: float = 0.0, max_expansions: int | None = None) -> PlanResult:
     """Solve ``scn``: the cheapest path found from its start to exactly its goal.
 
     ``start_dir`` (+1/-1, 0 for none) and ``start_steer`` [rad] describe the motion the car was in
     before the start (a correction shot pays a gear switch for reversing its last direction).
+    ``max_expansions`` caps the expansions of all searches together (on top of each search's own
+    ``max_expansions``); ``timeout_s`` (default ``cfg.timeout_s``) is the wall-clock safety net: past
+    it the solve fails with ``timed_out`` set.
     """
     cfg = cfg or PlannerConfig()
+    warm_up()  # compile before the clock starts: JIT time must not count against the safety net
     t0 = time.perf_counter()
     limit = cfg.timeout_s if timeout_s is None else float(timeout_s)
+    budget = math.inf if max_expansions is None else int(max_expansions)
     v = scn.vehicle
     car, obs, bounds = v.car, scn.obstacles, scn.bounds
     for name, p in (("start", scn.start), ("goal", scn.goal)):
@@ -152,12 +169,19 @@ def plan(scn: Scenario, cfg: PlannerConfig | None = None, timeout_s: float | Non
     total = 0
     reason = ""
     for k, c in enumerate((cfg, *(replace(cfg, **fb, fallbacks=()) for fb in cfg.fallbacks))):
-        left = limit - (time.perf_counter() - t0)
+        left = budget - total
         if left <= 0:
-            reason = reason or "timeout"
+            reason = reason or "expansion budget used up"
             break
-        res = _search(scn, obs_plan, c, t0, limit, start_dir, start_steer)
-        total += res[1]
+        res = None
+        if time.perf_counter() - t0 <= limit:
+            res = _search(scn, obs_plan, replace(c, max_expansions=int(min(c.max_expansions, left))), t0, limit,
+                          start_dir, start_steer)
+            total += res[1]
+        if res is None or res[2] == _TIME_LIMIT:  # the safety net: a reported failure, never another plan
+            return PlanResult(False, None, time.perf_counter() - t0, total,
+                              f"time limit of {limit:g} s hit (wall clock, after {total} expansions)", False, margin,
+                              timed_out=True)
         if res[0] is not None:
             path = res[0]
             cf = path_collision_free(path.rows(), car, obs, bounds, v.dims, 0.0)
@@ -165,6 +189,9 @@ def plan(scn: Scenario, cfg: PlannerConfig | None = None, timeout_s: float | Non
                               {"stage": k, "n_shots": path.n_shots})
         reason = res[2]
     return PlanResult(False, None, time.perf_counter() - t0, total, reason or "no path found", False, margin)
+
+
+_TIME_LIMIT = "time limit"
 
 
 def _search(scn: Scenario, obs: np.ndarray, cfg: PlannerConfig, t0: float, limit: float, start_dir: int,
@@ -209,11 +236,11 @@ def _search(scn: Scenario, obs: np.ndarray, cfg: PlannerConfig, t0: float, limit
             if key in closed:
                 continue
             closed.add(key)
-        expansions += 1
-        if expansions > cfg.max_expansions:
+        if expansions >= cfg.max_expansions:
             return None, expansions, "expansion limit reached"
+        expansions += 1
         if (expansions & 31) == 0 and time.perf_counter() - t0 > limit:
-            return None, expansions, "timeout"
+            return None, expansions, _TIME_LIMIT
         h_rs = (f - g) / cfg.heuristic_weight
         if h_rs <= cfg.shot_distance or expansions % cfg.shot_every == 1:
             smp, c = best_shot(pose, dir_of[n], sf_of[n], goal, radius, costs, car, obs, bounds, margin,
@@ -272,13 +299,23 @@ def _assemble(shot, node, poses, parent, prim, local, pdir, pcurv, goal, start_d
     return Path.from_rows(allr)
 
 
+_warm = False
+
+
 def warm_up() -> None:
-    """Load (or compile) every numba kernel once on a tiny open problem, so that timings of the
-    next solves measure the search, not the JIT. Takes ~0.5 s with a warm numba cache."""
+    """Load (or compile) every numba kernel of a solve once per process, on a tiny open problem, so
+    that the next solves' clocks measure the search, not the JIT (:func:`plan` calls it first).
+    Takes ~0.5 s with a warm numba cache, 10-30 s with an empty one."""
+    global _warm
+    if _warm:
+        return
+    _warm = True
     d = {"schema": "parksim.scenario/1",
          "vehicle": {"length": 4.69, "width": 1.85, "wheelbase": 2.875, "rear_overhang": 0.97,
                      "max_steer": math.radians(30)},
          "start": {"x": 10.0, "y": 10.0, "yaw": 0.0}, "goal": {"x": 14.0, "y": 7.0, "yaw": math.pi / 2},
          "obstacles": [{"id": "p", "kind": "pillar", "x": 2.0, "y": 2.0, "yaw": 0.0, "length": 0.5, "width": 0.5}],
          "bounds": {"x_min": 0.0, "y_min": 0.0, "x_max": 30.0, "y_max": 20.0}}
-    plan(Scenario.from_dict(d), PlannerConfig(shot_every=1, shot_distance=0.0, max_expansions=50, fallbacks=()))
+    scn = Scenario.from_dict(d)
+    plan(scn, PlannerConfig(shot_every=1, shot_distance=0.0, max_expansions=50, fallbacks=()))  # expansions only
+    plan(scn, PlannerConfig(max_expansions=50, fallbacks=()))  # an analytic shot and the path check

@@ -76,7 +76,7 @@ class ClosedLoopConfig:
     driver: str = "steady"
     sim_preset: str = "default"
     compare_expert: bool = True
-    expert_plan_timeout: float = 8.0
+    expert_plan_timeout: float = 120.0  # a safety net: the expert's solves are bounded by expansions
     expert_max_replans: int = 6
     video_dir: str | None = None
     device: str = "cpu"

@@ -37,13 +37,14 @@ class ExpertPlanningFailed(RuntimeError):
 
 class ExpertPolicy:
     """See the module docstring. ``profile`` sets the route preferences (the tracking profile of the
-    loop); ``plan_timeout`` [s] bounds each solve; ``window`` [m] is the look-ahead handed to the loop;
+    loop); ``plan_timeout`` [s] is each solve's wall-clock safety net (the solves are bounded by
+    expansions; one past it fails, reported as such); ``window`` [m] is the look-ahead handed to the loop;
     ``min_segment`` [m] the loop's :func:`model.closed_loop_control.segment_path` setting (a segment with
     that little left counts as driven, as the tracker skips such a rest)."""
 
     name = "expert"
 
-    def __init__(self, scene: Scene, profile: DriverProfile, plan_timeout: float = 8.0, max_replans: int = 6,
+    def __init__(self, scene: Scene, profile: DriverProfile, plan_timeout: float = 120.0, max_replans: int = 6,
                  replan_pos_dev: float = 0.25, replan_yaw_dev: float = math.radians(5.0), window: float = 8.0,
                  min_segment: float = 0.15):
         self.scene, self.profile, self.min_segment = scene, profile, min_segment
