@@ -18,8 +18,10 @@ limit or correction limit reached) and ``planner_failure`` (no route from the st
 correction stop). Invalid spawns raise :class:`parksim.errors.InvalidSpawn` (callers skip them).
 
 Determinism: every random choice comes from ``numpy.random.default_rng([seed, slot, spawn,
-driver])``; planning is bounded by expansion counts (its wall-clock limit is a generous safety
-net), so the same arguments drive the same episode.
+driver])``; planning is bounded by expansion counts (``EpisodeConfig.plan_expansions`` per plan and
+the planner's per-search budgets), so the same arguments drive the same episode on any machine,
+cold or warm, idle or busy. The wall-clock ``plan_timeout`` is only a generous safety net: a plan
+that runs past it is a ``planner_failure`` whose reason names the time limit, never another plan.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from datagen.driving.drivers import DriverProfile, get_profile
+from datagen.driving.route import MAX_EXPANSIONS, TIME_LIMIT_S
 from datagen.driving.phases import Phase, PhaseDriver
 from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
 from datagen.planning.path import Path
@@ -49,20 +52,24 @@ PHASES = tuple(p.name.lower() for p in Phase)  # ("shift", "wait", "drive", "sto
 
 @dataclass(frozen=True)
 class EpisodeConfig:
-    """Limits of one episode: sim time [s], correction re-plans, planner time per plan [s], the
-    deviation at a gear-change stop that makes the driver re-plan [m, rad] (on top of the distance
-    the driver meant to stop early; the re-plan fields default to :data:`DEFAULT_REPLAN`, the one
-    rule), and how long the car stands in P at the end [s]."""
+    """Limits of one episode: sim time [s], correction re-plans, the wall-clock safety net of each
+    plan [s] (a reported failure, see the module docstring), the deviation at a gear-change stop that
+    makes the driver re-plan [m, rad] (on top of the distance the driver meant to stop early; the
+    re-plan fields default to :data:`DEFAULT_REPLAN`, the one rule), how long the car stands in P at
+    the end [s], and the expansion budget of each plan (all its attempts,
+    :data:`datagen.driving.route.MAX_EXPANSIONS`)."""
 
     max_time: float = 150.0
     max_replans: int = DEFAULT_REPLAN.max_replans
-    plan_timeout: float = 8.0
+    plan_timeout: float = TIME_LIMIT_S
     replan_pos_dev: float = DEFAULT_REPLAN.pos_dev
     replan_yaw_dev: float = DEFAULT_REPLAN.yaw_dev
     park_hold: float = 0.6
+    plan_expansions: int = MAX_EXPANSIONS
 
     def __post_init__(self) -> None:
-        if not (self.max_time > 0 and self.max_replans >= 0 and self.plan_timeout > 0 and self.park_hold >= 0):
+        if not (self.max_time > 0 and self.max_replans >= 0 and self.plan_timeout > 0 and self.park_hold >= 0
+                and self.plan_expansions >= 1):
             raise ValueError("episode limits must be positive")
         ReplanRule(self.max_replans, self.replan_pos_dev, self.replan_yaw_dev)  # checks the re-plan fields
 
@@ -172,7 +179,7 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
     prof = base.sample(rng)
     sim = Simulator(scene)
     scn = Scenario.from_dict(scenario_dict(scene))
-    drv = PhaseDriver(scn, prof, rng, ep.replan, ep.plan_timeout, ep.park_hold, cfg.vehicle, cfg.physics_dt)
+    drv = PhaseDriver(scn, prof, rng, ep.replan, ep.plan_timeout, ep.plan_expansions, ep.park_hold, cfg.vehicle, cfg.physics_dt)
     rec = _Recorder()
 
     def record(before: RolloutState, c: Controls, after: RolloutState) -> None:

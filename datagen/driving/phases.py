@@ -53,7 +53,8 @@ class PhaseDriver:
     """The driver of one episode (see the module docstring); acts every physics step (``period`` 1).
 
     ``prof``: the sampled driver profile; ``rng``: the episode's generator (stop noise, hand noise);
-    ``replan``: the re-plan rule; ``plan_timeout`` [s] per plan; ``park_hold`` [s].
+    ``replan``: the re-plan rule; ``plan_timeout`` [s] the wall-clock safety net of each plan and
+    ``plan_expansions`` its expansion budget (what really bounds it); ``park_hold`` [s].
     After each action, :attr:`phase` and :attr:`plan_index` say what the driver was doing (the
     recorder's columns); :attr:`plans` and :attr:`plan_info` hold every plan made."""
 
@@ -61,8 +62,9 @@ class PhaseDriver:
     cameras = False
 
     def __init__(self, scn: Scenario, prof: DriverProfile, rng: np.random.Generator, replan: ReplanRule,
-                 plan_timeout: float, park_hold: float, vcfg, dt: float):
+                 plan_timeout: float, plan_expansions: int, park_hold: float, vcfg, dt: float):
         self.scn, self.prof, self.rng, self.rule = scn, prof, rng, replan
+        self.plan_expansions = plan_expansions
         self.plan_timeout, self.park_hold, self.vcfg, self.dt = plan_timeout, park_hold, vcfg, dt
         self.plans: list[Path] = []
         self.plan_info: list[dict] = []
@@ -80,7 +82,8 @@ class PhaseDriver:
     def _plan(self, st: SimState, start_dir: int, why: str):
         v = st.vehicle
         res = plan_for_driver(self.scn.with_start([v.x, v.y, v.yaw]), self.prof, start_dir=start_dir,
-                              start_steer=v.steer, timeout_s=self.plan_timeout)
+                              start_steer=v.steer, timeout_s=self.plan_timeout,
+                              max_expansions=self.plan_expansions)
         self.plan_info.append({"success": res.success, "reason": res.reason, "solve_time_s": res.solve_time_s,
                                "expansions": res.expansions, "t": st.t, "why": why, **res.stats})
         if res.success:

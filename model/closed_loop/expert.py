@@ -38,7 +38,8 @@ class ExpertPlanningFailed(RuntimeError):
 
 class ExpertPolicy:
     """See the module docstring. ``profile`` sets the route preferences (the tracking profile of the
-    loop); ``plan_timeout`` [s] bounds each solve; ``replan`` is the re-plan rule; ``window`` [m] is the
+    loop); ``plan_timeout`` [s] is each solve's wall-clock safety net (the solves are bounded by
+    expansions; one past it fails, reported as such); ``replan`` is the re-plan rule; ``window`` [m] is the
     look-ahead handed to the loop;
     ``min_segment`` [m] the loop's :func:`model.closed_loop.control.segment_path` setting (a segment with
     that little left counts as driven, as the tracker skips such a rest)."""
@@ -46,7 +47,7 @@ class ExpertPolicy:
     name = "expert"
     cameras = False  # it plans from the state alone
 
-    def __init__(self, scene: Scene, profile: DriverProfile, plan_timeout: float = 8.0,
+    def __init__(self, scene: Scene, profile: DriverProfile, plan_timeout: float = 120.0,
                  replan: ReplanRule = DEFAULT_REPLAN, window: float = 8.0, min_segment: float = 0.15):
         self.scene, self.profile, self.min_segment = scene, profile, min_segment
         self.plan_timeout, self.rule, self.window = plan_timeout, replan, window

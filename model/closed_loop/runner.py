@@ -86,7 +86,7 @@ class ClosedLoopConfig:
     driver: str = "steady"
     sim_preset: str = "default"
     compare_expert: bool = True
-    expert_plan_timeout: float = 8.0
+    expert_plan_timeout: float = 120.0  # a safety net: the expert's solves are bounded by expansions
     expert_max_replans: int = DEFAULT_REPLAN.max_replans
     video_dir: str | None = None
     device: str = "cpu"
