@@ -2,28 +2,32 @@
 
 A policy (the trained planner, or the expert) hands over a :class:`LocalPlan` every policy period
 (5 Hz): poses in ``base_link`` of that moment and a motion state (+1 forward / -1 reverse) per pose.
-:func:`make_segment` keeps the plan's **first direction segment** -- the part up to the first change
-of motion state -- as the path to follow, in ``map``; its end is a stop point (a cusp or the end of
-the manoeuvre) unless the plan was cut by its horizon while still moving. :func:`track_step` then
-drives one physics step with the expert's own tracking controller (:mod:`datagen.driving.controller`: the
-rear-wheel feedback steering law, the speed profile that comes to rest at the stop point, rate-
-limited pedals and wheel) and adds a **stop-and-shift**: when the segment's direction differs from
-the gear, the car brakes to a standstill, stands ``shift_pause`` seconds (dialling in steering) and
-changes gear before it drives on.
+:func:`make_segment` keeps the plan's **current direction run** -- from where the car is up to the next
+change of motion state -- fits it (:func:`fit_path`) and turns it into the path to follow, in ``map``;
+its end is a stop point (a cusp or the end of the manoeuvre) unless the plan was cut by its horizon
+while still moving. :func:`track_step` then drives one physics step with the expert's own tracking
+controller (:mod:`datagen.driving.controller`: the rear-wheel feedback steering law, the speed profile
+that comes to rest at the stop point, rate-limited pedals and wheel) and adds a **stop-and-shift**: when
+the segment's direction differs from the gear, the car brakes to a standstill, stands ``shift_pause``
+seconds (dialling in steering) and changes gear before it drives on -- the gear never changes while the
+car moves.
 
 Rules where the planner's output is ambiguous (documented choices):
 
 * near-waypoint motion: motion states are smoothed by a majority vote over 3 neighbours, so one
   stray waypoint does not make a cusp;
-* a leading run shorter than ``min_segment`` followed by a run of the other direction is the rest
-  of a cusp the car has already reached: it is skipped;
-* a segment whose end lies behind the car in its own direction of travel (geometry and motion state
-  disagree), or that is shorter than 5 cm, means "stand": the car holds on the brake;
-* the path is the waypoints themselves, not re-anchored at the car (a path drawn from the car to the
-  first waypoint would hide the car's offset from the plan from the feedback law);
-* headings: the planner's yaw where it predicts one, else the path's tangent (central differences,
-  turned by pi when reversing). Curvature is the steering curvature ``d(yaw)/ds * direction``,
-  smoothed over ~0.5 m and clipped to the car's lock;
+* the cusp rule: a leading run is driven as long as its waypoints reach more than ``reach_tol``
+  (5 cm) ahead of the car (arc length left after the car's projection on them), however short it is;
+  only a run the car has reached or passed is skipped for the next one;
+* the path is re-anchored at the car: it starts at the car's position and runs through the run's
+  waypoints beyond the car's projection; x and y are smoothing splines over the waypoint index (the
+  prediction's time axis; smoothing by generalised cross-validation, pinned at the car), so jitter
+  between waypoints does not steer. A run of fewer than 4 waypoints is followed as a polyline;
+* headings are the fitted path's tangent (turned by pi when reversing); the planner's own yaw is not
+  used. Curvature is the steering curvature ``d(yaw)/ds * direction``, smoothed over ~0.5 m and
+  clipped to the car's lock;
+* a path shorter than 5 cm means "stand": the car holds on the brake; so does a plan whose every run
+  has been reached (the predicted end);
 * the speed profile aims ``STOP_LEAD`` (5 cm) before the stop point, what the brake lag adds back.
 """
 
@@ -34,7 +38,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from datagen.driving.controller import Hands, SegmentRef, hands_step, speed_reference, steer_target
+from scipy.interpolate import make_smoothing_spline
+
+from datagen.driving.controller import Hands, SegmentRef, _nearest_on_polyline, hands_step, speed_reference, steer_target
 from datagen.driving.drivers import DriverProfile, get_profile
 from parksim.config import VehicleConfig
 from parksim.geometry import pose_from_frame
@@ -44,6 +50,7 @@ RESAMPLE_DS = 0.1  # m, spacing of the followed path
 MIN_PATH = 0.05  # m, shorter segments mean "stand"
 OPEN_END_EXTRA = 3.0  # m added to an open segment's stop point (the horizon is no stop)
 STOP_LEAD = 0.05  # m, the speed profile aims this much before the stop point (brake lag)
+REACH_TOL = 0.05  # m, a leading run reaching no farther ahead of the car than this counts as driven
 
 
 def tracking_profile(base: str = "steady") -> DriverProfile:
@@ -108,70 +115,91 @@ def _runs(m: np.ndarray) -> list[tuple[int, int]]:
     return [(b[i], b[i + 1] - 1) for i in range(len(b) - 1)]
 
 
-def _headings(xy: np.ndarray, yaw: np.ndarray, direction: int) -> np.ndarray:
-    """Unwrapped yaw per point: the given one where finite, else the path's tangent (central differences
-    over the waypoints; row 0, the car, joins in only when there are fewer than 2 waypoints), turned by pi
-    when reversing."""
-    out = np.array(yaw, dtype=np.float64)
-    if not np.isfinite(out).all():
-        pts = xy[1:] if len(xy) > 2 else xy
-        dx, dy = (np.gradient(pts[:, k]) for k in (0, 1))
-        tangent = np.arctan2(dy, dx) + (math.pi if direction < 0 else 0.0)
-        if len(xy) > 2:
-            tangent = np.concatenate([[out[0] if math.isfinite(out[0]) else 0.0], tangent])
-        out = np.where(np.isfinite(out), out, tangent)
-    return np.unwrap(out)
+def _ahead(xy: np.ndarray, d: int) -> tuple[float, int]:
+    """How far a run's waypoints ``xy`` (K, 2, ``base_link``) still reach ahead of the car (the origin) in
+    direction ``d`` [m, <= 0 when the car has reached or passed their end], and the index of the first
+    waypoint beyond the car's projection on them."""
+    if len(xy) == 1:
+        return float(d * xy[0, 0]), 0
+    p = np.ascontiguousarray(np.column_stack([xy, np.zeros(len(xy))]))
+    j, t, _, _ = _nearest_on_polyline(p, 0.0, 0.0)
+    seg = np.hypot(*np.diff(xy, axis=0).T)
+    if j == len(seg) - 1 and t >= 1.0:  # at or past the end: along the car's axis
+        return float(min(d * xy[-1, 0], 0.0)), len(xy)
+    return float(seg.sum() - seg[:j].sum() - t * seg[j]), j + 1
 
 
-def segment_path(plan: LocalPlan, min_segment: float = 0.15) -> tuple[int, np.ndarray, bool] | None:
-    """The first direction segment of ``plan`` in ``base_link``: ``(direction, poses (K, 3), ends_in_stop)``,
-    or None when the plan says stand (see the module rules)."""
+def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL) -> tuple[int, np.ndarray, np.ndarray, bool] | None:
+    """The direction run of ``plan`` to drive now, in ``base_link``: ``(direction, xy (K, 2), t (K,),
+    ends_in_stop)`` -- the car's position (row 0, ``t = 0``) and the run's waypoints still ahead of it,
+    with ``t`` their waypoint index (the prediction's time axis) -- or None when the plan says stand.
+    A leading run is skipped only when it reaches no more than ``reach_tol`` ahead of the car."""
     if len(plan.poses) == 0:
         return None
     m = _smooth_motion(plan.motion)
     runs = _runs(m)
-    pts = np.vstack([np.zeros((1, 3)), plan.poses])  # row 0: the car now
-    pts[0, 2] = 0.0
-    i = 0
-    while i + 1 < len(runs):
-        a, b = runs[i]
-        seg = pts[a:b + 2, :2]  # the run's points and the one before it
-        if np.hypot(*np.diff(seg, axis=0).T).sum() >= min_segment:
+    xy_all = np.asarray(plan.poses, dtype=np.float64)[:, :2]
+    for i, (a, b) in enumerate(runs):
+        d = int(m[a])
+        rem, first = _ahead(xy_all[a:b + 1], d)
+        if rem > reach_tol:
             break
-        i += 1
-    a, b = runs[i]
-    d = int(m[a])
-    body = plan.poses[a:b + 1]
-    xy = np.vstack([[0.0, 0.0], body[:, :2]])
-    yaw = _headings(xy, np.concatenate([[0.0], body[:, 2]]), d)
+    else:
+        return None  # every run reached: the end of the plan
+    body = xy_all[a + first:b + 1]
+    idx = np.arange(a + first, b + 1, dtype=np.float64) + 1.0
+    xy = np.vstack([[0.0, 0.0], body])
+    t = np.concatenate([[0.0], idx])
     keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-3])
-    xy, yaw = xy[keep], yaw[keep]
+    xy, t = xy[keep], t[keep]
     stops = i + 1 < len(runs) or not plan.open_end
     length = float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
-    if length < MIN_PATH or d * xy[-1, 0] <= 0.0:
+    if length < MIN_PATH:
         return None
-    # the path is the planner's waypoints (not re-anchored at the car, so the controller sees the
-    # car's offset from them); the car's own pose starts it only when fewer than two remain
-    first = 1 if len(xy) > 2 else 0
-    return d, np.column_stack([xy, yaw])[first:], stops
+    return d, xy, t, stops
 
 
-def _resample(poses: np.ndarray, ds: float) -> tuple[np.ndarray, np.ndarray]:
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))])
-    n = max(2, int(math.ceil(s[-1] / ds)) + 1)
-    t = np.linspace(0.0, s[-1], n)
-    out = np.column_stack([np.interp(t, s, poses[:, k]) for k in range(3)])
-    return out, t
+def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE_DS) -> tuple[np.ndarray, np.ndarray]:
+    """A smooth path through the run ``xy`` (K, 2) with parameter ``t`` (K,) increasing, row 0 the car:
+    x(t) and y(t) are smoothing splines (:func:`scipy.interpolate.make_smoothing_spline`, smoothing by
+    generalised cross-validation) weighted to pass through the car (with fewer than 5 points: the
+    polyline), resampled every ``ds`` metres of arc. Returns ``(poses (n, 3) x, y, yaw [unwrapped, rad,
+    the tangent, turned by pi when reversing], s (n,) arc length [m])``."""
+    if len(xy) >= 5:
+        w = np.ones(len(xy))
+        w[0] = 1e3
+        sx = make_smoothing_spline(t, xy[:, 0], w=w)
+        sy = make_smoothing_spline(t, xy[:, 1], w=w)
+        tt = np.linspace(t[0], t[-1], 20 * len(t))
+        dense = np.column_stack([sx(tt), sy(tt)])
+        dense[0] = xy[0]
+    else:
+        dense = xy
+    keep = np.concatenate([[True], np.hypot(*np.diff(dense, axis=0).T) > 1e-6])
+    dense = dense[keep]
+    sd = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(dense, axis=0).T))])
+    n = max(2, int(math.ceil(sd[-1] / ds)) + 1)
+    s = np.linspace(0.0, sd[-1], n)
+    pts = np.column_stack([np.interp(s, sd, dense[:, k]) for k in (0, 1)])
+    if len(dense) > 2:  # the tangent from the dense curve (central differences), not from the coarse samples
+        g = np.column_stack([np.gradient(dense[:, k], sd) for k in (0, 1)])
+        yaw_d = np.unwrap(np.arctan2(g[:, 1], g[:, 0]))
+        yaw = np.interp(s, sd, yaw_d)
+    else:
+        yaw = np.full(n, math.atan2(*(dense[-1] - dense[0])[::-1]))
+    if direction < 0:
+        yaw = yaw + math.pi
+    return np.column_stack([pts, np.unwrap(yaw)]), s
 
 
-def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, min_segment: float = 0.15) -> Segment | None:
-    """:func:`segment_path` turned into a followable :class:`Segment` in ``map`` (``pose_map``: the
-    rear-axle pose at which the plan was made), or None to stand."""
-    sp = segment_path(plan, min_segment)
+def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: float = REACH_TOL) -> Segment | None:
+    """:func:`segment_path` fitted (:func:`fit_path`) and turned into a followable :class:`Segment` in
+    ``map`` (``pose_map``: the rear-axle pose at which the plan was made), or None to stand."""
+    sp = segment_path(plan, reach_tol)
     if sp is None:
         return None
-    d, local, stops = sp
-    dense, s = _resample(local, RESAMPLE_DS)
+    d, xy, t, stops = sp
+    dense, s = fit_path(xy, t, d)
     k = d * np.gradient(dense[:, 2], s) if len(s) > 1 else np.zeros(len(s))
     w = min(5, len(k))
     k = np.convolve(np.pad(k, (w // 2, w - 1 - w // 2), mode="edge"), np.ones(w) / w, mode="valid")

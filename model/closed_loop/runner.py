@@ -41,6 +41,7 @@ from datagen.driving.episode import motion_shots
 from model.closed_loop.control import (LocalPlan, TrackerState, make_segment, plan_from_prediction, track_step,
                                        tracking_profile)
 from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
+from model.closed_loop.oracle import OraclePolicy, OracleSpec, is_oracle
 from model.data.samples import target_in_ego
 from parksim.config import SimConfig
 from parksim.errors import UserError
@@ -62,7 +63,9 @@ class ClosedLoopConfig:
     ``policy_hz``: planner calls per second; ``max_time``: the time limit; ``settle_time``: standing
     still this long ends the episode early; ``outbound_radius``: distance of the body centre from the
     target slot centre that counts as leaving; ``shift_pause``: standing time before a gear change;
-    ``min_segment``: a shorter leading run before a reversal is skipped; ``driver``: the datagen driver
+    ``min_segment``: the expert's rest of a segment that counts as driven (:class:`ExpertPolicy`);
+    ``reach_tol``: the tracker's cusp rule -- a leading run whose end lies no more than this ahead of
+    the car is reached and the next run is driven (:func:`model.closed_loop.control.segment_path`); ``driver``: the datagen driver
     profile whose tracking settings (and, for the expert, route preferences) are used;
     ``compare_expert``: also drive the expert on each model task; ``video_dir``: write a replay of
     each failed task there; ``device``: torch device of the planner."""
@@ -73,6 +76,7 @@ class ClosedLoopConfig:
     outbound_radius: float = 20.0
     shift_pause: float = 0.4
     min_segment: float = 0.15
+    reach_tol: float = 0.05
     driver: str = "steady"
     sim_preset: str = "default"
     compare_expert: bool = True
@@ -88,8 +92,8 @@ class ClosedLoopConfig:
             raise UserError(f"policy rate {self.policy_hz} Hz must divide the physics rate {sim.physics_hz} Hz")
         if not (self.max_time > 0 and self.settle_time > 0 and self.outbound_radius > 0):
             raise UserError("max_time, settle_time and outbound_radius must be positive")
-        if self.shift_pause < 0 or self.min_segment < 0:
-            raise UserError("shift_pause and min_segment must be non-negative")
+        if self.shift_pause < 0 or self.min_segment < 0 or self.reach_tol < 0:
+            raise UserError("shift_pause, min_segment and reach_tol must be non-negative")
         tracking_profile(self.driver)  # an unknown driver is a UserError
 
     @property
@@ -226,7 +230,7 @@ def drive(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int = 0, trace: Tra
             outcome, reason = "planner_failure", str(e)
             break
         call_s.append(time.perf_counter() - t0)
-        seg = make_segment(plan, vs.pose, vcfg, cfg.min_segment)
+        seg = make_segment(plan, vs.pose, vcfg, cfg.reach_tol)
         if trace is not None:
             trace.t.append(st.t)
             trace.pose.append(vs.pose)
@@ -316,16 +320,29 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> dict:
                    expert=None, gear_shift_diff=None, plan_solve_s=float(sum(policy.plan_times)),
                    replans=policy.replans)
     else:
-        planner = _planner(checkpoint, cfg.device)
-        base["policy"] = planner.name
-        policy = ModelPolicy(planner, scene)
-        mismatch = calibration_mismatch(planner, policy.calibration)
-        renderer_for_video = policy.renderer
-        res = drive(scene, policy, cfg, int(seed), trace)
-        infer = policy.infer_s
-        res.update(infer_ms_mean=1000 * float(np.mean(infer)) if infer else None,
-                   infer_ms_max=1000 * float(np.max(infer)) if infer else None,
-                   render_ms_mean=1000 * float(np.mean(policy.render_s)) if policy.render_s else None)
+        if is_oracle(checkpoint):  # the expert's future in the model's output format; renders nothing
+            try:
+                policy = OraclePolicy(scene, OracleSpec.parse(checkpoint), tracking_profile(cfg.driver), int(seed))
+            except ExpertPlanningFailed as e:
+                res = {**base, "policy": OracleSpec.parse(checkpoint).name, "outcome": "planner_failure",
+                       "reason": str(e), "time_s": 0.0, "parking_time_s": None, "gear_shifts": 0, "n_shots": 0,
+                       "policy_calls": 0}
+                return {**res, "skipped": None, "wall_s": time.perf_counter() - t_wall}
+            base["policy"] = policy.name
+            res = drive(scene, policy, cfg, int(seed), trace)
+            res.update(infer_ms_mean=res["call_ms_mean"], infer_ms_max=res["call_ms_max"], render_ms_mean=None,
+                       replans=policy.replans)
+        else:
+            planner = _planner(checkpoint, cfg.device)
+            base["policy"] = planner.name
+            policy = ModelPolicy(planner, scene)
+            mismatch = calibration_mismatch(planner, policy.calibration)
+            renderer_for_video = policy.renderer
+            res = drive(scene, policy, cfg, int(seed), trace)
+            infer = policy.infer_s
+            res.update(infer_ms_mean=1000 * float(np.mean(infer)) if infer else None,
+                       infer_ms_max=1000 * float(np.max(infer)) if infer else None,
+                       render_ms_mean=1000 * float(np.mean(policy.render_s)) if policy.render_s else None)
         res["expert"], res["gear_shift_diff"] = None, None
         if cfg.compare_expert:
             try:
@@ -366,9 +383,11 @@ def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, w
     """Evaluate every task (on ``workers`` processes; 1 = in this process) -> result dicts in task order."""
     from tqdm import tqdm
 
-    if checkpoint != EXPERT and not Path(checkpoint).is_file():
+    if is_oracle(checkpoint):
+        OracleSpec.parse(checkpoint)  # a bad spec fails here, with a one-line message
+    elif checkpoint != EXPERT and not Path(checkpoint).is_file():
         raise UserError(f"no such checkpoint: {checkpoint}")
-    if checkpoint != EXPERT:
+    elif checkpoint != EXPERT:
         from model.predict import load_checkpoint
 
         load_checkpoint(checkpoint)  # a foreign file fails here, with a one-line message
