@@ -228,3 +228,26 @@ def test_rows_without_valid_waypoints_are_left_out():
     s = M.summarize(pred, gt, np.zeros((2, Q)), np.zeros((2, Q)), m, m, v, shots=np.array([1, 2]))
     assert s["samples"] == 1 and s["l2_m"] == pytest.approx(2.0) and s["hausdorff_m"] == pytest.approx(2.0)
     assert s["by_shots"]["2"]["samples"] == 0 and s["by_shots"]["2"]["l2_m"] is None
+
+
+def test_near_horizon_l2_of_an_error_growing_along_the_horizon():
+    gt = np.concatenate([line(), line()])
+    v = allvalid(n=2)
+    v[1, 3:] = False  # sample 1: only 3 valid waypoints
+    grow = 0.1 * np.arange(Q)  # waypoint i is 0.1 i m to the side
+    pred = gt + np.stack([np.zeros(Q), grow], -1)[None]
+    l1 = M.l2_prefix_per_sample(pred, gt, v, 5)
+    l2 = M.l2_prefix_per_sample(pred, gt, v, 10)
+    # sample 0: mean(0, .1, .2, .3, .4) = 0.2 over 1 s; mean(0 .. .9) = 0.45 over 2 s; mean(0 .. 2.9) = 1.45
+    # sample 1: only waypoints 0, 1, 2 valid -> mean(0, .1, .2) = 0.1 in both windows
+    assert l1 == pytest.approx([0.2, 0.1]) and l2 == pytest.approx([0.45, 0.1])
+    yaw = np.zeros((2, Q))
+    m = np.ones((2, Q), dtype=int)
+    s = M.summarize(pred, gt, yaw, yaw, m, m, v)
+    assert s["l2_1s_m"] == pytest.approx(0.15) and s["l2_2s_m"] == pytest.approx(0.275)
+    assert s["l2_m"] == pytest.approx((1.45 + 0.1) / 2)
+    # error by horizon: waypoints 0..2 seen by both samples (equal error), the rest by sample 0 alone
+    assert s["l2_by_horizon_m"] == pytest.approx(list(grow))
+    v[:, :] = False
+    assert np.isnan(M.error_by_horizon(pred, gt, v)).all()
+    assert np.isnan(M.l2_prefix_per_sample(pred, gt, v, 5)).all()

@@ -57,6 +57,8 @@ from parksim.geometry import wrap_angle
 
 FOURIER_COEFFS = 10
 HAUSDORFF_SUBDIV = 16
+NEAR_1S = 5  # waypoints in the first second at the 5 Hz recording rate (l2_1s_m)
+NEAR_2S = 10  # waypoints in the first two seconds (l2_2s_m)
 
 
 # ----------------------------------------------------------------------------- checks
@@ -103,6 +105,26 @@ def l2_per_sample(pred_xy, gt_xy, valid) -> np.ndarray:
     """Mean pointwise distance per sample, metres. Returns (N,), NaN where a row has no valid waypoint."""
     pred_xy, gt_xy, valid = _check(pred_xy, gt_xy, valid)
     return _masked_row_mean(np.linalg.norm(pred_xy - gt_xy, axis=-1), valid)
+
+
+def l2_prefix_per_sample(pred_xy, gt_xy, valid, k: int) -> np.ndarray:
+    """L2 over the first ``k`` waypoints only (their valid ones), metres: at the 5 Hz recording rate k = 5
+    is the first second (``l2_1s_m``), k = 10 the first two (``l2_2s_m``) -- the near horizon the closed
+    loop is sensitive to. (N,), NaN where a row has no valid waypoint among the first ``k``."""
+    pred_xy, gt_xy, valid = _check(pred_xy, gt_xy, valid)
+    if k < 1:
+        raise ValueError(f"k must be at least 1, got {k}")
+    return l2_per_sample(pred_xy[:, :k], gt_xy[:, :k], valid[:, :k])
+
+
+def error_by_horizon(pred_xy, gt_xy, valid) -> np.ndarray:
+    """Mean pointwise distance at each waypoint index over the samples where it is valid, metres. (Q,),
+    NaN where no sample has that waypoint."""
+    pred_xy, gt_xy, valid = _check(pred_xy, gt_xy, valid)
+    d = np.linalg.norm(pred_xy - gt_xy, axis=-1)
+    n = valid.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, np.where(valid, d, 0.0).sum(axis=0) / np.maximum(n, 1), np.nan)
 
 
 def fourier_descriptor(xy, valid, n_coeffs: int = FOURIER_COEFFS) -> np.ndarray:
@@ -344,6 +366,8 @@ def per_sample_metrics(pred_xy, gt_xy, pred_yaw, gt_yaw, pred_motion, gt_motion,
     out = {
         "has_points": valid.any(axis=1),
         "l2_m": l2_per_sample(pred_xy, gt_xy, valid),
+        "l2_1s_m": l2_prefix_per_sample(pred_xy, gt_xy, valid, NEAR_1S),
+        "l2_2s_m": l2_prefix_per_sample(pred_xy, gt_xy, valid, NEAR_2S),
         "fourier_diff": fourier_diff_per_sample(pred_xy, gt_xy, valid),
         "hausdorff_m": hausdorff_per_sample(pred_xy, gt_xy, valid),
         "ahe_deg": ahe,
@@ -373,6 +397,8 @@ def _block(ps: dict[str, np.ndarray], sel: np.ndarray) -> dict:
     return {
         "samples": int(sel.sum()),
         "l2_m": _nanmean(ps["l2_m"][sel]),
+        "l2_1s_m": _nanmean(ps["l2_1s_m"][sel]),
+        "l2_2s_m": _nanmean(ps["l2_2s_m"][sel]),
         "fourier_diff": _nanmean(ps["fourier_diff"][sel]),
         "hausdorff_m": _nanmean(ps["hausdorff_m"][sel]),
         "ahe_deg": _nanmean(ps["ahe_deg"][sel]),
@@ -418,15 +444,17 @@ def summarize(pred_xy, gt_xy, pred_yaw, gt_yaw, pred_motion, gt_motion, valid, s
     """All metrics of a batch as a JSON-ready dict (None where a figure is undefined).
 
     Top level: the figures of :func:`_block` over every sample with at least one valid waypoint
-    (``l2_m``, ``fourier_diff``, ``hausdorff_m``, ``ahe_deg``, ``motion_accuracy``, ``shift_error_m``,
+    (``l2_m``, ``l2_1s_m`` / ``l2_2s_m`` (first 5 / 10 waypoints), ``fourier_diff``, ``hausdorff_m``, ``ahe_deg``, ``motion_accuracy``, ``shift_error_m``,
     ``shift_count_accuracy`` and counts), ``shift_table`` (the kS[P_n] table, k from the window's true
-    shifts), ``shift_error_by_nth`` ({"P1": m, ...} over all windows). With ``shots`` (N,) int — the
+    shifts), ``shift_error_by_nth`` ({"P1": m, ...} over all windows), ``l2_by_horizon_m`` (Q,) the
+    mean error at each waypoint index (:func:`error_by_horizon`). With ``shots`` (N,) int — the
     shot category of each sample's episode (1..4) — also ``by_shots``: {"1": block + its shift_table, ...}.
     """
     ps = per_sample_metrics(pred_xy, gt_xy, pred_yaw, gt_yaw, pred_motion, gt_motion, valid)
     everything = np.ones(ps["has_points"].shape, dtype=bool)
     out = _block(ps, everything)
     out["shift_table"] = _shift_table(ps, everything)
+    out["l2_by_horizon_m"] = [_num(x) for x in error_by_horizon(pred_xy, gt_xy, valid)]
     out["shift_error_by_nth"] = {
         f"P{n + 1}": _nanmean(ps["error_m"][ps["has_points"], n]) for n in range(ps["error_m"].shape[1])
     }

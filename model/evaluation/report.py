@@ -218,6 +218,41 @@ def trajectory_figure(runs: dict[str, dict], cases: np.ndarray, path: Path) -> P
     return path
 
 
+def horizon_figure(preds: dict[str, dict], path: Path, record_hz: float = 5.0) -> Path:
+    """PNG of the mean waypoint error against the horizon (seconds ahead), one line per run, from the
+    dumped predictions (:func:`model.evaluation.metrics.error_by_horizon`); the 1 s and 2 s marks are the
+    ``l2_1s_m`` / ``l2_2s_m`` windows."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for name, data in preds.items():
+        e = M.error_by_horizon(data["pred_xy"], data["gt_xy"], data["valid"])
+        ax.plot((np.arange(len(e)) + 1) / record_hz, e, marker=".", label=name)
+    for t in (M.NEAR_1S / record_hz, M.NEAR_2S / record_hz):
+        ax.axvline(t, color="grey", lw=0.8, ls=":")
+    ax.set_xlabel("horizon [s]")
+    ax.set_ylabel("mean waypoint error [m]")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def near_horizon_table(runs: dict[str, dict]) -> str:
+    """Markdown: each run's L2 over the first 1 s, 2 s and the whole 6 s horizon."""
+    lines = ["| Run | L2 1 s (m) | L2 2 s (m) | L2 6 s (m) |", "|---|---|---|---|"]
+    for name, r in runs.items():
+        lines.append(f"| {name} | {_f(r.get('l2_1s_m'))} | {_f(r.get('l2_2s_m'))} | {_f(r.get('l2_m'))} |")
+    return "\n".join(lines)
+
+
 def load_npz(path: Path) -> dict:
     with np.load(path) as z:
         return {k: z[k] for k in z.files}
@@ -257,7 +292,9 @@ def write_report(report_dir: Path, n_cases: int = 6) -> Path:
                   f"episodes{trained}")
     md += ["", "## Comparison (paper Table I)", "", comparison_table(runs), "",
            "## Ablation (paper Table II)", "", ablation_table(runs), "",
-           "## Per episode shot category", "", per_category_table(runs), ""]
+           "## Per episode shot category", "", per_category_table(runs), "",
+           "## Near horizon", "", "The closed loop follows the first metres of a prediction: error over the first "
+           "1 s and 2 s (5 and 10 waypoints) beside the whole horizon.", "", near_horizon_table(runs), ""]
     figs = []
     for name, data in preds.items():
         cases = select_cases(data, n_cases)
@@ -268,6 +305,10 @@ def write_report(report_dir: Path, n_cases: int = 6) -> Path:
     if len(same) > 1:
         cases = select_cases(preds[same[0]], n_cases)
         figs.append(trajectory_figure({k: preds[k] for k in same}, cases, report_dir / "comparison_trajectories.png"))
+    if preds:
+        hp = horizon_figure(preds, report_dir / "error_by_horizon.png")
+        md += ["Mean waypoint error against the horizon (dotted: the 1 s and 2 s windows):", "",
+               f"![{hp.stem}]({hp.name})", ""]
     if figs:
         md += ["## Trajectories", "", "Blue: ground truth, red: prediction; dashed = reverse; circles / crosses = "
                "true / predicted gear-shift points; black arrow = ego, green = target slot.", ""]
