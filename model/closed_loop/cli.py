@@ -39,7 +39,14 @@ def register(subparsers) -> None:
         "orientation error, parking and inference time, and gear shifts against the expert on the same tasks.",
     )
     p.add_argument("--checkpoint", required=True,
-                   help="a checkpoint written by `parksim train`, or `expert` for the datagen expert (reference row)")
+                   help="a checkpoint written by `parksim train`, `expert` for the datagen expert (reference row), "
+                        "or `oracle`: a perfect planner -- the expert's own future from the current state in the "
+                        "model's output format (30 waypoints at 5 Hz, motion states, valid mask), followed through "
+                        "the same controller as a model; no cameras are rendered. Perturbations: "
+                        "`oracle:offset=D` (every waypoint D m sideways, + left, in base_link), `oracle:noise=S` "
+                        "(independent N(0, S) m on x and y of every waypoint, redrawn each tick from the task's "
+                        "seed), `oracle:horizon=K` (only the first K waypoints valid), combinable: "
+                        "`oracle:offset=0.15,noise=0.1`")
     p.add_argument("--slots", default="train",
                    help="train (target slots 0-15), heldout (H0-H15), all, or a comma list of slot labels "
                         "(default: train)")

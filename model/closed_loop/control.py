@@ -20,9 +20,11 @@ Rules where the planner's output is ambiguous (documented choices):
   (5 cm) ahead of the car (arc length left after the car's projection on them), however short it is;
   only a run the car has reached or passed is skipped for the next one;
 * the path is re-anchored at the car: it starts at the car's position and runs through the run's
-  waypoints beyond the car's projection; x and y are smoothing splines over the waypoint index (the
-  prediction's time axis; smoothing by generalised cross-validation, pinned at the car), so jitter
-  between waypoints does not steer. A run of fewer than 4 waypoints is followed as a polyline;
+  waypoints beyond the car's projection -- by default as a polyline; with ``fit="spline"`` x and y are
+  smoothing splines over the waypoint index (the prediction's time axis; smoothing by generalised
+  cross-validation, pinned at the car), so jitter between waypoints does not steer (a run of fewer
+  than 5 points stays a polyline). The spline is not the default: on the expert's dense plans it
+  lost one task of the control tests (H12/10) that the polyline parks;
 * headings are the fitted path's tangent (turned by pi when reversing); the planner's own yaw is not
   used. Curvature is the steering curvature ``d(yaw)/ds * direction``, smoothed over ~0.5 m and
   clipped to the car's lock;
@@ -50,6 +52,7 @@ RESAMPLE_DS = 0.1  # m, spacing of the followed path
 MIN_PATH = 0.05  # m, shorter segments mean "stand"
 OPEN_END_EXTRA = 3.0  # m added to an open segment's stop point (the horizon is no stop)
 STOP_LEAD = 0.05  # m, the speed profile aims this much before the stop point (brake lag)
+FITS = ("polyline", "spline")  # how the followed run is drawn through the waypoints (fit_path)
 REACH_TOL = 0.05  # m, a leading run reaching no farther ahead of the car than this counts as driven
 
 
@@ -126,7 +129,10 @@ def _ahead(xy: np.ndarray, d: int) -> tuple[float, int]:
     seg = np.hypot(*np.diff(xy, axis=0).T)
     if j == len(seg) - 1 and t >= 1.0:  # at or past the end: along the car's axis
         return float(min(d * xy[-1, 0], 0.0)), len(xy)
-    return float(seg.sum() - seg[:j].sum() - t * seg[j]), j + 1
+    rem = float(seg.sum() - seg[:j].sum() - t * seg[j])
+    if j == 0 and t <= 0.0:  # before the run's first waypoint: the way there counts too
+        rem += max(0.0, float(d * xy[0, 0]))
+    return rem, j + 1
 
 
 def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL) -> tuple[int, np.ndarray, np.ndarray, bool] | None:
@@ -159,13 +165,17 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL) -> tuple[int, np
     return d, xy, t, stops
 
 
-def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE_DS) -> tuple[np.ndarray, np.ndarray]:
-    """A smooth path through the run ``xy`` (K, 2) with parameter ``t`` (K,) increasing, row 0 the car:
+def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE_DS, fit: str = "polyline"
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """The path through the run ``xy`` (K, 2) with parameter ``t`` (K,) increasing, row 0 the car. With
+    ``fit="polyline"`` (the default) the polyline from the car through the waypoints; with ``"spline"``
     x(t) and y(t) are smoothing splines (:func:`scipy.interpolate.make_smoothing_spline`, smoothing by
     generalised cross-validation) weighted to pass through the car (with fewer than 5 points: the
     polyline), resampled every ``ds`` metres of arc. Returns ``(poses (n, 3) x, y, yaw [unwrapped, rad,
     the tangent, turned by pi when reversing], s (n,) arc length [m])``."""
-    if len(xy) >= 5:
+    if fit not in FITS:
+        raise ValueError(f"unknown path fit {fit!r}: use one of {FITS}")
+    if fit == "spline" and len(xy) >= 5:
         w = np.ones(len(xy))
         w[0] = 1e3
         sx = make_smoothing_spline(t, xy[:, 0], w=w)
@@ -192,14 +202,15 @@ def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE
     return np.column_stack([pts, np.unwrap(yaw)]), s
 
 
-def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: float = REACH_TOL) -> Segment | None:
+def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: float = REACH_TOL, fit: str = "polyline"
+                 ) -> Segment | None:
     """:func:`segment_path` fitted (:func:`fit_path`) and turned into a followable :class:`Segment` in
     ``map`` (``pose_map``: the rear-axle pose at which the plan was made), or None to stand."""
     sp = segment_path(plan, reach_tol)
     if sp is None:
         return None
     d, xy, t, stops = sp
-    dense, s = fit_path(xy, t, d)
+    dense, s = fit_path(xy, t, d, fit=fit)
     k = d * np.gradient(dense[:, 2], s) if len(s) > 1 else np.zeros(len(s))
     w = min(5, len(k))
     k = np.convolve(np.pad(k, (w // 2, w - 1 - w // 2), mode="edge"), np.ones(w) / w, mode="valid")

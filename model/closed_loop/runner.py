@@ -65,7 +65,9 @@ class ClosedLoopConfig:
     target slot centre that counts as leaving; ``shift_pause``: standing time before a gear change;
     ``min_segment``: the expert's rest of a segment that counts as driven (:class:`ExpertPolicy`);
     ``reach_tol``: the tracker's cusp rule -- a leading run whose end lies no more than this ahead of
-    the car is reached and the next run is driven (:func:`model.closed_loop.control.segment_path`); ``driver``: the datagen driver
+    the car is reached and the next run is driven (:func:`model.closed_loop.control.segment_path`);
+    ``path_fit``: how the tracker draws the run through the waypoints (``polyline`` or ``spline``,
+    :func:`model.closed_loop.control.fit_path`); ``driver``: the datagen driver
     profile whose tracking settings (and, for the expert, route preferences) are used;
     ``compare_expert``: also drive the expert on each model task; ``video_dir``: write a replay of
     each failed task there; ``device``: torch device of the planner."""
@@ -77,6 +79,7 @@ class ClosedLoopConfig:
     shift_pause: float = 0.4
     min_segment: float = 0.15
     reach_tol: float = 0.05
+    path_fit: str = "polyline"
     driver: str = "steady"
     sim_preset: str = "default"
     compare_expert: bool = True
@@ -95,6 +98,8 @@ class ClosedLoopConfig:
         if self.shift_pause < 0 or self.min_segment < 0 or self.reach_tol < 0:
             raise UserError("shift_pause, min_segment and reach_tol must be non-negative")
         tracking_profile(self.driver)  # an unknown driver is a UserError
+        if self.path_fit not in ("polyline", "spline"):
+            raise UserError(f"path_fit must be polyline or spline, got {self.path_fit!r}")
 
     @property
     def sim(self) -> SimConfig:
@@ -230,7 +235,7 @@ def drive(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int = 0, trace: Tra
             outcome, reason = "planner_failure", str(e)
             break
         call_s.append(time.perf_counter() - t0)
-        seg = make_segment(plan, vs.pose, vcfg, cfg.reach_tol)
+        seg = make_segment(plan, vs.pose, vcfg, cfg.reach_tol, cfg.path_fit)
         if trace is not None:
             trace.t.append(st.t)
             trace.pose.append(vs.pose)

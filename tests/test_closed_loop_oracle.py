@@ -1,0 +1,99 @@
+"""The oracle planner: spec parsing, labels made by the dataset's code, and one task parked end to end."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from datagen.driving.episode import run_episode
+from model.closed_loop.control import LocalPlan, make_segment, segment_path, tracking_profile
+from model.closed_loop.oracle import OracleSpec, driving_motion, future_from_episode, is_oracle
+from model.closed_loop.runner import ClosedLoopConfig, evaluate_task
+from model.data.samples import future_targets
+from datagen.dataset import recording as R
+from parksim.config import SimConfig
+from parksim.errors import UserError
+from parksim.tasks import Task, make_scene
+
+
+def test_parse_oracle_spec():
+    assert OracleSpec.parse("oracle") == OracleSpec()
+    s = OracleSpec.parse("oracle:offset=0.15,noise=0.1")
+    assert (s.offset, s.noise, s.horizon) == (0.15, 0.1, 30) and s.name == "oracle:offset=0.15,noise=0.1"
+    assert OracleSpec.parse("oracle:horizon=5").horizon == 5
+    assert is_oracle("oracle:noise=1") and is_oracle("oracle") and not is_oracle("runs/oracle.pt")
+    for bad in ("oracle:", "oracle:offset", "oracle:speed=1", "oracle:noise=-1", "oracle:horizon=0",
+                "oracle:horizon=31", "oracle:horizon=2.5", "oracle:offset=x", "oracle:noise=1,noise=2", "oracles"):
+        with pytest.raises(UserError):
+            OracleSpec.parse(bad)
+
+
+def test_driving_motion_fills_stationary_waypoints():
+    v = np.ones(6, bool)
+    # standing at a cusp keeps the direction driven before it, leading stands take the state's own
+    assert driving_motion(np.array([1, 1, 0, 0, -1, -1]), v).tolist() == [1, 1, 1, 1, -1, -1]
+    assert driving_motion(np.array([0, 0, -1, -1, 0, 0]), v).tolist() == [-1, -1, -1, -1, -1, -1]
+    assert driving_motion(np.array([0, 0, -1, -1, 0, 0]), v, current=1).tolist() == [1, 1, -1, -1, -1, -1]
+
+
+def test_future_from_episode_is_the_dataset_target():
+    cfg = SimConfig()
+    scene = make_scene(Task("5", 0, 100), cfg)
+    res = run_episode(scene, tracking_profile(), 100)
+    steps = R.frame_steps(len(res.t), cfg.physics_hz, 5.0)
+    thr_in = np.concatenate([[0.0], res.controls[:-1, 0]])
+    stats = R.slice_stats(res.t, res.state[:, :2], res.state[:, 3], thr_in, res.gear, steps)
+    lab = R.frame_labels(res.state[:, 3], res.gear, steps, stats)
+    poses = res.state[steps, :3]
+    for j in (stats.frame_start, stats.frame_start + 7, stats.frame_end - 3):
+        want = future_targets(poses, lab.motion, lab.valid, j, 30)
+        got = future_from_episode(res, int(steps[j]), poses[j], 30)
+        np.testing.assert_array_equal(got.waypoints, want.waypoints)
+        np.testing.assert_array_equal(got.motion, want.motion)
+        np.testing.assert_array_equal(got.valid, want.valid)
+
+
+def _plan(xs, motion):
+    xs = np.asarray(xs, float)
+    return LocalPlan(np.column_stack([xs, np.zeros_like(xs), np.full_like(xs, np.nan)]), np.asarray(motion, np.int8))
+
+
+def test_a_short_correction_run_ahead_of_the_car_is_driven_not_skipped():
+    # 0.10 m forward left before the reversal: still ahead of the car -> drive it (old rule skipped < 0.15 m)
+    plan = _plan([0.05, 0.10, 0.10, -0.2, -0.5, -0.8], [1, 1, 1, -1, -1, -1])
+    d, xy, _, stops = segment_path(plan)
+    assert d == 1 and stops and xy[-1, 0] == pytest.approx(0.10)
+    # reached (3 cm left): the reverse run is driven
+    plan = _plan([0.02, 0.03, 0.03, -0.2, -0.5, -0.8], [1, 1, 1, -1, -1, -1])
+    assert segment_path(plan)[0] == -1
+    seg = make_segment(_plan([0.05, 0.10, 0.10, -0.2, -0.5, -0.8], [1, 1, 1, -1, -1, -1]), [0.0, 0.0, 0.0],
+                       SimConfig().vehicle)
+    assert seg.direction == 1 and seg.stop_s == pytest.approx(0.10, abs=1e-6)
+
+
+def test_no_gear_shift_while_moving():
+    import math
+
+    from model.closed_loop.control import TrackerState, track_step
+    from parksim.vehicle import Gear, VehicleState
+
+    vcfg = SimConfig().vehicle
+    seg = make_segment(_plan([-0.3, -0.6, -0.9, -1.2, -1.5, -1.8], [-1] * 6), [0.0, 0.0, 0.0], vcfg)
+    prof = tracking_profile()
+    rng = np.random.default_rng(0)
+    ts = TrackerState(gear=Gear.D)
+    vs = VehicleState(0.0, 0.0, 0.0, v=0.8, gear=Gear.D)
+    from parksim.vehicle import step_vehicle
+
+    for _ in range(200):
+        ts, c = track_step(ts, seg, vs, prof, vcfg, 0.02, rng, 0.4)
+        if c.gear != vs.gear:
+            assert vs.v == 0.0  # the gear changes only while the car stands
+        vs = step_vehicle(vs, c, vcfg, 0.02)
+    assert ts.gear == Gear.R and vs.v < 0 and not math.isnan(vs.x)
+
+
+def test_the_oracle_parks_a_fixed_task():
+    cfg = ClosedLoopConfig(compare_expert=False)
+    r = evaluate_task("oracle", ("10", 16, 100), cfg)
+    assert r["outcome"] == "success" and r["policy"] == "oracle" and r["render_ms_mean"] is None, r
