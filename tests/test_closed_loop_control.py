@@ -40,21 +40,25 @@ def test_first_direction_segment_ends_at_the_reversal_and_ignores_one_stray_stat
     back, mb = _line(2.7, 0.5, 8, -1)
     poses, motion = np.vstack([fwd, back]), np.concatenate([mf, mb])
     motion[4] = -1  # one stray waypoint
-    d, path, stops = segment_path(LocalPlan(poses, motion, open_end=True))
-    assert d == 1 and stops and len(path) == 10 and path[-1, 0] == pytest.approx(3.0)
-    np.testing.assert_allclose(path[:, 2], 0.0, atol=1e-12)
+    d, xy, t, stops = segment_path(LocalPlan(poses, motion, open_end=True))
+    # re-anchored at the car: row 0 is the car, then the 10 forward waypoints
+    assert d == 1 and stops and len(xy) == 11 and xy[-1, 0] == pytest.approx(3.0)
+    np.testing.assert_allclose(xy[0], 0.0) and np.testing.assert_allclose(t, np.arange(11))
 
 
-def test_a_short_leading_run_before_a_reversal_is_the_rest_of_a_reached_cusp():
-    stub, ms = _line(0.03, 0.08, 2, 1)
+def test_a_leading_run_the_car_has_reached_is_skipped_a_short_one_ahead_is_not():
+    stub, ms = _line(0.01, 0.03, 2, 1)  # reaches 3 cm ahead: the car is at the cusp
     back, mb = _line(-0.2, -3.0, 12, -1)
-    d, path, stops = segment_path(LocalPlan(np.vstack([stub, back]), np.concatenate([ms, mb])), min_segment=0.15)
-    assert d == -1 and path[-1, 0] == pytest.approx(-3.0) and stops
+    d, xy, _, stops = segment_path(LocalPlan(np.vstack([stub, back]), np.concatenate([ms, mb])), reach_tol=0.05)
+    assert d == -1 and xy[-1, 0] == pytest.approx(-3.0) and stops
+    stub, ms = _line(0.03, 0.08, 2, 1)  # 8 cm still ahead: driven (the old 0.15 m rule skipped it)
+    d, xy, _, stops = segment_path(LocalPlan(np.vstack([stub, back]), np.concatenate([ms, mb])), reach_tol=0.05)
+    assert d == 1 and stops and xy[-1, 0] == pytest.approx(0.08)
     # reversing: the tangent heading of a straight backwards line is the car's own heading (0), not pi
-    wp = np.vstack([stub, back]).copy()
+    wp = np.vstack([_line(0.01, 0.03, 2, 1)[0], back]).copy()
     wp[:, 2] = np.nan
-    _, path, _ = segment_path(LocalPlan(wp, np.concatenate([ms, mb])))
-    np.testing.assert_allclose(np.cos(path[1:, 2]), 1.0, atol=1e-9)
+    seg = make_segment(LocalPlan(wp, np.concatenate([ms, mb])), [0.0, 0.0, 0.0], V)
+    np.testing.assert_allclose(np.cos(seg.ref.poses[:, 2]), 1.0, atol=1e-9)
 
 
 def test_stand_when_the_plan_is_empty_tiny_or_contradicts_its_motion():
@@ -65,18 +69,20 @@ def test_stand_when_the_plan_is_empty_tiny_or_contradicts_its_motion():
     assert segment_path(LocalPlan(behind, m)) is None
 
 
-def test_segment_of_a_reverse_arc_has_the_steering_curvature_in_map():
+@pytest.mark.parametrize("fit", ["polyline", "spline"])
+def test_segment_of_a_reverse_arc_has_the_steering_curvature_in_map(fit):
     delta = math.radians(20.0)
     t = np.arange(1, 16) * 0.2
     x, y, yaw = integrate_pose(0.0, 0.0, 0.0, -1.0, delta, V.wheelbase, t)  # reversing on an arc
     local = np.column_stack([x, y, yaw])
     pose = np.array([12.0, -3.0, 0.7])
-    seg = make_segment(LocalPlan(local, np.full(len(t), -1, np.int8)), pose, V)
+    seg = make_segment(LocalPlan(local, np.full(len(t), -1, np.int8)), pose, V, fit=fit)
     assert seg.direction == -1 and seg.stop_s == pytest.approx(seg.ref.length)
     k = math.tan(delta) / V.wheelbase
     np.testing.assert_allclose(seg.ref.curvature[3:-3], k, rtol=0.03)
-    np.testing.assert_allclose(seg.ref.length, 2.8, rtol=0.01)  # from the first waypoint (0.2 m out) on
-    np.testing.assert_allclose(seg.ref.poses[-1], pose_from_frame(local[-1], pose), atol=1e-9)
+    np.testing.assert_allclose(seg.ref.length, 3.0, rtol=0.01)  # re-anchored: from the car on
+    np.testing.assert_allclose(seg.ref.poses[0, :2], pose[:2], atol=1e-9)
+    np.testing.assert_allclose(seg.ref.poses[-1, :2], pose_from_frame(local[-1], pose)[:2], atol=1e-6)
 
 
 def test_stop_and_shift_brakes_to_rest_waits_then_changes_gear():
