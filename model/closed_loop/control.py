@@ -130,8 +130,8 @@ def _ahead(xy: np.ndarray, d: int) -> tuple[float, int]:
     if j == len(seg) - 1 and t >= 1.0:  # at or past the end: along the car's axis
         return float(min(d * xy[-1, 0], 0.0)), len(xy)
     rem = float(seg.sum() - seg[:j].sum() - t * seg[j])
-    if j == 0 and t <= 0.0:  # before the run's first waypoint: the way there counts too, and it is kept
-        return rem + max(0.0, float(d * xy[0, 0])), 0
+    if j == 0 and t <= 0.0:  # before the run's first waypoint: the way there counts too
+        rem += max(0.0, float(d * xy[0, 0]))
     return rem, j + 1
 
 
@@ -160,7 +160,7 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL) -> tuple[int, np
     xy, t = xy[keep], t[keep]
     stops = i + 1 < len(runs) or not plan.open_end
     length = float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
-    if length < MIN_PATH or d * xy[-1, 0] <= 0.0:  # too short, or its end behind the car in its direction
+    if length < MIN_PATH:
         return None
     return d, xy, t, stops
 
