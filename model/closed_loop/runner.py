@@ -48,6 +48,7 @@ from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
 from model.closed_loop.control import (LocalPlan, TrackerState, make_segment, plan_from_prediction, track_step,
                                        tracking_profile)
 from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
+from model.closed_loop.oracle import OraclePolicy, OracleSpec, is_oracle
 from model.closed_loop.results import OUTCOMES, DriveResult, ExpertRun, TaskResult  # noqa: F401 (OUTCOMES re-exported)
 from model.data.samples import target_in_ego
 from parksim.config import SimConfig
@@ -70,7 +71,11 @@ class ClosedLoopConfig:
     ``policy_hz``: planner calls per second; ``max_time``: the time limit; ``settle_time``: standing
     still this long ends the episode early; ``outbound_radius``: distance of the body centre from the
     target slot centre that counts as leaving; ``shift_pause``: standing time before a gear change;
-    ``min_segment``: a shorter leading run before a reversal is skipped; ``driver``: the datagen driver
+    ``min_segment``: the expert's rest of a segment that counts as driven (:class:`ExpertPolicy`);
+    ``reach_tol``: the tracker's cusp rule -- a leading run whose end lies no more than this ahead of
+    the car is reached and the next run is driven (:func:`model.closed_loop.control.segment_path`);
+    ``path_fit``: how the tracker draws the run through the waypoints (``polyline`` or ``spline``,
+    :func:`model.closed_loop.control.fit_path`); ``driver``: the datagen driver
     profile whose tracking settings (and, for the expert, route preferences) are used;
     ``compare_expert``: also drive the expert on each model task; ``video_dir``: write a replay of
     each failed task there; ``device``: torch device of the planner; ``expert_max_replans``: the expert's
@@ -83,6 +88,8 @@ class ClosedLoopConfig:
     outbound_radius: float = 20.0
     shift_pause: float = 0.4
     min_segment: float = 0.15
+    reach_tol: float = 0.05
+    path_fit: str = "polyline"
     driver: str = "steady"
     sim_preset: str = "default"
     compare_expert: bool = True
@@ -98,9 +105,11 @@ class ClosedLoopConfig:
             raise UserError(f"policy rate {self.policy_hz} Hz must divide the physics rate {sim.physics_hz} Hz")
         if not (self.max_time > 0 and self.settle_time > 0 and self.outbound_radius > 0):
             raise UserError("max_time, settle_time and outbound_radius must be positive")
-        if self.shift_pause < 0 or self.min_segment < 0:
-            raise UserError("shift_pause and min_segment must be non-negative")
+        if self.shift_pause < 0 or self.min_segment < 0 or self.reach_tol < 0:
+            raise UserError("shift_pause, min_segment and reach_tol must be non-negative")
         tracking_profile(self.driver)  # an unknown driver is a UserError
+        if self.path_fit not in ("polyline", "spline"):
+            raise UserError(f"path_fit must be polyline or spline, got {self.path_fit!r}")
 
     @property
     def sim(self) -> SimConfig:
@@ -258,9 +267,9 @@ class PlannerDriver:
     :class:`ExpertPlanningFailed` ends the episode (``planner_failure``). ``call_s``: wall time of each
     call [s] (a planner that renders adds its last ``render_s``)."""
 
-    def __init__(self, planner, tracker: Tracker, period: int, vcfg, min_segment: float):
+    def __init__(self, planner, tracker: Tracker, period: int, vcfg, reach_tol: float, path_fit: str):
         self.planner, self.tracker, self.period = planner, tracker, period
-        self.vcfg, self.min_segment = vcfg, min_segment
+        self.vcfg, self.reach_tol, self.path_fit = vcfg, reach_tol, path_fit
         self.cameras = bool(getattr(planner, "cameras", False))
         self.call_s: list[float] = []
 
@@ -272,7 +281,8 @@ class PlannerDriver:
             return PolicyEnd("planner_failure", str(e))
         dt = time.perf_counter() - t0
         self.call_s.append(dt + (self.planner.render_s[-1] if self.cameras else 0.0))
-        return self.tracker.follow(make_segment(plan, obs.state.vehicle.pose, self.vcfg, self.min_segment), plan)
+        seg = make_segment(plan, obs.state.vehicle.pose, self.vcfg, self.reach_tol, self.path_fit)
+        return self.tracker.follow(seg, plan)
 
 
 def drive(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int = 0, trace: Trace | None = None) -> DriveResult:
@@ -286,7 +296,7 @@ def drive(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int = 0, trace: Tra
     rng = np.random.default_rng([seed, scene.slot.index, scene.task.spawn, 77])
     st = sim.initial_state()
     tracker = Tracker(TrackerState(gear=st.vehicle.gear), tracking_profile(cfg.driver), vcfg, dt, rng, cfg.shift_pause)
-    driver = PlannerDriver(policy, tracker, n_sub, vcfg, cfg.min_segment)
+    driver = PlannerDriver(policy, tracker, n_sub, vcfg, cfg.reach_tol, cfg.path_fit)
     speeds = [0.0]
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
                      outbound_radius=cfg.outbound_radius)
@@ -335,6 +345,15 @@ def _expert(scene: Scene, cfg: ClosedLoopConfig) -> ExpertPolicy:
     return ExpertPolicy(scene, tracking_profile(cfg.driver), cfg.expert_plan_timeout, rule, min_segment=cfg.min_segment)
 
 
+def _expert_run(scene: Scene, cfg: ClosedLoopConfig, seed: int) -> ExpertRun:
+    """The expert on the same task: the comparison row of a model's (or the oracle's) result."""
+    try:
+        e = drive(scene, _expert(scene, cfg), cfg, seed)
+        return ExpertRun(e.outcome, e.gear_shifts, e.time_s, e.reason)
+    except ExpertPlanningFailed as err:
+        return ExpertRun("planner_failure", None, 0.0, str(err))
+
+
 def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> TaskResult:
     """One task -> its :class:`TaskResult`. ``task`` is ``(slot, spawn, seed)``; ``checkpoint`` a path or
     ``"expert"``. Its ``to_dict()`` keys: ``slot``, ``spawn``, ``seed``, ``slot_set``, ``policy``, ``outcome``,
@@ -362,20 +381,24 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> TaskRe
         d = drive(scene, policy, cfg, int(seed), trace)
         res = TaskResult(**who, policy=EXPERT, outcome=d.outcome, reason=d.reason, drive=d,
                          plan_solve_s=float(sum(policy.plan_times)), replans=policy.replans)
+    elif is_oracle(checkpoint):  # the expert's future in the model's output format; renders nothing
+        spec = OracleSpec.parse(checkpoint)
+        try:
+            policy = OraclePolicy(scene, spec, tracking_profile(cfg.driver), int(seed))
+        except ExpertPlanningFailed as e:
+            return TaskResult(**who, policy=spec.name, outcome="planner_failure", reason=str(e),
+                              wall_s=time.perf_counter() - t_wall)
+        d = drive(scene, policy, cfg, int(seed), trace)
+        res = TaskResult(**who, policy=spec.name, outcome=d.outcome, reason=d.reason, drive=d, replans=policy.replans,
+                         expert=_expert_run(scene, cfg, int(seed)) if cfg.compare_expert else None)
     else:
         planner = _planner(checkpoint, cfg.device)
         policy = ModelPolicy(planner, scene)
         renderer_for_video = policy.renderer
         d = drive(scene, policy, cfg, int(seed), trace)
-        expert = None
-        if cfg.compare_expert:
-            try:
-                e = drive(scene, _expert(scene, cfg), cfg, int(seed))
-                expert = ExpertRun(e.outcome, e.gear_shifts, e.time_s, e.reason)
-            except ExpertPlanningFailed as err:
-                expert = ExpertRun("planner_failure", None, 0.0, str(err))
         res = TaskResult(**who, policy=planner.name, outcome=d.outcome, reason=d.reason, drive=d,
-                         infer_s=tuple(policy.infer_s), render_s=tuple(policy.render_s), expert=expert,
+                         infer_s=tuple(policy.infer_s), render_s=tuple(policy.render_s),
+                         expert=_expert_run(scene, cfg, int(seed)) if cfg.compare_expert else None,
                          calibration_mismatch=calibration_mismatch(planner, policy.calibration))
     video = None
     try:
@@ -408,9 +431,11 @@ def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, w
     (:meth:`TaskResult.to_dict`, the JSON form) in task order."""
     from tqdm import tqdm
 
-    if checkpoint != EXPERT and not Path(checkpoint).is_file():
+    if is_oracle(checkpoint):
+        OracleSpec.parse(checkpoint)  # a bad spec fails here, with a one-line message
+    elif checkpoint != EXPERT and not Path(checkpoint).is_file():
         raise UserError(f"no such checkpoint: {checkpoint}")
-    if checkpoint != EXPERT:
+    elif checkpoint != EXPERT:
         from model.predict import load_checkpoint
 
         load_checkpoint(checkpoint)  # a foreign file fails here, with a one-line message
