@@ -14,7 +14,9 @@ import sys
 from importlib.metadata import entry_points
 
 from parksim.config import SimConfig
-from parksim.errors import UserError
+from parksim.errors import UserError, check_out_file, writing
+
+PLOT_FORMATS = (".png", ".jpg", ".jpeg", ".pdf", ".svg")  # what `lot` writes (through matplotlib)
 
 
 def _add_task_args(p: argparse.ArgumentParser, spawn: bool = True) -> None:
@@ -33,10 +35,12 @@ def scene_from_args(args, cfg: SimConfig | None = None):
 
 
 def _cmd_lot(args) -> int:
+    check_out_file(args.out, "--out", PLOT_FORMATS)
+    scene = scene_from_args(args)
     from parksim.viz import plot_lot
 
-    scene = scene_from_args(args)
-    plot_lot(scene, args.out)
+    with writing(args.out, "--out"):
+        plot_lot(scene, args.out)
     print(f"wrote {args.out}")
     return 0
 
@@ -47,15 +51,22 @@ def _cmd_task(args) -> int:
     scene = scene_from_args(args)
     if not (args.export or args.export_mesh):
         raise UserError("nothing to do: give --export scenario.json and/or --export-mesh scene.glb")
+    if args.export:
+        check_out_file(args.export, "--export")
+    if args.export_mesh:
+        from parksim.render.cli import MESH_FORMATS
+
+        check_out_file(args.export_mesh, "--export-mesh", MESH_FORMATS)
     require_valid(scene)
     if args.export:
-        with open(args.export, "w") as f:
-            json.dump(scenario_dict(scene), f, indent=1)
+        text = json.dumps(scenario_dict(scene), indent=1)
+        with writing(args.export, "--export"), open(args.export, "w") as f:
+            f.write(text)
         print(f"wrote {args.export}")
     if args.export_mesh:
         from parksim.render.cli import export_mesh
 
-        export_mesh(scene, args.export_mesh)
+        export_mesh(scene, args.export_mesh, with_ego=args.with_ego)
         print(f"wrote {args.export_mesh}")
     return 0
 
@@ -65,12 +76,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     p = sub.add_parser("lot", help="draw the lot from above with a slot's spawn grid")
     _add_task_args(p)
-    p.add_argument("--out", required=True, help="output PNG")
+    p.add_argument("--out", required=True, help=f"output image ({', '.join(PLOT_FORMATS)})")
     p.set_defaults(func=_cmd_lot)
     p = sub.add_parser("task", help="export a task's planning problem (JSON) or 3D scene (glTF)")
     _add_task_args(p)
     p.add_argument("--export", help="write the parksim.scenario/1 JSON here")
-    p.add_argument("--export-mesh", help="write the scene mesh (map frame) as .glb here")
+    p.add_argument("--export-mesh", help="write the scene mesh (map frame) as .glb here; the ego car is left out "
+                                         "unless --with-ego")
+    p.add_argument("--with-ego", action="store_true", help="with --export-mesh: include the ego car at its start pose")
     p.set_defaults(func=_cmd_task)
     try:
         from parksim.render.cli import add_render_command

@@ -55,8 +55,10 @@ def test_bad_input_is_a_user_error(argv, tmp_path, monkeypatch):
 
 def test_export_mesh_is_in_the_map_frame(tmp_path):
     scene = make_scene(Task("3", 16, 0))
+    export_mesh(scene, str(tmp_path / "no_ego.glb"))
+    assert "ego" not in set(trimesh.load(str(tmp_path / "no_ego.glb")).geometry)  # by default: no ghost car
     path = tmp_path / "scene.glb"
-    export_mesh(scene, str(path))
+    export_mesh(scene, str(path), with_ego=True)
     sc = trimesh.load(str(path))
     assert {"solids", "lines", "marks", "asphalt", "ego"} <= set(sc.geometry)
     lot = scene.lot

@@ -30,6 +30,21 @@ from parksim.errors import UserError  # noqa: E402
 CAT_COLORS = {1: "#1f77b4", 2: "#2ca02c", 3: "#ff7f0e", 4: "#d62728"}
 
 
+def _read_json(path: Path, want: type = dict):
+    """``path``'s JSON value (of type ``want``); a truncated, binary or foreign file is a one-line
+    :class:`UserError` that names it."""
+    try:
+        value = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise UserError(f"{path} is not valid JSON (truncated or foreign?); re-run `parksim generate` on "
+                        f"{path.parent}") from None
+    except OSError as e:
+        raise UserError(f"cannot read {path}: {e.strerror or e}") from None
+    if not isinstance(value, want):
+        raise UserError(f"{path} does not hold a JSON {want.__name__}; re-run `parksim generate` on {path.parent}")
+    return value
+
+
 def load(dir_: str | Path) -> tuple[list[dict], F.Selection, dict]:
     """The raw pool (rows of the pool prefix, raw order), its selection and ``selection.json``."""
     from datagen.generation.generate import load_rows
@@ -39,14 +54,20 @@ def load(dir_: str | Path) -> tuple[list[dict], F.Selection, dict]:
     if not (d / "raw.jsonl").exists() or not sj.exists():
         raise UserError(f"{d} is not a finished generation directory (no raw.jsonl / selection.json); "
                         "run `parksim generate --out DIR` first")
-    saved = json.loads(sj.read_text())
+    saved = _read_json(sj)
+    run = _read_json(d / "run.json") if (d / "run.json").exists() else {}
+    try:
+        pool_size = int(saved["pool_size"])
+        tasks = int(run.get("tasks", sum(saved["quota"].values())))
+        chosen = list(saved["chosen"])
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise UserError(f"{sj} lacks or has a bad field {e}; re-run `parksim generate` on {d}") from None
     rows = load_rows(d / "raw.jsonl")
-    pool = [rows[i] for i in range(saved["pool_size"]) if i in rows]
-    if len(pool) != saved["pool_size"]:
-        raise UserError(f"{d}/raw.jsonl lacks rows of the recorded pool ({len(pool)} of {saved['pool_size']})")
-    run = json.loads((d / "run.json").read_text()) if (d / "run.json").exists() else {}
-    sel = F.select(pool, int(run.get("tasks", sum(saved["quota"].values()))))
-    if [r["index"] for r in sel.chosen] != saved["chosen"]:
+    pool = [rows[i] for i in range(pool_size) if i in rows]
+    if len(pool) != pool_size:
+        raise UserError(f"{d}/raw.jsonl lacks rows of the recorded pool ({len(pool)} of {pool_size})")
+    sel = F.select(pool, tasks)
+    if [r["index"] for r in sel.chosen] != chosen:
         raise UserError(f"{d}: selection.json does not match raw.jsonl (re-run `parksim generate` on it)")
     return pool, sel, saved
 

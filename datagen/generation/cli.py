@@ -37,7 +37,8 @@ def register_generate(subparsers) -> None:
 def cmd_generate(args) -> int:
     from datagen.generation.generate import GenerateOptions, generate
 
-    opts = GenerateOptions(tasks=args.tasks or DEFAULT_TASKS, out=Path(args.out), seed=args.seed, workers=args.workers,
+    tasks = DEFAULT_TASKS if args.tasks is None else args.tasks  # --tasks 0 is an error, not the default
+    opts = GenerateOptions(tasks=tasks, out=Path(args.out), seed=args.seed, workers=args.workers,
                            render=not args.no_render, ray=args.ray, record_hz=args.record_hz,
                            progress=not args.quiet)
     try:

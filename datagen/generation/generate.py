@@ -44,7 +44,7 @@ from datagen.generation import job as job
 from datagen.dataset import filtering as F
 from datagen.dataset import schema as S
 from datagen.dataset.reader import EpisodeFormatError, EpisodeReader
-from parksim.errors import UserError
+from parksim.errors import UserError, check_out_dir
 
 ROUND = 16 * 33  # target slots x spawn cells
 MANIFEST_FIELDS = ("episode_id", "file", "split", "task", "slot", "spawn", "seed", "driver", "driver_seed", "shots",
@@ -80,12 +80,28 @@ class GenerateOptions:
             raise UserError(f"--workers must be at least 1, got {self.workers}")
         if self.batch_size < 1:
             raise UserError("batch_size must be at least 1")
+        check_record_hz(self.record_hz, self.sim_preset)
 
     def pinned(self) -> dict[str, Any]:
         """The options a resumed run must share (worker count and backend may change)."""
         return {"tasks": self.tasks, "seed": self.seed, "render": self.render, "record_hz": self.record_hz,
                 "sim_preset": self.sim_preset, "batch_size": self.batch_size, "schema_version": S.SCHEMA_VERSION,
                 "code_version": S.code_version(), "drivers": list(job.driver_names())}
+
+
+def check_record_hz(record_hz: float, sim_preset: str = "default") -> None:
+    """A :class:`UserError` unless ``record_hz`` is a finite positive rate that divides the
+    preset's physics rate (every recorded frame is a physics step)."""
+    from parksim.config import SimConfig
+
+    physics_hz = SimConfig.preset(sim_preset).physics_hz
+    if not (isinstance(record_hz, (int, float)) and math.isfinite(record_hz) and record_hz > 0):
+        raise UserError(f"--record-hz must be a positive number of Hz, got {record_hz}")
+    ratio = physics_hz / record_hz
+    if abs(ratio - round(ratio)) > 1e-9:
+        divisors = [physics_hz / k for k in range(1, int(physics_hz) + 1) if (physics_hz / k) % 1 == 0]
+        raise UserError(f"--record-hz {record_hz:g} must divide the physics rate {physics_hz:g} Hz "
+                        f"(e.g. {', '.join(f'{v:g}' for v in divisors[:8])})")
 
 
 def raw_spec(i: int, seed: int, drivers: tuple[str, ...]) -> job.RawSpec:
@@ -125,8 +141,7 @@ def load_rows(path: Path) -> dict[int, dict]:
 
 def _check_run(opts: GenerateOptions) -> None:
     out = opts.out
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out} exists and is not a directory")
+    check_out_dir(out, "--out")
     out.mkdir(parents=True, exist_ok=True)
     run = out / "run.json"
     pinned = opts.pinned()

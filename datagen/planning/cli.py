@@ -7,8 +7,12 @@ Entry point (``pyproject.toml``, group ``parksim.commands``)::
 ``parksim plan --scenario scenario.json --json`` prints one JSON object
 ``{"success", "solve_time_s", "length_m", "gear_switches", "collision_free", "path": [[x, y, yaw,
 direction], ...], "reason", "expansions"}`` (path rows at most 0.1 m apart, the last one exactly at
-the goal). ``--png out.png`` draws the path over the lot. An unsolved scenario prints
-``success: false`` and exits 1; a missing or malformed file is a one-line error (exit 2).
+the goal). ``--png out.png`` draws the path over the lot.
+
+Exit status (the project's contract, see the README): 0 solved; 1 a valid scenario without a
+solution (``success: false`` with ``--json``, else the line ``parksim: no path: <reason> ...``);
+2 bad input (a missing, binary or malformed file, non-finite numbers, an unwritable ``--png``),
+one line ``parksim: error: ...``.
 """
 
 from __future__ import annotations
@@ -21,7 +25,9 @@ import numpy as np
 
 from datagen.planning.hybrid_astar import PlanResult, PlannerConfig, plan, warm_up
 from datagen.planning.scenario import Scenario
-from parksim.errors import UserError
+from parksim.errors import UserError, check_out_file, writing
+
+PNG_FORMATS = (".png", ".jpg", ".jpeg", ".pdf", ".svg")
 
 
 def register(subparsers) -> None:
@@ -36,14 +42,17 @@ def register(subparsers) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    """Run the command; returns the exit code (0 solved, 1 unsolved)."""
+    """Run the command; returns the exit code (0 solved, 1 no path; bad input raises UserError: 2)."""
     if not (args.timeout > 0 and math.isfinite(args.timeout)):
         raise UserError(f"--timeout must be a positive number of seconds, got {args.timeout}")
     scn = Scenario.load(args.scenario)
+    if args.png:
+        check_out_file(args.png, "--png", PNG_FORMATS)
     warm_up()  # JIT loading is not part of the solve time
     res = plan(scn, PlannerConfig.preset(args.preset), timeout_s=args.timeout)
     if args.png:
-        draw_plan(scn, res, args.png)
+        with writing(args.png, "--png"):
+            draw_plan(scn, res, args.png)
     if args.json:
         print(json.dumps(res.to_json()))
     else:
@@ -51,7 +60,7 @@ def handle(args: argparse.Namespace) -> int:
             print(f"solved in {res.solve_time_s * 1e3:.1f} ms: {res.length_m:.2f} m, {res.path.n_shots} shots "
                   f"({res.gear_switches} gear switches), collision-free: {res.collision_free}")
         else:
-            print(f"no path: {res.reason} ({res.solve_time_s:.2f} s, {res.expansions} expansions)")
+            print(f"parksim: no path: {res.reason} ({res.solve_time_s:.2f} s, {res.expansions} expansions)")
         if args.png:
             print(f"wrote {args.png}")
     return 0 if res.success else 1

@@ -5,11 +5,11 @@ The dict (written by ``parksim task --export``; see ``parksim.tasks.scenario_dic
     {"schema": "parksim.scenario/1",
      "vehicle": {"length", "width", "wheelbase", "rear_overhang", "max_steer"},
      "start": {"x", "y", "yaw"}, "goal": {"x", "y", "yaw"},
-     "obstacles": [{"id", "kind", "x", "y", "yaw", "length", "width"}, ...],
+     "obstacles": [{"id", "kind", "x", "y", "yaw", "length", "width"}, ...],  # kind: car, curb, wall, pillar
      "bounds": {"x_min", "y_min", "x_max", "y_max"}}
 
-Metres and radians in ``map``; poses at the rear axle; boxes by centre. Extra keys (``task``)
-are kept in ``extra`` and ignored by the planner.
+Metres and radians in ``map``; poses at the rear axle; boxes by centre. Every number must be
+finite. Extra keys (``task``) are kept in ``extra`` and ignored by the planner.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from datagen.planning.collision import car_geometry, pack_obstacles
 from parksim.errors import UserError
 
 SCHEMA = "parksim.scenario/1"
+OBSTACLE_KINDS = ("car", "curb", "wall", "pillar")  # cars get the planner's car margin, the rest the static one
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,9 @@ class VehicleDims:
     max_steer: float
 
     def __post_init__(self) -> None:
+        if not all(math.isfinite(v) for v in (self.length, self.width, self.wheelbase, self.rear_overhang,
+                                              self.max_steer)):
+            raise UserError("scenario vehicle: every dimension must be a finite number")
         if not (self.length > 0 and self.width > 0 and 0 < self.wheelbase < self.length):
             raise UserError("scenario vehicle: length, width and wheelbase must be positive, wheelbase < length")
         if not 0 <= self.rear_overhang < self.length:
@@ -96,12 +100,19 @@ class Scenario:
             for o in obs:
                 for k in ("x", "y", "yaw", "length", "width"):
                     o[k] = float(o[k])
+                    if not math.isfinite(o[k]):
+                        raise UserError(f"scenario obstacle {o.get('id')!r}: {k} must be a finite number, got {o[k]}")
                 if o["length"] <= 0 or o["width"] <= 0:
                     raise UserError(f"scenario obstacle {o.get('id')!r} has a non-positive size")
+                if o.get("kind") not in OBSTACLE_KINDS:
+                    raise UserError(f"scenario obstacle {o.get('id')!r}: kind {o.get('kind')!r} is not one of "
+                                    f"{', '.join(OBSTACLE_KINDS)}")
             b = d["bounds"]
             bounds = np.array([float(b[k]) for k in ("x_min", "y_min", "x_max", "y_max")])
         except (KeyError, TypeError, ValueError) as e:
             raise UserError(f"malformed scenario: missing or bad field {e}") from None
+        if not np.isfinite(bounds).all():
+            raise UserError(f"scenario bounds must be finite, got {bounds.tolist()}")
         if not (bounds[0] < bounds[2] and bounds[1] < bounds[3]):
             raise UserError("scenario bounds are empty")
         if not (np.isfinite(start).all() and np.isfinite(goal).all()):
@@ -117,9 +128,13 @@ class Scenario:
         if not p.is_file():
             raise UserError(f"scenario file not found: {p}")
         try:
-            d = json.loads(p.read_text())
+            d = json.loads(p.read_text(encoding="utf-8"))
+        except UnicodeDecodeError:
+            raise UserError(f"scenario file {p} is not a text (UTF-8 JSON) file") from None
         except json.JSONDecodeError as e:
             raise UserError(f"scenario file {p} is not valid JSON: {e.msg} at line {e.lineno}") from None
+        except OSError as e:
+            raise UserError(f"cannot read scenario file {p}: {e.strerror or e}") from None
         return cls.from_dict(d)
 
     def with_start(self, start) -> "Scenario":

@@ -10,7 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from parksim.errors import UserError
+from parksim.errors import UserError, check_out_dir, check_out_file, writing
 
 
 def register(subparsers) -> None:
@@ -65,6 +65,10 @@ def handler(args: argparse.Namespace) -> int:
         raise UserError(f"dataset directory not found: {args.data}")
     if args.batch_size < 1 or args.workers < 0 or (args.max_samples is not None and args.max_samples < 1):
         raise UserError("--batch-size and --max-samples must be >= 1 and --workers >= 0")
+    if args.dump_predictions is not None:
+        check_out_file(args.dump_predictions, "--dump-predictions", make_parent=True)
+    if args.report is not None:
+        check_out_dir(args.report, "--report")
     if args.threads is not None:
         if args.threads < 1:
             raise UserError("--threads must be >= 1")
@@ -74,6 +78,7 @@ def handler(args: argparse.Namespace) -> int:
     opts = EvalOptions(batch_size=args.batch_size, device=args.device, workers=args.workers,
                        max_samples=args.max_samples, progress=not args.no_progress)
     result, arrays = evaluate(args.checkpoint, args.data, args.split, opts, cache_dir=args.cache)
-    write_outputs(result, arrays, dump=args.dump_predictions, report=args.report, name=args.name)
+    with writing(args.dump_predictions or args.report, "the predictions or report"):
+        write_outputs(result, arrays, dump=args.dump_predictions, report=args.report, name=args.name)
     print(json.dumps(result, indent=1, allow_nan=False) if args.json else _table(result))
     return 0

@@ -19,7 +19,7 @@ import json
 import os
 from pathlib import Path
 
-from parksim.errors import UserError
+from parksim.errors import UserError, check_out_dir
 
 
 def register(subparsers) -> None:
@@ -76,6 +76,9 @@ def run(args) -> int:
         raise UserError("--workers must be >= 0")
     if not Path(args.data).is_dir():
         raise UserError(f"no such data directory: {args.data}")
+    check_out_dir(args.out, "--out")
+    if args.cache:
+        check_out_dir(args.cache, "--cache")
     if args.device and args.device.startswith("cuda") and not torch.cuda.is_available():
         raise UserError("--device cuda: no CUDA device here")
     cfg = with_overrides(resolve_config(args.config), epochs=args.epochs, batch_size=args.batch_size,

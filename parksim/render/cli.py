@@ -8,33 +8,27 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 
-from parksim.errors import UserError
+from parksim.errors import UserError, check_out_file, finite_float, writing
 
 MESH_FORMATS = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
 IMAGE_FORMATS = (".png", ".jpg", ".jpeg")
 
 
-def _check_out(path: str, formats: tuple[str, ...], what: str) -> None:
-    ext = os.path.splitext(path)[1].lower()
-    if ext not in formats:
-        raise UserError(f"{what} {path!r}: the file name must end in one of {', '.join(formats)}")
-    parent = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(parent):
-        raise UserError(f"{what} {path!r}: folder {parent} does not exist")
-
-
-def export_mesh(scene, path: str) -> None:
-    """Write ``scene``'s 3D scene in ``map`` (metres, z up, ego at its start pose) to ``path``
-    (.glb, .gltf, .obj, .ply, .stl, .off). glTF viewers assume y up: the lot lies on its side."""
+def export_mesh(scene, path: str, with_ego: bool = False) -> None:
+    """Write ``scene``'s 3D scene in ``map`` (metres, z up) to ``path`` (.glb, .gltf, .obj, .ply,
+    .stl, .off): the lot and the parked cars, plus the ego car at its start pose only with
+    ``with_ego`` (left out by default: it would stand in the way of any depth check along the
+    route). glTF viewers assume y up: the lot lies on its side."""
     from parksim.render.scene_mesh import build_scene_mesh
 
-    _check_out(path, MESH_FORMATS, "mesh file")
+    check_out_file(path, "mesh file", MESH_FORMATS)
     mesh = build_scene_mesh(scene)
     s = scene.start
-    mesh.to_trimesh_scene(ego_pose=(s.x, s.y, s.yaw)).export(path)
+    tm = mesh.to_trimesh_scene(ego_pose=(s.x, s.y, s.yaw) if with_ego else None)
+    with writing(path, "mesh file"):
+        tm.export(path)
 
 
 def _parse_pose(text: str):
@@ -42,6 +36,8 @@ def _parse_pose(text: str):
         x, y, yaw = (float(v) for v in text.split(","))
     except ValueError:
         raise UserError(f"--pose {text!r}: give x,y,yaw_deg (metres, metres, degrees) of the rear axle in map") from None
+    if not all(math.isfinite(v) for v in (x, y, yaw)):
+        raise UserError(f"--pose {text!r}: x, y and yaw_deg must be finite numbers")
     return x, y, math.radians(yaw)
 
 
@@ -52,7 +48,8 @@ def _cmd_render(args) -> int:
     from parksim.render.mosaic import mosaic, write_rgb
     from parksim.tasks import Task, make_scene
 
-    _check_out(args.out, IMAGE_FORMATS, "output image")
+    check_out_file(args.out, "output image", IMAGE_FORMATS)
+    max_depth = finite_float(args.max_depth, "--max-depth", positive=True)
     scene = make_scene(Task(args.slot, args.spawn, args.seed, not args.head_in), SimConfig())
     if args.pose:
         pose = _parse_pose(args.pose)
@@ -72,7 +69,7 @@ def _cmd_render(args) -> int:
     title = (f"slot {t.slot} ({scene.slot.name})  spawn {t.spawn}  seed {t.seed}  ego rear axle "
              f"x={pose[0]:.2f} m  y={pose[1]:.2f} m  yaw={math.degrees(pose[2]):.1f} deg")
     bev = bev_image(bev_raster(scene, pose)) if args.bev else None
-    if not write_rgb(args.out, mosaic(views, max_depth=args.max_depth, bev_rgb=bev, title=title)):
+    if not write_rgb(args.out, mosaic(views, max_depth=max_depth, bev_rgb=bev, title=title)):
         raise UserError(f"could not write {args.out}")
     print(f"wrote {args.out}")
     return 0
