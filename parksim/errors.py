@@ -84,11 +84,33 @@ def check_out_dir(path, what: str = "output folder"):
 @contextlib.contextmanager
 def writing(path, what: str = "output file"):
     """A context manager turning an ``OSError`` raised while writing ``path`` (a full disk, a
-    vanished folder) into one :class:`UserError` line that names the path and the cause."""
+    vanished folder) into one :class:`UserError` line that names the file and the cause; for a
+    full disk also the file system's folder and its free space."""
     try:
         yield
     except OSError as e:
-        raise UserError(f"could not write {what} {str(path)!r}: {e.strerror or e}") from None
+        raise UserError(os_error_line(e, path, what)) from None
+
+
+def os_error_line(e: OSError, path, what: str = "output file") -> str:
+    """One line for an ``OSError`` met while writing ``path`` (``e.filename`` when it names one)."""
+    import errno
+    import shutil
+
+    where = e.filename if isinstance(e.filename, str) and e.filename else str(path)
+    line = f"could not write {what} {str(path)!r}: {e.strerror or e}"
+    if where != str(path):
+        line += f" ({where})"
+    if e.errno in (errno.ENOSPC, errno.EDQUOT):
+        folder = _existing_ancestor(where)
+        if not os.path.isdir(folder):
+            folder = os.path.dirname(folder)
+        try:
+            free = shutil.disk_usage(folder).free / 2**20
+            line += f"; the disk of {folder} has {free:.1f} MiB free: free some space and run the command again"
+        except OSError:
+            pass
+    return line
 
 
 def finite_float(text: str, name: str, *, positive: bool = False, minimum: float | None = None) -> float:

@@ -7,15 +7,21 @@ Foxglove's own schemas carry images, depth, calibration, transforms, pose, GNSS,
 the BEV; ``datagen/dataset/proto/parksim_episode.proto`` carries the rest. Every message's ``log_time``
 (and its ``timestamp`` field) is the simulation time of its frame, and frames are written in time
 order. The file is written as ``<name>.mcap.tmp``, fsynced, and renamed to ``<name>.mcap`` only
-when complete; on an exception the temporary file is removed. The topics are listed in
+when complete; on an exception the temporary file is removed. The SDK does not raise on a failed
+write (a full disk): it logs it, once per later message. The writer catches the first such report,
+silences the rest, and raises one ``OSError`` (errno, e.g. ``ENOSPC``, and the file name) from the
+next ``write_frame`` or ``close``. The topics are listed in
 ``data_schema.md`` and :mod:`datagen.dataset.schema`.
 """
 
 from __future__ import annotations
 
+import errno
 import json
+import logging
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from importlib.metadata import version as _pkg_version
 from pathlib import Path
@@ -198,6 +204,37 @@ class _ProtoChannel:
         self.ch.log(msg.SerializeToString(), log_time=ns)
 
 
+_SDK_LOGGERS = ("foxglove.log_sink_set", "foxglove_py.mcap")  # where the SDK reports failed writes
+
+
+class _SinkFailure(logging.Filter):
+    """Keeps the SDK's first write-failure report (errno from its ``Os { code: N }``) and drops
+    it and every later one from the log: the writer raises instead."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.first: str | None = None
+        self.errno: int | None = None
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        msg = record.getMessage()
+        if record.levelno < logging.WARNING or not ("McapError" in msg or "MCAP" in msg):
+            return True
+        if self.first is None:
+            self.first = msg
+            m = re.search(r"code: (\d+)", msg)
+            self.errno = int(m.group(1)) if m else None
+        return False
+
+    def install(self) -> None:
+        for name in _SDK_LOGGERS:
+            logging.getLogger(name).addFilter(self)
+
+    def remove(self) -> None:
+        for name in _SDK_LOGGERS:
+            logging.getLogger(name).removeFilter(self)
+
+
 class EpisodeWriter:
     """Context manager writing one episode file atomically.
 
@@ -218,6 +255,7 @@ class EpisodeWriter:
         self._last_ns = -1
         self._frames = 0
         self._writer = None
+        self._failure = _SinkFailure()
 
     # -- lifecycle ------------------------------------------------------------------------------
     def __enter__(self) -> "EpisodeWriter":
@@ -225,6 +263,7 @@ class EpisodeWriter:
         if self.tmp.exists():
             self.tmp.unlink()
         self.ctx = foxglove.Context()
+        self._failure.install()
         opts = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=CHUNK_SIZE, profile=S.PROFILE,
                                 compression_level=ZSTD_LEVEL, compression_threads=0,
                                 calculate_chunk_crcs=True, calculate_data_section_crc=True,
@@ -240,32 +279,62 @@ class EpisodeWriter:
             self.abort()
 
     def close(self) -> None:
-        """Finish the file (metadata, attachment, summary), fsync it and rename it into place."""
+        """Finish the file (metadata, attachment, summary), fsync it and rename it into place.
+        A failed write (see the module doc) removes the partial file and raises ``OSError``."""
         if self._frames == 0:
             self.abort()
             raise ValueError("an episode needs at least one frame")
+        self._check_sink()
         h = self.header
         md = dict(h.metadata)
         md.setdefault("num_frames", self._frames)
         md.setdefault("schema_version", S.SCHEMA_VERSION)
         md.setdefault("foxglove_sdk", _pkg_version("foxglove-sdk"))
-        self._writer.write_metadata(S.EPISODE_METADATA, metadata_strings(md))
-        self._writer.attach(log_time=0, create_time=0, name=S.SCENARIO_ATTACHMENT, media_type="application/json",
-                            data=json.dumps(h.scenario, sort_keys=True).encode())
-        self._writer.close()
-        self._writer = None
-        with open(self.tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(self.tmp, self.path)
+        try:
+            self._writer.write_metadata(S.EPISODE_METADATA, metadata_strings(md))
+            self._writer.attach(log_time=0, create_time=0, name=S.SCENARIO_ATTACHMENT,
+                                media_type="application/json", data=json.dumps(h.scenario, sort_keys=True).encode())
+            self._writer.close()
+            self._writer = None
+            self._check_sink()
+            with open(self.tmp, "rb+") as f:
+                os.fsync(f.fileno())
+            os.replace(self.tmp, self.path)
+        except (OSError, RuntimeError) as e:
+            failure = self._failure.first
+            self.abort()
+            if isinstance(e, OSError):
+                raise
+            if failure is None:  # an SDK error that is not a failed write
+                raise
+            raise self._sink_error(failure) from None
+        finally:
+            self._failure.remove()
 
     def abort(self) -> None:
-        """Drop the partial file."""
+        """Drop the partial file (closing the SDK's writer, whose errors no longer matter)."""
         if self._writer is not None:
             try:
                 self._writer.close()
+            except RuntimeError:
+                pass
             finally:
                 self._writer = None
         self.tmp.unlink(missing_ok=True)
+        self._failure.remove()
+
+    def _sink_error(self, failure: str) -> OSError:
+        if self._failure.errno is not None:
+            return OSError(self._failure.errno, os.strerror(self._failure.errno), str(self.tmp))
+        return OSError(errno.EIO, f"MCAP write failed: {failure.split(':', 1)[-1].strip()[:160]}", str(self.tmp))
+
+    def _check_sink(self) -> None:
+        """Raise the first failed write the SDK reported (after removing the partial file)."""
+        failure = self._failure.first
+        if failure is not None:
+            err = self._sink_error(failure)
+            self.abort()
+            raise err
 
     # -- channels -------------------------------------------------------------------------------
     def _make_channels(self) -> None:
@@ -380,6 +449,7 @@ class EpisodeWriter:
             self._write_bev(r, stamp, ns)
         for cam, (ch_img, ch_depth, ch_cal) in self.cams.items():
             self._write_camera(cam, r, stamp, ns, ch_img, ch_depth, ch_cal)
+        self._check_sink()
 
     def _write_bev(self, r: FrameRecord, stamp, ns: int) -> None:
         g = self.header.bev_grid

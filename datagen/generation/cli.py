@@ -41,8 +41,11 @@ def cmd_generate(args) -> int:
     opts = GenerateOptions(tasks=tasks, out=Path(args.out), seed=args.seed, workers=args.workers,
                            render=not args.no_render, ray=args.ray, record_hz=args.record_hz,
                            progress=not args.quiet)
+    from parksim.errors import writing
+
     try:
-        rep = generate(opts)
+        with writing(opts.out, "the generation in"):  # a full disk: one line, the rerun resumes
+            rep = generate(opts)
     finally:
         if args.ray:
             from datagen.generation.ray_backend import shutdown
