@@ -65,6 +65,9 @@ def test_tiny_planner_drives_one_task_end_to_end(tiny_checkpoint, tmp_path):
         ok, frame = cap.read()
         assert ok and frame.shape[0] >= 600 and frame.shape[1] > 1200
         cap.release()
+        from parksim.video import probe
+
+        assert probe(res["video"])["codec"] == "h264"
     s = summarize([res])
     assert s["tasks"] == 1 and s[f"{'target_success' if res['outcome'] == 'success' else res['outcome']}_rate"] == 1.0
     assert s["avg_inference_time_ms"] == pytest.approx(res["infer_ms_mean"])

@@ -223,3 +223,13 @@ def test_log_time_is_sim_time_in_order(episode):
         r = make_reader(f, validate_crcs=True)
         times = [m.log_time for _, _, m in r.iter_messages(log_time_order=False)]
     assert times == sorted(times) and times[0] == 0 and times[-1] == int(round(0.2 * (N - 1) * 1e9))
+
+
+def test_replay_video_is_h264(episode, tmp_path):
+    pytest.importorskip("av")
+    from datagen.dataset.replay import replay
+    from parksim.video import probe
+
+    info = probe(replay(str(episode), str(tmp_path / "replay.mp4")))
+    assert info["codec"] == "h264" and info["pix_fmt"] == "yuv420p" and info["frames"] == N
+    assert info["fps"] == pytest.approx(5.0)

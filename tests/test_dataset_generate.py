@@ -199,6 +199,9 @@ def test_cli_stats_and_replay(reference, tmp_path, monkeypatch, capsys):
     with EpisodeReader(ep) as e:
         assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == e.num_frames
     cap.release()
+    from parksim.video import probe
+
+    assert probe(video)["codec"] == "h264"  # plays in browsers (not MPEG-4 Part 2)
     capsys.readouterr()
     assert main(["replay", str(ep), "--summary"]) == 0
     assert "gear_shifts" in capsys.readouterr().out

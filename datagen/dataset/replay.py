@@ -5,7 +5,8 @@ Each video frame: the 2 x 2 camera mosaic (front, left / right, rear; 800 x 600)
 and goal footprint, the whole trajectory coloured by motion state (forward green, reverse orange,
 stationary grey), the gear-shift points (numbered magenta rings), the ego footprint at this
 frame — and a HUD (time, speed, gear, steering angle, motion label, shot, valid slice).
-Video: OpenCV's ``mp4v`` writer at the recording rate (real time). Drawn with OpenCV only.
+Video: H.264 mp4 (:class:`parksim.video.VideoWriter`: plays in browsers) at the recording rate
+(real time). Drawn with OpenCV.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ import numpy as np
 
 from datagen.dataset import schema as S
 from datagen.dataset.reader import EpisodeReader, Frame, FrameTable
-from parksim.errors import UserError
+from parksim.errors import UserError, check_out_file, writing
+from parksim.video import VIDEO_FORMATS, VideoWriter
 
 TILE_W, TILE_H = S.IMAGE_WIDTH, S.IMAGE_HEIGHT
 VIEW = 600  # top-down view, pixels square
@@ -122,6 +124,7 @@ def replay(path: str, out: str | None = None, frame: int | None = None, png: str
             if not 0 <= frame < ep.num_frames:
                 raise UserError(f"--frame {frame} out of range: the episode has frames 0-{ep.num_frames - 1}")
             target = png or str(Path(path).with_suffix("")) + f"_frame{frame}.png"
+            check_out_file(target, "--png", (".png", ".jpg", ".jpeg"))
             for fr in ep.frames(images=True, depth=False):
                 if fr.index == frame:
                     if not cv2.imwrite(target, compose(td, tl, fr, shots)):
@@ -130,14 +133,10 @@ def replay(path: str, out: str | None = None, frame: int | None = None, png: str
             raise UserError(f"frame {frame} not found")  # pragma: no cover - num_frames was checked
         target = out or str(Path(path).with_suffix(".mp4"))
         fps = float(ep.metadata.get("record_hz", 5.0))
-        vw = cv2.VideoWriter(target, cv2.VideoWriter_fourcc(*"mp4v"), fps, (2 * TILE_W + VIEW, 2 * TILE_H))
-        if not vw.isOpened():
-            raise UserError(f"cannot open a video writer for {target} (OpenCV mp4v)")
-        try:
+        check_out_file(target, "--out", VIDEO_FORMATS)
+        with writing(target, "--out"), VideoWriter(target, fps, channels="bgr") as vw:
             for fr in ep.frames(images=True, depth=False):
                 vw.write(compose(td, tl, fr, shots))
-        finally:
-            vw.release()
         return target
 
 

@@ -1,4 +1,5 @@
-"""Replays of closed-loop episodes: OpenCV mp4, the 2 x 2 camera mosaic beside a top-down view.
+"""Replays of closed-loop episodes: H.264 mp4 (:class:`parksim.video.VideoWriter`), the 2 x 2
+camera mosaic beside a top-down view.
 
 One frame per policy tick (5 frames per second of simulated time, so the video plays in real
 time). The cameras are re-rendered from the recorded poses (the renderer is deterministic, so they
@@ -17,6 +18,7 @@ import numpy as np
 
 from parksim.geometry import box_corners
 from parksim.render.mosaic import MOSAIC_LAYOUT
+from parksim.video import VideoWriter
 
 VIEW_W, VIEW_H = 32.0, 24.0  # metres shown in the top-down view
 PX_PER_M = 25.0
@@ -87,12 +89,12 @@ def camera_grid(views: dict, gap: int = 4) -> np.ndarray:
 
 
 def write_replay(path: str, scene, renderer, trace, result: dict, fps: float = 5.0) -> str:
-    """Write the episode in ``trace`` (:class:`model.closed_loop.runner.Trace`) to ``path`` (mp4); returns ``path``."""
+    """Write the episode in ``trace`` (:class:`model.closed_loop.runner.Trace`) to ``path`` (H.264 mp4);
+    returns ``path``."""
     top = TopDown(scene)
     gears = {0: "P", 1: "R", 2: "N", 3: "D"}
-    writer = None
     poses = np.asarray(trace.pose, dtype=np.float64).reshape(-1, 3)
-    try:
+    with VideoWriter(path, fps, channels="rgb") as writer:
         for i in range(len(poses)):
             cams = camera_grid(renderer.render(poses[i]))
             text = [f"{result.get('policy')}  slot {scene.task.slot}  spawn {scene.task.spawn}  seed {scene.task.seed}",
@@ -100,15 +102,5 @@ def write_replay(path: str, scene, renderer, trace, result: dict, fps: float = 5
                     f"outcome: {result['outcome']}"]
             td = top.draw(poses[:i + 1], trace.plan_xy[i], trace.plan_motion[i], text)
             td = cv2.resize(td, (int(round(td.shape[1] * cams.shape[0] / td.shape[0])), cams.shape[0]))
-            frame = np.hstack([cams, np.full((cams.shape[0], 8, 3), 255, np.uint8), td])
-            frame = frame[: frame.shape[0] // 2 * 2, : frame.shape[1] // 2 * 2]
-            if writer is None:
-                writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps,
-                                         (frame.shape[1], frame.shape[0]))
-                if not writer.isOpened():
-                    raise RuntimeError(f"OpenCV cannot write {path}")
-            writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
-    finally:
-        if writer is not None:
-            writer.release()
+            writer.write(np.hstack([cams, np.full((cams.shape[0], 8, 3), 255, np.uint8), td]))
     return str(path)
