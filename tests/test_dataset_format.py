@@ -216,13 +216,36 @@ def test_writer_is_atomic(scene, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_log_time_is_sim_time_in_order(episode):
+def test_log_time_is_the_fixed_origin_plus_sim_time_in_order(episode):
     from mcap.reader import make_reader
 
     with open(episode, "rb") as f:
         r = make_reader(f, validate_crcs=True)
         times = [m.log_time for _, _, m in r.iter_messages(log_time_order=False)]
-    assert times == sorted(times) and times[0] == 0 and times[-1] == int(round(0.2 * (N - 1) * 1e9))
+    t0 = S.TIME_ORIGIN_NS
+    assert t0 == 1_735_689_600_000_000_000  # 2025-01-01T00:00:00Z: never 0, never the wall clock
+    assert times == sorted(times) and times[0] == t0 and times[-1] == t0 + int(round(0.2 * (N - 1) * 1e9))
+    with EpisodeReader(episode) as ep:
+        assert ep.time_origin_ns == t0 and ep.metadata["time_origin_ns"] == t0
+        assert np.allclose(ep.timeline().t, 0.2 * np.arange(N))  # seconds since the episode began
+        assert [f.t for f in ep.frames(images=False, depth=False)] == pytest.approx(list(0.2 * np.arange(N)))
+
+
+def test_schema_1_files_with_log_times_from_0_still_read(scene, tmp_path, monkeypatch):
+    """A 1.x file (first frame at log time 0, no ``time_origin_ns``) reads with the same times."""
+    import datagen.dataset.writer as W
+
+    strings = W.metadata_strings
+    monkeypatch.setattr(W.S, "TIME_ORIGIN_NS", 0)
+    monkeypatch.setattr(W, "metadata_strings", lambda md: {k: v for k, v in strings(md).items() if k != "time_origin_ns"})
+    path = tmp_path / "old.mcap"
+    with EpisodeWriter(path, _header(scene, cameras=False, schema_version="1.0.0")) as w:
+        for r in _frames(scene, cameras=False):
+            w.write_frame(r)
+    monkeypatch.undo()
+    with EpisodeReader(path) as ep:
+        assert ep.schema_version == "1.0.0" and ep.time_origin_ns == 0 and "time_origin_ns" not in ep.metadata
+        assert np.allclose(ep.timeline().t, 0.2 * np.arange(N))
 
 
 def test_replay_video_is_h264(episode, tmp_path):
@@ -233,3 +256,46 @@ def test_replay_video_is_h264(episode, tmp_path):
     info = probe(replay(str(episode), str(tmp_path / "replay.mp4")))
     assert info["codec"] == "h264" and info["pix_fmt"] == "yuv420p" and info["frames"] == N
     assert info["fps"] == pytest.approx(5.0)
+
+
+def _node_lint(paths) -> list[dict] | None:
+    """Run scripts/mcap_lint.js (TypeScript @mcap/core, what Foxglove uses) on ``paths``; None when
+    node or its modules are missing (``npm install --prefix DIR @mcap/core fzstd protobufjs``, then
+    ``MCAP_LINT_NODE_MODULES=DIR/node_modules``; default /tmp/mcaplint/node_modules)."""
+    import os
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    node = shutil.which("node")
+    modules = os.environ.get("MCAP_LINT_NODE_MODULES", "/tmp/mcaplint/node_modules")
+    if node is None or not all((Path(modules) / m).is_dir() for m in ("@mcap/core", "fzstd", "protobufjs")):
+        return None
+    script = Path(__file__).resolve().parents[1] / "scripts" / "mcap_lint.js"
+    r = subprocess.run([node, str(script), *map(str, paths)], capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, NODE_PATH=modules))
+    assert r.returncode in (0, 1), r.stderr
+    return [json.loads(line) for line in r.stdout.splitlines()]
+
+
+def test_an_independent_reader_finds_no_error_and_no_warning(episode, small, scene, tmp_path, monkeypatch):
+    res = _node_lint([episode, small])
+    if res is None:
+        pytest.skip("node with @mcap/core, fzstd and protobufjs is not installed (see _node_lint)")
+    for r in res:
+        assert r["errors"] == [] and r["warnings"] == [], r
+        assert r["messages"] > 0
+    # the lint can fail: a flipped byte in a chunk, and the old log times from 0
+    data = bytearray(episode.read_bytes())
+    data[len(data) // 3] ^= 0xFF
+    (tmp_path / "flipped.mcap").write_bytes(bytes(data))
+    import datagen.dataset.writer as W
+
+    monkeypatch.setattr(W.S, "TIME_ORIGIN_NS", 0)
+    with EpisodeWriter(tmp_path / "zero.mcap", _header(scene, cameras=False)) as w:
+        for r in _frames(scene, cameras=False):
+            w.write_frame(r)
+    flipped, zero = _node_lint([tmp_path / "flipped.mcap", tmp_path / "zero.mcap"])
+    assert flipped["errors"]
+    assert zero["errors"] == [] and "/ego/state: a message has log time 0" in zero["warnings"]
+    assert "/ego/state: timestamp is 0" in zero["warnings"]

@@ -43,9 +43,15 @@ def test_same_major_is_accepted_newer_minor_too():
     S.check_compatible(f"{major}.0.{patch + 7}")
 
 
-@pytest.mark.parametrize("delta, hint", [(1, "upgrade parksim"), (-1, "regenerate the dataset")])
-def test_other_major_is_refused_with_what_to_do(delta, hint):
-    major = S.parse_version(S.SCHEMA_VERSION)[0] + delta
+def test_older_majors_that_the_reader_converts_are_accepted():
+    assert S.parse_version(S.SCHEMA_VERSION)[0] == max(S.READ_MAJORS)
+    for major in S.READ_MAJORS:
+        S.check_compatible(f"{major}.0.0")
+
+
+@pytest.mark.parametrize("hint", ["upgrade parksim", "regenerate the dataset"])
+def test_other_major_is_refused_with_what_to_do(hint):
+    major = max(S.READ_MAJORS) + 1 if hint == "upgrade parksim" else min(S.READ_MAJORS) - 1
     if major < 0:
         pytest.skip("no older major version exists")
     with pytest.raises(S.EpisodeFormatError) as e:

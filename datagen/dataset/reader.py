@@ -130,7 +130,9 @@ class EpisodeReader:
 
     Attributes (read at open): ``metadata`` dict (the ``episode`` record, typed: see
     ``data_schema.md``), ``scenario`` dict (parksim.scenario/1), ``num_frames``, ``topics``
-    (topic -> message count), ``schema_version``.
+    (topic -> message count), ``schema_version``, ``time_origin_ns`` (the ``log_time`` of the
+    episode's t = 0: ``schema.TIME_ORIGIN_NS`` from schema 2.0, 0 in 1.x files). Every time the
+    reader returns (``FrameTable.t``, ``Frame.t``) is in seconds since the episode began.
     """
 
     def __init__(self, path: str | os.PathLike):
@@ -200,6 +202,7 @@ class EpisodeReader:
         self.schema_version = raw.get("schema_version", "")
         S.check_compatible(self.schema_version, self._name)
         self.metadata = _parse_metadata(raw)
+        self.time_origin_ns = int(self.metadata.get("time_origin_ns", 0))  # 1.x files: 0
         att = [a for a in summary.attachment_indexes if a.name == S.SCENARIO_ATTACHMENT]
         if len(att) != 1:
             raise self._fail(f"expected one {S.SCENARIO_ATTACHMENT} attachment, found {len(att)}")
@@ -228,7 +231,8 @@ class EpisodeReader:
 
     # -- one linear pass ------------------------------------------------------------------------
     def _iter(self, topics) -> Iterator[tuple[str, int, Any]]:
-        """Yield ``(topic, log_time_ns, decoded)`` in file order (= time order), validating CRCs."""
+        """Yield ``(topic, ns, decoded)`` in file order (= time order), validating CRCs; ``ns`` is the
+        message's ``log_time`` minus ``time_origin_ns``: nanoseconds since the episode began."""
         try:
             self._f.seek(0)
             r = NonSeekingReader(self._f, validate_crcs=True, decoder_factories=[DecoderFactory()])
@@ -237,7 +241,7 @@ class EpisodeReader:
                 if msg.log_time < last:
                     raise self._fail(f"messages out of time order on {ch.topic}")
                 last = msg.log_time
-                yield ch.topic, msg.log_time, dec
+                yield ch.topic, msg.log_time - self.time_origin_ns, dec
         except EpisodeFormatError:
             raise
         except (McapError, EOFError, ValueError, KeyError, struct.error, zlib.error) as e:

@@ -6,10 +6,18 @@ One MCAP file per episode. This module names every topic, frame and metadata key
 
 Compatibility rule (semantic versioning of the *file format*, not of the code):
 
-* a reader accepts any file whose schema **major** version equals its own; a newer **minor**
-  version only adds topics, fields or metadata keys, which an older reader ignores;
-* a different major version is refused with :class:`EpisodeFormatError`, whose message says how
-  to get a matching file or reader.
+* a reader accepts any file whose schema **major** version is one it reads (``READ_MAJORS``: its
+  own and the older ones it knows how to convert); a newer **minor** version only adds topics,
+  fields or metadata keys, which an older reader ignores;
+* a change an older reader cannot ignore (the meaning of a field or of ``log_time``) bumps the
+  major version, so that older readers refuse the file rather than misread it;
+* any other major version is refused with :class:`EpisodeFormatError`, whose message says how to
+  get a matching file or reader.
+
+History: 1.0.0 logged the episode's first frame at ``log_time`` 0. 2.0.0 logs it at
+``TIME_ORIGIN_NS`` (2025-01-01T00:00:00Z), written in the metadata key ``time_origin_ns``: MCAP
+tools and Foxglove treat time 0 as "no time". The reader reads both (a 1.x file has origin 0) and
+reports times in seconds since the episode began either way.
 """
 
 from __future__ import annotations
@@ -24,7 +32,9 @@ import numpy as np
 
 from parksim.errors import UserError
 
-SCHEMA_VERSION = "1.0.0"
+SCHEMA_VERSION = "2.0.0"
+READ_MAJORS = (1, 2)  # the major versions this reader reads (1.x: time origin 0)
+TIME_ORIGIN_NS = 1_735_689_600 * 1_000_000_000  # 2025-01-01T00:00:00Z: the log time of an episode's t = 0
 PROFILE = "parksim.episode"  # the MCAP header profile
 EPISODE_METADATA = "episode"  # the name of the MCAP metadata record
 SCENARIO_ATTACHMENT = "scenario.json"  # parksim.scenario/1, media type application/json
@@ -64,7 +74,7 @@ TOPIC_IMU = "/ego/imu"  # parksim.Imu
 TOPIC_GNSS = "/ego/gnss"  # foxglove.LocationFix
 TOPIC_MOTION = "/ego/motion"  # parksim.MotionState
 TOPIC_BEV = "/bev"  # foxglove.Grid (ego-centred BEV ground truth)
-TOPIC_TASK = "/task"  # parksim.Task (once, at t = 0)
+TOPIC_TASK = "/task"  # parksim.Task (once, at t = 0, i.e. log time TIME_ORIGIN_NS)
 TOPIC_OBSTACLES = "/scene/obstacles"  # foxglove.SceneUpdate (once, at t = 0)
 TOPIC_TARGET = "/scene/target_slot"  # foxglove.SceneUpdate (once, at t = 0)
 TOPIC_EGO_BOX = "/scene/ego"  # foxglove.SceneUpdate (once, frame-locked to base_link)
@@ -76,8 +86,9 @@ STATIC_TOPICS = (TOPIC_TASK, TOPIC_OBSTACLES, TOPIC_TARGET, TOPIC_EGO_BOX)
 METADATA_KEYS = ("episode_id", "task", "slot", "spawn", "seed", "reverse_in", "driver", "shots", "config",
                  "schema_version", "code_version", "split", "record_hz", "num_frames", "rendered", "outcome",
                  "valid_start", "valid_end", "avg_speed_kmh", "slice_frames", "traj_len_m", "gear_shifts",
-                 "foxglove_sdk", "bev", "physics_hz", "pos_err_m", "yaw_err_deg")
-INT_KEYS = ("spawn", "seed", "shots", "num_frames", "valid_start", "valid_end", "slice_frames", "gear_shifts")
+                 "foxglove_sdk", "bev", "physics_hz", "pos_err_m", "yaw_err_deg", "time_origin_ns")
+INT_KEYS = ("spawn", "seed", "shots", "num_frames", "valid_start", "valid_end", "slice_frames", "gear_shifts",
+            "time_origin_ns")
 FLOAT_KEYS = ("record_hz", "avg_speed_kmh", "traj_len_m", "physics_hz", "pos_err_m", "yaw_err_deg")
 BOOL_KEYS = ("reverse_in", "rendered")
 JSON_KEYS = ("config", "bev")
@@ -107,12 +118,13 @@ def check_compatible(file_version: str, source: str = "episode") -> None:
     except ValueError:
         raise EpisodeFormatError(f"{source}: unreadable schema version {file_version!r}; not a parksim episode") from None
     mine = parse_version(SCHEMA_VERSION)
-    if major != mine[0]:
+    if major not in READ_MAJORS:
         hint = ("regenerate the dataset with this code (`parksim generate`)" if major < mine[0] else
                 "upgrade parksim to a release that reads data schema "
                 f"{major}.x, or regenerate the dataset with this code (`parksim generate`)")
+        reads = " and ".join(f"{m}.x" for m in READ_MAJORS)
         raise EpisodeFormatError(f"{source}: written with data schema {file_version}, but this reader reads "
-                                 f"{mine[0]}.x only; {hint}")
+                                 f"{reads} only; {hint}")
 
 
 @dataclass(frozen=True)

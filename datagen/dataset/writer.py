@@ -5,8 +5,9 @@ every message to every open writer, and drop messages logged while none is open)
 sink: zstd chunks of about 1 MiB, CRCs on chunks, data section, summary and attachments.
 Foxglove's own schemas carry images, depth, calibration, transforms, pose, GNSS, the scene and
 the BEV; ``datagen/dataset/proto/parksim_episode.proto`` carries the rest. Every message's ``log_time``
-(and its ``timestamp`` field) is the simulation time of its frame, and frames are written in time
-order. The file is written as ``<name>.mcap.tmp``, fsynced, and renamed to ``<name>.mcap`` only
+(and its ``timestamp`` field) is ``schema.TIME_ORIGIN_NS`` (2025-01-01T00:00:00Z, fixed: not the
+wall clock) plus the simulation time of its frame, so no time is 0 (what MCAP tools and Foxglove
+read as "no time"); frames are written in time order. The file is written as ``<name>.mcap.tmp``, fsynced, and renamed to ``<name>.mcap`` only
 when complete; on an exception the temporary file is removed. The SDK does not raise on a failed
 write (a full disk): it logs it, once per later message. The writer catches the first such report,
 silences the rest, and raises one ``OSError`` (errno, e.g. ``ENOSPC``, and the file name) from the
@@ -160,7 +161,8 @@ def file_descriptor_set(desc) -> bytes:
 
 
 def _ns(t: float) -> int:
-    return int(round(t * 1e9))
+    """The log time [ns] of simulation time ``t`` [s] since the episode began."""
+    return S.TIME_ORIGIN_NS + int(round(t * 1e9))
 
 
 def _stamp_fox(ns: int) -> fm.Timestamp:
@@ -289,10 +291,11 @@ class EpisodeWriter:
         md = dict(h.metadata)
         md.setdefault("num_frames", self._frames)
         md.setdefault("schema_version", S.SCHEMA_VERSION)
+        md.setdefault("time_origin_ns", S.TIME_ORIGIN_NS)
         md.setdefault("foxglove_sdk", _pkg_version("foxglove-sdk"))
         try:
             self._writer.write_metadata(S.EPISODE_METADATA, metadata_strings(md))
-            self._writer.attach(log_time=0, create_time=0, name=S.SCENARIO_ATTACHMENT,
+            self._writer.attach(log_time=S.TIME_ORIGIN_NS, create_time=S.TIME_ORIGIN_NS, name=S.SCENARIO_ATTACHMENT,
                                 media_type="application/json", data=json.dumps(h.scenario, sort_keys=True).encode())
             self._writer.close()
             self._writer = None
