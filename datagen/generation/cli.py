@@ -38,11 +38,15 @@ def register_generate(subparsers) -> None:
 def cmd_generate(args) -> int:
     from datagen.generation.generate import GenerateOptions, generate
 
-    opts = GenerateOptions(tasks=args.tasks or DEFAULT_TASKS, out=Path(args.out), seed=args.seed, workers=args.workers,
+    tasks = DEFAULT_TASKS if args.tasks is None else args.tasks  # --tasks 0 is an error, not the default
+    opts = GenerateOptions(tasks=tasks, out=Path(args.out), seed=args.seed, workers=args.workers,
                            render=not args.no_render, ray=args.ray, record_hz=args.record_hz,
                            progress=not args.quiet)
+    from parksim.errors import writing
+
     try:
-        rep = generate(opts)
+        with writing(opts.out, "the generation in"):  # a full disk: one line, the rerun resumes
+            rep = generate(opts)
     finally:
         if args.ray:
             from datagen.generation.ray_backend import shutdown

@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 
 from parksim.cli_args import add_device_arg, add_loader_workers_arg, add_quiet_arg
-from parksim.errors import UserError
+from parksim.errors import UserError, check_out_dir, check_out_file, writing
 
 
 def register(subparsers) -> None:
@@ -66,6 +66,10 @@ def handler(args: argparse.Namespace) -> int:
         raise UserError(f"dataset directory not found: {args.data}")
     if args.batch_size < 1 or args.loader_workers < 0 or (args.max_samples is not None and args.max_samples < 1):
         raise UserError("--batch-size and --max-samples must be >= 1 and --loader-workers >= 0")
+    if args.dump_predictions is not None:
+        check_out_file(args.dump_predictions, "--dump-predictions", make_parent=True)
+    if args.report is not None:
+        check_out_dir(args.report, "--report")
     if args.threads is not None:
         if args.threads < 1:
             raise UserError("--threads must be >= 1")
@@ -75,6 +79,7 @@ def handler(args: argparse.Namespace) -> int:
     opts = EvalOptions(batch_size=args.batch_size, device=args.device, workers=args.loader_workers,
                        max_samples=args.max_samples, progress=not args.quiet)
     result, arrays = evaluate(args.checkpoint, args.data, args.split, opts, cache_dir=args.cache)
-    write_outputs(result, arrays, dump=args.dump_predictions, report=args.report, name=args.name)
+    with writing(args.dump_predictions or args.report, "the predictions or report"):
+        write_outputs(result, arrays, dump=args.dump_predictions, report=args.report, name=args.name)
     print(json.dumps(result, indent=1, allow_nan=False) if args.json else _table(result))
     return 0

@@ -20,7 +20,7 @@ import os
 from pathlib import Path
 
 from parksim.cli_args import DEVICE_AUTO, add_device_arg, add_loader_workers_arg, add_quiet_arg
-from parksim.errors import UserError
+from parksim.errors import UserError, check_out_dir
 
 
 def register(subparsers) -> None:
@@ -77,6 +77,9 @@ def run(args) -> int:
         raise UserError("--loader-workers must be >= 0")
     if not Path(args.data).is_dir():
         raise UserError(f"no such data directory: {args.data}")
+    check_out_dir(args.out, "--out")
+    if args.cache:
+        check_out_dir(args.cache, "--cache")
     device = None if args.device == DEVICE_AUTO else args.device  # None: train() picks CUDA when present
     if device and device.startswith("cuda") and not torch.cuda.is_available():
         raise UserError("--device cuda: no CUDA device here")
