@@ -9,7 +9,7 @@
 ``predict`` builds its inputs with :func:`model.data.features.inputs_from_frame` — the same functions the
 training samples went through. ``predict_batch`` runs a collated batch of the training Dataset.
 Planners without a motion branch (ParkingE2E-style, TransFuser-style) get their motion states from the
-geometry of the predicted path (``model.evaluation.metrics.motion_from_path``).
+geometry of the predicted path (``model.data.motion.motion_from_path``).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import torch
 
 from model.configs import ExperimentConfig
 from model.data.features import calibration_from_arrays, inputs_from_frame
-from model.evaluation.metrics import motion_from_path, motion_from_probs
+from model.data.motion import motion_from_path, motion_from_probs
 from model.nets.factory import build_model
 from parksim.errors import UserError
 

@@ -68,7 +68,9 @@ class ParkingEnv(gym.Env):
             "clearance": spaces.Box(0.0, 50.0, (1,), np.float32),
         }
         if cameras:
-            obs["cameras"] = spaces.Dict({n: spaces.Box(0, 255, (300, 400, 3), np.uint8)
+            from parksim.render.rig import IMAGE_HEIGHT, IMAGE_WIDTH
+
+            obs["cameras"] = spaces.Dict({n: spaces.Box(0, 255, (IMAGE_HEIGHT, IMAGE_WIDTH, 3), np.uint8)
                                           for n in ("front", "left", "right", "rear")})
         self.observation_space = spaces.Dict(obs)
         self.action_space = spaces.Dict({

@@ -18,6 +18,9 @@ from parksim.config import VehicleConfig
 from parksim.geometry import clamp, wrap_angle, wrap_angle_f
 
 
+MOTION_THRESHOLD = 0.05  # m/s: forward above +this, reverse below -this, stationary between (the paper's labels)
+
+
 class Gear(IntEnum):
     """Automatic gearbox positions. ``direction`` is +1 (D), -1 (R) or 0 (P, N)."""
 

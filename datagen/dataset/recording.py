@@ -22,9 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from parksim.vehicle import Gear
+from parksim.vehicle import MOTION_THRESHOLD, Gear
 
-MOTION_THRESHOLD = 0.05  # m/s, the paper's forward / reverse threshold
 STANDSTILL = 1e-3  # m/s: |v| at or below this is "speed zero" for the end of the slice
 THROTTLE_EPS = 1e-3
 GEAR_P, GEAR_R, GEAR_N, GEAR_D = (int(g) for g in (Gear.P, Gear.R, Gear.N, Gear.D))

@@ -42,7 +42,7 @@ from parksim.config import SimConfig
 from parksim.rollout import EndRules, Ending, Rollout, RolloutState, run
 from parksim.sim import Simulator, SimState
 from parksim.tasks import Scene, Task, make_scene, require_valid, scenario_dict
-from parksim.vehicle import Controls, Gear
+from parksim.vehicle import MOTION_THRESHOLD, Controls, Gear
 
 OUTCOMES = ("success", "collision", "timeout", "planner_failure")
 STATE_COLUMNS = ("x", "y", "yaw", "v", "steer", "accel", "yaw_rate")
@@ -137,7 +137,7 @@ class EpisodeResult:
         return float(self.t[-1])
 
 
-def motion_shots(v: np.ndarray, threshold: float = 0.05) -> tuple[int, int]:
+def motion_shots(v: np.ndarray, threshold: float = MOTION_THRESHOLD) -> tuple[int, int]:
     """``(n_shots, gear_switches)`` of a speed trace by the paper's motion-state labels."""
     s = np.where(v > threshold, 1, np.where(v < -threshold, -1, 0))
     m = s[s != 0]

@@ -80,8 +80,8 @@ def noisy_target(target: np.ndarray, rng: np.random.Generator, noise_xy: float, 
 def shift_points(motion: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Gear-shift mask of one or many motion rows (..., Q): True at the first directional waypoint whose
     direction differs from the previous directional valid waypoint (stationary waypoints skipped), the
-    same rule as ``model.evaluation.metrics.shift_mask``."""
-    from model.evaluation.metrics import shift_mask
+    same rule as ``model.data.motion.shift_mask``."""
+    from model.data.motion import shift_mask
 
     m = np.asarray(motion)
     v = np.asarray(valid, dtype=bool)

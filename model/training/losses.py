@@ -20,7 +20,7 @@ import torch.nn.functional as F
 
 from model.configs import ExperimentConfig
 from model.data.features import DEPTH_IGNORE
-from model.evaluation.metrics import shift_mask
+from model.data.motion import shift_mask
 from model.nets.tokens import IGNORE, bin_values, motion_classes, ranges
 
 
@@ -74,7 +74,7 @@ def token_losses(logits: torch.Tensor, targets: torch.Tensor, wp: torch.Tensor, 
 
 
 def near_shift(motion: torch.Tensor, valid: torch.Tensor, window: int) -> torch.Tensor:
-    """(B, Q) bool: waypoints within ``window`` steps of a true gear-shift point (model.evaluation.metrics.shift_mask)."""
+    """(B, Q) bool: waypoints within ``window`` steps of a true gear-shift point (model.data.motion.shift_mask)."""
     sm = torch.from_numpy(shift_mask(motion.cpu().numpy(), valid.cpu().numpy())).to(motion.device)
     if window == 0:
         return sm

@@ -29,6 +29,8 @@ import numpy as np
 
 from parksim.config import VehicleConfig
 
+IMAGE_WIDTH, IMAGE_HEIGHT = 400, 300  # px, every camera of the E2E Parking rig
+
 CAMERA_NAMES = ("front", "left", "right", "rear")
 
 # (x, y, z) [m] relative to the vehicle centre, pitch, yaw [deg]: CARLA axes and signs
@@ -117,7 +119,7 @@ class Camera:
 
 
 def camera_from_carla(name: str, xyz_carla, pitch_deg: float, yaw_deg: float, center_offset: float,
-                      width: int = 400, height: int = 300, hfov_deg: float = 100.0) -> Camera:
+                      width: int = IMAGE_WIDTH, height: int = IMAGE_HEIGHT, hfov_deg: float = 100.0) -> Camera:
     """Build a :class:`Camera` from a CARLA mount relative to the vehicle centre (see module doc)."""
     x, y, z = xyz_carla
     t = np.array([x + center_offset, -y, z])
@@ -167,7 +169,7 @@ class CameraRig:
         return [c.calibration() for c in self.cameras]
 
 
-def e2e_parking_rig(vehicle: VehicleConfig | None = None, width: int = 400, height: int = 300,
+def e2e_parking_rig(vehicle: VehicleConfig | None = None, width: int = IMAGE_WIDTH, height: int = IMAGE_HEIGHT,
                     hfov_deg: float = 100.0) -> CameraRig:
     """E2E Parking's surround rig mounted on ``vehicle`` (default the Model 3 preset)."""
     off = (vehicle or VehicleConfig()).center_offset
