@@ -171,7 +171,7 @@ def read_mcap(path: Path) -> tuple[dict, dict]:
             h[3] += len(msg.data)
             order.update(ch.topic.encode() + b"\n")
         summary = r.get_summary()
-        for cid, h in hashers.items():
+        for h in hashers.values():
             ch, schema = h[4], h[5]
             chans[ch.topic] = {"records": h[2], "bytes": h[3], "data_sha256": h[0].hexdigest(),
                                "times_sha256": h[1].hexdigest(), "message_encoding": ch.message_encoding,
@@ -181,7 +181,7 @@ def read_mcap(path: Path) -> tuple[dict, dict]:
                                "channel_metadata": dict(ch.metadata)}
         # channels without messages
         if summary is not None:
-            for cid, ch in summary.channels.items():
+            for ch in summary.channels.values():
                 if ch.topic not in chans:
                     sc = summary.schemas.get(ch.schema_id)
                     chans[ch.topic] = {"records": 0, "bytes": 0, "data_sha256": sha(b""), "times_sha256": sha(b""),

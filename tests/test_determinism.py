@@ -45,7 +45,7 @@ for _ in range(int(sys.argv[1])):
     print(json.dumps({"outcome": r.outcome, "frames": len(r.t), "shots": r.n_shots, "hash": h.hexdigest(),
                       "plans": [{k: i.get(k) for k in ("success", "reason", "expansions", "staging", "margin_scale")}
                                 for i in r.plan_info], "wall_s": r.wall_time_s}), flush=True)
-""" % (FIELDS,)
+""".replace("%r", repr(FIELDS))
 
 
 def _episodes(cache_dir: Path, runs: int) -> list[dict]:

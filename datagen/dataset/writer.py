@@ -417,7 +417,6 @@ class EpisodeWriter:
         self._last_ns = ns
         self._frames += 1
         stamp = _stamp_fox(ns)
-        h = self.header
 
         tfs = [fm.FrameTransform(timestamp=stamp, parent_frame_id=S.FRAME_MAP, child_frame_id=S.FRAME_BASE,
                                  translation=fm.Vector3(x=r.x, y=r.y, z=0.0), rotation=_quat_yaw(r.yaw))]

@@ -37,7 +37,7 @@ def pack_obstacles(obstacles) -> np.ndarray:
     """``(M, 7)`` obstacle rows from dicts/objects with ``x, y, yaw, length, width`` (box centre)."""
     rows = []
     for ob in obstacles:
-        g = (lambda k: ob[k]) if isinstance(ob, dict) else (lambda k: getattr(ob, k))
+        g = ob.__getitem__ if isinstance(ob, dict) else ob.__getattribute__
         hl, hw = 0.5 * float(g("length")), 0.5 * float(g("width"))
         yaw = float(g("yaw"))
         rows.append((float(g("x")), float(g("y")), math.cos(yaw), math.sin(yaw), hl, hw, math.hypot(hl, hw)))

@@ -159,7 +159,7 @@ def select_cases(data: dict, n: int = 6) -> np.ndarray:
 
 def _draw_case(ax, data: dict, i: int, colour: str, label: str, with_gt: bool = True) -> None:
     v = data["valid"][i]
-    for key, c, name in (("gt", "tab:blue", "true"), ("pred", colour, label)):
+    for key, c, _name in (("gt", "tab:blue", "true"), ("pred", colour, label)):
         if key == "gt" and not with_gt:
             continue
         xy, m = data[f"{key}_xy"][i][v], data[f"{key}_motion"][i][v]

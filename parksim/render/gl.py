@@ -316,8 +316,8 @@ class Renderer:
         self._ego_yaw_q = q
         light, yq = self.mesh.light, q * YAW_STEP
         c, s = math.cos(yq), math.sin(yq)
-        l = light.direction
-        sun_base = np.array([c * l[0] + s * l[1], -s * l[0] + c * l[1], l[2]])
+        d = light.direction
+        sun_base = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
         self._ego_prog["sun_dir"].value = tuple(float(v) for v in sun_base)
         if len(self.mesh.ego_hull):
             poly = shadow_polygon(self.mesh.ego_hull, sun_base)

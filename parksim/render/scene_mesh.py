@@ -137,10 +137,10 @@ def linear_to_srgb(c):
 def shade(soup: TriSoup, light: Light, sun_dir: np.ndarray | None = None) -> np.ndarray:
     """Bake lighting: (M, 3, 4) uint8, sRGB colour and the class in alpha. ``sun_dir`` (3,) is the
     direction towards the sun in the soup's frame (default ``light.direction``, i.e. ``map``)."""
-    l = light.direction if sun_dir is None else np.asarray(sun_dir, dtype=float)
+    sun = light.direction if sun_dir is None else np.asarray(sun_dir, dtype=float)
     n = soup.normals
     amb = light.sky * (0.5 + 0.5 * n[:, 2]) + light.ground * (0.5 - 0.5 * n[:, 2])
-    k = amb + light.sun * np.maximum(n @ l, 0.0)
+    k = amb + light.sun * np.maximum(n @ sun, 0.0)
     k = np.where(soup.emissive, 1.0, k)
     rgb = (linear_to_srgb(soup.albedo * k[:, None, None]) * 255 + 0.5).astype(np.uint8)
     out = np.empty((len(soup), 3, 4), np.uint8)
