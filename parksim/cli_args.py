@@ -8,6 +8,8 @@ means one thing everywhere (README "Commands" lists the table):
 ``--slot/--spawn/      one task: target slot label, spawn-grid cell, scene seed, head-in
 --seed/--head-in``     (``lot``, ``task``, ``render``)
 ``--workers N``        simulation / rollout worker processes (default: all cores)
+``--ray ADDRESS``      run the tasks on Ray instead of local processes: ``local``, ``auto``,
+                       ``host:port`` or ``ray://host:10001`` (docs/cluster.md)
 ``--loader-workers N`` DataLoader and preprocessing worker processes (default 0: in process)
 ``--seeds``            scene seeds: a list and/or inclusive ranges, ``100 101``, ``100-103``,
                        ``0,5-7`` (also used for ``--spawns``; ``--slots`` takes the same
@@ -111,6 +113,15 @@ def add_workers_arg(p: argparse.ArgumentParser, what: str = "simulation worker p
 def resolve_workers(workers: int | None) -> int:
     """The value of ``--workers``: None -> :func:`default_workers`."""
     return default_workers() if workers is None else workers
+
+
+def add_ray_arg(p: argparse.ArgumentParser, shared: str) -> None:
+    """``--ray ADDRESS`` (``args.ray``: None = local processes): run the work as Ray tasks; ``shared`` names
+    what must be storage every node sees."""
+    p.add_argument("--ray", metavar="ADDRESS", default=None,
+                   help="run on Ray instead of local processes: 'local' for a private local instance, 'auto' "
+                        f"(the cluster this machine belongs to), host:port or ray://host:10001 ({shared}; "
+                        "see docs/cluster.md)")
 
 
 def add_loader_workers_arg(p: argparse.ArgumentParser, default: int | None = 0, default_text: str = "0") -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from parksim.cli_args import add_quiet_arg, add_workers_arg
+from parksim.cli_args import add_quiet_arg, add_ray_arg, add_workers_arg
 from parksim.errors import UserError
 
 DEFAULT_TASKS = 8  # with no --tasks: a small set that finishes in about a minute on 2 cores
@@ -27,9 +27,7 @@ def register_generate(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="master seed of the raw-task draw (default 0)")
     add_workers_arg(p, "local simulation and recording worker processes (not used with --ray)")
     p.add_argument("--no-render", action="store_true", help="record without camera images and depth (fast)")
-    p.add_argument("--ray", metavar="ADDRESS", default=None,
-                   help="run on Ray: 'local' for a private local instance, 'auto' or ray://host:port for a cluster "
-                        "(--out must be shared storage)")
+    add_ray_arg(p, "--out must be storage every node sees")
     p.add_argument("--record-hz", type=float, default=5.0, help="recording rate, Hz (default 5, the paper's)")
     add_quiet_arg(p)
     p.set_defaults(func=cmd_generate)

@@ -7,11 +7,22 @@ storage every node sees, and returns a small dict. At most about twice the clust
 flight (``ray.wait``). ``address``: ``"local"`` starts a private local instance (``num_cpus`` =
 this machine's cores, no dashboard); anything else (``"auto"``, ``"ray://host:10001"``, ``host:6379``)
 is passed to ``ray.init``. Usage statistics are off (``RAY_USAGE_STATS_ENABLED=0``).
+
+The work unit is whatever the caller submits (``generate``'s phases, ``closed-loop``'s tasks; a future
+``dagger``'s rollouts and labelling go through the same call). Input files that workers must read
+but that need not live on shared storage (a model checkpoint) travel through the object store:
+``files=[path]`` puts each file's bytes once (``ray.put``); on a worker, a positional argument equal to
+that path is replaced by a local copy named by the content's SHA-256 under the node's temporary
+directory, written once per node and atomically. Results thus depend only on the bytes, never on
+which node ran a task. See docs/cluster.md for starting a cluster.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
+import tempfile
+from pathlib import Path
 from typing import Any, Callable, Hashable, Iterable
 
 from parksim.errors import UserError
@@ -56,19 +67,67 @@ def _remote(ray, fn):
     return _REMOTES[fn]
 
 
+def local_copy(digest: str, suffix: str, ref) -> str:
+    """On a worker: the path of this node's copy of a shipped file (``digest`` its SHA-256 hex), fetched
+    from the object store (``ref``: its bytes) and written atomically on first use."""
+    d = Path(tempfile.gettempdir()) / "parksim-ray-files"
+    path = d / f"{digest}{suffix}"
+    if not path.is_file():
+        import ray
+
+        data = ray.get(ref)
+        if hashlib.sha256(data).hexdigest() != digest:
+            raise RuntimeError(f"shipped file {digest[:12]} arrived corrupted")
+        d.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=d, prefix=".part-")
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    return str(path)
+
+
+def _with_files(fn: Callable[..., Any], shipped: dict[str, tuple[str, str, Any]], *args):
+    """Worker side of ``files=``: swap each positional argument naming a shipped file for the local copy."""
+    args = tuple(local_copy(*shipped[a]) if isinstance(a, str) and a in shipped else a for a in args)
+    return fn(*args)
+
+
+def ship_files(ray, paths: Iterable[str]) -> dict[str, tuple[str, str, Any]]:
+    """``path -> (sha256, suffix, object ref of the bytes)`` for each file, put into the object store once."""
+    out = {}
+    for p in paths:
+        data = Path(p).read_bytes()
+        out[str(p)] = (hashlib.sha256(data).hexdigest(), Path(p).suffix, ray.put(data))
+    return out
+
+
 def run_ray(fn: Callable[..., Any], items: Iterable[tuple[Hashable, tuple]], on_result: Callable[[Hashable, Any], None],
             address: str = "local", crash_result: Callable[[Hashable], Any] | None = None,
-            max_in_flight: int | None = None, stop: Callable[[], bool] | None = None) -> dict[str, int]:
+            max_in_flight: int | None = None, stop: Callable[[], bool] | None = None,
+            files: Iterable[str] = ()) -> dict[str, int]:
     """Run ``fn(*args)`` for every ``(key, args)`` as Ray tasks; ``on_result(key, value)`` per result.
 
-    A task whose worker dies is retried by Ray (``max_retries=3``); one that still fails gets
+    The contract of :func:`datagen.generation.workers.run_local` (results in completion order, keyed).
+    A task whose worker or node dies is retried by Ray (``max_retries=3``); one that still fails gets
     ``crash_result(key)`` (or raises). An exception raised by ``fn`` itself propagates. Once
-    ``stop()`` returns true nothing new is submitted; the tasks in flight finish.
+    ``stop()`` returns true nothing new is submitted; the tasks in flight finish. ``files``: local
+    paths shipped through the object store (see the module docstring) instead of shared storage.
     """
     ray = connect(address)
-    from ray.exceptions import RayTaskError, WorkerCrashedError
+    from ray.exceptions import (LocalRayletDiedError, NodeDiedError, ObjectLostError, RayTaskError,
+                                WorkerCrashedError)
 
-    remote = _remote(ray, fn)
+    shipped = ship_files(ray, files)
+    if shipped:
+        trampoline = _remote(ray, _with_files)
+
+        def submit(args):
+            return trampoline.remote(fn, shipped, *args)
+    else:
+        remote = _remote(ray, fn)
+
+        def submit(args):
+            return remote.remote(*args)
     limit = max_in_flight or max(2, 2 * int(ray.cluster_resources().get("CPU", 1)))
     pending = list(items)[::-1]
     inflight: dict[Any, Hashable] = {}
@@ -80,7 +139,7 @@ def run_ray(fn: Callable[..., Any], items: Iterable[tuple[Hashable, tuple]], on_
                 break
         while pending and len(inflight) < limit:
             key, args = pending.pop()
-            inflight[remote.remote(*args)] = key
+            inflight[submit(args)] = key
         ready, _ = ray.wait(list(inflight), num_returns=1)
         for ref in ready:
             key = inflight.pop(ref)
@@ -88,7 +147,7 @@ def run_ray(fn: Callable[..., Any], items: Iterable[tuple[Hashable, tuple]], on_
                 value = ray.get(ref)
             except RayTaskError as e:
                 raise e.as_instanceof_cause() from None
-            except WorkerCrashedError:
+            except (WorkerCrashedError, NodeDiedError, LocalRayletDiedError, ObjectLostError):
                 stats["gave_up"] += 1
                 if crash_result is None:
                     raise RuntimeError(f"task {key} crashed its Ray worker repeatedly") from None

@@ -14,6 +14,7 @@ from parksim.cli_args import (
     add_device_arg,
     add_int_list_arg,
     add_quiet_arg,
+    add_ray_arg,
     add_seeds_arg,
     add_workers_arg,
     parse_int_list,
@@ -75,7 +76,9 @@ def register(subparsers) -> None:
     add_int_list_arg(p, "--spawns", default=list(range(33)), help="spawn cells (default: all 33, 0-32)")
     add_seeds_arg(p, default=[100], note=": a seed `parksim generate` does not use for datasets below 52,800 raw "
                                          "tasks")
-    add_workers_arg(p, "rollout worker processes")
+    add_workers_arg(p, "rollout worker processes (not used with --ray)")
+    add_ray_arg(p, "--video must then be storage every node sees; the checkpoint travels through Ray's object "
+                   "store")
     p.add_argument("--max-time", type=float, default=60.0, help="time limit per task, simulated s (default 60)")
     p.add_argument("--settle-time", type=float, default=6.0,
                    help="end a task once the car has stood still this long, s (default 6)")
@@ -99,6 +102,8 @@ def _device(args: argparse.Namespace) -> str:
 
     if args.checkpoint == EXPERT:
         return "cpu"
+    if args.ray and args.device == "auto":
+        return "cpu"  # Ray tasks ask for a CPU; the submitting machine's GPU says nothing about the workers'
     from model.predict import resolve_device
 
     return str(resolve_device(args.device))
@@ -126,7 +131,14 @@ def handler(args: argparse.Namespace) -> int:
     lot = build_lot(cfg.sim.lot)
     for t in {t.slot for t in tasks}:
         lot.slot_by_label(t)  # unknown labels -> UserError
-    results = run_closed_loop(args.checkpoint, tasks, cfg, workers=workers, progress=not args.quiet)
+    try:
+        results = run_closed_loop(args.checkpoint, tasks, cfg, workers=workers, progress=not args.quiet,
+                                  ray=args.ray)
+    finally:
+        if args.ray:
+            from datagen.generation.ray_backend import shutdown
+
+            shutdown()
     summaries = summarize_by_set(results)
     name = args.name or next((r["policy"] for r in results if r.get("policy")), args.checkpoint)
     if args.report:

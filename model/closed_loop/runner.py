@@ -426,8 +426,9 @@ def crash_result(task: tuple, checkpoint: str) -> TaskResult:
 
 
 def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, workers: int = 1,
-                    progress: bool = True) -> list[dict]:
-    """Evaluate every task (on ``workers`` processes; 1 = in this process) -> their result dicts
+                    progress: bool = True, ray: str | None = None) -> list[dict]:
+    """Evaluate every task (on ``workers`` processes; 1 = in this process; or as Ray tasks on the cluster at
+    ``ray``, the checkpoint shipped through the object store) -> their result dicts
     (:meth:`TaskResult.to_dict`, the JSON form) in task order."""
     from tqdm import tqdm
 
@@ -453,7 +454,12 @@ def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, w
 
     threads = torch.get_num_threads()
     try:
-        if workers <= 1:  # in this process, on one thread like a worker (restored afterwards)
+        if ray:
+            from datagen.generation.ray_backend import run_ray
+
+            run_ray(evaluate_task, items, on_result, ray, crash_result=lambda i: crash_result(items[i][1][1], checkpoint),
+                    files=[] if checkpoint == EXPERT or is_oracle(checkpoint) else [checkpoint])
+        elif workers <= 1:  # in this process, on one thread like a worker (restored afterwards)
             torch.set_num_threads(1)
             for i, args in items:
                 on_result(i, evaluate_task(*args))
