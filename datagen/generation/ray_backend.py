@@ -58,7 +58,25 @@ def connect(address: str, num_cpus: int | None = None):
             ray.init(address=address, log_to_driver=False, runtime_env=env, configure_logging=False)
     except ConnectionError as e:
         raise UserError(f"cannot connect to the Ray cluster at {address!r}: {e}") from None
+    _notices_to_stderr()
     return ray
+
+
+def _notices_to_stderr() -> None:
+    """Ray 2.60's driver prints the cluster's notices ("Task ... failed. There are 3 retries remaining")
+    on stdout, where they would corrupt a command's ``--json`` output: send them to stderr. Patches the
+    module function its listener thread calls (the version is pinned, :data:`RAY_VERSION`)."""
+    import ray._private.worker as w
+
+    if getattr(w.print_to_stdstream, "_parksim", False):
+        return
+    original = w.print_to_stdstream
+
+    def to_stderr(data, ignore_prefix: bool):
+        return original({**data, "is_err": True}, ignore_prefix)
+
+    to_stderr._parksim = True
+    w.print_to_stdstream = to_stderr
 
 
 def _remote(ray, fn):
