@@ -147,6 +147,13 @@ class Runner:
                              f"--- stderr\n{r.stderr[-3000:]}")
         return r.stdout
 
+    def flag(self, command: str, new: str, old: str) -> str:
+        """``new`` when ``parksim COMMAND --help`` lists it, else ``old``: the same fingerprint runs on code
+        from before and after a flag was renamed (e.g. ``--workers`` -> ``--loader-workers`` in train)."""
+        cmd = [sys.executable, "-c", "import sys; from parksim.cli import main; sys.exit(main())", command, "--help"]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=self.env)
+        return new if new in r.stdout.split() or f"{new}," in r.stdout or f"[{new}" in r.stdout else old
+
 
 # ----------------------------------------------------------------------------------------------
 # readers
@@ -366,7 +373,8 @@ def train_once(run: Runner, data: Path, rundir: Path, args, label: str, cache: P
     if rundir.exists():
         shutil.rmtree(rundir)
     run(label, "train", "--data", data, "--config", "tiny", "--out", rundir, "--max-steps", args.train_steps,
-        "--workers", "0", "--procs", "1", "--threads", "1", "--cache", cache, "--no-progress")
+        run.flag("train", "--loader-workers", "--workers"), "0", "--procs", "1", "--threads", "1", "--cache", cache,
+        run.flag("train", "--quiet", "--no-progress"))
     ck = rundir / "checkpoint_last.pt"
     if not ck.is_file():
         raise SystemExit(f"fingerprint: training wrote no {ck}")
@@ -382,7 +390,7 @@ def train_fingerprint(run: Runner, data: Path, rundir: Path, ck: Path, work: str
         fp["metrics.csv"] = read_csv(rundir / "metrics.csv", 6, work)
     npz = rundir.parent / f"{rundir.name}_preds.npz"
     js = run(label, "evaluate", "--checkpoint", ck, "--data", data, "--split", "train", "--json",
-             "--dump-predictions", npz, "--threads", "1", "--cache", cache, "--no-progress")
+             "--dump-predictions", npz, "--threads", "1", "--cache", cache, run.flag("evaluate", "--quiet", "--no-progress"))
     fp["evaluate"] = norm(parse_json_stdout(js), 6, work)
     if npz.exists():
         fp["predictions_npz"] = npz_hashes(npz)
@@ -513,7 +521,7 @@ def main(argv=None) -> int:
             fp["closed"] = {}
             for name, ckpt, slots in (("expert", "expert", "0,H3"), ("tiny", ck, "0")):
                 js = run("closed_" + name, "closed-loop", "--checkpoint", ckpt, "--slots", slots, "--spawns", "0,16",
-                         "--seeds", "100", "--workers", "1", "--json", "--no-progress")
+                         "--seeds", "100", "--workers", "1", "--json", run.flag("closed-loop", "--quiet", "--no-progress"))
                 res = parse_json_stdout(js)
                 fp["closed"][name] = closed_fingerprint(res, ws)
                 tasks = res.get("tasks", [])
@@ -524,7 +532,7 @@ def main(argv=None) -> int:
         if "grid" in sections:
             gj = work / "grid.json"
             run("grid", "expert-grid", "--slots", *args.grid_slots.split(), "--seeds", *args.grid_seeds.split(),
-                "--workers", "1", "--json", gj)
+                "--workers", "1", run.flag("expert-grid", "--out", "--json"), gj)
             recs = json.loads(gj.read_text())
             fp["grid"] = {"records": norm(recs, 9, ws)}
             valid = [r for r in recs if r.get("valid")]

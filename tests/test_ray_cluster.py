@@ -73,6 +73,8 @@ class Cluster:
         self.address = f"127.0.0.1:{self.gcs}"
         self.env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32),
                     "RAY_USAGE_STATS_ENABLED": "0", "RAY_ADDRESS": self.address,
+                    # every node and driver advertises 127.0.0.1, not the host's interface address
+                    "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
                     "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
 
     def _start(self, *args: str) -> None:

@@ -43,7 +43,10 @@ def _ray():
 
 
 def connect(address: str, num_cpus: int | None = None):
-    """Initialise Ray once per process for ``address`` and return the module."""
+    """Initialise Ray once per process for ``address`` and return the module. A private local instance
+    (``"local"``) stays on the loopback interface (Ray's single-machine mode)."""
+    if address == "local":
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # read when ray is first imported
     ray = _ray()
     if ray.is_initialized():
         return ray
