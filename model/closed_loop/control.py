@@ -52,7 +52,7 @@ RESAMPLE_DS = 0.1  # m, spacing of the followed path
 MIN_PATH = 0.05  # m, shorter segments mean "stand"
 OPEN_END_EXTRA = 3.0  # m added to an open segment's stop point (the horizon is no stop)
 STOP_LEAD = 0.05  # m, the speed profile aims this much before the stop point (brake lag)
-FITS = ("polyline", "spline")  # how the followed run is drawn through the waypoints (fit_path)
+FITS = ("polyline", "spline", "savgol")  # how the followed run is drawn through the waypoints (fit_path)
 REACH_TOL = 0.05  # m, a leading run reaching no farther ahead of the car than this counts as driven
 
 
@@ -130,8 +130,8 @@ def _ahead(xy: np.ndarray, d: int) -> tuple[float, int]:
     if j == len(seg) - 1 and t >= 1.0:  # at or past the end: along the car's axis
         return float(min(d * xy[-1, 0], 0.0)), len(xy)
     rem = float(seg.sum() - seg[:j].sum() - t * seg[j])
-    if j == 0 and t <= 0.0:  # before the run's first waypoint: the way there counts too
-        rem += max(0.0, float(d * xy[0, 0]))
+    if j == 0 and t <= 0.0:  # before the run's first waypoint: the way there counts too, and it is kept
+        return rem + max(0.0, float(d * xy[0, 0])), 0
     return rem, j + 1
 
 
@@ -160,46 +160,99 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL) -> tuple[int, np
     xy, t = xy[keep], t[keep]
     stops = i + 1 < len(runs) or not plan.open_end
     length = float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
-    if length < MIN_PATH:
+    if length < MIN_PATH or not (d * body[:, 0] > 0.0).any():  # too short, or all of it behind the car
         return None
     return d, xy, t, stops
 
 
+FADE_MIN = 1.5  # m, the shortest distance over which the car's offset from the plan is faded out
+FADE_CURV = 0.05  # 1/m, the largest curvature the fade may add (sets a longer fade for a larger offset)
+SAVGOL_WINDOW = 9  # waypoints of the Savitzky-Golay fit (fit="savgol")
+
+
+def _smooth_run(body: np.ndarray, fit: str) -> np.ndarray:
+    """The run's waypoints ``body`` (K, 2) as drawn by ``fit``: as they are (``polyline``), or smoothed
+    over the waypoint index (the prediction's time axis): ``spline`` a smoothing spline per coordinate
+    (:func:`scipy.interpolate.make_smoothing_spline`, smoothing by generalised cross-validation),
+    ``savgol`` a Savitzky-Golay fit (:func:`scipy.signal.savgol_filter`: cubic, ``SAVGOL_WINDOW``
+    waypoints, polynomial ends, so an arc keeps its curvature up to the ends). Runs of fewer than 5
+    waypoints stay as they are."""
+    k = len(body)
+    if fit == "polyline" or k < 5:
+        return body
+    idx = np.arange(k, dtype=np.float64)
+    if fit == "spline":
+        return np.column_stack([make_smoothing_spline(idx, body[:, c])(idx) for c in (0, 1)])
+    from scipy.signal import savgol_filter
+
+    w = min(SAVGOL_WINDOW, k if k % 2 else k - 1)
+    return savgol_filter(body, w, min(3, w - 1), axis=0, mode="interp")
+
+
+def _tangent_yaw(pts: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Unwrapped tangent heading [rad] at the vertices ``pts`` (n, 2) with arc length ``s`` (n,):
+    second-order differences, one-sided second order at the ends (exact on a parabola)."""
+    if len(pts) < 3:
+        return np.full(len(pts), math.atan2(*(pts[-1] - pts[0])[::-1]))
+    g = np.column_stack([np.gradient(pts[:, c], s, edge_order=2) for c in (0, 1)])
+    return np.unwrap(np.arctan2(g[:, 1], g[:, 0]))
+
+
 def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE_DS, fit: str = "polyline"
              ) -> tuple[np.ndarray, np.ndarray]:
-    """The path through the run ``xy`` (K, 2) with parameter ``t`` (K,) increasing, row 0 the car. With
-    ``fit="polyline"`` (the default) the polyline from the car through the waypoints; with ``"spline"``
-    x(t) and y(t) are smoothing splines (:func:`scipy.interpolate.make_smoothing_spline`, smoothing by
-    generalised cross-validation) weighted to pass through the car (with fewer than 5 points: the
-    polyline), resampled every ``ds`` metres of arc. Returns ``(poses (n, 3) x, y, yaw [unwrapped, rad,
+    """The path from the car through the run ``xy`` (K, 2) in ``base_link``, row 0 the car, with
+    parameter ``t`` (K,) increasing (the waypoint index). The waypoints (rows 1..) are drawn by ``fit``
+    (:func:`_smooth_run`) and the path is **re-anchored** at the car without a kink: the drawn run is
+    extended back (a parabola through its first three points) to ``q0``, the point nearest the car, and
+    the car's offset ``car - q0`` is faded out along the path by a smoothstep (zero slope at both ends)
+    over ``max(FADE_MIN, sqrt(6 |offset| / FADE_CURV))`` metres (at most the whole run, so its end
+    stays where the plan put it). The path's heading is the drawn run's tangent plus the fade's, so the
+    plan's curvature reaches the car unchanged, not distorted by a chord from the car to the first
+    waypoint. Resampled every ``ds`` metres of arc. Returns ``(poses (n, 3) x, y, yaw [unwrapped, rad,
     the tangent, turned by pi when reversing], s (n,) arc length [m])``."""
     if fit not in FITS:
         raise ValueError(f"unknown path fit {fit!r}: use one of {FITS}")
-    if fit == "spline" and len(xy) >= 5:
-        w = np.ones(len(xy))
-        w[0] = 1e3
-        sx = make_smoothing_spline(t, xy[:, 0], w=w)
-        sy = make_smoothing_spline(t, xy[:, 1], w=w)
-        tt = np.linspace(t[0], t[-1], 20 * len(t))
-        dense = np.column_stack([sx(tt), sy(tt)])
-        dense[0] = xy[0]
+    car = np.asarray(xy[0], dtype=np.float64)
+    body = _smooth_run(np.asarray(xy[1:], dtype=np.float64), fit)
+    keep = np.concatenate([[True], np.hypot(*np.diff(body, axis=0).T) > 1e-6]) if len(body) else np.zeros(0, bool)
+    body = body[keep]
+    if len(body) < 2:  # one waypoint: the straight way there
+        base = np.vstack([car, body])
     else:
-        dense = xy
-    keep = np.concatenate([[True], np.hypot(*np.diff(dense, axis=0).T) > 1e-6])
-    dense = dense[keep]
-    sd = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(dense, axis=0).T))])
+        sb = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(body, axis=0).T))])
+        m = min(3, len(body))
+        cx, cy = (np.polyfit(sb[:m], body[:m, c], m - 1) for c in (0, 1))
+        tan0 = np.array([np.polyval(np.polyder(cx), 0.0), np.polyval(np.polyder(cy), 0.0)])
+        back = min(0.0, float((car - body[0]) @ tan0 / np.hypot(*tan0)))  # the car's projection, behind body[0]
+        if back < -1e-6:
+            ub = np.linspace(back, 0.0, max(2, int(math.ceil(-back / (0.25 * ds))) + 1))[:-1]
+            base = np.vstack([np.column_stack([np.polyval(cx, ub), np.polyval(cy, ub)]), body])
+        else:
+            base = body
+    sb = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(base, axis=0).T))])
+    yaw_b = _tangent_yaw(base, sb)
+    # dense along the drawn run, then the offset faded in
+    nd = max(2, int(math.ceil(sb[-1] / (0.25 * ds))) + 1)
+    u = np.linspace(0.0, sb[-1], nd)
+    pts = np.column_stack([np.interp(u, sb, base[:, c]) for c in (0, 1)])
+    yaw_u = np.interp(u, sb, yaw_b)
+    tan = np.column_stack([np.cos(yaw_u), np.sin(yaw_u)])
+    e0 = car - base[0]
+    if np.hypot(*e0) > 1e-9 and sb[-1] > 0:
+        fade = min(sb[-1], max(FADE_MIN, math.sqrt(6.0 * float(np.hypot(*e0)) / FADE_CURV)))
+        r = np.clip(u / fade, 0.0, 1.0)
+        pts = pts + np.outer(1.0 - 3.0 * r ** 2 + 2.0 * r ** 3, e0)
+        tan = tan + np.outer(-6.0 * r * (1.0 - r) / fade, e0)
+    pts[0] = car
+    yaw_d = np.unwrap(np.arctan2(tan[:, 1], tan[:, 0]))
+    sd = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
     n = max(2, int(math.ceil(sd[-1] / ds)) + 1)
     s = np.linspace(0.0, sd[-1], n)
-    pts = np.column_stack([np.interp(s, sd, dense[:, k]) for k in (0, 1)])
-    if len(dense) > 2:  # the tangent from the dense curve (central differences), not from the coarse samples
-        g = np.column_stack([np.gradient(dense[:, k], sd) for k in (0, 1)])
-        yaw_d = np.unwrap(np.arctan2(g[:, 1], g[:, 0]))
-        yaw = np.interp(s, sd, yaw_d)
-    else:
-        yaw = np.full(n, math.atan2(*(dense[-1] - dense[0])[::-1]))
+    out = np.column_stack([np.interp(s, sd, pts[:, 0]), np.interp(s, sd, pts[:, 1]), np.interp(s, sd, yaw_d)])
     if direction < 0:
-        yaw = yaw + math.pi
-    return np.column_stack([pts, np.unwrap(yaw)]), s
+        out[:, 2] += math.pi
+    out[:, 2] = np.unwrap(out[:, 2])
+    return out, s
 
 
 def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: float = REACH_TOL, fit: str = "polyline"

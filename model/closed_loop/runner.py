@@ -45,7 +45,7 @@ import numpy as np
 
 from datagen.driving.episode import motion_shots
 from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
-from model.closed_loop.control import (LocalPlan, TrackerState, make_segment, plan_from_prediction, track_step,
+from model.closed_loop.control import (FITS, LocalPlan, TrackerState, make_segment, plan_from_prediction, track_step,
                                        tracking_profile)
 from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
 from model.closed_loop.oracle import OraclePolicy, OracleSpec, is_oracle
@@ -108,8 +108,8 @@ class ClosedLoopConfig:
         if self.shift_pause < 0 or self.min_segment < 0 or self.reach_tol < 0:
             raise UserError("shift_pause, min_segment and reach_tol must be non-negative")
         tracking_profile(self.driver)  # an unknown driver is a UserError
-        if self.path_fit not in ("polyline", "spline"):
-            raise UserError(f"path_fit must be polyline or spline, got {self.path_fit!r}")
+        if self.path_fit not in FITS:
+            raise UserError(f"path_fit must be one of {', '.join(FITS)}, got {self.path_fit!r}")
 
     @property
     def sim(self) -> SimConfig:
