@@ -35,7 +35,7 @@ from scipy.spatial.transform import Rotation
 from datagen.dataset import schema as S
 from datagen.dataset.schema import CameraCalibration, EpisodeFormatError
 
-__all__ = ["EpisodeReader", "EpisodeFormatError", "FrameTable", "Frame", "CameraCalibration"]
+__all__ = ["EpisodeReader", "EpisodeFormatError", "FrameTable", "Frame", "CameraCalibration", "ExpertFuture"]
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
@@ -95,6 +95,17 @@ class Frame:
     rgb: dict[str, np.ndarray] = field(default_factory=dict)
     depth: dict[str, np.ndarray] = field(default_factory=dict)
     bev: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ExpertFuture:
+    """The per-frame training targets of an on-policy episode (``/label/expert_future``, schema 2.1):
+    ``waypoints`` (N, Q, 3) float32 x, y [m], yaw [rad] in ``base_link`` of each frame, ``motion`` (N, Q)
+    int8 +1/-1/0 and ``valid`` (N, Q) bool (a frame with no valid waypoint makes no sample)."""
+
+    waypoints: np.ndarray
+    motion: np.ndarray
+    valid: np.ndarray
 
 
 def _crc_range(f, start: int, stop: int) -> int:
@@ -246,6 +257,35 @@ class EpisodeReader:
             raise
         except (McapError, EOFError, ValueError, KeyError, struct.error, zlib.error) as e:
             raise self._fail(f"corrupt episode file ({type(e).__name__}: {_one_line(e)})") from None
+
+    def expert_future(self) -> ExpertFuture | None:
+        """The expert's future of every frame (on-policy episodes, ``parksim dagger``), or None when the
+        episode has none (the expert's own episodes: their targets are their own future frames)."""
+        if S.TOPIC_EXPERT_FUTURE not in self.topics:
+            return None
+        n = self.num_frames
+        rows: list = [None] * n
+        try:
+            self._f.seek(0)
+            r = NonSeekingReader(self._f, validate_crcs=True)
+            for _, ch, msg in r.iter_messages(topics=[S.TOPIC_EXPERT_FUTURE], log_time_order=False):
+                d = json.loads(msg.data)
+                k = int(d["frame"])
+                if not 0 <= k < n or rows[k] is not None:
+                    raise self._fail(f"{S.TOPIC_EXPERT_FUTURE}: frame {k} out of range or repeated")
+                rows[k] = d
+        except EpisodeFormatError:
+            raise
+        except (McapError, EOFError, ValueError, KeyError, TypeError, struct.error, zlib.error) as e:
+            raise self._fail(f"corrupt {S.TOPIC_EXPERT_FUTURE} ({type(e).__name__}: {_one_line(e)})") from None
+        if any(d is None for d in rows):
+            raise self._fail(f"{S.TOPIC_EXPERT_FUTURE}: {sum(d is None for d in rows)} of {n} frames have no label")
+        try:
+            return ExpertFuture(np.array([d["waypoints"] for d in rows], np.float32).reshape(n, -1, 3),
+                                np.array([d["motion"] for d in rows], np.int8),
+                                np.array([d["valid"] for d in rows], bool))
+        except ValueError as e:
+            raise self._fail(f"{S.TOPIC_EXPERT_FUTURE}: ragged labels ({_one_line(e)})") from None
 
     def _read_static(self) -> dict[str, Any]:
         """Task, obstacles, calibration and the BEV layout (all logged at the first frame)."""

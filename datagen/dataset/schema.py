@@ -17,7 +17,10 @@ Compatibility rule (semantic versioning of the *file format*, not of the code):
 History: 1.0.0 logged the episode's first frame at ``log_time`` 0. 2.0.0 logs it at
 ``TIME_ORIGIN_NS`` (2025-01-01T00:00:00Z), written in the metadata key ``time_origin_ns``: MCAP
 tools and Foxglove treat time 0 as "no time". The reader reads both (a 1.x file has origin 0) and
-reports times in seconds since the episode began either way.
+reports times in seconds since the episode began either way. 2.1.0 adds on-policy episodes
+(``parksim dagger``): the metadata keys ``source``, ``dagger_round``, ``dagger_beta``, ``label_seed`` and
+the per-frame topic ``/label/expert_future`` (the expert's future from each recorded state, JSON);
+an older 2.x reader ignores them (and would train on the episode's own future instead).
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import numpy as np
 
 from parksim.errors import UserError
 
-SCHEMA_VERSION = "2.0.0"
+SCHEMA_VERSION = "2.1.0"
 READ_MAJORS = (1, 2)  # the major versions this reader reads (1.x: time origin 0)
 TIME_ORIGIN_NS = 1_735_689_600 * 1_000_000_000  # 2025-01-01T00:00:00Z: the log time of an episode's t = 0
 PROFILE = "parksim.episode"  # the MCAP header profile
@@ -78,6 +81,18 @@ TOPIC_TASK = "/task"  # parksim.Task (once, at t = 0, i.e. log time TIME_ORIGIN_
 TOPIC_OBSTACLES = "/scene/obstacles"  # foxglove.SceneUpdate (once, at t = 0)
 TOPIC_TARGET = "/scene/target_slot"  # foxglove.SceneUpdate (once, at t = 0)
 TOPIC_EGO_BOX = "/scene/ego"  # foxglove.SceneUpdate (once, frame-locked to base_link)
+TOPIC_EXPERT_FUTURE = "/label/expert_future"  # JSON (EXPERT_FUTURE_SCHEMA), on-policy episodes only (2.1)
+EXPERT_FUTURE_SCHEMA_NAME = "parksim.ExpertFuture"
+EXPERT_FUTURE_SCHEMA = {
+    "title": EXPERT_FUTURE_SCHEMA_NAME, "type": "object",
+    "description": "The expert's future from this frame's state (rear axle at rest), the training target: "
+                   "waypoints x, y [m], yaw [rad] in base_link at 5 Hz, motion +1/-1/0, valid prefix mask.",
+    "properties": {"frame": {"type": "integer"},
+                   "waypoints": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
+                   "motion": {"type": "array", "items": {"type": "integer"}},
+                   "valid": {"type": "array", "items": {"type": "boolean"}}},
+    "required": ["frame", "waypoints", "motion", "valid"]}
+SOURCE_EXPERT, SOURCE_ON_POLICY = "expert", "on_policy"  # metadata "source" (absent: expert)
 
 PER_FRAME_TOPICS = (TOPIC_TF, TOPIC_POSE, TOPIC_STATE, TOPIC_CHASSIS, TOPIC_IMU, TOPIC_GNSS, TOPIC_MOTION)
 CAMERA_TOPICS = tuple(t for c in CAMERAS for t in (topic_image(c), topic_depth(c), topic_calibration(c)))
@@ -86,10 +101,11 @@ STATIC_TOPICS = (TOPIC_TASK, TOPIC_OBSTACLES, TOPIC_TARGET, TOPIC_EGO_BOX)
 METADATA_KEYS = ("episode_id", "task", "slot", "spawn", "seed", "reverse_in", "driver", "shots", "config",
                  "schema_version", "code_version", "split", "record_hz", "num_frames", "rendered", "outcome",
                  "valid_start", "valid_end", "avg_speed_kmh", "slice_frames", "traj_len_m", "gear_shifts",
-                 "foxglove_sdk", "bev", "physics_hz", "pos_err_m", "yaw_err_deg", "time_origin_ns")
+                 "foxglove_sdk", "bev", "physics_hz", "pos_err_m", "yaw_err_deg", "time_origin_ns",
+                 "source", "dagger_round", "dagger_beta", "label_seed")
 INT_KEYS = ("spawn", "seed", "shots", "num_frames", "valid_start", "valid_end", "slice_frames", "gear_shifts",
-            "time_origin_ns")
-FLOAT_KEYS = ("record_hz", "avg_speed_kmh", "traj_len_m", "physics_hz", "pos_err_m", "yaw_err_deg")
+            "time_origin_ns", "dagger_round", "label_seed")
+FLOAT_KEYS = ("record_hz", "avg_speed_kmh", "traj_len_m", "physics_hz", "pos_err_m", "yaw_err_deg", "dagger_beta")
 BOOL_KEYS = ("reverse_in", "rendered")
 JSON_KEYS = ("config", "bev")
 

@@ -99,6 +99,7 @@ class EpisodeHeader:
     ego_box: tuple[float, float, float, float]
     calibration: Mapping[str, S.CameraCalibration] | None = None
     bev_grid: BevGrid | None = None
+    expert_future: bool = False  # on-policy episodes: every frame carries FrameRecord.expert_future
 
 
 @dataclass(frozen=True)
@@ -110,7 +111,9 @@ class FrameRecord:
     -> (H, W) float32 z-depth [m] (non-finite or beyond 65.535 m is written as 0 = no return);
     ``bev``: (rows, cols) uint8 class ids. ``bgr``: instead of ``rgb``, camera -> (H, W, 3) BGR or
     (H, W, 4) BGRA uint8 (OpenCV's order, what the JPEG encoder takes without a conversion; the
-    same JPEG bytes); when both are given, ``bgr`` is encoded."""
+    same JPEG bytes); when both are given, ``bgr`` is encoded. ``expert_future`` (on-policy episodes,
+header ``expert_future``): the expert's future from this state, ``(waypoints (Q, 3) x, y [m], yaw [rad]
+in base_link, motion (Q,) +1/-1/0, valid (Q,) bool)``, written on ``/label/expert_future``."""
 
     index: int
     t: float
@@ -142,6 +145,7 @@ class FrameRecord:
     depth: Mapping[str, np.ndarray] | None = None
     bev: np.ndarray | None = field(default=None, repr=False)
     bgr: Mapping[str, np.ndarray] | None = field(default=None, repr=False)
+    expert_future: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
 
 def file_descriptor_set(desc) -> bytes:
@@ -355,6 +359,12 @@ class EpisodeWriter:
         self.ch_target = fch.SceneUpdateChannel(S.TOPIC_TARGET, context=ctx)
         self.ch_ego = fch.SceneUpdateChannel(S.TOPIC_EGO_BOX, context=ctx)
         self.ch_bev = fch.GridChannel(S.TOPIC_BEV, context=ctx) if self.header.bev_grid is not None else None
+        self.ch_future = None
+        if self.header.expert_future:
+            schema = foxglove.Schema(name=S.EXPERT_FUTURE_SCHEMA_NAME, encoding="jsonschema",
+                                     data=json.dumps(S.EXPERT_FUTURE_SCHEMA, sort_keys=True).encode())
+            self.ch_future = foxglove.Channel(S.TOPIC_EXPERT_FUTURE, schema=schema, message_encoding="json",
+                                              context=ctx)
         self.cams: dict[str, tuple] = {}
         self._cam_tf: dict[str, tuple] = {}  # static per episode: translation, quaternion, K, P lists
         for cam, cal in (self.header.calibration or {}).items():
@@ -450,9 +460,21 @@ class EpisodeWriter:
         self.ch_motion.log(m, ns)
         if self.ch_bev is not None:
             self._write_bev(r, stamp, ns)
+        if self.ch_future is not None:
+            self._write_future(r, ns)
         for cam, (ch_img, ch_depth, ch_cal) in self.cams.items():
             self._write_camera(cam, r, stamp, ns, ch_img, ch_depth, ch_cal)
         self._check_sink()
+
+    def _write_future(self, r: FrameRecord, ns: int) -> None:
+        if r.expert_future is None:
+            raise ValueError(f"frame {r.index}: an on-policy episode needs the expert's future on every frame")
+        wp, motion, valid = (np.asarray(a) for a in r.expert_future)
+        if wp.ndim != 2 or wp.shape[1] != 3 or motion.shape != (len(wp),) or valid.shape != (len(wp),):
+            raise ValueError(f"frame {r.index}: expert future of shapes {wp.shape}, {motion.shape}, {valid.shape}")
+        msg = {"frame": r.index, "waypoints": [[float(a) for a in w] for w in wp],
+               "motion": [int(m) for m in motion], "valid": [bool(v) for v in valid]}
+        self.ch_future.log(json.dumps(msg, sort_keys=True).encode(), log_time=ns)
 
     def _write_bev(self, r: FrameRecord, stamp, ns: int) -> None:
         g = self.header.bev_grid

@@ -9,7 +9,10 @@ first use of an episode runs it once through :func:`model.data.features.prepare_
   sample frames (memory-mapped when training);
 * ``<name>.npz`` — the timeline (poses, motion, valid), the goal, the sample frame indices, the
   calibration, split, shots and the source file's size and mtime (written last: its presence marks a
-  complete entry).
+  complete entry); for an on-policy episode (``parksim dagger``, schema 2.1) also the expert's future of
+  each sample frame (``label_waypoints`` (S, Q, 3), ``label_motion``, ``label_valid``), which is then the
+  target instead of the episode's own future, and the sample frames are those whose label has a valid
+  first waypoint (every ``frame_stride``-th).
 
 ``key`` hashes the reader's schema version and the preprocessing fields of ``DataConfig``, so changing
 either starts a new cache; a changed source file (size or mtime) is re-processed. ``index.json`` keeps
@@ -38,7 +41,7 @@ from tqdm import tqdm
 from model.configs import ExperimentConfig
 from model.data.features import (assemble_inputs, bev_index, calibration_from_arrays, calibration_to_arrays,
                             depth_labels, prepare_images)
-from model.data.samples import future_targets, noisy_target, sample_frames, target_in_ego
+from model.data.samples import FutureTargets, future_targets, noisy_target, sample_frames, target_in_ego
 from parksim.errors import UserError
 
 PREPROC_VERSION = 1
@@ -103,10 +106,22 @@ def preprocess_episode(path: str, prefix: str, cfg: ExperimentConfig, opener) ->
         if missing:
             raise UserError(f"{src.name}: no camera {', '.join(missing)} in this episode (generated with "
                             "--no-render?); the planners need rendered episodes")
-        try:
-            frames = sample_frames(tl.valid, d.frame_stride)
-        except ValueError as e:
-            raise UserError(f"{src.name}: {e}") from None
+        fut = ep.expert_future()
+        labels = {}
+        if fut is not None:  # on-policy: the targets are the expert's future from each visited state
+            if fut.waypoints.shape[1] < d.horizon:
+                raise UserError(f"{src.name}: expert labels of {fut.waypoints.shape[1]} waypoints, the config "
+                                f"predicts {d.horizon}")
+            frames = np.flatnonzero(fut.valid[:, 0])[::d.frame_stride].astype(np.int64)
+            if not len(frames):
+                raise UserError(f"{src.name}: no frame has a valid expert label")
+            labels = dict(label_waypoints=fut.waypoints[frames, :d.horizon], label_motion=fut.motion[frames, :d.horizon],
+                          label_valid=fut.valid[frames, :d.horizon])
+        else:
+            try:
+                frames = sample_frames(tl.valid, d.frame_stride)
+            except ValueError as e:
+                raise UserError(f"{src.name}: {e}") from None
         want = {int(j): k for k, j in enumerate(frames)}
         h, w = d.feature_hw
         images = np.zeros((len(frames), len(d.cameras), 3, d.image_height, d.image_width), np.uint8)
@@ -134,7 +149,7 @@ def preprocess_episode(path: str, prefix: str, cfg: ExperimentConfig, opener) ->
     np.savez(tmp, poses=np.asarray(tl.pose, np.float64), motion=np.asarray(tl.motion, np.int8),
              valid=np.asarray(tl.valid, bool), goal=goal, frames=frames, shots=shots, split=split,
              source_size=ident["size"], source_mtime_ns=ident["mtime_ns"],
-             cal_size=cal["size"], cal_K=cal["K"], cal_T=cal["T_base_cam"])
+             cal_size=cal["size"], cal_K=cal["K"], cal_T=cal["T_base_cam"], **labels)
     os.replace(tmp, prefix + ".npz")
     return {**ident, "split": split, "shots": shots, "n_samples": len(frames), "prefix": prefix}
 
@@ -254,7 +269,11 @@ class EpisodeDataset(torch.utils.data.Dataset):
         e, s = self.episode_of(i)
         m = self._load(e)
         j = int(m["frames"][s])
-        fut = future_targets(m["poses"], m["motion"], m["valid"], j, self.cfg.data.horizon)
+        if "label_waypoints" in m:  # an on-policy episode: the expert's future from this state
+            fut = FutureTargets(np.array(m["label_waypoints"][s]), np.array(m["label_motion"][s]),
+                                np.array(m["label_valid"][s]))
+        else:
+            fut = future_targets(m["poses"], m["motion"], m["valid"], j, self.cfg.data.horizon)
         target = target_in_ego(m["goal"], m["poses"][j])
         if self.train:
             rng = np.random.default_rng([self.seed, epoch, i])

@@ -197,7 +197,9 @@ class TrainOptions:
     spans every epoch); ``resume``: continue ``checkpoint_last.pt``; ``cache_dir``: the preprocessed
     episode cache (default next to the data); ``device``: torch device (None: this rank's CUDA device, else
     CPU); ``opener``/``pattern``: how episode files are found and opened; ``progress``: tqdm bars;
-    ``log``: where the one-line progress messages go.
+    ``log``: where the one-line progress messages go; ``init_weights``: a checkpoint whose model weights a
+    new run starts from (fine-tuning, ``parksim dagger``; its config must build the same network; a
+    resumed run takes its weights from ``checkpoint_last.pt`` instead).
     """
 
     max_steps: int | None = None
@@ -208,6 +210,7 @@ class TrainOptions:
     pattern: str = "*.mcap"
     progress: bool = True
     log: Callable[[str], object] = print
+    init_weights: str | os.PathLike | None = None
 
     def __post_init__(self) -> None:
         if self.max_steps is not None and self.max_steps < 1:
@@ -346,6 +349,13 @@ def _setup(cfg: ExperimentConfig, data_dir, opts: TrainOptions, out: Path) -> _R
         run.best, run.history, run.elapsed0 = ck["best"], list(ck["history"]), ck["elapsed_s"]
         if run.epoch_step >= steps_per_epoch:
             run.epoch, run.epoch_step = run.epoch + 1, 0
+    elif opts.init_weights is not None:
+        init = load_checkpoint(opts.init_weights)
+        try:
+            net.load_state_dict(init["model"])
+        except RuntimeError as e:
+            raise UserError(f"{opts.init_weights}: its weights do not fit config {cfg.name!r} "
+                            f"({str(e).splitlines()[0]})") from None
     if main and not (out / "metrics.csv").exists():
         with open(out / "metrics.csv", "w", newline="") as f:
             csv.writer(f).writerow(CSV_COLUMNS)

@@ -1,0 +1,71 @@
+"""``parksim dagger``: fine-tune a planner on its own states, labelled by the expert (DAgger).
+
+    parksim dagger --checkpoint CKPT --data DIR --out RUN [--rounds R] [--tasks-per-round N]
+                   [--beta B0[,DECAY]] [--epochs-per-round E] [--max-steps N] [--max-time S]
+                   [--probe 0,5,H3:16] [--workers W] [--cache DIR] [--seed S] [--resume] [--quiet]
+
+See :mod:`model.dagger.loop`. Prints the per-round table (also in ``RUN/rounds.json``). Registered
+through the ``parksim.commands`` entry point ``dagger = "model.dagger.cli:register"``.
+"""
+
+from __future__ import annotations
+
+from parksim.cli_args import add_quiet_arg
+from parksim.errors import UserError, check_out_dir
+
+
+def parse_beta(text: str) -> tuple[float, float]:
+    """``"0.5"`` or ``"0.5,0.5"`` -> (beta0, decay); the decay defaults to 0.5."""
+    parts = [p.strip() for p in str(text).split(",")]
+    if len(parts) not in (1, 2):
+        raise UserError(f"--beta {text!r}: write B0 or B0,DECAY (e.g. 0.5,0.5)")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise UserError(f"--beta {text!r}: not numbers") from None
+    return vals[0], vals[1] if len(vals) == 2 else 0.5
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("dagger", help="DAgger: drive the planner with the expert in the loop, label its "
+                                             "states with the expert, fine-tune")
+    p.add_argument("--checkpoint", required=True, help="the planner to start from (checkpoint_*.pt)")
+    p.add_argument("--data", required=True, help="the dataset the planner was trained on (its episodes join "
+                                                 "every round's fine-tuning)")
+    p.add_argument("--out", required=True, help="run directory (round_<r>/, rounds.json, checkpoint_final.pt)")
+    p.add_argument("--rounds", type=int, default=3, help="DAgger rounds (default 3)")
+    p.add_argument("--tasks-per-round", type=int, default=16, help="on-policy episodes per round (default 16)")
+    p.add_argument("--beta", default="0.5,0.5", help="B0[,DECAY]: the expert acts at a policy tick with "
+                                                     "probability B0 * DECAY**round (default 0.5,0.5)")
+    p.add_argument("--epochs-per-round", type=int, default=1, help="fine-tuning epochs per round (default 1)")
+    p.add_argument("--max-steps", type=int, help="stop each round's fine-tuning after this many optimiser steps")
+    p.add_argument("--max-time", type=float, default=60.0, help="time limit of a rollout and a probe [s] "
+                                                               "(default 60)")
+    p.add_argument("--probe", default="0,5,H3:16", help="probe tasks SLOT[:SPAWN],... at seed 100 (default "
+                                                        "0,5,H3:16)")
+    p.add_argument("--workers", type=int, default=1, help="collection processes (default 1)")
+    p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
+    p.add_argument("--seed", type=int, default=0, help="run seed: tasks, scene seeds and mixing draws (default 0)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    add_quiet_arg(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from model.dagger.loop import DaggerConfig, format_table, parse_probe, run_dagger
+
+    check_out_dir(args.out, "--out")
+    if args.cache:
+        check_out_dir(args.cache, "--cache")
+    b0, decay = parse_beta(args.beta)
+    cfg = DaggerConfig(rounds=args.rounds, tasks_per_round=args.tasks_per_round, beta0=b0, beta_decay=decay,
+                       epochs_per_round=args.epochs_per_round, max_steps=args.max_steps, seed=args.seed,
+                       max_time=args.max_time, probe=parse_probe(args.probe), workers=args.workers)
+    res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
+                     progress=not args.quiet)
+    ip = res.initial_probe or {}
+    if ip.get("success") is not None:
+        print(f"probe before DAgger: {ip['success']:.0%} of {ip['tasks']} tasks")
+    print(format_table(res.rows))
+    print(f"-> {res.final_checkpoint}")
+    return 0

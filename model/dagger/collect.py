@@ -1,0 +1,292 @@
+"""DAgger's data collection: the current planner drives a training task, the expert labels every state.
+
+:func:`collect_episode` runs one task on the one rollout loop (:mod:`parksim.rollout`) exactly as the
+closed loop does (:func:`model.closed_loop.runner.drive`: the four cameras at 5 Hz, the planner, the
+tracker at 50 Hz, the same ending rules), with :class:`MixedPolicy` as the planner. At every policy tick
+it
+
+1. renders the cameras and asks the planner for its prediction (kept for the on-policy ``l2_1s_m``);
+2. labels the state with the expert's own future from there,
+   :func:`model.closed_loop.oracle.expert_targets` -- the datagen expert driving from the car's
+   rear-axle pose at rest, recorded and labelled by the dataset's functions: the dataset's target
+   format, made by the code the dataset labels come from;
+3. mixes **per tick**: with probability ``beta`` (one uniform draw per tick from a generator seeded by
+   the run's seed, the round and the task) the expert's future is the plan, else the planner's. A tick
+   whose expert label has no valid waypoint (the expert cannot plan from there, or stands in the goal)
+   is always the planner's.
+
+:func:`write_on_policy_episode` then writes the recorded ticks as an MCAP episode of the dataset's
+schema (:mod:`datagen.dataset.writer`: the cameras re-rendered at the recorded poses, as
+``datagen.generation.job`` does, depth, BEV, ego state, the episode's own motion labels and valid slice
+from its physics-rate trace), plus the per-frame ``/label/expert_future`` topic and the metadata
+``source = on_policy``, ``dagger_round``, ``dagger_beta`` and ``label_seed`` (schema 2.1). Everything is a
+function of the task, the seeds and the checkpoint: no wall clock enters the file.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from datagen.dataset import recording as R
+from datagen.dataset import schema as S
+from datagen.driving.drivers import DriverProfile
+from model.closed_loop.control import LocalPlan, TrackerState, plan_from_prediction, tracking_profile
+from model.closed_loop.expert import ExpertPlanningFailed
+from model.closed_loop.oracle import HORIZON, driving_motion, expert_targets
+from model.closed_loop.runner import ClosedLoopConfig, PlannerDriver, Tracker, end_outcome
+from model.data.samples import FutureTargets, target_in_ego
+from parksim.errors import InvalidSpawn
+from parksim.rollout import EndRules, Ending, Observation, Rollout, run
+from parksim.sim import Simulator
+from parksim.tasks import Scene
+
+NEAR_1S = 5  # waypoints of the first second at 5 Hz (l2_1s_m, as model.evaluation.metrics)
+
+
+@dataclass
+class Tick:
+    """One recorded policy tick: sim time ``t`` [s], the vehicle state (x, y, yaw, v, steer, accel,
+    yaw_rate) in map, ``gear``, ``clearance`` [m], the expert ``label`` (:class:`FutureTargets`), the
+    planner's predicted waypoints ``pred`` (Q, 3) in base_link, whether the expert acted, and the
+    controls of the first physics step after the tick (throttle, brake, steer command, gear)."""
+
+    t: float
+    state: tuple
+    gear: int
+    clearance: float
+    label: FutureTargets
+    pred: np.ndarray
+    expert_acted: bool
+    controls: tuple | None = None
+
+
+@dataclass
+class Recording:
+    """A driven task: its ticks, the physics-rate trace (``t``, ``xy`` (M, 2), ``v``, throttle into each
+    sample, ``gear``) and how it ended (``outcome``, final ``pos_err_m`` [m], ``yaw_err_deg`` [deg])."""
+
+    ticks: list = field(default_factory=list)
+    t: list = field(default_factory=list)
+    xy: list = field(default_factory=list)
+    v: list = field(default_factory=list)
+    throttle: list = field(default_factory=list)
+    gear: list = field(default_factory=list)
+    outcome: str = ""
+    reason: str = ""
+    pos_err_m: float = math.nan
+    yaw_err_deg: float = math.nan
+
+    def on_physics(self, before, c, after) -> None:
+        vs = after.sim.vehicle
+        self.t.append(after.sim.t)
+        self.xy.append((vs.x, vs.y))
+        self.v.append(vs.v)
+        self.throttle.append(c.throttle)
+        self.gear.append(int(vs.gear))
+        if self.ticks and self.ticks[-1].controls is None:
+            self.ticks[-1].controls = (c.throttle, c.brake, c.steer, int(c.gear))
+
+    def l2_1s(self) -> np.ndarray:
+        """(K,) on-policy L2 [m] over the first second of each labelled tick's prediction against the expert
+        label (its valid waypoints among the first 5); ticks without a valid label are left out."""
+        out = []
+        for tk in self.ticks:
+            ok = tk.label.valid[:NEAR_1S]
+            if ok.any():
+                d = np.hypot(*(tk.pred[:NEAR_1S, :2] - tk.label.waypoints[:NEAR_1S, :2]).T)
+                out.append(float(d[ok].mean()))
+        return np.asarray(out)
+
+
+def safe_expert_targets(scene: Scene, pose, profile: DriverProfile, seed: int) -> FutureTargets:
+    """:func:`expert_targets`, with a state the expert cannot start from (a footprint in contact, no
+    plan) labelled as nothing valid: such a state makes no sample. A wrapper here, so the oracle module
+    stays as it is."""
+    try:
+        return expert_targets(scene, pose, profile, seed)
+    except (InvalidSpawn, ExpertPlanningFailed):
+        return FutureTargets(np.zeros((HORIZON, 3), np.float32), np.zeros(HORIZON, np.int8), np.zeros(HORIZON, bool))
+
+
+class MixedPolicy:
+    """The planner with the expert in the loop (see the module docstring); a closed-loop planner
+    (``plan(obs) -> LocalPlan``, ``cameras = True``, ``render(pose)``) for :class:`PlannerDriver`.
+    ``rng``: the mixing draws; ``label_seed``: the expert's driver seed for every label."""
+
+    cameras = True
+
+    def __init__(self, planner, scene: Scene, beta: float, rng: np.random.Generator, label_seed: int,
+                 profile: DriverProfile, rec: Recording):
+        from model.closed_loop.runner import ModelPolicy
+
+        self.model = ModelPolicy(planner, scene)
+        self.scene, self.beta, self.rng, self.label_seed, self.profile, self.rec = \
+            scene, float(beta), rng, int(label_seed), profile, rec
+        self.name = f"dagger[{planner.name}]"
+        self.render_s = self.model.render_s
+
+    def render(self, pose) -> dict:
+        return self.model.render(pose)
+
+    def plan(self, obs: Observation) -> LocalPlan:
+        vs = obs.state.vehicle
+        pose = np.asarray(vs.pose, dtype=np.float64)
+        images = {n: v.rgb for n, v in obs.cameras.items()}
+        pred = self.model.planner.predict(images, target_in_ego(self.model.goal, pose), self.model.calibration)
+        label = safe_expert_targets(self.scene, pose, self.profile, self.label_seed)
+        u = self.rng.random()  # drawn every tick, so the draws do not depend on the labels
+        expert = bool(u < self.beta and label.valid[0])
+        self.rec.ticks.append(Tick(float(obs.state.t), tuple(float(a) for a in (vs.x, vs.y, vs.yaw, vs.v, vs.steer,
+                                   vs.accel, vs.yaw_rate)), int(vs.gear), float(obs.info.clearance), label,
+                                   np.asarray(pred.waypoints, np.float64), expert))
+        if expert:
+            current = int(R.motion_labels(np.array([vs.v]))[0])
+            valid = np.asarray(label.valid, bool)
+            return plan_from_prediction(np.asarray(label.waypoints, np.float64),
+                                        driving_motion(label.motion, valid, current), valid)
+        return plan_from_prediction(pred.waypoints, pred.motion, pred.valid)
+
+    def close(self) -> None:
+        self.model.close()
+
+
+def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, mix_seed, label_seed: int
+                    ) -> Recording:
+    """Drive ``scene`` with the planner and the expert mixed at ``beta`` (see the module docstring), on the
+    loop of :func:`model.closed_loop.runner.drive` (same tracker seed rule, ending rules and outcomes);
+    ``mix_seed``: the mixing generator's seed (a sequence of ints). Returns the :class:`Recording`."""
+    sim = Simulator(scene)
+    scfg = scene.config
+    vcfg, dt = scfg.vehicle, scfg.physics_dt
+    n_sub = int(round(scfg.physics_hz / cfg.policy_hz))
+    rng = np.random.default_rng([int(label_seed), scene.slot.index, scene.task.spawn, 77])
+    st = sim.initial_state()
+    prof = tracking_profile(cfg.driver)
+    rec = Recording()
+    vs0 = st.vehicle
+    rec.t.append(st.t)
+    rec.xy.append((vs0.x, vs0.y))
+    rec.v.append(vs0.v)
+    rec.throttle.append(0.0)
+    rec.gear.append(int(vs0.gear))
+    policy = MixedPolicy(planner, scene, beta, np.random.default_rng(list(mix_seed)), label_seed, prof, rec)
+    tracker = Tracker(TrackerState(gear=vs0.gear), prof, vcfg, dt, rng, cfg.shift_pause)
+    driver = PlannerDriver(policy, tracker, n_sub, vcfg, cfg.reach_tol, cfg.path_fit)
+    rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
+                     outbound_radius=cfg.outbound_radius)
+    try:
+        rollout = Rollout(sim, rules, n_sub, state=st, on_physics=[rec.on_physics], renderer=policy)
+        end = run(rollout, driver)
+    finally:
+        policy.close()
+    v = end.sim.vehicle
+    if end.ending in (Ending.SETTLED, Ending.TIME_LIMIT):
+        rec.outcome = end_outcome(scene, v.pose, v.v)
+    elif end.ending is Ending.POLICY:
+        rec.outcome = end.label
+    else:
+        rec.outcome = end.ending.value
+    rec.reason = end.reason
+    rec.pos_err_m, rec.yaw_err_deg = float(end.info.pos_err), math.degrees(end.info.yaw_err)
+    for tk in rec.ticks:  # the last tick's step may not have run (an ending at the tick itself)
+        if tk.controls is None:
+            tk.controls = (0.0, 0.0, 0.0, tk.gear)
+    return rec
+
+
+# ---------------------------------------------------------------------------------------------- writing
+@dataclass(frozen=True)
+class OnPolicyInfo:
+    """Who an on-policy episode is: ``episode_id``, DAgger ``round`` and ``beta``, the ``label_seed`` (the
+    expert's driver seed of every label), the planner ``checkpoint`` text and the ``driver`` (tracking
+    profile name)."""
+
+    episode_id: str
+    round: int
+    beta: float
+    label_seed: int
+    checkpoint: str
+    driver: str
+    sim_preset: str = "default"
+    record_hz: float = 5.0
+
+
+def write_on_policy_episode(path, scene: Scene, rec: Recording, info: OnPolicyInfo) -> int:
+    """Write ``rec`` as an on-policy episode at ``path`` (atomic: the writer's ``.tmp`` + rename). Returns the
+    number of frames. The episode's own labels (motion, valid slice, shots, gear shifts, speed and length
+    statistics) come from its physics-rate trace by :mod:`datagen.dataset.recording`, as the dataset's."""
+    from dataclasses import asdict
+
+    from datagen.dataset.proto import parksim_episode_pb2 as pb
+    from datagen.dataset.writer import EpisodeHeader, EpisodeWriter, FrameRecord, ObstacleBox
+    from datagen.generation.job import _bev_layout
+    from parksim.render import Renderer
+    from parksim.render.bev import BevRasterizer
+    from parksim.sensors import gnss, imu
+    from parksim.tasks import scenario_dict
+    from parksim.vehicle import Gear, VehicleState
+
+    n = len(rec.ticks)
+    if n == 0:
+        raise ValueError("an episode needs at least one tick")
+    v = np.asarray(rec.v)
+    steps = R.frame_steps(len(rec.t), scene.config.physics_hz, info.record_hz)[:n]
+    stats = R.slice_stats(np.asarray(rec.t), np.asarray(rec.xy), v, np.asarray(rec.throttle), np.asarray(rec.gear),
+                          steps)
+    lab = R.frame_labels(v, np.asarray(rec.gear), steps, stats)
+    s, task = scene.slot, scene.task
+    tid = S.task_id(task.slot, task.spawn, task.seed)
+    labelled = np.flatnonzero([tk.label.valid[0] for tk in rec.ticks])
+    pbtask = pb.Task(episode_id=info.episode_id, task_id=tid, slot=task.slot, slot_name=s.name, spawn=task.spawn,
+                     seed=task.seed, reverse_in=task.reverse_in, driver=info.driver,
+                     start=pb.Pose2D(**scene.start.as_dict()), goal=pb.Pose2D(**scene.goal.as_dict()),
+                     slot_pose=pb.Pose2D(x=s.x, y=s.y, yaw=s.yaw), slot_width=s.width, slot_depth=s.depth,
+                     slot_corners=[pb.Point2(x=float(a), y=float(b)) for a, b in s.corners()], shots=stats.shots,
+                     valid_start=stats.frame_start, valid_end=stats.frame_end, split="train")
+    bev_spec, grid = _bev_layout()
+    config = {"sim": scene.config.to_dict(), "sim_preset": info.sim_preset, "record_hz": info.record_hz,
+              "driver_profile": asdict(tracking_profile(info.driver)), "checkpoint": info.checkpoint,
+              "labelled_frames": int(len(labelled)), "expert_ticks": int(sum(tk.expert_acted for tk in rec.ticks)),
+              "label": "model.closed_loop.oracle.expert_targets(scene, pose, tracking_profile(driver), label_seed)"}
+    meta = {"episode_id": info.episode_id, "task": tid, "slot": task.slot, "spawn": task.spawn, "seed": task.seed,
+            "reverse_in": task.reverse_in, "driver": info.driver, "shots": stats.shots,
+            "gear_shifts": stats.gear_shifts, "config": config, "schema_version": S.SCHEMA_VERSION,
+            "code_version": S.code_version(), "split": "train", "record_hz": info.record_hz,
+            "physics_hz": scene.config.physics_hz, "rendered": True, "outcome": rec.outcome,
+            "valid_start": stats.frame_start, "valid_end": stats.frame_end, "slice_frames": stats.slice_frames,
+            "avg_speed_kmh": stats.avg_speed_kmh, "traj_len_m": stats.traj_len_m, "pos_err_m": rec.pos_err_m,
+            "yaw_err_deg": rec.yaw_err_deg, "source": S.SOURCE_ON_POLICY, "dagger_round": info.round,
+            "dagger_beta": info.beta, "label_seed": info.label_seed,
+            "bev": {"size": bev_spec.size, "resolution": bev_spec.resolution, "forward_offset": bev_spec.forward_offset,
+                    "include_ego": bev_spec.include_ego, "classes": list(grid.classes)}}
+    obs = [ObstacleBox(o.id, o.kind, o.model, o.x, o.y, o.yaw, o.length, o.width, o.height, tuple(o.color))
+           for o in scene.obstacles]
+    vc = scene.config.vehicle
+    bev = BevRasterizer(scene, bev_spec)
+    renderer = Renderer(scene)
+    try:
+        cal = {c.name: S.CameraCalibration(c.width, c.height, c.K, c.T_base_cam) for c in renderer.rig}
+        header = EpisodeHeader(meta, scenario_dict(scene), pbtask, obs, (vc.center_offset, vc.length, vc.width,
+                               vc.height), cal, grid, expert_future=True)
+        with EpisodeWriter(path, header) as w:
+            for k, tk in enumerate(rec.ticks):
+                x, y, yaw, sp, steer, accel, yaw_rate = tk.state
+                vs = VehicleState(x, y, yaw, sp, steer, accel, yaw_rate, Gear(tk.gear))
+                im, gn = imu(vs), gnss(vs, scene.config)
+                views = renderer.render((x, y, yaw))
+                thr, brk, stc, gc = tk.controls
+                w.write_frame(FrameRecord(
+                    index=k, t=tk.t, x=x, y=y, yaw=yaw, speed=sp, accel=accel, steer=steer, yaw_rate=yaw_rate,
+                    gear=tk.gear, clearance=tk.clearance, throttle=float(thr), brake=float(brk),
+                    steer_command=float(stc), gear_command=int(gc), imu_accel=tuple(float(a) for a in im.accel),
+                    imu_gyro=tuple(float(a) for a in im.gyro), compass=float(im.compass), latitude=gn.latitude,
+                    longitude=gn.longitude, altitude=gn.altitude, motion=int(lab.motion[k]), valid=bool(lab.valid[k]),
+                    shot=int(lab.shot[k]), gear_clean=int(lab.gear_clean[k]), shift=bool(lab.shift[k]),
+                    rgb={c: im_.rgb for c, im_ in views.items()}, depth={c: im_.depth for c, im_ in views.items()},
+                    bev=bev((x, y, yaw)), expert_future=(tk.label.waypoints, tk.label.motion, tk.label.valid)))
+    finally:
+        renderer.close()
+    return n
