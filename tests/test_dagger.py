@@ -1,0 +1,201 @@
+"""``parksim dagger`` (model.dagger): task draws, the settings, and one small round end to end on a tiny
+generated dataset and a tiny checkpoint -- the on-policy episodes, their expert labels, the loader, the
+fine-tuned checkpoint, rounds.json, resuming after a kill and determinism."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from datagen.dataset import schema as S
+from datagen.dataset.reader import EpisodeReader
+from model.dagger import loop as L
+from model.dagger.cli import parse_beta, register
+from parksim.errors import UserError
+
+
+# ---------------------------------------------------------------------------------------------- fast checks
+def test_parse_probe_and_beta():
+    assert L.parse_probe("0,5,H3:16") == (("0", 0), ("5", 0), ("H3", 16))
+    assert L.parse_probe(" h2:4 ") == (("H2", 4),)
+    for bad in ("", "x", "3:-1", "0,,1"):
+        with pytest.raises(UserError):
+            L.parse_probe(bad)
+    assert parse_beta("0.5") == (0.5, 0.5)
+    assert parse_beta("1,0.25") == (1.0, 0.25)
+    for bad in ("a", "0.5,0.5,0.5"):
+        with pytest.raises(UserError):
+            parse_beta(bad)
+
+
+def test_config_checks_and_beta_schedule():
+    cfg = L.DaggerConfig(beta0=0.8, beta_decay=0.5)
+    assert [cfg.beta(r) for r in range(3)] == pytest.approx([0.8, 0.4, 0.2])
+    for bad in (dict(beta0=1.5), dict(beta_decay=-0.1), dict(rounds=0), dict(tasks_per_round=0),
+                dict(max_steps=0), dict(max_time=0.0), dict(seed=-1), dict(workers=0)):
+        with pytest.raises(UserError):
+            L.DaggerConfig(**bad)
+
+
+def test_round_tasks_are_training_tasks_with_fresh_seeds():
+    a = L.round_tasks(7, 0, 6, exclude=set())
+    assert a == L.round_tasks(7, 0, 6, exclude=set())  # a function of (seed, round)
+    assert a != L.round_tasks(7, 1, 6, exclude=set())
+    assert a != L.round_tasks(8, 0, 6, exclude=set())
+    for t in a:
+        assert t.slot in L.TRAIN_SLOTS and L.SEED_LO <= t.seed < L.SEED_HI and t.seed != L.EVAL_SEED
+    # a seed the dataset used is never drawn: excluding the first draw's seed moves it on
+    b = L.round_tasks(7, 0, 6, exclude={a[0].seed})
+    assert a[0].seed not in {t.seed for t in b}
+
+
+def test_dataset_seeds_from_episode_names(tmp_path):
+    for name in (S.episode_name(0, "3", 12, 1001, "steady"), S.episode_name(1, "4", 2, 7, "hasty")):
+        (tmp_path / "episodes").mkdir(exist_ok=True)
+        (tmp_path / "episodes" / name).write_bytes(b"")
+    assert L.dataset_seeds(tmp_path) == {1001, 7}
+
+
+# ---------------------------------------------------------------------------------------------- end to end
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory, run_parksim):
+    """A 2-episode dataset with cameras and a tiny SunnyParking trained 2 steps on it."""
+    from model.training.cli import register as register_train
+
+    root = tmp_path_factory.mktemp("dagger")
+    data = root / "data"
+    run_parksim("generate", "--tasks", "2", "--out", str(data), "--workers", "2", "--quiet")
+    run = root / "run"
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="parksim")
+    register_train(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["train", "--data", str(data), "--config", "tiny", "--out", str(run), "--max-steps", "2",
+                              "--loader-workers", "0", "--procs", "1", "--quiet"])
+    threads = torch.get_num_threads()
+    try:
+        assert args.func(args) == 0
+    finally:
+        torch.set_num_threads(threads)
+    return data, run / "checkpoint_last.pt", root
+
+
+def _argv(ckpt, data, out, *extra):
+    return ["dagger", "--checkpoint", ckpt, "--data", data, "--out", out, "--rounds", "1", "--tasks-per-round", "1",
+            "--max-steps", "2", "--max-time", "2", "--probe", "0", "--seed", "3", "--quiet", *extra]
+
+
+@pytest.fixture(scope="module")
+def one_round(tiny, run_command):
+    data, ckpt, root = tiny
+    out = root / "dagger_a"
+    assert run_command(register, _argv(ckpt, data, out)) == 0
+    return out
+
+
+def _weights(path: Path) -> dict:
+    return torch.load(path, map_location="cpu", weights_only=True)["model"]
+
+
+@pytest.mark.slow
+def test_one_round_episodes_labels_checkpoint_table(tiny, one_round):
+    from model.closed_loop.control import tracking_profile
+    from model.closed_loop.oracle import expert_targets
+    from model.configs import ExperimentConfig
+    from model.data.dataset import EpisodeDataset, load_split
+    from model.predict import Planner, load_checkpoint
+    from parksim.tasks import Task, make_scene
+
+    data, ckpt, root = tiny
+    out = one_round
+    eps = sorted((out / "round_0" / "episodes").glob("*.mcap"))
+    assert len(eps) == 1
+    with EpisodeReader(eps[0]) as ep:
+        md, tl, fut = ep.metadata, ep.timeline(), ep.expert_future()
+        assert ep.cameras == S.CAMERAS
+        n_img = sum(1 for fr in ep.frames(images=True, depth=False) if set(fr.rgb) == set(S.CAMERAS))
+    assert md["schema_version"] == S.SCHEMA_VERSION == "2.1.0"
+    assert md["source"] == S.SOURCE_ON_POLICY and md["dagger_round"] == 0 and md["dagger_beta"] == 0.5
+    assert md["split"] == "train" and md["record_hz"] == 5.0
+    assert md["slot"] in L.TRAIN_SLOTS and md["seed"] >= L.SEED_LO and md["seed"] == md["label_seed"]
+    n = len(tl)
+    assert n == 10 == n_img  # 2 s at 5 Hz, the four cameras every frame
+    np.testing.assert_allclose(np.diff(tl.t), 0.2, atol=1e-9)
+    assert fut.waypoints.shape == (n, 30, 3) and fut.motion.shape == (n, 30) and fut.valid.shape == (n, 30)
+    assert fut.valid[:, 0].any()
+
+    # the label of a recorded state is the expert's future recomputed from the recorded pose
+    scene = make_scene(Task(md["slot"], md["spawn"], md["seed"]))
+    prof = tracking_profile(md["driver"])
+    for k in (0, n // 2, n - 1):
+        again = expert_targets(scene, tl.pose[k], prof, md["label_seed"])
+        np.testing.assert_allclose(fut.waypoints[k], again.waypoints, atol=1e-6)
+        np.testing.assert_array_equal(fut.motion[k], again.motion)
+        np.testing.assert_array_equal(fut.valid[k], again.valid)
+
+    # the loader trains on these labels (not the episode's own future)
+    ck = load_checkpoint(ckpt)
+    cfg = ExperimentConfig.from_dict(ck["config"])
+    cached = load_split(out / "round_0" / "episodes", "train", cfg, cache_dir=root / "cache_test")
+    ds = EpisodeDataset(cached, cfg)
+    frames = np.flatnonzero(fut.valid[:, 0])[::cfg.data.frame_stride]
+    assert len(ds) == len(frames)
+    item = ds[len(ds) - 1]
+    np.testing.assert_allclose(item["waypoints"], fut.waypoints[frames[-1], :cfg.data.horizon], atol=0)
+    np.testing.assert_array_equal(item["valid"], fut.valid[frames[-1], :cfg.data.horizon])
+
+    # the fine-tuned checkpoint loads, differs from the start, and is the final one
+    new = out / "round_0" / "train" / "checkpoint_last.pt"
+    Planner.from_checkpoint(new)
+    assert any(not torch.equal(a, b) for a, b in zip(_weights(ckpt).values(), _weights(new).values()))
+    assert all(torch.equal(a, b) for a, b in zip(_weights(new).values(),
+                                                 _weights(out / "checkpoint_final.pt").values()))
+
+    table = json.loads((out / "rounds.json").read_text())
+    (row,) = table["rounds"]
+    assert set(L.ROUND_COLUMNS) <= set(row)
+    assert row["round"] == 0 and row["beta"] == 0.5 and row["episodes"] == 1 and row["frames"] == n
+    assert row["train_steps"] == 2 and row["probe_tasks"] + row["probe_outcomes"].count(None) == 1
+    assert row["l2_1s_m"] is not None and row["l2_1s_m"] > 0
+    assert table["initial_probe"]["tasks"] <= 1
+
+
+@pytest.mark.slow
+def test_resume_after_kill_matches_and_same_seed_same_bytes(tiny, one_round, run_command, monkeypatch):
+    data, ckpt, root = tiny
+    out = root / "dagger_b"
+
+    def killed(*a, **k):
+        raise KeyboardInterrupt  # the process dies after the episodes, before fine-tuning
+
+    with monkeypatch.context() as m:
+        m.setattr(L, "finetune", killed)
+        with pytest.raises(KeyboardInterrupt):
+            run_command(register, _argv(ckpt, data, out))
+    assert list((out / "round_0" / "episodes").glob("*.mcap")) and not (out / "round_0" / "round.json").exists()
+    with pytest.raises(UserError, match="--resume"):
+        run_command(register, _argv(ckpt, data, out))
+    with pytest.raises(UserError, match="other settings"):
+        run_command(register, _argv(ckpt, data, out, "--resume", "--max-time", "3"))
+    assert run_command(register, _argv(ckpt, data, out, "--resume")) == 0
+
+    a_eps = sorted((one_round / "round_0" / "episodes").glob("*.mcap"))
+    b_eps = sorted((out / "round_0" / "episodes").glob("*.mcap"))
+    assert [p.name for p in a_eps] == [p.name for p in b_eps]
+    for pa, pb in zip(a_eps, b_eps):
+        assert pa.read_bytes() == pb.read_bytes()
+    wa, wb = _weights(one_round / "checkpoint_final.pt"), _weights(out / "checkpoint_final.pt")
+    assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+    ra = json.loads((one_round / "rounds.json").read_text())["rounds"]
+    rb = json.loads((out / "rounds.json").read_text())["rounds"]
+    assert ra == rb
+
+
+def test_resume_without_a_run_is_a_user_error(tmp_path, run_command):
+    with pytest.raises(UserError):
+        run_command(register, ["dagger", "--checkpoint", tmp_path / "none.pt", "--data", tmp_path, "--out",
+                               tmp_path / "run", "--resume"])
