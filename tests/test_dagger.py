@@ -151,7 +151,11 @@ def test_one_round_episodes_labels_checkpoint_table(tiny, one_round):
     # the fine-tuned checkpoint loads, differs from the start, and is the final one
     new = out / "round_0" / "train" / "checkpoint_last.pt"
     Planner.from_checkpoint(new)
-    assert any(not torch.equal(a, b) for a, b in zip(_weights(ckpt).values(), _weights(new).values()))
+    w0, w1 = _weights(ckpt), _weights(new)
+    assert any(not torch.equal(w0[k], w1[k]) for k in w0)
+    # fine-tuned from the checkpoint's weights (2 Adam steps move a weight by ~lr), not from a new init
+    moved = max(float((w1[k] - w0[k]).abs().max()) for k in w0 if w0[k].is_floating_point() and "running" not in k)
+    assert moved < 0.05
     assert all(torch.equal(a, b) for a, b in zip(_weights(new).values(),
                                                  _weights(out / "checkpoint_final.pt").values()))
 

@@ -268,7 +268,7 @@ class EpisodeReader:
         try:
             self._f.seek(0)
             r = NonSeekingReader(self._f, validate_crcs=True)
-            for _, ch, msg in r.iter_messages(topics=[S.TOPIC_EXPERT_FUTURE], log_time_order=False):
+            for _, _ch, msg in r.iter_messages(topics=[S.TOPIC_EXPERT_FUTURE], log_time_order=False):
                 d = json.loads(msg.data)
                 k = int(d["frame"])
                 if not 0 <= k < n or rows[k] is not None:

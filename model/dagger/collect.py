@@ -39,7 +39,7 @@ from model.closed_loop.oracle import HORIZON, driving_motion, expert_targets
 from model.closed_loop.runner import ClosedLoopConfig, PlannerDriver, Tracker, end_outcome
 from model.data.samples import FutureTargets, target_in_ego
 from parksim.errors import InvalidSpawn
-from parksim.rollout import EndRules, Ending, Observation, Rollout, run
+from parksim.rollout import Ending, EndRules, Observation, Rollout, run
 from parksim.sim import Simulator
 from parksim.tasks import Scene
 

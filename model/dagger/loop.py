@@ -322,7 +322,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
             else:
                 from datagen.generation.workers import run_local
 
-                run_local(collect_task, items, cfg.workers, lambda i, row: bar.update())
+                run_local(collect_task, items, cfg.workers, lambda i, row, bar=bar: bar.update())
         finally:
             bar.close()
         rows = [json.loads((rdir / "collect" / (episode_file(i, t)[:-5] + ".json")).read_text())

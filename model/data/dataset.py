@@ -106,7 +106,7 @@ def preprocess_episode(path: str, prefix: str, cfg: ExperimentConfig, opener) ->
         if missing:
             raise UserError(f"{src.name}: no camera {', '.join(missing)} in this episode (generated with "
                             "--no-render?); the planners need rendered episodes")
-        fut = ep.expert_future()
+        fut = ep.expert_future() if hasattr(ep, "expert_future") else None  # openers without on-policy labels
         labels = {}
         if fut is not None:  # on-policy: the targets are the expert's future from each visited state
             if fut.waypoints.shape[1] < d.horizon:
