@@ -1,4 +1,4 @@
-"""A real two-node Ray cluster on this host (two raylets, 127.0.0.1 addresses) runs ``generate`` and
+"""A real two-node Ray cluster on this host (two raylets, loopback addresses, 127.0.0.2) runs ``generate`` and
 ``closed-loop`` with the same results as local processes; killing the worker node's raylet mid-run
 costs retries, never results (docs/cluster.md).
 
@@ -34,6 +34,9 @@ RAY_BIN = Path(sys.executable).with_name("ray")
 CLI = [sys.executable, "-c", "import sys; from parksim.cli import main; sys.exit(main())"]
 CLOSED_LOOP = ["closed-loop", "--checkpoint", "expert", "--slots", "0,H3", "--spawns", "0,16", "--seeds", "100",
                "--json", "--quiet"]
+# The cluster lives on 127.0.0.2: Ray rewrites 127.0.0.1 (and "localhost") to the host's interface
+# address when a node advertises itself, while any other loopback address is kept, so no traffic leaves lo.
+NODE_IP = "127.0.0.2"
 TIMING = re.compile(r"(^|_)ms(_|$)|^wall_s$|^plan_solve_s$")
 
 
@@ -70,15 +73,13 @@ class Cluster:
         self.temp = tempfile.mkdtemp(prefix="pkray", dir="/tmp")  # short: unix socket paths have a limit
         (self.gcs, self.client, self.head_nm, self.head_om, self.worker_nm, self.worker_om, self.a1, self.a2,
          self.a3, self.a4, self.m1, self.m2) = _free_ports(12)
-        self.address = f"127.0.0.1:{self.gcs}"
+        self.address = f"{NODE_IP}:{self.gcs}"
         self.env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32),
                     "RAY_USAGE_STATS_ENABLED": "0", "RAY_ADDRESS": self.address,
-                    # every node and driver advertises 127.0.0.1, not the host's interface address
-                    "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
                     "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
 
     def _start(self, *args: str) -> None:
-        r = subprocess.run([str(RAY_BIN), "start", "--node-ip-address=127.0.0.1", "--num-cpus=1",
+        r = subprocess.run([str(RAY_BIN), "start", f"--node-ip-address={NODE_IP}", "--num-cpus=1",
                             "--disable-usage-stats", f"--temp-dir={self.temp}", *args],
                            env=self.env, capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]

@@ -198,24 +198,30 @@ def _tangent_yaw(pts: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.unwrap(np.arctan2(g[:, 1], g[:, 0]))
 
 
-def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE_DS, fit: str = "polyline"
-             ) -> tuple[np.ndarray, np.ndarray]:
+def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE_DS, fit: str = "polyline",
+             yaw: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The path from the car through the run ``xy`` (K, 2) in ``base_link``, row 0 the car, with
     parameter ``t`` (K,) increasing (the waypoint index). The waypoints (rows 1..) are drawn by ``fit``
     (:func:`_smooth_run`) and the path is **re-anchored** at the car without a kink: the drawn run is
     extended back (a parabola through its first three points) to ``q0``, the point nearest the car, and
     the car's offset ``car - q0`` is faded out along the path by a smoothstep (zero slope at both ends)
-    over ``max(FADE_MIN, sqrt(6 |offset| / FADE_CURV))`` metres (at most the whole run, so its end
-    stays where the plan put it). The path's heading is the drawn run's tangent plus the fade's, so the
+    over ``max(FADE_MIN, sqrt(6 |offset| / FADE_CURV))`` metres -- also past the end of a shorter run,
+    whose end then keeps the rest of the offset: squeezing the fade into the last few centimetres of
+    a run would turn a centimetre of offset into degrees of heading error at the final stop. The path's heading is the drawn run's tangent plus the fade's, so the
     plan's curvature reaches the car unchanged, not distorted by a chord from the car to the first
     waypoint. Resampled every ``ds`` metres of arc. Returns ``(poses (n, 3) x, y, yaw [unwrapped, rad,
-    the tangent, turned by pi when reversing], s (n,) arc length [m])``."""
+    the tangent, turned by pi when reversing], s (n,) arc length [m])``. With the planner's headings
+    ``yaw`` (K - 1,) [rad] of rows 1.. (all finite), the drawn run's heading is the planner's, not the
+    tangent of its waypoints (the extension behind the first waypoint takes that waypoint's)."""
     if fit not in FITS:
         raise ValueError(f"unknown path fit {fit!r}: use one of {FITS}")
     car = np.asarray(xy[0], dtype=np.float64)
     body = _smooth_run(np.asarray(xy[1:], dtype=np.float64), fit)
     keep = np.concatenate([[True], np.hypot(*np.diff(body, axis=0).T) > 1e-6]) if len(body) else np.zeros(0, bool)
     body = body[keep]
+    yb = None
+    if yaw is not None and len(body) and np.isfinite(np.asarray(yaw, dtype=np.float64)).all():
+        yb = np.asarray(yaw, dtype=np.float64)[keep] + (math.pi if direction < 0 else 0.0)  # travel heading
     if len(body) < 2:  # one waypoint: the straight way there
         base = np.vstack([car, body])
     else:
@@ -231,6 +237,10 @@ def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE
             base = body
     sb = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(base, axis=0).T))])
     yaw_b = _tangent_yaw(base, sb)
+    if yb is not None:
+        nb = len(yb)
+        plan_yaw = np.concatenate([np.full(len(base) - nb, yb[0]), yb])
+        yaw_b = plan_yaw + 2 * math.pi * np.round((yaw_b - plan_yaw) / (2 * math.pi))
     # dense along the drawn run, then the offset faded in
     nd = max(2, int(math.ceil(sb[-1] / (0.25 * ds))) + 1)
     u = np.linspace(0.0, sb[-1], nd)
@@ -239,7 +249,7 @@ def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE
     tan = np.column_stack([np.cos(yaw_u), np.sin(yaw_u)])
     e0 = car - base[0]
     if np.hypot(*e0) > 1e-9 and sb[-1] > 0:
-        fade = min(sb[-1], max(FADE_MIN, math.sqrt(6.0 * float(np.hypot(*e0)) / FADE_CURV)))
+        fade = max(FADE_MIN, math.sqrt(6.0 * float(np.hypot(*e0)) / FADE_CURV))
         r = np.clip(u / fade, 0.0, 1.0)
         pts = pts + np.outer(1.0 - 3.0 * r ** 2 + 2.0 * r ** 3, e0)
         tan = tan + np.outer(-6.0 * r * (1.0 - r) / fade, e0)
@@ -255,15 +265,16 @@ def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE
     return out, s
 
 
-def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: float = REACH_TOL, fit: str = "polyline"
-                 ) -> Segment | None:
+def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: float = REACH_TOL, fit: str = "polyline",
+                 use_yaw: bool = True) -> Segment | None:
     """:func:`segment_path` fitted (:func:`fit_path`) and turned into a followable :class:`Segment` in
     ``map`` (``pose_map``: the rear-axle pose at which the plan was made), or None to stand."""
     sp = segment_path(plan, reach_tol)
     if sp is None:
         return None
     d, xy, t, stops = sp
-    dense, s = fit_path(xy, t, d, fit=fit)
+    yaw = np.asarray(plan.poses, dtype=np.float64)[t[1:].astype(int) - 1, 2] if use_yaw else None
+    dense, s = fit_path(xy, t, d, fit=fit, yaw=yaw)
     k = d * np.gradient(dense[:, 2], s) if len(s) > 1 else np.zeros(len(s))
     w = min(5, len(k))
     k = np.convolve(np.pad(k, (w // 2, w - 1 - w // 2), mode="edge"), np.ones(w) / w, mode="valid")
