@@ -212,7 +212,7 @@ def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE
     waypoint. Resampled every ``ds`` metres of arc. Returns ``(poses (n, 3) x, y, yaw [unwrapped, rad,
     the tangent, turned by pi when reversing], s (n,) arc length [m])``. With the planner's headings
     ``yaw`` (K - 1,) [rad] of rows 1.. (all finite), the drawn run's heading is the planner's, not the
-    tangent of its waypoints (the extension behind the first waypoint takes that waypoint's)."""
+    tangent of its waypoints (the extension behind the first waypoint continues its curvature)."""
     if fit not in FITS:
         raise ValueError(f"unknown path fit {fit!r}: use one of {FITS}")
     car = np.asarray(xy[0], dtype=np.float64)
@@ -238,8 +238,10 @@ def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE
     sb = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(base, axis=0).T))])
     yaw_b = _tangent_yaw(base, sb)
     if yb is not None:
-        nb = len(yb)
-        plan_yaw = np.concatenate([np.full(len(base) - nb, yb[0]), yb])
+        nb, ne = len(yb), len(base) - len(yb)
+        yb = np.unwrap(yb)
+        slope = (yb[1] - yb[0]) / (sb[ne + 1] - sb[ne]) if nb >= 2 and sb[ne + 1] > sb[ne] else 0.0
+        plan_yaw = np.concatenate([yb[0] + slope * (sb[:ne] - sb[ne]), yb])  # the extension keeps the curvature
         yaw_b = plan_yaw + 2 * math.pi * np.round((yaw_b - plan_yaw) / (2 * math.pi))
     # dense along the drawn run, then the offset faded in
     nd = max(2, int(math.ceil(sb[-1] / (0.25 * ds))) + 1)
