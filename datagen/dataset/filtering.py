@@ -1,5 +1,11 @@
 """The paper's dataset rules: categories, the [10 %, 90 %] filter, the quota and the splits.
 
+* Statistics (one definition, computed once in :func:`datagen.dataset.recording.slice_stats` and
+  used by this filter, ``parksim stats`` and the manifest): ``slice_frames`` = the valid slice's
+  length in 0.1 s frames (10 Hz, :data:`~datagen.dataset.recording.STATS_HZ`; the recording
+  itself is 5 Hz), ``traj_len_m`` = rear-axle path length over the slice [m], ``avg_speed_kmh`` =
+  trajectory length / slice duration [km/h]. This is the definition under which the paper's table
+  is self-consistent (``data_schema.md`` gives the arithmetic).
 * Category = shot count (gear shifts + 1) of the valid slice, 1 to 4; more shots are rejected.
 * Filter: in each of the 2-, 3- and 4-shot categories keep an episode only if its average speed,
   slice length and trajectory length all lie in that category's [p10, p90] range (percentiles,
@@ -33,6 +39,8 @@ PAPER_THRESHOLDS = {
     3: {"avg_speed_kmh": (2.79, 5.70), "slice_frames": (125, 219), "traj_len_m": (14.0, 22.5)},
     4: {"avg_speed_kmh": (2.83, 6.00), "slice_frames": (144, 280), "traj_len_m": (17.0, 31.0)},
 }
+STATS_DEFINITION = ("slice len. = valid slice in 0.1 s frames (10 Hz); traj. len. = rear-axle path over the slice; "
+                    "avg. speed = traj. len. / slice duration (pauses included)")
 LO_PCT, HI_PCT = 10.0, 90.0
 SPLITS = (("train", 0.8), ("val", 0.9), ("test", 1.0))
 
@@ -157,6 +165,7 @@ def format_table(sel: Selection) -> str:
                  f"{len(sel.chosen):>6} {PAPER_TOTAL:>6}")
     lines.append("ours [p10, p90] over the raw pool (paper's range in brackets); raw = successful episodes of the "
                  "category, kept = inside all three ranges")
+    lines.append(STATS_DEFINITION)
     if sel.rejections:
         lines.append(f"raw tasks simulated: {sel.pool_size}; rejected: " +
                      ", ".join(f"{k} {v}" for k, v in sel.rejections.items()))

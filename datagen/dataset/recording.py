@@ -11,13 +11,17 @@ Everything here is a pure function of arrays (physics-rate time series of one ep
   and the speed's magnitude grows in the engaged driving gear's direction) to the full stop at the
   end (the first step of the final standstill, |v| <= 1e-3 m/s from there on);
 * gear shifts: changes of ``gear_clean`` between D and R inside the slice; shots = shifts + 1;
-* slice statistics: length in frames (recorded frames inside the slice), trajectory length [m]
-  (rear-axle path length over the slice at physics rate) and average speed [km/h] = trajectory
-  length / slice duration.
+* slice statistics (the definition that makes the paper's filtering table self-consistent, see
+  ``data_schema.md``): slice length in *statistics frames* -- ticks of a 10 Hz clock
+  (:data:`STATS_HZ`, 0.1 s, the simulator tick; the recorded frames stay at 5 Hz) from the
+  slice's start to its end, both included; trajectory length [m] (rear-axle path length over the
+  slice at physics rate); average speed [km/h] = trajectory length / slice duration (every frame
+  of the slice, pauses included).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +31,7 @@ from parksim.vehicle import Gear
 MOTION_THRESHOLD = 0.05  # m/s, the paper's forward / reverse threshold
 STANDSTILL = 1e-3  # m/s: |v| at or below this is "speed zero" for the end of the slice
 THROTTLE_EPS = 1e-3
+STATS_HZ = 10.0  # Hz: the clock the slice length is counted in (the paper's table fits 0.1 s frames, not 5 Hz)
 GEAR_P, GEAR_R, GEAR_N, GEAR_D = (int(g) for g in (Gear.P, Gear.R, Gear.N, Gear.D))
 
 
@@ -94,8 +99,10 @@ class SliceStats:
     """The paper's per-episode statistics of the valid slice.
 
     ``start``/``end``: physics steps (inclusive); ``frame_start``/``frame_end``: recorded frames
-    (inclusive) inside it; ``slice_frames``; ``duration_s``; ``traj_len_m``; ``avg_speed_kmh``;
-    ``gear_shifts`` and ``shots`` (= gear_shifts + 1); ``shift_steps`` (physics steps of the shifts).
+    (inclusive) inside it; ``slice_frames``: the slice length in statistics frames (:func:`stats_frames`,
+    0.1 s ticks, not the recorded frames: those are ``frame_end - frame_start + 1``); ``duration_s``;
+    ``traj_len_m``; ``avg_speed_kmh``; ``gear_shifts`` and ``shots`` (= gear_shifts + 1);
+    ``shift_steps`` (physics steps of the shifts).
     """
 
     start: int
@@ -116,6 +123,16 @@ class SliceStats:
         return d
 
 
+def stats_frames(t_start: float, t_end: float, hz: float = STATS_HZ) -> int:
+    """Ticks ``k / hz`` (k integer) of the statistics clock in ``[t_start, t_end]`` [s], both ends
+    included: the paper's slice length in frames. A slice of duration ``T`` gives ``floor(T * hz)``
+    or ``floor(T * hz) + 1`` (about ``10 T + 1`` at 10 Hz)."""
+    if t_end < t_start:
+        raise ValueError("the slice ends before it starts")
+    eps = 1e-9
+    return int(math.floor(t_end * hz + eps) - math.ceil(t_start * hz - eps) + 1)
+
+
 def slice_stats(t: np.ndarray, xy: np.ndarray, v: np.ndarray, throttle: np.ndarray, gear: np.ndarray,
                 steps: np.ndarray) -> SliceStats:
     """Statistics of an episode's valid slice. ``t`` (M,) [s], ``xy`` (M, 2) rear-axle positions
@@ -129,7 +146,8 @@ def slice_stats(t: np.ndarray, xy: np.ndarray, v: np.ndarray, throttle: np.ndarr
     dur = float(t[end] - t[start])
     inside = np.flatnonzero((steps >= start) & (steps <= end))
     f0, f1 = (int(inside[0]), int(inside[-1])) if len(inside) else (0, -1)
-    return SliceStats(start, end, f0, f1, int(len(inside)), dur, length, 3.6 * length / dur if dur > 0 else 0.0,
+    n_stat = stats_frames(float(t[start]), float(t[end]))
+    return SliceStats(start, end, f0, f1, n_stat, dur, length, 3.6 * length / dur if dur > 0 else 0.0,
                       int(len(shifts)), int(len(shifts)) + 1, tuple(int(s) for s in shifts))
 
 

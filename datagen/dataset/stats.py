@@ -5,6 +5,7 @@ Reads ``raw.jsonl`` and ``selection.json`` of a generation directory and writes 
 * ``filtering_table.txt`` / ``.json``: per category the [p10, p90] thresholds of average speed,
   slice length and trajectory length (beside the paper's), the raw, kept and chosen counts,
   the quota and the rejection reasons;
+* ``stats.json``: the compact summary :func:`stats_json` (what ``--json`` prints);
 * ``distributions.png``: like the paper's distribution figure — one row per category, one column
   per statistic, histograms of the raw pool's successful episodes with the kept range shaded and
   the chosen episodes overlaid;
@@ -62,6 +63,39 @@ def table_json(sel: F.Selection) -> dict:
                              if any(r["shots"] == c for r in sel.chosen)}}
 
 
+STAT_DECIMALS = {"avg_speed_kmh": 2, "slice_frames": 0, "traj_len_m": 1}  # as :func:`filtering.format_table` prints
+
+
+def stats_json(pool: list[dict], sel: F.Selection) -> dict:
+    """The filtering table as plain data (``parksim stats DIR --json``), the same numbers as
+    :func:`datagen.dataset.filtering.format_table` prints (rounded as it rounds them)::
+
+        {"categories": {"2": {"avg_speed_kmh": {"p10": .., "p90": .., "paper": [lo, hi]},
+                              "slice_frames": {...}, "traj_len_m": {...},
+                              "raw": n, "kept": n, "count": n}, "3": ..., "4": ...},
+         "shots_raw": {"1": n, "2": n, "3": n, "4": n, "5+": n}}
+
+    ``p10``/``p90`` are ``null`` for a category without successful episodes; ``raw`` counts the
+    category's successful raw episodes, ``kept`` those inside all three ranges, ``count`` those
+    chosen; ``shots_raw`` counts the successful raw episodes by shots (``5+``: rejected as too many).
+    """
+    cats = {}
+    for c in F.CATEGORIES[1:]:
+        entry: dict = {}
+        for s in F.STATS:
+            th = sel.thresholds.get(c, {}).get(s)
+            nd = STAT_DECIMALS[s]
+            r = (lambda x: int(round(x))) if nd == 0 else (lambda x, nd=nd: round(float(x), nd))
+            entry[s] = {"p10": r(th[0]) if th else None, "p90": r(th[1]) if th else None,
+                        "paper": [r(v) for v in F.PAPER_THRESHOLDS[c][s]]}
+        entry.update(raw=int(sel.raw[c]), kept=int(sel.kept[c]), count=int(sel.chosen_counts[c]))
+        cats[str(c)] = entry
+    ok = [int(r["shots"]) for r in pool if r.get("outcome") == "success"]
+    shots = {str(c): sum(k == c for k in ok) for c in F.CATEGORIES}
+    shots["5+"] = sum(k > F.CATEGORIES[-1] for k in ok)
+    return {"categories": cats, "shots_raw": shots}
+
+
 def plot_distributions(pool: list[dict], sel: F.Selection, path: Path) -> None:
     fig, axes = plt.subplots(4, 3, figsize=(12, 11), dpi=110)
     chosen = {r["index"] for r in sel.chosen}
@@ -115,22 +149,29 @@ def plot_start_points(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def write_stats(dir_: str | Path) -> str:
-    """Write ``stats/`` for a generation directory and return the filtering table's text."""
+def write_stats(dir_: str | Path) -> tuple[str, dict]:
+    """Write ``stats/`` for a generation directory; return the filtering table's text and
+    :func:`stats_json`."""
     d = Path(dir_)
     pool, sel, _ = load(d)
     out = d / "stats"
     out.mkdir(exist_ok=True)
     text = F.format_table(sel)
+    summary = stats_json(pool, sel)
     (out / "filtering_table.txt").write_text(text + "\n")
     (out / "filtering_table.json").write_text(json.dumps(table_json(sel), indent=1))
+    (out / "stats.json").write_text(json.dumps(summary) + "\n")
     plot_distributions(pool, sel, out / "distributions.png")
     plot_start_points(list(sel.chosen), out / "start_points.png")
-    return text
+    return text, summary
 
 
 def cmd_stats(args) -> int:
-    text = write_stats(args.dir)
+    text, summary = write_stats(args.dir)
+    if getattr(args, "json", False):
+        print(json.dumps(summary))
+        return 0
     print(text)
-    print(f"wrote {Path(args.dir) / 'stats'}/ (filtering_table.txt/.json, distributions.png, start_points.png)")
+    print(f"wrote {Path(args.dir) / 'stats'}/ (filtering_table.txt/.json, stats.json, distributions.png, "
+          "start_points.png)")
     return 0

@@ -13,9 +13,11 @@ limit. The road-wheel angle ``atan(wheelbase * k)`` is clipped to the car's lock
 30 deg), then passed through the driver's hands: a first-order lag, the driver's wheel-rate
 limit and slowly wandering noise (an Ornstein-Uhlenbeck process).
 
-**Speed**: the reference is the smallest of the cruising speed, the speed from which the
-driver's comfortable deceleration stops the car at the stop point (creeping in at
-``stop_speed``), and the speed at which the wheel can keep up with the steering the path will
+**Speed**: the reference is the smallest of the cruising speed, the speed from which
+``BRAKE_SHARE`` of the driver's preferred deceleration stops the car at the stop point (creeping
+in at ``stop_speed``; read ``|v| / K_V`` metres ahead, which takes off the lag ``a / K_V`` of the
+proportional speed loop on a falling ramp, so the car really is on that curve and fast drivers
+do not overshoot), and the speed at which the wheel can keep up with the steering the path will
 need within the next metres. Pedals come from :func:`parksim.vehicle.pedals_for_accel` and move
 at most ``pedal_rate`` per second.
 """
@@ -36,7 +38,8 @@ from parksim.vehicle import VehicleState, pedals_for_accel
 
 K_E = 1.0  # lateral gain [1/m^2] at tracking_gain 1
 K_TH = 2.0  # heading gain [1/m] at tracking_gain 1
-K_V = 1.5  # speed-loop gain [1/s]
+K_V = 2.5  # speed-loop gain [1/s]
+BRAKE_SHARE = 0.7  # the speed profile plans its stops with this share of the driver's preferred deceleration
 NOISE_TAU = 1.5  # s, correlation time of the hand noise
 
 
@@ -141,14 +144,19 @@ def steer_target(vs: VehicleState, ref: SegmentRef, hint: int, prof: DriverProfi
     return clamp(delta, -lim, lim), s, row, e, th
 
 
-def speed_reference(ref: SegmentRef, s: float, stop_s: float, steer_now: float, prof: DriverProfile) -> float:
-    """Speed [m/s, >= 0] the driver wants at arc position ``s`` of a segment ending at ``stop_s``."""
+def speed_reference(ref: SegmentRef, s: float, stop_s: float, steer_now: float, prof: DriverProfile,
+                    speed_now: float = 0.0) -> float:
+    """Speed [m/s, >= 0] the driver wants at arc position ``s`` of a segment ending at ``stop_s``;
+    ``speed_now`` (|v| [m/s]) sets how far ahead the braking curve is read (see the module docstring)."""
     cruise = prof.forward_speed if ref.direction > 0 else prof.reverse_speed
     rem = stop_s - s
     if rem <= 0:
         return 0.0
-    a = 0.5 * prof.decel
-    v = min(cruise, math.sqrt(prof.stop_speed ** 2 + 2 * a * rem))
+    a = BRAKE_SHARE * prof.decel
+    # the braking curve read speed_now / K_V metres ahead: a proportional loop follows a reference
+    # falling at a m/s^2 a / K_V too fast, and reading the curve that far ahead takes that off
+    brake_v = math.sqrt(prof.stop_speed ** 2 + 2 * a * max(rem - abs(speed_now) / K_V, 0.0))
+    v = min(cruise, brake_v)
     # the wheel must keep up: |change of steer| over the coming distance <= steer_rate * time
     w = np.searchsorted(ref.s, [s, s + 2.5])
     i0, i1 = int(w[0]), int(min(len(ref.s), w[1] + 1))

@@ -76,7 +76,7 @@ class DriverProfile:
             if not cond:
                 raise ValueError(f"driver {self.name}: {msg}")
 
-        need(0.2 <= self.forward_speed <= 4.0 and 0.2 <= self.reverse_speed <= 2.5, "speeds out of range")
+        need(0.2 <= self.forward_speed <= 5.0 and 0.2 <= self.reverse_speed <= 3.0, "speeds out of range")
         need(self.accel > 0 and self.decel > 0 and self.pedal_rate > 0, "accel, decel, pedal_rate must be > 0")
         need(0.05 <= self.stop_speed <= 0.6, "stop_speed must be in [0.05, 0.6] m/s")
         need(0 < self.steer_rate <= _MAX_STEER_RATE + 1e-9, "steer_rate must be in (0, 40 deg/s]")
@@ -87,7 +87,7 @@ class DriverProfile:
         need(0 <= self.margin_car <= 0.6, "margin_car must be in [0, 0.6] m")
         need(0.5 <= self.steer_limit_frac <= 1.0, "steer_limit_frac must be in [0.5, 1]")
         need(self.switch_cost >= 0 and self.reverse_cost >= 1, "switch_cost >= 0, reverse_cost >= 1")
-        need(0 <= self.entry_straight <= 3.0, "entry_straight must be in [0, 3] m")
+        need(0 <= self.entry_straight <= 5.0, "entry_straight must be in [0, 5] m")
         need(0 <= self.jitter < 0.5, "jitter must be in [0, 0.5)")
 
     def sample(self, rng: np.random.Generator) -> "DriverProfile":
@@ -101,11 +101,13 @@ class DriverProfile:
                 continue
             upd[f.name] = getattr(self, f.name) * (1.0 + rng.uniform(-self.jitter, self.jitter))
         upd["steer_rate"] = min(upd["steer_rate"], _MAX_STEER_RATE)
+        upd["forward_speed"] = min(upd["forward_speed"], 5.0)
+        upd["reverse_speed"] = min(upd["reverse_speed"], 3.0)
         upd["steer_limit_frac"] = min(upd["steer_limit_frac"], 1.0)
         upd["dry_steer"] = min(upd["dry_steer"], 1.0)
         upd["reverse_cost"] = max(upd["reverse_cost"], 1.0)
         upd["margin_car"] = min(upd["margin_car"], 0.6)
-        upd["entry_straight"] = min(upd["entry_straight"], 3.0)
+        upd["entry_straight"] = min(upd["entry_straight"], 5.0)
         upd["stop_speed"] = float(np.clip(upd["stop_speed"], 0.05, 0.6))
         upd["tracking_gain"] = float(np.clip(upd["tracking_gain"], 0.3, 2.0))
         return dataclasses.replace(self, **upd)
@@ -117,33 +119,35 @@ class DriverProfile:
 _D = math.radians
 PROFILES: dict[str, DriverProfile] = {p.name: p for p in (
     DriverProfile("steady", "the average driver: moderate speed, keeps a fair gap, lines up before backing in",
-                  margin_car=0.35, steer_limit_frac=0.9, entry_straight=2.8),
+                  forward_speed=2.6, reverse_speed=2.1, accel=1.7, decel=2.6, pedal_rate=2.5, stop_speed=0.35,
+                  steer_rate=_D(34), shift_pause=0.5, reaction_delay=0.2,
+                  margin_car=0.35, steer_limit_frac=0.8, entry_straight=2.8),
     DriverProfile("cautious", "slow, keeps wide gaps, long pauses, stops short of every turning point",
-                  forward_speed=0.9, reverse_speed=0.6, accel=0.4, decel=0.6, pedal_rate=1.2, stop_speed=0.18,
-                  steer_rate=_D(25), shift_pause=1.5, reaction_delay=0.45, stop_early=0.25, margin_car=0.4,
-                  steer_limit_frac=0.85, switch_cost=1.0, entry_straight=2.5),
+                  forward_speed=1.7, reverse_speed=1.4, accel=0.9, decel=1.4, pedal_rate=1.6, stop_speed=0.25,
+                  steer_rate=_D(28), shift_pause=1.2, reaction_delay=0.4, stop_early=0.25, margin_car=0.45,
+                  steer_limit_frac=0.7, switch_cost=1.0, entry_straight=2.5),
     DriverProfile("confident", "brisk, uses full lock, small gaps, avoids extra shots",
-                  forward_speed=2.0, reverse_speed=1.2, accel=0.9, decel=1.2, pedal_rate=3.5, stop_speed=0.3,
-                  steer_rate=_D(38), steer_lag=0.1, dry_steer=0.9, shift_pause=0.35, reaction_delay=0.2,
-                  margin_car=0.15, steer_limit_frac=1.0, switch_cost=4.0, entry_straight=0.8),
+                  forward_speed=3.8, reverse_speed=2.9, accel=2.4, decel=3.6, pedal_rate=4.5, stop_speed=0.4,
+                  steer_rate=_D(40), steer_lag=0.1, dry_steer=1.0, shift_pause=0.3, reaction_delay=0.15,
+                  margin_car=0.2, steer_limit_frac=0.92, switch_cost=4.0, entry_straight=0.8),
     DriverProfile("shunter", "happy to shunt back and forth: many short shots with moderate steering",
-                  forward_speed=1.1, reverse_speed=0.8, margin_car=0.3, steer_limit_frac=0.75, switch_cost=0.4,
-                  shift_pause=0.6, entry_straight=2.0),
+                  stop_speed=0.35, forward_speed=2.2, reverse_speed=1.9, accel=1.4, decel=2.2, pedal_rate=2.5, margin_car=0.3,
+                  steer_limit_frac=0.65, switch_cost=0.4, shift_pause=0.35, reaction_delay=0.2, entry_straight=2.0),
     DriverProfile("hesitant", "slow to react, brakes softly and early, wanders a little",
-                  forward_speed=1.0, reverse_speed=0.7, accel=0.45, decel=0.55, pedal_rate=1.0, stop_speed=0.2,
-                  reaction_delay=0.6, shift_pause=1.2, tracking_gain=0.8, steer_noise=_D(0.6), stop_noise=0.06,
+                  forward_speed=1.9, reverse_speed=1.5, accel=1.0, decel=1.4, pedal_rate=1.3, stop_speed=0.25,
+                  reaction_delay=0.7, shift_pause=1.0, tracking_gain=0.8, steer_noise=_D(0.6), stop_noise=0.06,
                   stop_early=0.15, margin_car=0.35, steer_limit_frac=0.9, switch_cost=1.5, entry_straight=2.5),
     DriverProfile("precise", "tracks tightly, steers while stopped, stops exactly",
-                  forward_speed=1.3, reverse_speed=0.8, tracking_gain=1.3, steer_noise=_D(0.1), stop_noise=0.015,
-                  dry_steer=1.0, preview=0.6, margin_car=0.3, steer_limit_frac=0.9, switch_cost=2.5,
-                  entry_straight=3.0),
+                  stop_speed=0.3, forward_speed=2.4, reverse_speed=1.9, accel=1.3, decel=2.0, pedal_rate=2.5, tracking_gain=1.3,
+                  steer_noise=_D(0.1), stop_noise=0.015, dry_steer=1.0, preview=0.6, margin_car=0.3,
+                  steer_limit_frac=0.75, switch_cost=2.5, entry_straight=3.0),
     DriverProfile("sloppy", "loose tracking, imprecise stops, corrects afterwards",
-                  forward_speed=1.6, reverse_speed=1.0, tracking_gain=0.65, steer_noise=_D(0.9), stop_noise=0.09,
-                  dry_steer=0.3, steer_lag=0.25, margin_car=0.3, steer_limit_frac=0.85, switch_cost=2.0,
-                  entry_straight=2.4),
+                  stop_speed=0.4, forward_speed=3.0, reverse_speed=2.4, accel=2.0, decel=2.8, pedal_rate=3.0, tracking_gain=0.65,
+                  steer_noise=_D(0.9), stop_noise=0.09, dry_steer=0.3, steer_lag=0.25, shift_pause=0.4,
+                  margin_car=0.3, steer_limit_frac=0.85, switch_cost=2.0, entry_straight=2.4),
     DriverProfile("pull_past", "drives well past the slot before backing in and dislikes reversing",
-                  forward_speed=1.5, reverse_speed=0.8, reverse_cost=2.0, switch_cost=1.5,
-                  steer_limit_frac=0.85, margin_car=0.35, entry_straight=2.6),
+                  stop_speed=0.35, forward_speed=2.8, reverse_speed=1.9, accel=1.5, decel=2.2, pedal_rate=3.0, reverse_cost=2.0,
+                  switch_cost=1.5, steer_limit_frac=0.7, margin_car=0.35, entry_straight=3.5),
 )}
 
 

@@ -232,7 +232,7 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
                     if t_phase >= prof.reaction_delay:
                         phase, t_phase = 2, 0.0
                 elif phase == 2:  # drive the segment
-                    v_ref = speed_reference(ref, s, stop_s, hands.steer, prof)
+                    v_ref = speed_reference(ref, s, stop_s, hands.steer, prof, abs(vs.v))
                     hands = hands_step(hands, delta, v_ref, vs, prof, vcfg, dt, rng)
                     if v_ref <= 0.0:
                         phase, t_phase = 3, 0.0

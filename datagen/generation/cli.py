@@ -63,6 +63,8 @@ def cmd_generate(args) -> int:
 def register_stats(subparsers) -> None:
     p = subparsers.add_parser("stats", help="print the filtering table of a generated dataset and write its plots")
     p.add_argument("dir", help="a directory written by `parksim generate`")
+    p.add_argument("--json", action="store_true",
+                   help="print only the table's numbers as one JSON object (the plots are still written)")
     p.set_defaults(func=_cmd_stats)
 
 
