@@ -59,7 +59,10 @@ def test_generated_episodes_read_back_whole(reference):
             for t in S.STATIC_TOPICS:
                 assert ep.topics[t] == 1, t
             tl = ep.timeline()
-            assert tl.valid.sum() == int(row["slice_frames"]) and tl.shift.sum() == ep.metadata["gear_shifts"]
+            assert tl.valid.sum() == int(row["frame_end"]) - int(row["frame_start"]) + 1
+            assert tl.shift.sum() == ep.metadata["gear_shifts"]
+            # slice length in 0.1 s frames: 2 per 5 Hz recorded frame, give or take one at each end
+            assert abs(int(row["slice_frames"]) - 2 * int(tl.valid.sum())) <= 2
             assert tl.shot.max() == ep.metadata["shots"]
             assert set(np.unique(tl.motion[tl.valid])) <= {-1, 0, 1} and (tl.motion[tl.valid] != 0).any()
             n = 0

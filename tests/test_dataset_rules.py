@@ -58,12 +58,25 @@ def test_slice_stats_and_frame_labels():
     assert st.traj_len_m == pytest.approx(seg.sum())
     assert st.avg_speed_kmh == pytest.approx(3.6 * st.traj_len_m / (t[st.end] - t[st.start]))
     lab = R.frame_labels(v, gear, steps, st)
-    assert st.slice_frames == lab.valid.sum() == st.frame_end - st.frame_start + 1
+    assert lab.valid.sum() == st.frame_end - st.frame_start + 1
+    # slice length in 0.1 s frames: start step 30 (0.60 s) to end step 222 (4.44 s) holds ticks 0.6 ... 4.4
+    assert (st.start, st.end) == (30, 222) and st.slice_frames == 39 == R.stats_frames(0.6, 4.44)
     assert lab.shift.sum() == 1
     k = int(np.flatnonzero(lab.shift)[0])
     assert lab.shot[k - 1] == 1 and lab.shot[k] == 2 and lab.shot[~lab.valid].max() == 0
     assert set(np.unique(lab.motion)) == {-1, 0, 1}
     assert lab.gear_clean[lab.valid].tolist().count(N) == 0
+
+
+def test_stats_frames_counts_tenth_second_ticks():
+    assert R.STATS_HZ == 10.0
+    assert R.stats_frames(0.0, 1.0) == 11 and R.stats_frames(0.02, 1.0) == 10 and R.stats_frames(0.02, 0.98) == 9
+    assert R.stats_frames(0.05, 0.05) == 0 and R.stats_frames(0.1, 0.1) == 1
+    assert R.stats_frames(0.0, 1.0, hz=5.0) == 6
+    # a 20.2 s slice is 202 or 203 frames at 10 Hz (101 at the recording's 5 Hz)
+    assert R.stats_frames(0.3, 20.5) == 203 and R.stats_frames(0.32, 20.52) == 202
+    with pytest.raises(ValueError):
+        R.stats_frames(2.0, 1.0)
 
 
 def test_frame_steps_needs_a_whole_ratio():
@@ -125,3 +138,51 @@ def test_split_is_stable_and_by_task():
     assert s == {(slot, spawn): F.split_of(str(slot), spawn) for slot in range(16) for spawn in range(33)}
     share = {k: list(s.values()).count(k) / len(s) for k in ("train", "val", "test")}
     assert 0.72 < share["train"] < 0.88 and 0.05 < share["val"] < 0.15 and 0.05 < share["test"] < 0.15
+
+
+def _row(i, shots, speed, frames, length, outcome="success"):
+    return {"index": i, "outcome": outcome, "shots": shots, "avg_speed_kmh": speed, "slice_frames": frames,
+            "traj_len_m": length}
+
+
+def test_stats_json_golden_values():
+    import json
+
+    from datagen.dataset.stats import stats_json
+
+    # 2-shot: 11 rows 1..11 km/h, 100..200 frames, 10..20 m -> p10 / p90 at 2 / 10 km/h, 110 / 190, 11 / 19 m
+    pool = [_row(i, 2, 1.0 + i, 100 + 10 * i, 10.0 + i) for i in range(11)]
+    pool += [_row(11, 3, 4.444, 150, 17.25), _row(12, 1, 9.0, 50, 5.0), _row(13, 5, 3.0, 300, 30.0),
+             _row(14, 2, 99.0, 999, 99.0, outcome="collision")]
+    sel = F.select(pool, 10)
+    got = stats_json(pool, sel)
+    assert json.loads(json.dumps(got)) == got  # plain JSON
+    c2 = got["categories"]["2"]
+    assert c2["avg_speed_kmh"] == {"p10": 2.0, "p90": 10.0, "paper": [2.9, 6.7]}
+    assert c2["slice_frames"] == {"p10": 110, "p90": 190, "paper": [101, 210]}
+    assert c2["traj_len_m"] == {"p10": 11.0, "p90": 19.0, "paper": [12.8, 25.2]}
+    assert (c2["raw"], c2["kept"]) == (11, 9)  # all three ranges keep rows 1..9
+    assert c2["count"] == min(9, F.quota(10)[2])
+    # one 3-shot episode: p10 = p90 = its values, rounded as the table prints them
+    c3 = got["categories"]["3"]
+    assert c3["avg_speed_kmh"]["p10"] == c3["avg_speed_kmh"]["p90"] == 4.44 and c3["traj_len_m"]["p90"] == 17.2
+    assert (c3["raw"], c3["kept"]) == (1, 1)
+    c4 = got["categories"]["4"]
+    assert c4["avg_speed_kmh"] == {"p10": None, "p90": None, "paper": [2.83, 6.0]} and c4["raw"] == 0
+    assert c4["slice_frames"]["paper"] == [144, 280]
+    assert got["shots_raw"] == {"1": 1, "2": 11, "3": 1, "4": 0, "5+": 1}
+    assert set(got) == {"categories", "shots_raw"} and set(got["categories"]) == {"2", "3", "4"}
+    # the same numbers as the printed table
+    text = F.format_table(sel)
+    assert "[2.00, 10.00]" in text and "[110, 190]" in text and "[11.0, 19.0]" in text and "[4.44, 4.44]" in text
+
+
+def test_stats_command_takes_json_flag():
+    import argparse
+
+    from datagen.generation.cli import register_stats
+
+    parser = argparse.ArgumentParser()
+    register_stats(parser.add_subparsers())
+    assert parser.parse_args(["stats", "D", "--json"]).json is True
+    assert parser.parse_args(["stats", "D"]).json is False
