@@ -3,6 +3,11 @@
 The paper's demonstrations came from 8 drivers at a Logitech G29. A :class:`DriverProfile` is
 one such person's style, in three groups (SI units, radians):
 
+The profiles are tuned so that the raw pool's [p10, p90] of the paper's three slice statistics
+(average speed, slice length in 0.1 s frames, trajectory length; see ``data_schema.md``) come
+close to the paper's filtering table: brisk aisle speeds, firm pedals and short pauses, from the
+cautious driver (about 2.7 km/h on average over a slice) to the confident one (about 4.5 km/h).
+
 * **Longitudinal** -- ``forward_speed``/``reverse_speed`` preferred cruising speeds [m/s];
   ``accel`` and ``decel`` preferred acceleration and braking [m/s^2]; ``pedal_rate`` how fast the
   foot moves on a pedal [1/s] (low = smooth braking); ``stop_speed`` the speed they creep in at
@@ -20,7 +25,7 @@ one such person's style, in three groups (SI units, radians):
   ``switch_cost`` (metres of driving they would rather do than change gear once: low values
   take extra shots readily), ``reverse_cost`` (dislike of reversing: high values pull further
   past the slot before backing in), ``entry_straight`` (length [m] of the straight final reverse
-  they want, i.e. how well they line up before backing in).
+  they want, i.e. how well they line up before backing in, at most 5 m).
 
 :meth:`DriverProfile.sample` draws one episode's variation of a person (every number scaled by
 ``1 + U(-jitter, jitter)``) from the generator it is given, so the same seed gives the same driver.
@@ -118,35 +123,46 @@ class DriverProfile:
 
 _D = math.radians
 PROFILES: dict[str, DriverProfile] = {p.name: p for p in (
-    DriverProfile("steady", "the average driver: moderate speed, keeps a fair gap, lines up before backing in",
+    DriverProfile("steady", "the average driver: brisk in the aisle (2.6 / 2.1 m/s), firm but comfortable pedals, "
+                  "short pauses, keeps a fair gap, plans with 80 % of lock and lines up 2.8 m out before backing in",
                   forward_speed=2.6, reverse_speed=2.1, accel=1.7, decel=2.6, pedal_rate=2.5, stop_speed=0.35,
                   steer_rate=_D(34), shift_pause=0.5, reaction_delay=0.2,
                   margin_car=0.35, steer_limit_frac=0.8, entry_straight=2.8),
-    DriverProfile("cautious", "slow, keeps wide gaps, long pauses, stops short of every turning point",
+    DriverProfile("cautious", "the slowest: 1.7 / 1.4 m/s, soft pedals, long pauses at every gear change, wide gaps "
+                  "and wide turns (70 % of lock), stops short of every turning point",
                   forward_speed=1.7, reverse_speed=1.4, accel=0.9, decel=1.4, pedal_rate=1.6, stop_speed=0.25,
                   steer_rate=_D(28), shift_pause=1.2, reaction_delay=0.4, stop_early=0.25, margin_car=0.45,
                   steer_limit_frac=0.7, switch_cost=1.0, entry_straight=2.5),
-    DriverProfile("confident", "brisk, uses full lock, small gaps, avoids extra shots",
+    DriverProfile("confident", "the fastest: 3.8 / 2.9 m/s, hard on both pedals, barely pauses, steers while stopped, "
+                  "small gaps, near full lock, hardly lines up, avoids extra shots (mostly 2-shot)",
                   forward_speed=3.8, reverse_speed=2.9, accel=2.4, decel=3.6, pedal_rate=4.5, stop_speed=0.4,
                   steer_rate=_D(40), steer_lag=0.1, dry_steer=1.0, shift_pause=0.3, reaction_delay=0.15,
                   margin_car=0.2, steer_limit_frac=0.92, switch_cost=4.0, entry_straight=0.8),
-    DriverProfile("shunter", "happy to shunt back and forth: many short shots with moderate steering",
-                  stop_speed=0.35, forward_speed=2.2, reverse_speed=1.9, accel=1.4, decel=2.2, pedal_rate=2.5, margin_car=0.3,
+    DriverProfile("shunter", "happy to shunt back and forth: many quick shots with wide, moderate steering (65 % of "
+                  "lock), short pauses",
+                  forward_speed=2.2, reverse_speed=1.9, accel=1.4, decel=2.2, pedal_rate=2.5, stop_speed=0.35,
+                  margin_car=0.3,
                   steer_limit_frac=0.65, switch_cost=0.4, shift_pause=0.35, reaction_delay=0.2, entry_straight=2.0),
-    DriverProfile("hesitant", "slow to react, brakes softly and early, wanders a little",
+    DriverProfile("hesitant", "slow to react and to move off, brakes softly and early, wanders a little; "
+                  "moderate speed",
                   forward_speed=1.9, reverse_speed=1.5, accel=1.0, decel=1.4, pedal_rate=1.3, stop_speed=0.25,
                   reaction_delay=0.7, shift_pause=1.0, tracking_gain=0.8, steer_noise=_D(0.6), stop_noise=0.06,
                   stop_early=0.15, margin_car=0.35, steer_limit_frac=0.9, switch_cost=1.5, entry_straight=2.5),
-    DriverProfile("precise", "tracks tightly, steers while stopped, stops exactly",
-                  stop_speed=0.3, forward_speed=2.4, reverse_speed=1.9, accel=1.3, decel=2.0, pedal_rate=2.5, tracking_gain=1.3,
+    DriverProfile("precise", "tracks tightly, steers while stopped, stops exactly; moderate speed, lines up 3 m out "
+                  "before backing in",
+                  forward_speed=2.4, reverse_speed=1.9, accel=1.3, decel=2.0, pedal_rate=2.5, stop_speed=0.3,
+                  tracking_gain=1.3,
                   steer_noise=_D(0.1), stop_noise=0.015, dry_steer=1.0, preview=0.6, margin_car=0.3,
                   steer_limit_frac=0.75, switch_cost=2.5, entry_straight=3.0),
-    DriverProfile("sloppy", "loose tracking, imprecise stops, corrects afterwards",
-                  stop_speed=0.4, forward_speed=3.0, reverse_speed=2.4, accel=2.0, decel=2.8, pedal_rate=3.0, tracking_gain=0.65,
+    DriverProfile("sloppy", "quick and loose: fast, hard pedals, loose tracking, imprecise stops, corrects afterwards",
+                  forward_speed=3.0, reverse_speed=2.4, accel=2.0, decel=2.8, pedal_rate=3.0, stop_speed=0.4,
+                  tracking_gain=0.65,
                   steer_noise=_D(0.9), stop_noise=0.09, dry_steer=0.3, steer_lag=0.25, shift_pause=0.4,
                   margin_car=0.3, steer_limit_frac=0.85, switch_cost=2.0, entry_straight=2.4),
-    DriverProfile("pull_past", "drives well past the slot before backing in and dislikes reversing",
-                  stop_speed=0.35, forward_speed=2.8, reverse_speed=1.9, accel=1.5, decel=2.2, pedal_rate=3.0, reverse_cost=2.0,
+    DriverProfile("pull_past", "drives well past the slot before backing in (dislikes reversing), wide turns, lines up "
+                  "3.5 m out",
+                  forward_speed=2.8, reverse_speed=1.9, accel=1.5, decel=2.2, pedal_rate=3.0, stop_speed=0.35,
+                  reverse_cost=2.0,
                   switch_cost=1.5, steer_limit_frac=0.7, margin_car=0.35, entry_straight=3.5),
 )}
 

@@ -213,7 +213,7 @@ def track_step(ts: TrackerState, seg: Segment | None, vs: VehicleState, prof: Dr
                 gear = want
         else:
             gear = want
-            v_ref = speed_reference(seg.ref, s, seg.stop_s - STOP_LEAD, h.steer, prof)
+            v_ref = speed_reference(seg.ref, s, seg.stop_s - STOP_LEAD, h.steer, prof, abs(vs.v))
             h = hands_step(h, delta, v_ref, vs, prof, vcfg, dt, rng)
     c = Controls(h.throttle, h.brake, float(np.clip(h.steer / vcfg.max_steer, -1.0, 1.0)), gear)
     return TrackerState(h, gear, stand_t, row), c
