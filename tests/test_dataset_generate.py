@@ -61,8 +61,8 @@ def test_generated_episodes_read_back_whole(reference):
             tl = ep.timeline()
             assert tl.valid.sum() == int(row["frame_end"]) - int(row["frame_start"]) + 1
             assert tl.shift.sum() == ep.metadata["gear_shifts"]
-            # slice length in 0.1 s frames: 2 per 5 Hz recorded frame, give or take one at each end
-            assert abs(int(row["slice_frames"]) - 2 * int(tl.valid.sum())) <= 2
+            # slice length in 0.1 s frames (10 Hz ticks inside the slice): within one of 10 x its duration
+            assert abs(int(row["slice_frames"]) - 10 * float(row["duration_s"])) <= 1 + 1e-6
             assert tl.shot.max() == ep.metadata["shots"]
             assert set(np.unique(tl.motion[tl.valid])) <= {-1, 0, 1} and (tl.motion[tl.valid] != 0).any()
             n = 0
