@@ -155,7 +155,7 @@ PROFILES: dict[str, DriverProfile] = {p.name: p for p in (
                   steer_noise=_D(0.1), stop_noise=0.015, dry_steer=1.0, preview=0.6, margin_car=0.3,
                   steer_limit_frac=0.75, switch_cost=2.5, entry_straight=3.0),
     DriverProfile("sloppy", "quick and loose: fast, hard pedals, loose tracking, imprecise stops, corrects afterwards",
-                  forward_speed=3.0, reverse_speed=2.4, accel=2.0, decel=2.8, pedal_rate=3.0, stop_speed=0.4,
+                  forward_speed=3.0, reverse_speed=2.4, accel=2.0, decel=2.8, pedal_rate=3.0, stop_speed=0.3,
                   tracking_gain=0.65,
                   steer_noise=_D(0.9), stop_noise=0.09, dry_steer=0.3, steer_lag=0.25, shift_pause=0.4,
                   margin_car=0.3, steer_limit_frac=0.85, switch_cost=2.0, entry_straight=2.4),
