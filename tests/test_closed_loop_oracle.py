@@ -90,7 +90,7 @@ def test_no_gear_shift_while_moving():
         if c.gear != vs.gear:
             assert vs.v == 0.0  # the gear changes only while the car stands
         vs = step_vehicle(vs, c, vcfg, 0.02)
-    assert ts.gear == Gear.R and vs.v < 0 and not math.isnan(vs.x)
+    assert ts.gear == Gear.R and vs.x < -1.0 and not math.isnan(vs.x)  # shifted at rest, then reversed the run
 
 
 def test_the_oracle_parks_a_fixed_task():

@@ -55,18 +55,20 @@ def test_episode_parks_and_records_everything(episode):
     assert np.allclose(step, np.abs(r.state[:-1, 3] + r.state[1:, 3]) / 2 * CFG.physics_dt, atol=2e-3)
 
 
-# sha256 of the arrays of run_episode(Task("5", 8, 0), "steady", 0), computed with the code before the
-# rollout loop and the phase machine (commit e435ed2): the port must drive the very same episode
+# sha256 of the arrays of run_episode(Task("5", 8, 0), "steady", 0). First computed with the code before
+# the rollout loop and the phase machine (commit e435ed2) to prove the port drives the very same episode;
+# renewed for the re-tuned drivers and braking curve of issue 13, again checked equal to that change
+# driven by the old loop (branch `drivers`, d9debc1) on four tasks.
 GOLDEN = {
-    "t": "73e129affefef6c714c226cdfee494032175637bd1eec2ab796121afeb29c33d",
-    "state": "0e8fecbf6672230ec8b7d90b48adffd6691a7fd95847d0a1bb287a70df15c490",
-    "gear": "4955d5e38a443cc4f1086386a94bc6196b27450284e0cf9226e930d4ff2c4cf6",
-    "controls": "203b149613d5ba366f3c53e8a4060d73ec9ca8e2ba84180927204a994ca36d3f",
-    "control_gear": "6f2bb0f8c0644ea01795c40d0f4b21748dbc5dc9b7c2b5c904657c1cdc83c9eb",
-    "clearance": "e90121ac876894855f1de552f01e9dfd25403acf8793225b42979d4551d9b8fb",
-    "contact": "d9795f81b33bb9341ac33acfa124ddf872cb580c9d462c928b838a5dcb3734f0",
-    "phase": "75f7d2b9fac8912c048769233be642ec865a38c7927156520d6cc51500765f2b",
-    "plan_index": "dec9d7d549b235f140075fe31dc857874d1b4abe699c21c8472bbf0b1a02e705",
+    "t": "2b7b1fae1699619280431f433e2cee0e722488784c9e29b0abf013d4851257c9",
+    "state": "6bc5b14266f46f7b877a3095d65f64982fae6d9950ca5f4830ca6094e1965672",
+    "gear": "90b18da863090cb2107c837fbb0ff6871c5fa2182df2815f9afa631332bd7291",
+    "controls": "1c604835c61574552d525883b552d14b0a656bf38057ff850ce00389024e3a89",
+    "control_gear": "d1725b3e0add84389a8894ce9dcae5db7f435a6fa8516761564210f57fa4c413",
+    "clearance": "a55da1cc3ba14d1f6823cb824a5e51e357a4596ef21e0d672cc5baf4a02bdd3e",
+    "contact": "fb63b24e10adcc4e4ad6a6dbff9a38d7a95ecba4a91dd4c8e644e87520077727",
+    "phase": "5f54404bcd17a25c04751bcd115c56ff918ed6e2c069c2c4716c942cab2a5cde",
+    "plan_index": "ffdb66ec472e99526ee16d31edf9b19342427360a4ca16d35d6564b5673ed866",
 }
 
 
@@ -74,7 +76,7 @@ def test_episode_is_the_golden_one(episode):
     r = episode
     got = {f: hashlib.sha256(np.ascontiguousarray(getattr(r, f)).tobytes()).hexdigest() for f in GOLDEN}
     assert got == GOLDEN
-    assert (r.outcome, r.reason, r.n_shots, r.gear_switches, len(r.t)) == ("success", "", 3, 2, 1150)
+    assert (r.outcome, r.reason, r.n_shots, r.gear_switches, len(r.t)) == ("success", "", 5, 4, 1014)
     assert PHASES == ("shift", "wait", "drive", "stop", "park") and [int(p) for p in Phase] == [0, 1, 2, 3, 4]
     assert set(np.unique(r.phase)) <= {int(p) for p in Phase} and r.phase[-1] == Phase.PARK
 

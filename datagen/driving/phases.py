@@ -162,7 +162,7 @@ class PhaseDriver:
                 if self._t_phase >= prof.reaction_delay:
                     self.phase, self._t_phase = Phase.DRIVE, 0.0
             elif self.phase == Phase.DRIVE:
-                v_ref = speed_reference(self._ref, s, self._stop_s, h.steer, prof)
+                v_ref = speed_reference(self._ref, s, self._stop_s, h.steer, prof, abs(vs.v))
                 self.hands = hands_step(h, delta, v_ref, vs, prof, vcfg, dt, rng)
                 if v_ref <= 0.0:
                     self.phase, self._t_phase = Phase.STOP, 0.0
