@@ -148,7 +148,7 @@ def _row(i, shots, speed, frames, length, outcome="success"):
 def test_stats_json_golden_values():
     import json
 
-    from datagen.dataset.stats import stats_json
+    from datagen.generation.stats import stats_json
 
     # 2-shot: 11 rows 1..11 km/h, 100..200 frames, 10..20 m -> p10 / p90 at 2 / 10 km/h, 110 / 190, 11 / 19 m
     pool = [_row(i, 2, 1.0 + i, 100 + 10 * i, 10.0 + i) for i in range(11)]

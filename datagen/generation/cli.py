@@ -72,7 +72,7 @@ def register_stats(subparsers) -> None:
 
 
 def _cmd_stats(args) -> int:
-    from datagen.dataset.stats import cmd_stats
+    from datagen.generation.stats import cmd_stats
 
     if not Path(args.dir).is_dir():
         raise UserError(f"no such directory: {args.dir}")

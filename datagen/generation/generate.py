@@ -23,7 +23,7 @@ kept, ``*.mcap.tmp`` leftovers are deleted, and the rest is completed.
 
 Outputs in ``--out DIR``: ``run.json``, ``raw.jsonl``, ``sim/``, ``selection.json``, ``episodes/``,
 ``manifest.csv`` (one row per episode with its statistics) and ``stats/`` (filtering table and
-plots, :mod:`datagen.dataset.stats`).
+plots, :mod:`datagen.generation.stats`).
 """
 
 from __future__ import annotations
@@ -390,7 +390,7 @@ def generate(opts: GenerateOptions) -> GenerateReport:
     counts = phase2(opts, run, eps)
     t2 = time.perf_counter()
     write_manifest(opts, sel, eps)
-    from datagen.dataset import stats
+    from datagen.generation import stats
 
     stats.write_stats(opts.out)
     rows = load_rows(opts.out / "raw.jsonl")
