@@ -23,9 +23,9 @@ import time
 import numpy as np
 import torch
 
-from model.nets.factory import build_model
 from model.closed_loop.runner import ClosedLoopConfig, ModelPolicy, drive
 from model.configs import get_config
+from model.nets.factory import build_model
 from model.predict import Planner
 from parksim.tasks import Task, make_scene
 

@@ -26,11 +26,11 @@ def breakdown(render: bool) -> None:
     """One episode, one core: where the time goes."""
     import numpy as np
 
-    from datagen.generation import job as J
     from datagen.dataset import schema as S
-    from parksim.render.encode import depth_to_mm, encode_jpeg
+    from datagen.generation import job as J
     from parksim.config import SimConfig
     from parksim.render.bev import BevRasterizer
+    from parksim.render.encode import depth_to_mm, encode_jpeg
     from parksim.tasks import Task, make_scene
 
     cfg = J.JobConfig(render=render)

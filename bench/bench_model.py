@@ -21,11 +21,11 @@ import time
 import numpy as np
 import torch
 
-from model.nets.factory import build_model
 from model.configs import get_config
-from model.training.losses import compute_losses
-from model.predict import Planner
 from model.data.synthetic import e2e_rig, synthetic_batch
+from model.nets.factory import build_model
+from model.predict import Planner
+from model.training.losses import compute_losses
 
 
 def bench_train(cfg, rig, steps: int, threads: int) -> tuple[float, float]:

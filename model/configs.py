@@ -269,7 +269,7 @@ class ExperimentConfig:
         return json.dumps(self.to_dict(), indent=1, sort_keys=True)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "ExperimentConfig":
+    def from_dict(cls, d: dict) -> ExperimentConfig:
         subs = {"data": DataConfig, "bev": BEVConfig, "tokens": TokenConfig, "model": ModelConfig,
                 "loss": LossConfig, "train": TrainConfig}
         kwargs = {}

@@ -235,7 +235,7 @@ class SimConfig(_Serialisable):
         return int(round(self.physics_hz / self.control_hz))
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "SimConfig":
+    def from_dict(cls, d: dict[str, Any]) -> SimConfig:
         """Rebuild from :meth:`to_dict` output (as stored in episode files)."""
         d = dict(d)
         lot = dict(d.get("lot", {}))

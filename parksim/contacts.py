@@ -7,8 +7,8 @@ never resolved. The minimum clearance (footprint to nearest obstacle) comes from
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 import pymunk

@@ -22,8 +22,9 @@ step's physics steps), ``out_of_bounds``, ``pos_err``, ``yaw_err``, ``gear_refus
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np

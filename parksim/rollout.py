@@ -36,9 +36,10 @@ acted (not for a :class:`PolicyEnd`), ``on_physics(before, controls, after)`` fo
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Callable, Protocol, Sequence, Union
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -104,7 +105,7 @@ class Actuator(Protocol):
     def controls(self, state: SimState) -> Controls: ...
 
 
-Action = Union[Controls, Actuator, PolicyEnd]
+Action = Controls | Actuator | PolicyEnd
 
 
 class Policy(Protocol):

@@ -9,14 +9,13 @@ arcs), :func:`inverse_kinematics` the inverse (speed and steering that follow gi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
 
 from parksim.config import VehicleConfig
 from parksim.geometry import clamp, wrap_angle, wrap_angle_f
-
 
 MOTION_THRESHOLD = 0.05  # m/s: forward above +this, reverse below -this, stationary between (the paper's labels)
 

@@ -52,7 +52,7 @@ class VideoWriter:
         self._stream = None
         self._size: tuple[int, int] | None = None  # padded (height, width)
 
-    def __enter__(self) -> "VideoWriter":
+    def __enter__(self) -> VideoWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Iterable
+from collections.abc import Iterable
 
 import matplotlib
 
@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
 from parksim.footprint import body_centre, footprint_corners  # noqa: E402
-from parksim.tasks import Pose, Scene, make_scene, Task  # noqa: E402
+from parksim.tasks import Scene, Task, make_scene  # noqa: E402
 
 KIND_COLORS = {"curb": "#9e9e96", "wall": "#5a5a5a", "pillar": "#404040"}
 

@@ -5,10 +5,17 @@ import math
 import numpy as np
 import pytest
 
-from model.closed_loop.runner import ClosedLoopConfig, drive
-from model.closed_loop.control import (LocalPlan, TrackerState, make_segment, plan_from_prediction, segment_path,
-                                       track_step, tracking_profile)
+from model.closed_loop.control import (
+    LocalPlan,
+    TrackerState,
+    make_segment,
+    plan_from_prediction,
+    segment_path,
+    track_step,
+    tracking_profile,
+)
 from model.closed_loop.expert import ExpertPolicy
+from model.closed_loop.runner import ClosedLoopConfig, drive
 from model.evaluation.metrics import motion_from_path
 from parksim.config import VehicleConfig
 from parksim.geometry import pose_from_frame

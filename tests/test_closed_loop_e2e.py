@@ -9,8 +9,8 @@ import cv2
 import pytest
 
 from model.closed_loop.cli import register
-from model.closed_loop.runner import OUTCOMES, ClosedLoopConfig, run_closed_loop
 from model.closed_loop.metrics import markdown_table, summarize
+from model.closed_loop.runner import OUTCOMES, ClosedLoopConfig, run_closed_loop
 from model.configs import get_config
 from model.data.synthetic import NpzEpisodeReader, write_synthetic_episode
 from model.training.train import train

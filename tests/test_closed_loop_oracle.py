@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from datagen.dataset import recording as R
 from datagen.driving.episode import run_episode
 from model.closed_loop.control import LocalPlan, make_segment, segment_path, tracking_profile
 from model.closed_loop.oracle import OracleSpec, driving_motion, future_from_episode, is_oracle
 from model.closed_loop.runner import ClosedLoopConfig, evaluate_task
 from model.data.samples import future_targets
-from datagen.dataset import recording as R
 from parksim.config import SimConfig
 from parksim.errors import UserError
 from parksim.tasks import Task, make_scene

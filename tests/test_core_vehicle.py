@@ -6,7 +6,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from parksim.config import VehicleConfig
-from parksim.vehicle import Controls, Gear, VehicleState, integrate_pose, inverse_kinematics, pedals_for_accel, step_vehicle
+from parksim.vehicle import (
+    Controls,
+    Gear,
+    VehicleState,
+    integrate_pose,
+    inverse_kinematics,
+    pedals_for_accel,
+    step_vehicle,
+)
 
 CFG = VehicleConfig()
 DT = 0.02

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from datagen.dataset import schema as S
+from datagen.dataset.proto import parksim_episode_pb2 as pb
 from datagen.dataset.reader import EpisodeFormatError, EpisodeReader
 from datagen.dataset.writer import BevGrid, EpisodeHeader, EpisodeWriter, FrameRecord, ObstacleBox
-from datagen.dataset.proto import parksim_episode_pb2 as pb
 from parksim.render.rig import e2e_parking_rig
 from parksim.tasks import Task, make_scene, scenario_dict
 

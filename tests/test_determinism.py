@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from datagen.generation import job
 from datagen.driving import route as driver_planning
-from datagen.planning import hybrid_astar
 from datagen.driving.episode import run_episode
+from datagen.generation import job
 from datagen.generation.generate import raw_spec
+from datagen.planning import hybrid_astar
 from parksim.tasks import Task, make_scene
 
 ROOT = Path(__file__).resolve().parent.parent

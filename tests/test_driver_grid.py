@@ -1,12 +1,12 @@
 """The grid evaluation: records per task, the success table and the shot histogram."""
 
-from importlib.metadata import entry_points
 import json
+from importlib.metadata import entry_points
 
 import pytest
 
-from datagen.generation.grid_eval import driver_name_for, evaluate_grid
 from datagen.driving.drivers import PROFILES
+from datagen.generation.grid_eval import driver_name_for, evaluate_grid
 
 
 def test_grid_report_on_a_small_grid():

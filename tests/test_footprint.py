@@ -8,8 +8,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from parksim.config import VehicleConfig
-from parksim.footprint import (body_centre, center_offset, ego_footprint, footprint_corners, local_footprint,
-                               rear_axle_from_centre, to_map)
+from parksim.footprint import (
+    body_centre,
+    center_offset,
+    ego_footprint,
+    footprint_corners,
+    local_footprint,
+    rear_axle_from_centre,
+    to_map,
+)
 from parksim.geometry import box_corners, wrap_angle, wrap_angle_f
 from parksim.topdown import TopDownView
 

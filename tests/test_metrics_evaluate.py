@@ -13,14 +13,21 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
-
-from model.nets.factory import build_model
-from model.configs import get_config
-from model.evaluation.evaluate import EvalOptions, dump_predictions, evaluate, evaluate_planner, load_predictions, write_outputs
-from model.predict import Planner
-from model.data.synthetic import NpzEpisodeReader, e2e_rig, write_synthetic_episode
-from parksim.errors import UserError
 from test_metrics_reference import assert_matches_reference
+
+from model.configs import get_config
+from model.data.synthetic import NpzEpisodeReader, e2e_rig, write_synthetic_episode
+from model.evaluation.evaluate import (
+    EvalOptions,
+    dump_predictions,
+    evaluate,
+    evaluate_planner,
+    load_predictions,
+    write_outputs,
+)
+from model.nets.factory import build_model
+from model.predict import Planner
+from parksim.errors import UserError
 
 SPLITS = [("test", 1), ("test", 2), ("train", 3), ("test", 3), ("val", 2), ("test", 4)]
 

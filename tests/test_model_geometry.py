@@ -6,12 +6,21 @@ import numpy as np
 import pytest
 import torch
 
-from model.nets.bev import LiftSplat
 from model.configs import BEVConfig, DataConfig, get_config
-from model.data.features import (DEPTH_IGNORE, bev_cell_centres, bev_cells, bev_index, depth_bin_centres, depth_labels,
-                            frustum_points, inputs_from_frame, prepare_images)
-from model.nets.fusion import fourier_dim, fourier_encode
+from model.data.features import (
+    DEPTH_IGNORE,
+    bev_cell_centres,
+    bev_cells,
+    bev_index,
+    depth_bin_centres,
+    depth_labels,
+    frustum_points,
+    inputs_from_frame,
+    prepare_images,
+)
 from model.data.synthetic import e2e_rig, ground_depth
+from model.nets.bev import LiftSplat
+from model.nets.fusion import fourier_dim, fourier_encode
 
 D = DataConfig(image_width=128, image_height=96, feature_stride=8)
 RIG = e2e_rig()

@@ -7,8 +7,8 @@ import torch
 
 from model.configs import get_config
 from model.data.features import DEPTH_IGNORE
-from model.training.losses import depth_loss, motion_losses, near_shift, token_losses
 from model.nets.tokens import serialize_waypoints
+from model.training.losses import depth_loss, motion_losses, near_shift, token_losses
 
 
 def test_near_shift_window_around_true_shift_points():

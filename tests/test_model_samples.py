@@ -5,8 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from model.data.samples import (episode_shots, future_targets, noisy_target, sample_frames, shift_points, target_in_ego,
-                           valid_slice)
+from model.data.samples import (
+    episode_shots,
+    future_targets,
+    noisy_target,
+    sample_frames,
+    shift_points,
+    target_in_ego,
+    valid_slice,
+)
 
 
 def _line(n=10, yaw=math.pi / 2):

@@ -7,8 +7,17 @@ import pytest
 import torch
 
 from model.configs import TokenConfig
-from model.nets.tokens import (BACKWARD, FORWARD, IGNORE, deserialize_waypoints, motion_classes, serialize_motion_prob,
-                          serialize_waypoints, token_to_value, value_to_token)
+from model.nets.tokens import (
+    BACKWARD,
+    FORWARD,
+    IGNORE,
+    deserialize_waypoints,
+    motion_classes,
+    serialize_motion_prob,
+    serialize_waypoints,
+    token_to_value,
+    value_to_token,
+)
 
 T = TokenConfig()
 

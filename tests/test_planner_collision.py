@@ -7,8 +7,15 @@ import numpy as np
 import pytest
 import shapely
 
-from datagen.planning.collision import (car_geometry, clearance, first_hit, pack_obstacles, path_collision_free,
-                               pose_hits, sweep_inflation)
+from datagen.planning.collision import (
+    car_geometry,
+    clearance,
+    first_hit,
+    pack_obstacles,
+    path_collision_free,
+    pose_hits,
+    sweep_inflation,
+)
 from parksim.geometry import box_corners
 
 L, W, RO, WB = 4.69, 1.85, 0.97, 2.875

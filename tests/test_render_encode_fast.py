@@ -8,11 +8,11 @@ import cv2
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from test_dataset_format import _frames, _header
 
 from datagen.dataset.writer import EpisodeWriter, depth_to_mm, encode_jpeg, encode_jpeg_bgr
 from parksim.render.gl import Renderer, RendererUnavailable
 from parksim.tasks import Task, make_scene
-from test_dataset_format import _frames, _header
 
 
 def depth_to_mm_reference(depth):

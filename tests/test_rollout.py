@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from parksim.lot import Obstacle
-from parksim.rollout import TIME_TOL, EndRules, Ending, PolicyEnd, Rollout, run, run_batch
+from parksim.rollout import TIME_TOL, Ending, EndRules, PolicyEnd, Rollout, run, run_batch
 from parksim.sim import SimState, Simulator
 from parksim.tasks import Task, make_scene
 from parksim.vehicle import Controls, Gear, VehicleState

@@ -21,9 +21,10 @@ import math
 import os
 import struct
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import cv2
 import numpy as np
@@ -234,7 +235,7 @@ class EpisodeReader:
     def close(self) -> None:
         self._f.close()
 
-    def __enter__(self) -> "EpisodeReader":
+    def __enter__(self) -> EpisodeReader:
         return self
 
     def __exit__(self, *exc) -> None:

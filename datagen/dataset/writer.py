@@ -23,10 +23,11 @@ import logging
 import math
 import os
 import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib.metadata import version as _pkg_version
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import foxglove
 import numpy as np
@@ -265,7 +266,7 @@ class EpisodeWriter:
         self._failure = _SinkFailure()
 
     # -- lifecycle ------------------------------------------------------------------------------
-    def __enter__(self) -> "EpisodeWriter":
+    def __enter__(self) -> EpisodeWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if self.tmp.exists():
             self.tmp.unlink()

@@ -56,7 +56,7 @@ class SegmentRef:
     direction: int
 
     @classmethod
-    def from_path(cls, path: Path, first: int, last: int, wheelbase: float) -> "SegmentRef":
+    def from_path(cls, path: Path, first: int, last: int, wheelbase: float) -> SegmentRef:
         poses = np.array(path.poses[first:last + 1], dtype=float)
         k = np.array(path.curvature[first:last + 1], dtype=float)
         if len(k) > 1:

@@ -95,7 +95,7 @@ class DriverProfile:
         need(0 <= self.entry_straight <= 5.0, "entry_straight must be in [0, 5] m")
         need(0 <= self.jitter < 0.5, "jitter must be in [0, 0.5)")
 
-    def sample(self, rng: np.random.Generator) -> "DriverProfile":
+    def sample(self, rng: np.random.Generator) -> DriverProfile:
         """This driver on one particular day: every style number scaled by 1 + U(-jitter, jitter)
         (then clipped to the valid ranges)."""
         if self.jitter == 0:

@@ -33,14 +33,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from datagen.driving.drivers import DriverProfile, get_profile
-from datagen.driving.route import MAX_EXPANSIONS, TIME_LIMIT_S
 from datagen.driving.phases import Phase, PhaseDriver
 from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
+from datagen.driving.route import MAX_EXPANSIONS, TIME_LIMIT_S
 from datagen.planning.path import Path
 from datagen.planning.scenario import Scenario
 from parksim.config import SimConfig
-from parksim.rollout import EndRules, Ending, Rollout, RolloutState, run
-from parksim.sim import Simulator, SimState
+from parksim.rollout import Ending, EndRules, Rollout, RolloutState, run
+from parksim.sim import SimState, Simulator
 from parksim.tasks import Scene, Task, make_scene, require_valid, scenario_dict
 from parksim.vehicle import MOTION_THRESHOLD, Controls, Gear
 

@@ -23,8 +23,8 @@ import time
 
 import numpy as np
 
-from datagen.planning.collision import path_collision_free
 from datagen.driving.drivers import DriverProfile
+from datagen.planning.collision import path_collision_free
 from datagen.planning.hybrid_astar import PlannerConfig, PlanResult, plan, warm_up
 from datagen.planning.path import Path
 from datagen.planning.scenario import Scenario

@@ -34,16 +34,17 @@ import json
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from datagen.generation import job as job
 from datagen.dataset import filtering as F
 from datagen.dataset import schema as S
 from datagen.dataset.reader import EpisodeFormatError, EpisodeReader
+from datagen.generation import job as job
 from parksim.config import SimConfig
 from parksim.errors import UserError, check_out_dir
 from parksim.lot import N_TARGETS

@@ -32,7 +32,6 @@ DRIVER_ORDER_SALT = 7
 def driver_name_for(slot: int, spawn: int, seed: int) -> str:
     """Round-robin driver of a grid task (balanced over each slot's spawns and over seeds)."""
     from datagen.driving.drivers import PROFILES
-
     from parksim.config import SpawnConfig
 
     names = list(PROFILES)
@@ -169,7 +168,6 @@ def _add_args(p: argparse.ArgumentParser) -> None:
 
 def handle(args) -> int:
     from parksim.errors import UserError
-
     from parksim.lot import N_TARGETS
 
     if args.slots is not None and any(not 0 <= s < N_TARGETS for s in args.slots):

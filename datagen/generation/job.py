@@ -27,10 +27,10 @@ import numpy as np
 
 from datagen.dataset import recording as R
 from datagen.dataset import schema as S
+from datagen.dataset.proto import parksim_episode_pb2 as pb
+from datagen.dataset.writer import BevGrid, EpisodeHeader, EpisodeWriter, FrameRecord, ObstacleBox
 from datagen.driving.drivers import PROFILES
 from datagen.driving.episode import EpisodeConfig, EpisodeResult, run_episode
-from datagen.dataset.writer import BevGrid, EpisodeHeader, EpisodeWriter, FrameRecord, ObstacleBox
-from datagen.dataset.proto import parksim_episode_pb2 as pb
 from parksim.config import SimConfig
 from parksim.errors import InvalidSpawn
 from parksim.geometry import pose_to_frame
@@ -146,7 +146,7 @@ class RawRow:
         return row
 
     @classmethod
-    def from_dict(cls, d: dict) -> "RawRow":
+    def from_dict(cls, d: dict) -> RawRow:
         drive = DriveStats(**{k: d[k] for k in _DRIVE_KEYS}) if "num_frames" in d else None
         return cls(RawSpec(**{k: d[k] for k in _SPEC_KEYS}), d["outcome"], d.get("reason", ""), d.get("shots"), drive)
 
@@ -168,7 +168,7 @@ class WriteResult:
         return {"episode_id": self.episode_id, "bytes": self.bytes, "frames": self.frames, "wall_s": self.wall_s}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "WriteResult":
+    def from_dict(cls, d: dict) -> WriteResult:
         return cls(**{f.name: d[f.name] for f in fields(cls) if f.name in d})
 
 

@@ -22,8 +22,9 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
+from collections.abc import Callable, Hashable, Iterable
 from pathlib import Path
-from typing import Any, Callable, Hashable, Iterable
+from typing import Any
 
 from parksim.errors import UserError
 
@@ -135,8 +136,7 @@ def run_ray(fn: Callable[..., Any], items: Iterable[tuple[Hashable, tuple]], on_
     paths shipped through the object store (see the module docstring) instead of shared storage.
     """
     ray = connect(address)
-    from ray.exceptions import (LocalRayletDiedError, NodeDiedError, ObjectLostError, RayTaskError,
-                                WorkerCrashedError)
+    from ray.exceptions import LocalRayletDiedError, NodeDiedError, ObjectLostError, RayTaskError, WorkerCrashedError
 
     shipped = ship_files(ray, files)
     if shipped:

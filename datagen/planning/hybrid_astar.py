@@ -33,13 +33,19 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from datagen.planning.collision import (body_reach, clearances, grow_obstacles, path_collision_free, pose_hits,
-                                        sweep_half_arcs)
+from datagen.planning.collision import (
+    body_reach,
+    clearances,
+    grow_obstacles,
+    path_collision_free,
+    pose_hits,
+    sweep_half_arcs,
+)
 from datagen.planning.heuristics import holonomic_map
-from datagen.planning.path import Path
 from datagen.planning.kernels import best_shot, build_primitives, expand, state_key
-from datagen.planning.scenario import Scenario
+from datagen.planning.path import Path
 from datagen.planning.reeds_shepp import rs_length
+from datagen.planning.scenario import Scenario
 from parksim.errors import UserError
 
 
@@ -101,7 +107,7 @@ class PlannerConfig:
             raise ValueError("heuristic_weight >= 1, max_expansions >= 1 and timeout_s > 0 required")
 
     @classmethod
-    def preset(cls, name: str) -> "PlannerConfig":
+    def preset(cls, name: str) -> PlannerConfig:
         if name not in cls.PRESETS:
             raise UserError(f"unknown planner preset {name!r}; choose one of {sorted(cls.PRESETS)}")
         return cls(**cls.PRESETS[name])

@@ -27,7 +27,7 @@ class Path:
     cusps: np.ndarray
 
     @classmethod
-    def from_rows(cls, rows: np.ndarray) -> "Path":
+    def from_rows(cls, rows: np.ndarray) -> Path:
         """Build from (N, 5) rows ``x, y, yaw, direction, curvature``; drops repeated points."""
         rows = np.asarray(rows, dtype=float)
         if rows.ndim != 2 or rows.shape[1] != 5 or len(rows) == 0:

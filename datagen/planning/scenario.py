@@ -85,7 +85,7 @@ class Scenario:
     extra: dict = field(default_factory=dict, repr=False)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Scenario":
+    def from_dict(cls, d: dict[str, Any]) -> Scenario:
         """Validate and convert; a malformed dict raises :class:`UserError` naming the problem."""
         if not isinstance(d, dict):
             raise UserError("scenario must be a JSON object")
@@ -122,7 +122,7 @@ class Scenario:
                    tuple(str(o.get("kind", "")) for o in obs), bounds, tuple(obs), extra)
 
     @classmethod
-    def load(cls, path: str | FsPath) -> "Scenario":
+    def load(cls, path: str | FsPath) -> Scenario:
         """Read a scenario JSON file (missing or invalid files are a :class:`UserError`)."""
         p = FsPath(path)
         if not p.is_file():
@@ -137,6 +137,6 @@ class Scenario:
             raise UserError(f"cannot read scenario file {p}: {e.strerror or e}") from None
         return cls.from_dict(d)
 
-    def with_start(self, start) -> "Scenario":
+    def with_start(self, start) -> Scenario:
         """The same problem from another start pose (used for correction shots)."""
         return replace(self, start=np.asarray(start, dtype=float)[:3].copy())

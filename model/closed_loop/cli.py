@@ -110,8 +110,8 @@ def _device(args: argparse.Namespace) -> str:
 
 
 def handler(args: argparse.Namespace) -> int:
-    from model.closed_loop.runner import EXPERT, ClosedLoopConfig, config_dict, run_closed_loop, tasks_for
     from model.closed_loop.metrics import markdown_table, summarize_by_set, update_report
+    from model.closed_loop.runner import EXPERT, ClosedLoopConfig, config_dict, run_closed_loop, tasks_for
 
     slots, spawns, seeds = args.slots, args.spawns, args.seeds
     workers = resolve_workers(args.workers)

@@ -39,10 +39,16 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-
 from scipy.interpolate import make_smoothing_spline
 
-from datagen.driving.controller import Hands, SegmentRef, _nearest_on_polyline, hands_step, speed_reference, steer_target
+from datagen.driving.controller import (
+    Hands,
+    SegmentRef,
+    _nearest_on_polyline,
+    hands_step,
+    speed_reference,
+    steer_target,
+)
 from datagen.driving.drivers import DriverProfile, get_profile
 from parksim.config import VehicleConfig
 from parksim.geometry import pose_from_frame
@@ -74,7 +80,7 @@ class LocalPlan:
     open_end: bool = False
 
     @classmethod
-    def hold(cls) -> "LocalPlan":
+    def hold(cls) -> LocalPlan:
         return cls(np.zeros((0, 3)), np.zeros(0, np.int8), False)
 
 
@@ -145,7 +151,7 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL) -> tuple[int, np
     m = _smooth_motion(plan.motion)
     runs = _runs(m)
     xy_all = np.asarray(plan.poses, dtype=np.float64)[:, :2]
-    for i, (a, b) in enumerate(runs):
+    for i, (a, b) in enumerate(runs):  # noqa: B007 (i names the run driven, read after the loop)
         d = int(m[a])
         rem, first = _ahead(xy_all[a:b + 1], d)
         if rem > reach_tol:

@@ -22,9 +22,9 @@ import time
 import numpy as np
 
 from datagen.driving.controller import SegmentRef
-from datagen.driving.route import plan_for_driver
 from datagen.driving.drivers import DriverProfile
 from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
+from datagen.driving.route import plan_for_driver
 from datagen.planning.scenario import Scenario
 from model.closed_loop.control import LocalPlan
 from parksim.geometry import pose_to_frame

@@ -73,7 +73,7 @@ class OracleSpec:
             raise UserError(f"oracle horizon must be 1 to {HORIZON} waypoints, got {self.horizon}")
 
     @classmethod
-    def parse(cls, text: str) -> "OracleSpec":
+    def parse(cls, text: str) -> OracleSpec:
         """``oracle`` or ``oracle:offset=0.15,noise=0.1,horizon=10`` -> the spec (UserError otherwise)."""
         text = str(text).strip()
         head, sep, opts = text.partition(":")

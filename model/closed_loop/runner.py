@@ -45,8 +45,15 @@ import numpy as np
 
 from datagen.driving.episode import motion_shots
 from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
-from model.closed_loop.control import (FITS, LocalPlan, TrackerState, make_segment, plan_from_prediction, track_step,
-                                       tracking_profile)
+from model.closed_loop.control import (
+    FITS,
+    LocalPlan,
+    TrackerState,
+    make_segment,
+    plan_from_prediction,
+    track_step,
+    tracking_profile,
+)
 from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
 from model.closed_loop.oracle import OraclePolicy, OracleSpec, is_oracle
 from model.closed_loop.results import OUTCOMES, DriveResult, ExpertRun, TaskResult  # noqa: F401 (OUTCOMES re-exported)
@@ -54,8 +61,8 @@ from model.data.samples import target_in_ego
 from parksim.config import SimConfig
 from parksim.errors import UserError
 from parksim.geometry import pose_from_frame, wrap_angle
-from parksim.rollout import EndRules, Ending, Observation, PolicyEnd, Rollout, RolloutState, run
-from parksim.sim import Simulator, SimState
+from parksim.rollout import Ending, EndRules, Observation, PolicyEnd, Rollout, RolloutState, run
+from parksim.sim import SimState, Simulator
 from parksim.tasks import Scene, Task, make_scene
 from parksim.vehicle import Controls
 
@@ -223,7 +230,7 @@ class Trace:
     plan_xy: list = field(default_factory=list)
     plan_motion: list = field(default_factory=list)
 
-    def on_tick(self, state: RolloutState, action: "Follow") -> None:
+    def on_tick(self, state: RolloutState, action: Follow) -> None:
         """The rollout loop's tick hook: the pose and the plan of this tick."""
         vs, plan = state.sim.vehicle, action.plan
         self.t.append(state.sim.t)
@@ -238,7 +245,7 @@ class Follow:
     """The action of one policy tick: the tracking controller following ``seg`` (None: stand) at every
     physics step until the next tick (a :class:`parksim.rollout.Actuator`); ``plan`` is the tick's plan."""
 
-    def __init__(self, tracker: "Tracker", seg, plan: LocalPlan):
+    def __init__(self, tracker: Tracker, seg, plan: LocalPlan):
         self.tracker, self.seg, self.plan = tracker, seg, plan
 
     def controls(self, state: SimState) -> Controls:

@@ -11,7 +11,6 @@ dots forward, orange reverse).
 
 from __future__ import annotations
 
-
 import cv2
 import numpy as np
 

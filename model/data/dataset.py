@@ -39,8 +39,14 @@ import torch
 from tqdm import tqdm
 
 from model.configs import ExperimentConfig
-from model.data.features import (assemble_inputs, bev_index, calibration_from_arrays, calibration_to_arrays,
-                            depth_labels, prepare_images)
+from model.data.features import (
+    assemble_inputs,
+    bev_index,
+    calibration_from_arrays,
+    calibration_to_arrays,
+    depth_labels,
+    prepare_images,
+)
 from model.data.samples import FutureTargets, future_targets, noisy_target, sample_frames, target_in_ego
 from parksim.errors import UserError
 

@@ -174,8 +174,8 @@ def write_synthetic_mcap(path, seed: int, shots: int = 2, split: str = "train", 
                          height: int = 300) -> Path:
     """Write a synthetic episode as a real ``.mcap`` episode file through ``datagen``'s writer."""
     from datagen.dataset import schema as S
-    from datagen.dataset.writer import EpisodeHeader, EpisodeWriter, FrameRecord
     from datagen.dataset.proto import parksim_episode_pb2 as pb
+    from datagen.dataset.writer import EpisodeHeader, EpisodeWriter, FrameRecord
 
     rng = np.random.default_rng(seed)
     poses, speed, motion, valid = multi_shot_poses(rng, shots=shots)

@@ -19,8 +19,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from model.nets.bev import BEVEncoder, LiftSplat
 from model.configs import ExperimentConfig
+from model.nets.bev import BEVEncoder, LiftSplat
 from model.nets.fusion import TargetFusion, TargetHeatmap
 from model.nets.layers import Decoder
 from model.nets.tokens import bin_values, deserialize_waypoints, ranges, serialize_waypoints

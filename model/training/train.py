@@ -20,9 +20,9 @@ import math
 import os
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import torch
@@ -30,13 +30,13 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 from tqdm import tqdm
 
-from model.nets.factory import build_model
 from model.configs import ExperimentConfig
 from model.data.dataset import EpisodeDataset, EpochSampler, load_split
 from model.data.features import calibration_to_arrays
-from model.training.losses import compute_losses
 from model.evaluation.metrics import summarize
+from model.nets.factory import build_model
 from model.predict import CHECKPOINT_FORMAT, Planner, load_checkpoint, to_device
+from model.training.losses import compute_losses
 from parksim.errors import UserError
 
 METRIC_COLUMNS = ("l2_m", "fourier_diff", "hausdorff_m", "ahe_deg", "motion_accuracy", "shift_error_m",
@@ -172,7 +172,7 @@ def _spawned(rank: int, world: int, port: int, threads: int, kwargs: dict) -> No
 
 
 def train_processes(nprocs: int, threads: int, cfg: ExperimentConfig, data_dir, out_dir, resume: bool = False,
-                    cache_dir=None, opener=None, pattern: str = "*.mcap", progress: bool = True, **kwargs) -> "TrainSummary":
+                    cache_dir=None, opener=None, pattern: str = "*.mcap", progress: bool = True, **kwargs) -> TrainSummary:
     """:func:`train` with DDP over ``nprocs`` local CPU processes of ``threads`` torch threads each (what
     ``torchrun --nproc_per_node`` does, without it). Single-threaded ranks keep a shared or busy machine
     efficient: several threads per process wait on each other whenever one is descheduled. The run
@@ -239,7 +239,7 @@ class TrainSummary:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "TrainSummary":
+    def from_dict(cls, d: dict) -> TrainSummary:
         return cls(**{f.name: d[f.name] for f in fields(cls)})
 
     def __getitem__(self, key: str):

@@ -42,8 +42,15 @@ import numpy as np
 
 from parksim.render.ground import background as camera_background
 from parksim.render.rig import CameraRig, e2e_parking_rig
-from parksim.render.scene_mesh import (PHASE_ASPHALT, SceneMesh, TriSoup, _polygon_fan, build_scene_mesh, shade,
-                                       shadow_polygon)
+from parksim.render.scene_mesh import (
+    PHASE_ASPHALT,
+    SceneMesh,
+    TriSoup,
+    _polygon_fan,
+    build_scene_mesh,
+    shade,
+    shadow_polygon,
+)
 
 NEAR, FAR = 0.1, 2000.0
 N_PHASES = 4
@@ -470,7 +477,7 @@ class Renderer:
         self.ctx.release()
         self.ctx = None
 
-    def __enter__(self) -> "Renderer":
+    def __enter__(self) -> Renderer:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -19,8 +19,18 @@ import shapely
 from shapely.geometry import Polygon, box
 from shapely.ops import unary_union
 
-from parksim.render.scene_mesh import (ASPHALT, GROUND, LINE, PAINT, SKY, SKY_HORIZON, SKY_ZENITH, TARGET_SLOT,
-                                       TriSoup, shade)
+from parksim.render.scene_mesh import (
+    ASPHALT,
+    GROUND,
+    LINE,
+    PAINT,
+    SKY,
+    SKY_HORIZON,
+    SKY_ZENITH,
+    TARGET_SLOT,
+    TriSoup,
+    shade,
+)
 
 
 def line_polygons(segments: np.ndarray, width: float) -> list[Polygon]:

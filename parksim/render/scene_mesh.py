@@ -85,12 +85,12 @@ class TriSoup:
     emissive: np.ndarray
 
     @staticmethod
-    def empty() -> "TriSoup":
+    def empty() -> TriSoup:
         return TriSoup(np.zeros((0, 3, 3), np.float32), np.zeros((0, 3, 3), np.float32),
                        np.zeros(0, np.uint8), np.zeros(0, bool))
 
     @staticmethod
-    def make(triangles, albedo, cls: int, emissive: bool = False) -> "TriSoup":
+    def make(triangles, albedo, cls: int, emissive: bool = False) -> TriSoup:
         """``albedo``: one (3,) colour, (M, 3) per face or (M, 3, 3) per corner."""
         tri = np.asarray(triangles, np.float32).reshape(-1, 3, 3)
         m = len(tri)
@@ -99,7 +99,7 @@ class TriSoup:
         return TriSoup(tri, a.copy(), np.full(m, cls, np.uint8), np.full(m, emissive, bool))
 
     @staticmethod
-    def concat(parts) -> "TriSoup":
+    def concat(parts) -> TriSoup:
         parts = [p for p in parts if len(p)]
         if not parts:
             return TriSoup.empty()
@@ -108,7 +108,7 @@ class TriSoup:
     def __len__(self) -> int:
         return len(self.triangles)
 
-    def transformed(self, T: np.ndarray) -> "TriSoup":
+    def transformed(self, T: np.ndarray) -> TriSoup:
         """Vertices moved by the (4, 4) rigid transform ``T``."""
         tri = self.triangles.reshape(-1, 3) @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)
         return TriSoup(tri.reshape(-1, 3, 3).astype(np.float32), self.albedo, self.cls, self.emissive)
@@ -383,7 +383,7 @@ class SceneMesh:
     light: Light = field(default_factory=Light)
 
     @staticmethod
-    def from_parts(parts, **kw) -> "SceneMesh":
+    def from_parts(parts, **kw) -> SceneMesh:
         """Build from ``parts``: a list of ``(soup, lod_soup_or_None, phase)`` in map."""
         detail = [p[0] for p in parts]
         lods = [p[1] for p in parts if p[1] is not None and len(p[1])]
