@@ -76,6 +76,8 @@ class Cluster:
         self.address = f"{NODE_IP}:{self.gcs}"
         self.env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32),
                     "RAY_USAGE_STATS_ENABLED": "0", "RAY_ADDRESS": self.address,
+                    # multi-node mode (Linux's default), whatever a local instance in this process set
+                    "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "1",
                     "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
 
     def _start(self, *args: str) -> None:

@@ -10,7 +10,7 @@ through the ``parksim.commands`` entry point ``dagger = "model.dagger.cli:regist
 
 from __future__ import annotations
 
-from parksim.cli_args import add_quiet_arg
+from parksim.cli_args import add_quiet_arg, add_workers_arg, resolve_workers
 from parksim.errors import UserError, check_out_dir
 
 
@@ -43,7 +43,7 @@ def register(subparsers) -> None:
                                                                "(default 60)")
     p.add_argument("--probe", default="0,5,H3:16", help="probe tasks SLOT[:SPAWN],... at seed 100 (default "
                                                         "0,5,H3:16)")
-    p.add_argument("--workers", type=int, default=1, help="collection processes (default 1)")
+    add_workers_arg(p, "rollout (collection) worker processes")
     p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
     p.add_argument("--seed", type=int, default=0, help="run seed: tasks, scene seeds and mixing draws (default 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
@@ -60,7 +60,7 @@ def run(args) -> int:
     b0, decay = parse_beta(args.beta)
     cfg = DaggerConfig(rounds=args.rounds, tasks_per_round=args.tasks_per_round, beta0=b0, beta_decay=decay,
                        epochs_per_round=args.epochs_per_round, max_steps=args.max_steps, seed=args.seed,
-                       max_time=args.max_time, probe=parse_probe(args.probe), workers=args.workers)
+                       max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers))
     res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
                      progress=not args.quiet)
     ip = res.initial_probe or {}
