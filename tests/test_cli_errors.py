@@ -55,6 +55,10 @@ def _listing(path) -> list[str]:
     (("generate", "--tasks", "1", "--out", "afile/sub"), "afile is a file, not a folder"),
     (("generate", "--tasks", "1", "--out", "afile"), "is a file, not a folder"),
     (("train", "--data", ".", "--config", "tiny", "--out", "afile/run"), "afile is a file, not a folder"),
+    (("closed-loop", "--checkpoint", "expert", "--slots", "0", "--spawns", "0", "--video", "afile/v"),
+     "afile is a file, not a folder"),
+    (("closed-loop", "--checkpoint", "expert", "--slots", "0", "--spawns", "0", "--report", "afile/r.md"),
+     "afile is a file, not a folder"),
 ])
 def test_unwritable_outputs_are_one_line_errors(capsys, cwd, argv, match):
     before = _listing(cwd)

@@ -20,7 +20,7 @@ from parksim.cli_args import (
     parse_int_list,
     resolve_workers,
 )
-from parksim.errors import UserError
+from parksim.errors import UserError, check_out_dir, check_out_file
 
 SLOT_SET_NAMES = ("train", "heldout", "all")
 
@@ -117,6 +117,10 @@ def handler(args: argparse.Namespace) -> int:
     workers = resolve_workers(args.workers)
     if workers < 1:
         raise UserError("--workers must be at least 1")
+    if args.video:
+        check_out_dir(args.video, "--video")
+    if args.report:
+        check_out_file(args.report, "--report", make_parent=True)
     cfg = ClosedLoopConfig(max_time=args.max_time, settle_time=args.settle_time, driver=args.driver,
                            compare_expert=not args.no_expert and args.checkpoint != EXPERT,
                            video_dir=args.video, device=_device(args))
