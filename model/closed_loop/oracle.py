@@ -25,7 +25,8 @@ tolerance. Everything is a function of the task and its seed.
 Perturbations (:class:`OracleSpec`, the ``--checkpoint`` text ``oracle:key=value,...``):
 ``offset=D`` shifts every waypoint D metres sideways (+ left) in ``base_link``; ``noise=S`` adds
 independent N(0, S^2) metres to x and y of every waypoint (yaw untouched), redrawn each tick from a
-generator seeded by the task; ``horizon=K`` keeps only the first K waypoints valid.
+generator seeded by the task; ``horizon=K`` keeps only the first K waypoints, as a planner that
+predicts K waypoints (still moving at the K-th, its plan is open there, not a stop).
 """
 
 from __future__ import annotations
@@ -243,7 +244,8 @@ class OraclePolicy:
             j = 0
         self.i = j
         wp, motion, valid = self.predict(pose)
-        return plan_from_prediction(wp, motion, valid)
+        k = self.spec.horizon  # a planner with a K-waypoint horizon: its plan is open at K when still moving
+        return plan_from_prediction(wp[:k], motion[:k], valid[:k])
 
     def predict(self, pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The prediction arrays at the current match for the car at ``pose`` (map): see :func:`perturbed`."""

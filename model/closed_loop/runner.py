@@ -96,7 +96,7 @@ class ClosedLoopConfig:
     shift_pause: float = 0.4
     min_segment: float = 0.15
     reach_tol: float = 0.05
-    path_fit: str = "polyline"
+    path_fit: str = "savgol"
     driver: str = "steady"
     sim_preset: str = "default"
     compare_expert: bool = True
