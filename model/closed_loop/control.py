@@ -19,15 +19,17 @@ Rules where the planner's output is ambiguous (documented choices):
 * the cusp rule: a leading run is driven as long as its waypoints reach more than ``reach_tol``
   (5 cm) ahead of the car (arc length left after the car's projection on them), however short it is;
   only a run the car has reached or passed is skipped for the next one;
-* the path is re-anchored at the car: it starts at the car's position and runs through the run's
-  waypoints beyond the car's projection -- by default as a polyline; with ``fit="spline"`` x and y are
-  smoothing splines over the waypoint index (the prediction's time axis; smoothing by generalised
-  cross-validation, pinned at the car), so jitter between waypoints does not steer (a run of fewer
-  than 5 points stays a polyline). The spline is not the default: on the expert's dense plans it
-  lost one task of the control tests (H12/10) that the polyline parks;
-* headings are the fitted path's tangent (turned by pi when reversing); the planner's own yaw is not
-  used. Curvature is the steering curvature ``d(yaw)/ds * direction``, smoothed over ~0.5 m and
-  clipped to the car's lock;
+* the run is fitted over the waypoint index (the prediction's time axis) so jitter between waypoints
+  does not steer: by default (``ClosedLoopConfig.path_fit``) a Savitzky-Golay fit (``savgol``, cubic
+  over 9 waypoints), or a smoothing spline (``spline``), or the waypoints themselves (``polyline``);
+* the path is re-anchored at the car without a kink (:func:`fit_path`): the fitted run is extended
+  back to the point nearest the car and the car's offset from it is faded out along the path over at
+  least ``FADE_MIN`` (1.5 m), also past the end of a shorter run -- squeezing the fade into the last
+  centimetres of a run turns a centimetre of offset into degrees of heading error at the final stop;
+* headings are the planner's own yaw where it predicts one (the extension behind the first waypoint
+  continues its curvature), else the fitted path's tangent, turned by pi when reversing, plus the
+  fade's slope. Curvature is the steering curvature ``d(yaw)/ds * direction``, smoothed over ~0.5 m
+  and clipped to the car's lock;
 * a path shorter than 5 cm means "stand": the car holds on the brake; so does a plan whose every run
   has been reached (the predicted end);
 * the speed profile aims ``STOP_LEAD`` (5 cm) before the stop point, what the brake lag adds back.
