@@ -203,3 +203,26 @@ def test_resume_without_a_run_is_a_user_error(tmp_path, run_command):
     with pytest.raises(UserError):
         run_command(register, ["dagger", "--checkpoint", tmp_path / "none.pt", "--data", tmp_path, "--out",
                                tmp_path / "run", "--resume"])
+
+
+@pytest.mark.slow
+def test_a_round_on_ray_equals_the_local_one(tiny, one_round, run_command):
+    """``--ray local``: the collection rollouts and the probes as Ray tasks (the checkpoint shipped through
+    the object store) write the same episode bytes, weights and table as the local processes."""
+    pytest.importorskip("ray")
+    from datagen.generation.ray_backend import shutdown
+
+    data, ckpt, root = tiny
+    out = root / "dagger_ray"
+    try:
+        assert run_command(register, _argv(ckpt, data, out, "--ray", "local")) == 0
+    finally:
+        shutdown()
+    a_eps = sorted((one_round / "round_0" / "episodes").glob("*.mcap"))
+    b_eps = sorted((out / "round_0" / "episodes").glob("*.mcap"))
+    assert [p.name for p in a_eps] == [p.name for p in b_eps] and a_eps
+    assert all(pa.read_bytes() == pb.read_bytes() for pa, pb in zip(a_eps, b_eps))
+    wa, wb = _weights(one_round / "checkpoint_final.pt"), _weights(out / "checkpoint_final.pt")
+    assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+    assert json.loads((one_round / "rounds.json").read_text())["rounds"] == \
+        json.loads((out / "rounds.json").read_text())["rounds"]

@@ -10,7 +10,7 @@ through the ``parksim.commands`` entry point ``dagger = "model.dagger.cli:regist
 
 from __future__ import annotations
 
-from parksim.cli_args import add_quiet_arg, add_workers_arg, resolve_workers
+from parksim.cli_args import add_quiet_arg, add_ray_arg, add_workers_arg, resolve_workers
 from parksim.errors import UserError, check_out_dir
 
 
@@ -43,7 +43,8 @@ def register(subparsers) -> None:
                                                                "(default 60)")
     p.add_argument("--probe", default="0,5,H3:16", help="probe tasks SLOT[:SPAWN],... at seed 100 (default "
                                                         "0,5,H3:16)")
-    add_workers_arg(p, "rollout (collection) worker processes")
+    add_workers_arg(p, "rollout (collection) worker processes (not used with --ray)")
+    add_ray_arg(p, "the collection rollouts and probes run there; --out must then be storage every node sees")
     p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
     p.add_argument("--seed", type=int, default=0, help="run seed: tasks, scene seeds and mixing draws (default 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
@@ -61,8 +62,14 @@ def run(args) -> int:
     cfg = DaggerConfig(rounds=args.rounds, tasks_per_round=args.tasks_per_round, beta0=b0, beta_decay=decay,
                        epochs_per_round=args.epochs_per_round, max_steps=args.max_steps, seed=args.seed,
                        max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers))
-    res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
-                     progress=not args.quiet)
+    try:
+        res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
+                         progress=not args.quiet, ray=args.ray)
+    finally:
+        if args.ray:
+            from datagen.generation.ray_backend import shutdown
+
+            shutdown()
     ip = res.initial_probe or {}
     if ip.get("success") is not None:
         print(f"probe before DAgger: {ip['success']:.0%} of {ip['tasks']} tasks")

@@ -213,7 +213,7 @@ def finetune(checkpoint: str, union: Path, out: Path, r: int, cfg: DaggerConfig,
     return summary.to_dict()
 
 
-def probe(checkpoint: str, cfg: DaggerConfig) -> dict:
+def probe(checkpoint: str, cfg: DaggerConfig, ray: str | None = None) -> dict:
     """Closed-loop success of ``checkpoint`` on the probe tasks (seed 100): ``{"success", "tasks",
     "outcomes"}`` (skipped spawns count in neither)."""
     from model.closed_loop.runner import ClosedLoopConfig, run_closed_loop
@@ -221,7 +221,8 @@ def probe(checkpoint: str, cfg: DaggerConfig) -> dict:
 
     tasks = [Task(s, j, EVAL_SEED) for s, j in cfg.probe]
     res = run_closed_loop(checkpoint, tasks, ClosedLoopConfig(max_time=cfg.max_time, driver=cfg.driver,
-                                                              compare_expert=False), workers=1, progress=False)
+                                                              compare_expert=False), workers=1, progress=False,
+                          ray=ray)
     outs = [r.get("outcome") for r in res]
     run = [o for o in outs if o is not None]
     return {"success": sum(o == "success" for o in run) / len(run) if run else None, "tasks": len(run),
@@ -255,8 +256,10 @@ class DaggerResult:
 
 
 def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = False, cache_dir=None,
-               progress: bool = True, log: Callable[[str], object] = print) -> DaggerResult:
-    """Run (or, with ``resume``, continue) a DAgger run into ``out_dir`` (see the module docstring)."""
+               progress: bool = True, log: Callable[[str], object] = print, ray: str | None = None) -> DaggerResult:
+    """Run (or, with ``resume``, continue) a DAgger run into ``out_dir`` (see the module docstring). With
+    ``ray`` (an address) the collection rollouts and the probes run as Ray tasks (the checkpoint travels
+    through the object store; ``out_dir`` must be storage every node sees); the results are the same."""
     from tqdm import tqdm
 
     from model.predict import load_checkpoint
@@ -285,7 +288,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
 
     ip = out / "probe_initial.json"
     if not ip.exists():
-        _write_json(ip, probe(str(ckpt), cfg))
+        _write_json(ip, probe(str(ckpt), cfg, ray))
     result = DaggerResult(initial_probe=json.loads(ip.read_text()))
     current = str(ckpt)
     for r in range(cfg.rounds):
@@ -308,7 +311,11 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         items = [(i, (current, name, (t.slot, t.spawn, t.seed), i, r, beta, cfg.to_dict(), str(rdir / "episodes"),
                       str(rdir / "collect"))) for i, t in enumerate(tasks) if i in set(todo)]
         try:
-            if cfg.workers <= 1:
+            if ray:
+                from datagen.generation.ray_backend import run_ray
+
+                run_ray(collect_task, items, lambda i, row, bar=bar: bar.update(), ray, files=[current])
+            elif cfg.workers <= 1:
                 import torch
 
                 threads = torch.get_num_threads()
@@ -332,7 +339,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
             f"{n_links} episodes")
         summary = finetune(current, rdir / "data", rdir / "train", r, cfg, cache, progress, log)
         current = str(nxt)
-        pr = probe(current, cfg)
+        pr = probe(current, cfg, ray)
         l2 = [v for x in rows for v in x["l2_1s_m"]]
         row = {"round": r, "beta": beta, "episodes": len(rows), "frames": sum(x["frames"] for x in rows),
                "labelled": sum(x["labelled"] for x in rows), "expert_ticks": sum(x["expert_ticks"] for x in rows),
