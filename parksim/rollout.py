@@ -35,7 +35,6 @@ acted (not for a :class:`PolicyEnd`), ``on_physics(before, controls, after)`` fo
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -43,6 +42,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from parksim.footprint import body_centre
 from parksim.sim import SimState, Simulator, StepInfo
 from parksim.vehicle import Controls
 
@@ -252,9 +252,9 @@ class Rollout:
 
     def _centre_distance(self) -> float:
         """Body centre to the target slot's centre [m]."""
-        v, off, slot = self._state.sim.vehicle, self.sim.cfg.vehicle.center_offset, self.sim.scene.slot
-        centre = np.array([v.x + off * math.cos(v.yaw), v.y + off * math.sin(v.yaw)])
-        return float(np.hypot(*(centre - np.array([slot.x, slot.y]))))
+        v, slot = self._state.sim.vehicle, self.sim.scene.slot
+        cx, cy = body_centre(v.x, v.y, v.yaw, self.sim.cfg.vehicle.center_offset)
+        return float(np.hypot(cx - slot.x, cy - slot.y))
 
     def _tick_rules(self) -> None:
         s, r = self._state, self.rules

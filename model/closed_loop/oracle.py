@@ -45,7 +45,7 @@ from model.closed_loop.control import LocalPlan, plan_from_prediction
 from model.closed_loop.expert import ExpertPlanningFailed
 from model.data.samples import FutureTargets, future_targets
 from parksim.errors import UserError
-from parksim.geometry import pose_to_frame
+from parksim.geometry import pose_to_frame, wrap_angle_f
 from parksim.rollout import Observation
 from parksim.tasks import Pose, Scene, success_errors, success_from_errors
 
@@ -224,7 +224,7 @@ class OraclePolicy:
             if same.any():
                 d = np.where(same, d, np.inf)
         j = self.i + int(np.flatnonzero(d <= d.min() + 0.03)[0])
-        dyaw = abs((pose[2] - st[j, 2] + math.pi) % (2 * math.pi) - math.pi)
+        dyaw = abs(wrap_angle_f(float(pose[2] - st[j, 2])))
         return j, float(d[j - self.i]), float(dyaw)
 
     def plan(self, obs: Observation) -> LocalPlan:

@@ -60,14 +60,16 @@ from model.closed_loop.results import OUTCOMES, DriveResult, ExpertRun, TaskResu
 from model.data.samples import target_in_ego
 from parksim.config import SimConfig
 from parksim.errors import UserError
+from parksim.footprint import body_centre
 from parksim.geometry import pose_from_frame, wrap_angle
+from parksim.lot import N_TARGETS
 from parksim.rollout import Ending, EndRules, Observation, PolicyEnd, Rollout, RolloutState, run
 from parksim.sim import SimState, Simulator
 from parksim.tasks import Scene, Task, make_scene
 from parksim.vehicle import Controls
 
 EXPERT = "expert"
-SLOT_SETS = {"train": tuple(str(i) for i in range(16)), "heldout": tuple(f"H{i}" for i in range(16))}
+SLOT_SETS = {"train": tuple(str(i) for i in range(N_TARGETS)), "heldout": tuple(f"H{i}" for i in range(N_TARGETS))}
 PARKED_YAW_TOL = math.radians(10.0)
 
 
@@ -206,8 +208,7 @@ def end_outcome(scene: Scene, pose, speed: float) -> str:
     cfg = scene.config
     if abs(speed) >= cfg.stop_speed:
         return "timeout"
-    off = cfg.vehicle.center_offset
-    center = (pose[0] + off * math.cos(pose[2]), pose[1] + off * math.sin(pose[2]))
+    center = body_centre(pose[0], pose[1], pose[2], cfg.vehicle.center_offset)
     if in_slot(center, scene.slot):
         return "target_fail"
     for slot in scene.lot.slots:
