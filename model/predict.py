@@ -8,6 +8,9 @@
 
 ``predict`` builds its inputs with :func:`model.data.features.inputs_from_frame` — the same functions the
 training samples went through. ``predict_batch`` runs a collated batch of the training Dataset.
+``predict_frames`` plans many live frames (the closed loop's lockstep rollouts) in one forward pass when
+that gives bit for bit what one pass per frame gives (:meth:`Planner.batch_invariant`), else frame by frame:
+a frame's plan never depends on the frames beside it.
 Planners without a motion branch (ParkingE2E-style, TransFuser-style) get their motion states from the
 geometry of the predicted path (``model.data.motion.motion_from_path``).
 """
@@ -83,6 +86,7 @@ class Planner:
         self.cfg, self.calibration = cfg, calibration
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
+        self._invariant: dict[int, bool] = {}  # batch size -> batched forward == per-frame forward, bitwise
 
     @classmethod
     def from_checkpoint(cls, path, device: str | None = None, calibration: dict | None = None) -> Planner:
@@ -107,14 +111,47 @@ class Planner:
 
     def predict(self, images: dict, target_ego, calibration: dict | None = None) -> Prediction:
         """Plan from one frame: camera dict of RGB images and the target slot pose (3,) in base_link."""
+        return self.predict_frames([(images, target_ego, calibration)])[0]
+
+    def inputs(self, images: dict, target_ego, calibration: dict | None = None) -> dict:
+        """The model inputs of one frame (no batch dim; :func:`model.data.features.inputs_from_frame`)."""
         calibration = calibration or self.calibration
         if calibration is None:
             raise ValueError("no camera calibration: pass one or load a checkpoint that stores it")
-        inp = inputs_from_frame(images, target_ego, calibration, self.cfg.data, self.cfg.bev)
-        out = self.predict_batch({k: v[None] for k, v in inp.items()})
-        prob = out["motion_prob"]
-        return Prediction(np.concatenate([out["pred_xy"][0], out["pred_yaw"][0][:, None]], 1), out["pred_motion"][0],
-                          out["pred_valid"][0], None if prob is None else prob[0])
+        return inputs_from_frame(images, target_ego, calibration, self.cfg.data, self.cfg.bev)
+
+    def predict_frames(self, frames) -> list[Prediction]:
+        """Plan from many frames, each ``(images, target_ego, calibration or None)`` as for :meth:`predict`
+        -> one :class:`Prediction` per frame, each exactly what :meth:`predict` gives for that frame alone.
+        One forward pass for all of them when :meth:`batch_invariant` holds for their number, else one
+        per frame."""
+        inps = [self.inputs(*f) for f in frames]
+        n = len(inps)
+        stack = lambda xs: {k: np.stack([x[k] for x in xs]) for k in xs[0]}  # noqa: E731
+        if n == 1 or self._invariant.get(n) is False:
+            outs = [self.predict_batch(stack([x])) for x in inps]
+        elif n in self._invariant:
+            outs = [_row(self.predict_batch(stack(inps)), i) for i in range(n)]
+        else:
+            outs = self._probe(stack(inps), [stack([x]) for x in inps])
+        return [Prediction(np.concatenate([o["pred_xy"][0], o["pred_yaw"][0][:, None]], 1), o["pred_motion"][0],
+                           o["pred_valid"][0], None if o["motion_prob"] is None else o["motion_prob"][0]) for o in outs]
+
+    def batch_invariant(self, n: int) -> bool | None:
+        """Whether a forward pass over ``n`` frames gave, on its first use, bit for bit the per-frame passes
+        (None: not tried yet; 1 always holds). Batched CPU kernels may sum in another order for another
+        batch size (oneDNN picks its convolution algorithm by shape: the TransFuser-style BEV encoder differs
+        in the last bit at batch > 1, SunnyParking's networks do not); the kernels are chosen by the shapes,
+        not the values, so one exact comparison per batch size decides for that planner."""
+        return True if n == 1 else self._invariant.get(n)
+
+    def _probe(self, batch: dict, singles: list[dict]) -> list[dict]:
+        """First forward pass at this batch size: batched and per frame, compared bitwise; the per-frame
+        outputs are returned either way."""
+        outs = [self.predict_batch(x) for x in singles]
+        together = self.predict_batch(batch)
+        self._invariant[len(singles)] = all(_same(_row(together, i), o) for i, o in enumerate(outs))
+        return outs
 
     @torch.no_grad()
     def predict_batch(self, batch: dict) -> dict:
@@ -133,3 +170,15 @@ class Planner:
             prob = None
             motion = motion_from_path(xy, valid, yaw if self.predicts_heading else None)
         return {"pred_xy": xy, "pred_yaw": yaw, "pred_motion": motion, "pred_valid": valid, "motion_prob": prob}
+
+
+def _row(out: dict, i: int) -> dict:
+    """Row ``i`` of a :meth:`Planner.predict_batch` output, as a batch of one."""
+    return {k: None if v is None else v[i:i + 1] for k, v in out.items()}
+
+
+def _same(a: dict, b: dict) -> bool:
+    """Two predict_batch outputs equal bit for bit (NaN yaw equal to NaN)."""
+    return all((a[k] is None and b[k] is None) or
+               (a[k] is not None and b[k] is not None and a[k].dtype == b[k].dtype and
+                np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f")) for k in a)

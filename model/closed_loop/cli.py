@@ -86,6 +86,11 @@ def register(subparsers) -> None:
                    help="datagen driver profile for the tracking controller and the expert's routes (default steady)")
     p.add_argument("--no-expert", action="store_true", help="do not drive the expert on each task for the "
                                                             "gear-shift comparison")
+    p.add_argument("--batch", type=int, default=4, metavar="N",
+                   help="a trained planner's tasks one process drives at once, in lockstep, with one batched "
+                        "planner call per 5 Hz tick (default 4; 1: one task at a time). The results do not depend "
+                        "on it: a batched forward pass is used only where it gives bit for bit the one-frame pass, "
+                        "else the frames run one by one. The expert and the oracle drive one task at a time")
     add_device_arg(p)
     p.add_argument("--json", action="store_true", help="print JSON (summary per slot set and every task's result)")
     p.add_argument("--video", metavar="DIR", help="write an mp4 replay of every failed task here")
@@ -123,7 +128,7 @@ def handler(args: argparse.Namespace) -> int:
         check_out_file(args.report, "--report", make_parent=True)
     cfg = ClosedLoopConfig(max_time=args.max_time, settle_time=args.settle_time, driver=args.driver,
                            compare_expert=not args.no_expert and args.checkpoint != EXPERT,
-                           video_dir=args.video, device=_device(args))
+                           video_dir=args.video, device=_device(args), batch=args.batch)
     tasks = tasks_for(slots, spawns, seeds)
     from parksim.config import SimConfig
 

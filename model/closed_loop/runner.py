@@ -87,7 +87,9 @@ class ClosedLoopConfig:
     ``compare_expert``: also drive the expert on each model task; ``video_dir``: write a replay of
     each failed task there; ``device``: torch device of the planner; ``expert_max_replans``: the expert's
     correction limit (default: the one re-plan rule's, :data:`datagen.driving.replan.DEFAULT_REPLAN`, as
-    for the datagen episodes)."""
+    for the datagen episodes); ``batch``: a trained planner's tasks driven at once by one process, in
+    lockstep with one batched planner call per tick (:mod:`model.closed_loop.batch`; 1: one task at a
+    time; the expert and the oracle always drive one at a time) -- the results do not depend on it."""
 
     policy_hz: float = 5.0
     max_time: float = 60.0
@@ -104,8 +106,11 @@ class ClosedLoopConfig:
     expert_max_replans: int = DEFAULT_REPLAN.max_replans
     video_dir: str | None = None
     device: str = "cpu"
+    batch: int = 4
 
     def __post_init__(self) -> None:
+        if isinstance(self.batch, bool) or not isinstance(self.batch, int) or self.batch < 1:
+            raise UserError(f"batch must be a whole number >= 1, got {self.batch!r}")
         sim = SimConfig.preset(self.sim_preset)
         ratio = sim.physics_hz / self.policy_hz
         if self.policy_hz <= 0 or abs(ratio - round(ratio)) > 1e-9:
@@ -167,11 +172,15 @@ class ModelPolicy:
         self.render_s.append(time.perf_counter() - t0)
         return views
 
-    def plan(self, obs: Observation) -> LocalPlan:
-        pose = obs.state.vehicle.pose
+    def frame(self, obs: Observation) -> tuple:
+        """The planner's frame of this tick: ``(images, target in base_link, calibration)``."""
         images = {n: v.rgb for n, v in obs.cameras.items()}
+        return images, target_in_ego(self.goal, obs.state.vehicle.pose), self.calibration
+
+    def plan(self, obs: Observation) -> LocalPlan:
+        frame = self.frame(obs)
         t1 = time.perf_counter()
-        pred = self.planner.predict(images, target_in_ego(self.goal, pose), self.calibration)
+        pred = self.planner.predict(*frame)
         self.infer_s.append(time.perf_counter() - t1)
         return plan_from_prediction(pred.waypoints, pred.motion, pred.valid)
 
@@ -286,8 +295,11 @@ class PlannerDriver:
             plan = self.planner.plan(obs)
         except ExpertPlanningFailed as e:
             return PolicyEnd("planner_failure", str(e))
-        dt = time.perf_counter() - t0
-        self.call_s.append(dt + (self.planner.render_s[-1] if self.cameras else 0.0))
+        return self.follow(obs, plan, time.perf_counter() - t0)
+
+    def follow(self, obs: Observation, plan: LocalPlan, call_s: float) -> Follow:
+        """The tick's action for ``plan`` (made elsewhere, e.g. in a batch, in ``call_s`` seconds)."""
+        self.call_s.append(call_s + (self.planner.render_s[-1] if self.cameras else 0.0))
         seg = make_segment(plan, obs.state.vehicle.pose, self.vcfg, self.reach_tol, self.path_fit)
         return self.tracker.follow(seg, plan)
 
@@ -296,6 +308,24 @@ def drive(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int = 0, trace: Tra
     """Drive ``policy`` (an object with ``plan(obs: parksim.rollout.Observation) -> LocalPlan``; with
     ``cameras = True`` the observation holds the camera views, rendered by its ``render(pose)``) on
     ``scene`` on the rollout loop until the episode ends; returns the :class:`DriveResult`."""
+    d = Drive(scene, policy, cfg, seed, trace)
+    return d.result(run(d.rollout, d.driver))
+
+
+class Drive:
+    """One task's drive set up on the rollout loop (what :func:`drive` runs): ``rollout``, its
+    :class:`PlannerDriver` ``driver``; :meth:`result` turns the rollout's end into the :class:`DriveResult`.
+    The tracker's seed is ``[seed, slot index, spawn, 77]``."""
+
+    def __init__(self, scene: Scene, policy, cfg: ClosedLoopConfig, seed: int = 0, trace: Trace | None = None):
+        self.scene, self.cfg = scene, cfg
+        self.rollout, self.driver, self._speeds = _setup(scene, policy, cfg, seed, trace)
+
+    def result(self, end) -> DriveResult:
+        return _drive_result(self.scene, self.cfg, end, self.driver, self._speeds)
+
+
+def _setup(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int, trace: Trace | None):
     sim = Simulator(scene)
     scfg = scene.config
     vcfg, dt = scfg.vehicle, scfg.physics_dt
@@ -310,7 +340,10 @@ def drive(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int = 0, trace: Tra
     rollout = Rollout(sim, rules, n_sub, state=st, on_physics=[lambda b, c, a: speeds.append(a.sim.vehicle.v)],
                       on_tick=[trace.on_tick] if trace is not None else [],
                       renderer=policy if driver.cameras else None)
-    end = run(rollout, driver)
+    return rollout, driver, speeds
+
+
+def _drive_result(scene: Scene, cfg: ClosedLoopConfig, end, driver: PlannerDriver, speeds: list) -> DriveResult:
     st, info = end.sim, end.info
     v = st.vehicle
     if end.ending in (Ending.SETTLED, Ending.TIME_LIMIT):
@@ -373,8 +406,7 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> TaskRe
     spawn's issue for an invalid spawn: nothing else is then filled in), ``video``, ``wall_s``."""
     t_wall = time.perf_counter()
     slot, spawn, seed = task
-    scene = make_scene(Task(slot, int(spawn), int(seed)), cfg.sim)
-    who = dict(slot=scene.task.slot, spawn=int(spawn), seed=int(seed), slot_set=slot_set_of(slot))
+    scene, who = task_scene(task, cfg)
     if scene.spawn_issue:
         return TaskResult(**who, policy=EXPERT if checkpoint == EXPERT else None, skipped=scene.spawn_issue)
     trace = Trace() if cfg.video_dir else None
@@ -403,10 +435,32 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> TaskRe
         policy = ModelPolicy(planner, scene)
         renderer_for_video = policy.renderer
         d = drive(scene, policy, cfg, int(seed), trace)
-        res = TaskResult(**who, policy=planner.name, outcome=d.outcome, reason=d.reason, drive=d,
-                         infer_s=tuple(policy.infer_s), render_s=tuple(policy.render_s),
-                         expert=_expert_run(scene, cfg, int(seed)) if cfg.compare_expert else None,
-                         calibration_mismatch=calibration_mismatch(planner, policy.calibration))
+        res = model_result(who, scene, planner, policy, d, cfg)
+    return finish_task(res, scene, cfg, trace, renderer_for_video, time.perf_counter() - t_wall)
+
+
+def task_scene(task: tuple, cfg: ClosedLoopConfig) -> tuple[Scene, dict]:
+    """The scene of ``task`` ``(slot, spawn, seed)`` and the who-fields of its :class:`TaskResult`."""
+    slot, spawn, seed = task
+    scene = make_scene(Task(slot, int(spawn), int(seed)), cfg.sim)
+    return scene, dict(slot=scene.task.slot, spawn=int(spawn), seed=int(seed), slot_set=slot_set_of(slot))
+
+
+def model_result(who: dict, scene: Scene, planner, policy: ModelPolicy, d: DriveResult,
+                 cfg: ClosedLoopConfig) -> TaskResult:
+    """A model's :class:`TaskResult` from its drive (the expert's comparison run is driven here)."""
+    return TaskResult(**who, policy=planner.name, outcome=d.outcome, reason=d.reason, drive=d,
+                      infer_s=tuple(policy.infer_s), render_s=tuple(policy.render_s),
+                      expert=_expert_run(scene, cfg, who["seed"]) if cfg.compare_expert else None,
+                      calibration_mismatch=calibration_mismatch(planner, policy.calibration))
+
+
+def finish_task(res: TaskResult, scene: Scene, cfg: ClosedLoopConfig, trace: Trace | None, renderer_for_video,
+                wall_s: float) -> TaskResult:
+    """Write the replay of a failed task (``cfg.video_dir``), close the renderer; ``wall_s`` so far [s]
+    plus the video's time."""
+    t0 = time.perf_counter()
+    spawn, seed = res.spawn, res.seed
     video = None
     try:
         if cfg.video_dir and res.outcome != "success":
@@ -422,7 +476,7 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> TaskRe
     finally:
         if renderer_for_video is not None:
             renderer_for_video.close()
-    return replace(res, video=video, wall_s=time.perf_counter() - t_wall)
+    return replace(res, video=video, wall_s=wall_s + time.perf_counter() - t0)
 
 
 def crash_result(task: tuple, checkpoint: str) -> TaskResult:
@@ -436,7 +490,9 @@ def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, w
                     progress: bool = True, ray: str | None = None) -> list[dict]:
     """Evaluate every task (on ``workers`` processes; 1 = in this process; or as Ray tasks on the cluster at
     ``ray``, the checkpoint shipped through the object store) -> their result dicts
-    (:meth:`TaskResult.to_dict`, the JSON form) in task order."""
+    (:meth:`TaskResult.to_dict`, the JSON form) in task order. A trained planner's tasks go in work items
+    of up to ``cfg.batch`` consecutive tasks (:func:`model.closed_loop.batch.evaluate_tasks`); a worker
+    that dies takes its whole item's tasks to ``crash``."""
     from tqdm import tqdm
 
     if is_oracle(checkpoint):
@@ -447,14 +503,25 @@ def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, w
         from model.predict import load_checkpoint
 
         load_checkpoint(checkpoint)  # a foreign file fails here, with a one-line message
-    items = [(i, (checkpoint, (t.slot, t.spawn, t.seed), cfg)) for i, t in enumerate(tasks)]
-    out: dict[int, dict] = {}
-    bar = tqdm(total=len(items), desc="closed loop", unit="task", disable=not progress, dynamic_ncols=True)
+    triples = [(t.slot, t.spawn, t.seed) for t in tasks]
+    size = 1 if checkpoint == EXPERT or is_oracle(checkpoint) else cfg.batch
+    if size == 1:  # one task per work item: evaluate_task
+        fn, items = evaluate_task, [(i, (checkpoint, tr, cfg)) for i, tr in enumerate(triples)]
+        crash = lambda i: crash_result(triples[i], checkpoint)  # noqa: E731
+    else:  # chunks of up to `batch` consecutive tasks, keyed by their first index: evaluate_tasks
+        from model.closed_loop.batch import evaluate_tasks
 
-    def on_result(i, res: TaskResult):
-        out[i] = res.to_dict()
+        fn = evaluate_tasks
+        items = [(i, (checkpoint, tuple(triples[i:i + size]), cfg)) for i in range(0, len(triples), size)]
+        crash = lambda i: [crash_result(tr, checkpoint) for tr in triples[i:i + size]]  # noqa: E731
+    out: dict[int, dict] = {}
+    bar = tqdm(total=len(triples), desc="closed loop", unit="task", disable=not progress, dynamic_ncols=True)
+
+    def on_result(i, res: TaskResult | list[TaskResult]):
+        for j, r in enumerate(res if isinstance(res, list) else [res]):
+            out[i + j] = r.to_dict()
+            bar.update()
         ok = sum(r.get("outcome") == "success" for r in out.values())
-        bar.update()
         bar.set_postfix(success=f"{ok}/{sum(r.get('outcome') is not None for r in out.values())}")
 
     import torch
@@ -464,21 +531,20 @@ def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, w
         if ray:
             from datagen.generation.ray_backend import run_ray
 
-            run_ray(evaluate_task, items, on_result, ray, crash_result=lambda i: crash_result(items[i][1][1], checkpoint),
+            run_ray(fn, items, on_result, ray, crash_result=crash,
                     files=[] if checkpoint == EXPERT or is_oracle(checkpoint) else [checkpoint])
         elif workers <= 1:  # in this process, on one thread like a worker (restored afterwards)
             torch.set_num_threads(1)
             for i, args in items:
-                on_result(i, evaluate_task(*args))
+                on_result(i, fn(*args))
         else:
             from datagen.generation.workers import run_local
 
-            run_local(evaluate_task, items, workers, on_result,
-                      crash_result=lambda i: crash_result(items[i][1][1], checkpoint))
+            run_local(fn, items, workers, on_result, crash_result=crash)
     finally:
         bar.close()
         torch.set_num_threads(threads)
-    return [out[i] for i in range(len(items))]
+    return [out[i] for i in range(len(triples))]
 
 
 def config_dict(cfg: ClosedLoopConfig) -> dict:
