@@ -12,6 +12,17 @@ in ms. Goal for the ``cpu`` preset: planner call <= 50 ms, real time at 5 Hz (20
 
 Without ``--checkpoint`` the networks are freshly initialised (their latency does not depend on the
 weights: decoding always runs all Q steps); with checkpoints, their planners are used instead.
+
+    python bench/bench_closed_loop.py --grid [--config cpu] [--tasks 4] [--max-time 10] [--batches 1,4]
+
+``--grid``: the throughput of ``run_closed_loop`` (issue 12) for a fresh SunnyParking of ``--config`` saved
+as a checkpoint, on one core with one torch thread: ``--tasks`` tasks (slots 0, 5, 10, 15, ... at spawn 16,
+seed 100) with ``max_time = --max-time`` at each ``--batches`` value, in this one process. Printed per batch:
+wall time per task and per 5 Hz tick, the planner call per tick, their ratios to batch 1, and the full grid
+projected (32 slots x 33 spawns = 1056 tasks, every task the 300 ticks of the 60 s limit, on 2 cores) against
+the 30-minute goal, with and without the expert's comparison run (timed on one task unless ``--no-expert``).
+The machine yardstick (a fixed pure-Python loop, timed before and after) puts the figures on another
+machine's scale: divide by it.
 """
 
 from __future__ import annotations
@@ -69,6 +80,78 @@ def bench(planner: Planner, steps: int, cfg: ClosedLoopConfig) -> dict:
             "step_median": float(np.median(t)) if len(t) else float("nan")}
 
 
+GRID_TASKS, GRID_TICKS, GRID_CORES, GOAL_MIN = 1056, 300, 2, 30.0
+
+
+def yardstick() -> float:
+    """Seconds of a fixed pure-Python loop (the best of 3): the machine's speed for this kind of work."""
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        acc = 0
+        for i in range(2_000_000):
+            acc = (acc + i * i) % 1_000_003
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_grid(args) -> None:
+    import tempfile
+
+    from model.closed_loop.runner import run_closed_loop
+
+    torch.set_num_threads(1)
+    c = get_config(args.config)
+    torch.manual_seed(0)
+    net = build_model(c)
+    tmp = tempfile.mkdtemp(prefix="bench_cl_")
+    ckpt = os.path.join(tmp, "fresh.pt")
+    torch.save({"format": "parksim.model/1", "config": c.to_dict(), "model": net.state_dict(),
+                "variant": c.variant}, ckpt)
+    slots = [str((5 * k) % 16) for k in range(args.tasks)]
+    tasks = [Task(s, 16, 100) for s in slots]
+    y0 = yardstick()
+    rows = {}
+    outcomes = {}
+    for b in [int(x) for x in args.batches.split(",")]:
+        cfg = ClosedLoopConfig(max_time=args.max_time, compare_expert=False, batch=b)
+        t0 = time.perf_counter()
+        res = run_closed_loop(ckpt, tasks, cfg, workers=1, progress=False)
+        wall = time.perf_counter() - t0
+        ticks = sum(r["policy_calls"] or 0 for r in res)
+        infer = sum((r["infer_ms_mean"] or 0) * (r["policy_calls"] or 0) for r in res) / 1000
+        render = sum((r["render_ms_mean"] or 0) * (r["policy_calls"] or 0) for r in res) / 1000
+        rows[b] = dict(task=wall / len(tasks), tick=wall / ticks, infer=infer / ticks, render=render / ticks)
+        outcomes[b] = [(r["outcome"], r["final_pose"], r["gear_shifts"]) for r in res]
+    expert_s = 0.0
+    if not args.no_expert:
+        from model.closed_loop.runner import _expert_run
+        from parksim.tasks import make_scene
+
+        t0 = time.perf_counter()
+        _expert_run(make_scene(tasks[0], ClosedLoopConfig().sim), ClosedLoopConfig(), 100)
+        expert_s = time.perf_counter() - t0
+    y1 = yardstick()
+    first = next(iter(rows))
+    base = rows[first]
+    print(f"torch {torch.__version__}, 1 thread, cores {sorted(os.sched_getaffinity(0))}; fresh {c.name} "
+          f"SunnyParking; {len(tasks)} tasks (slots {','.join(slots)}, spawn 16, seed 100), max_time {args.max_time:g} s")
+    print(f"yardstick (pure-Python loop): {y0:.3f} s before, {y1:.3f} s after")
+    print(f"{'batch':>5} {'s/task':>7} {'ms/tick':>8} {'x b1':>6} {'model ms/tick':>14} {'x b1':>6} {'render ms':>10} "
+          f"{'grid min':>9} {'+expert':>8} {'<= 30 min':>9} {'same results':>13}")
+    for b, r in rows.items():
+        grid = GRID_TASKS * GRID_TICKS * r["tick"] / GRID_CORES / 60
+        grid_e = grid + GRID_TASKS * expert_s / GRID_CORES / 60
+        print(f"{b:>5} {r['task']:>7.2f} {1000 * r['tick']:>8.1f} {r['tick'] / base['tick']:>6.2f} "
+              f"{1000 * r['infer']:>14.1f} {r['infer'] / base['infer']:>6.2f} {1000 * r['render']:>10.1f} "
+              f"{grid:>9.1f} {grid_e if expert_s else float('nan'):>8.1f} {'yes' if grid <= GOAL_MIN else 'NO':>9} "
+              f"{'yes' if outcomes[b] == outcomes[first] else 'NO':>13}", flush=True)
+    if expert_s:
+        print(f"expert comparison run: {expert_s:.2f} s on one task ({GRID_TASKS * expert_s / GRID_CORES / 60:.1f} min "
+              f"for the grid on {GRID_CORES} cores)")
+    print("tick time in yardsticks: " + ", ".join(f"batch {b}: {r['tick'] / y0:.3f}" for b, r in rows.items()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--config", default="cpu", help="preset of the fresh networks (paper, cpu, tiny)")
@@ -76,9 +159,17 @@ def main() -> None:
     ap.add_argument("--checkpoint", nargs="*", default=(), help="benchmark these checkpoints instead")
     ap.add_argument("--steps", type=int, default=100, help="planner calls per planner (after 3 warm-up calls)")
     ap.add_argument("--no-pin", action="store_true", help="do not pin the process to one core")
+    ap.add_argument("--grid", action="store_true", help="the full-grid throughput benchmark (see above)")
+    ap.add_argument("--tasks", type=int, default=4, help="--grid: tasks per batch setting")
+    ap.add_argument("--max-time", type=float, default=10.0, help="--grid: time limit per task, simulated s")
+    ap.add_argument("--batches", default="1,4", help="--grid: batch sizes to time (the first is the base)")
+    ap.add_argument("--no-expert", action="store_true", help="--grid: do not time the expert's comparison run")
     args = ap.parse_args()
     if not args.no_pin and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    if args.grid:
+        bench_grid(args)
+        return
     torch.set_num_threads(1)
     cfg = ClosedLoopConfig(max_time=60.0, settle_time=4.0, compare_expert=False)
     from model.data.features import CameraModel
