@@ -131,11 +131,16 @@ def bench_grid(args) -> None:
         t0 = time.perf_counter()
         _expert_run(make_scene(tasks[0], ClosedLoopConfig().sim), ClosedLoopConfig(), 100)
         expert_s = time.perf_counter() - t0
+    from model.closed_loop.runner import _PLANNERS
+
+    inv = {n: v for p in _PLANNERS.values() for n, v in sorted(p._invariant.items())}
     y1 = yardstick()
     first = next(iter(rows))
     base = rows[first]
     print(f"torch {torch.__version__}, 1 thread, cores {sorted(os.sched_getaffinity(0))}; fresh {c.name} "
           f"SunnyParking; {len(tasks)} tasks (slots {','.join(slots)}, spawn 16, seed 100), max_time {args.max_time:g} s")
+    print("batched forward bitwise the per-frame one (else frame by frame), by batch size: "
+          + (", ".join(f"{n}: {'yes' if v else 'NO'}" for n, v in inv.items()) or "-"))
     print(f"yardstick (pure-Python loop): {y0:.3f} s before, {y1:.3f} s after")
     print(f"{'batch':>5} {'s/task':>7} {'ms/tick':>8} {'x b1':>6} {'model ms/tick':>14} {'x b1':>6} {'render ms':>10} "
           f"{'grid min':>9} {'+expert':>8} {'<= 30 min':>9} {'same results':>13}")
