@@ -142,7 +142,9 @@ class Planner:
         (None: not tried yet; 1 always holds). Batched CPU kernels may sum in another order for another
         batch size (oneDNN picks its convolution algorithm by shape: the TransFuser-style BEV encoder differs
         in the last bit at batch > 1, SunnyParking's networks do not); the kernels are chosen by the shapes,
-        not the values, so one exact comparison per batch size decides for that planner."""
+        not the values, so one exact comparison per batch size decides for that planner. The comparison is
+        of the decoded outputs: where they are all discrete (token waypoints without a motion head) a probe
+        can match while the logits differ, which is why batching stays opt-in (``--batch``, default 1)."""
         return True if n == 1 else self._invariant.get(n)
 
     def _probe(self, batch: dict, singles: list[dict]) -> list[dict]:

@@ -86,9 +86,9 @@ def register(subparsers) -> None:
                    help="datagen driver profile for the tracking controller and the expert's routes (default steady)")
     p.add_argument("--no-expert", action="store_true", help="do not drive the expert on each task for the "
                                                             "gear-shift comparison")
-    p.add_argument("--batch", type=int, default=4, metavar="N",
+    p.add_argument("--batch", type=int, default=1, metavar="N",
                    help="a trained planner's tasks one process drives at once, in lockstep, with one batched "
-                        "planner call per 5 Hz tick (default 4; 1: one task at a time). The results do not depend "
+                        "planner call per 5 Hz tick (default 1: one task at a time). The results do not depend "
                         "on it: a batched forward pass is used only where it gives bit for bit the one-frame pass, "
                         "else the frames run one by one. The expert and the oracle drive one task at a time")
     add_device_arg(p)

@@ -109,7 +109,7 @@ class ClosedLoopConfig:
     expert_max_replans: int = DEFAULT_REPLAN.max_replans
     video_dir: str | None = None
     device: str = "cpu"
-    batch: int = 4
+    batch: int = 1
 
     def __post_init__(self) -> None:
         if isinstance(self.batch, bool) or not isinstance(self.batch, int) or self.batch < 1:
