@@ -5,9 +5,12 @@ A named configuration is ``PRESET`` or ``PRESET/VARIANT``:
 * presets — ``paper`` (the paper's sizes, for a GPU), ``cpu`` (trains a useful model on 2 cores in about
   an hour, infers in <= 50 ms per frame on one core) and ``tiny`` (for tests; a training step in well under
   a second);
-* variants — ``sunnyparking`` (the default), ``parking_e2e``, ``transfuser`` and the paper's ablation sets
+* variants — ``sunnyparking`` (the default), ``parking_e2e``, ``transfuser``, the paper's ablation sets
   ``set1`` .. ``set8`` (Table "Ablation Study"; ``set1`` is the ParkingE2E-style planner and ``set7``
-  SunnyParking, so they are the same configurations under another name).
+  SunnyParking, so they are the same configurations under another name) and ``closed_loop``: SunnyParking
+  with every closed-loop option on (standstill samples, ego speed and gear inputs, near-weighted loss,
+  near-goal target noise; see :data:`CLOSED_LOOP_OPTIONS`). Every option is off by default, which is the
+  paper-faithful configuration every other variant keeps.
 
 ``get_config("cpu/transfuser")`` returns an :class:`ExperimentConfig`; ``ExperimentConfig.to_dict`` /
 ``from_dict`` round-trip through JSON (checkpoints store the dict). Lengths are metres and angles radians.
@@ -39,6 +42,18 @@ class DataConfig:
     grid and binned into ``[depth_min, depth_max)`` in ``depth_step`` bins (0.5-12.5 m by 0.25 m = 48
     bins, as E2E Parking). Every ``frame_stride``-th frame of an episode's valid slice is a sample;
     ``horizon`` = Q future waypoints (5 Hz -> 6 s). Target noise is uniform, half-widths given.
+
+    Closed-loop options (off by default = the behaviour every checkpoint before them was trained with):
+
+    * ``standstill_samples`` K: 0 — waypoints past the valid slice's end are padding (``valid`` False).
+      K > 0 — they are valid copies of the final pose with motion 0 (the paper's ``min(j + b, N_i)``
+      target, which teaches stopping there), and the slice's last frame plus up to K - 1 recorded frames of
+      the final standstill after it are samples too (all their waypoints are the final pose).
+    * ``ego_inputs``: the ego speed [m/s, signed] and gear (D / R indicators) are a model input
+      (``model.data.features.ego_features``), as E2E Parking feeds the speed.
+    * ``goal_noise_radius`` [m]: 0 — off. > 0 — when the target lies closer than this to the ego rear axle,
+      its noise half-widths are ``goal_noise_xy`` [m] / ``goal_noise_yaw`` [rad] instead (below the success
+      tolerance, 0.25 m / 2.5 deg, so the noise never moves the target out of the goal).
     """
 
     image_width: int = 128
@@ -52,9 +67,19 @@ class DataConfig:
     target_noise_xy: float = 0.3
     target_noise_yaw: float = math.radians(2.0)
     cameras: tuple[str, ...] = CAMERAS
+    standstill_samples: int = 0
+    ego_inputs: bool = False
+    goal_noise_radius: float = 0.0
+    goal_noise_xy: float = 0.05
+    goal_noise_yaw: float = math.radians(0.5)
 
     def __post_init__(self):
         object.__setattr__(self, "cameras", tuple(self.cameras))
+        _check(isinstance(self.standstill_samples, int) and self.standstill_samples >= 0,
+               "standstill_samples must be an int >= 0")
+        _check(isinstance(self.ego_inputs, bool), "ego_inputs must be a bool")
+        _check(self.goal_noise_radius >= 0 and self.goal_noise_xy >= 0 and self.goal_noise_yaw >= 0,
+               "goal noise radius and half-widths must be >= 0")
         _check(self.image_width % self.feature_stride == 0 and self.image_height % self.feature_stride == 0,
                "image size must be a multiple of feature_stride")
         _check(self.feature_stride in (4, 8, 16), "feature_stride must be 4, 8 or 16")
@@ -78,7 +103,9 @@ class DataConfig:
         """The fields that change what the preprocessing cache holds (its key)."""
         return {k: getattr(self, k) for k in ("image_width", "image_height", "feature_stride", "depth_min",
                                               "depth_max", "depth_step", "frame_stride")} | {
-            "cameras": list(self.cameras)}
+            "cameras": list(self.cameras)} | ({"standstill_samples": self.standstill_samples}
+                                              if self.standstill_samples else {}) | (
+            {"ego_inputs": True} if self.ego_inputs else {})  # off: the key (and cache) of before the options
 
 
 @dataclass(frozen=True)
@@ -194,7 +221,12 @@ class LossConfig:
     bins around the true bin when > 0, one-hot otherwise); ``waypoint``: MSE (m^2, rad^2) of the
     expected value of each token distribution (the paper's L_waypoints; L1 for the GRU planner);
     ``motion_ce`` and ``smooth`` (the GT-aware smoothness, off within ``smooth_window`` waypoints of a
-    true shift point); ``depth``: cross-entropy of the depth bins."""
+    true shift point); ``depth``: cross-entropy of the depth bins.
+
+    ``near_halflife`` [waypoints] (closed-loop option): 0 — every waypoint weighs the same (the paper).
+    > 0 — the token CE and the waypoint term weigh waypoint b (1-based) by 2^(-(b - 1) / near_halflife),
+    normalised over the valid ones (``model.training.losses.near_weights``), towards the near future the
+    closed loop executes."""
 
     token_ce: float = 1.0
     token_sigma: float = 4.0
@@ -203,8 +235,10 @@ class LossConfig:
     smooth: float = 0.2
     smooth_window: int = 2
     depth: float = 0.2
+    near_halflife: float = 0.0
 
     def __post_init__(self):
+        _check(self.near_halflife >= 0, "near_halflife must be >= 0")
         _check(min(self.token_ce, self.waypoint, self.motion_ce, self.smooth, self.depth) >= 0, "weights >= 0")
         _check(self.smooth_window >= 0 and self.token_sigma >= 0, "smooth_window and token_sigma must be >= 0")
 
@@ -337,10 +371,21 @@ ABLATION_SETS = {
     "set8": ("fourier", True, True),
 }
 VARIANT_ALIASES = {"parking_e2e": "set1", "sunnyparking": "set7"}
-VARIANTS = MODELS + tuple(ABLATION_SETS)
+# the closed-loop options of the ``closed_loop`` variant (section: field -> value); 10 waypoints = 2 s at 5 Hz,
+# 3 standstill frames = the 0.6 s park hold the recorder keeps after the stop
+CLOSED_LOOP_OPTIONS = {
+    "data": {"standstill_samples": 3, "ego_inputs": True, "goal_noise_radius": 1.0, "goal_noise_xy": 0.05,
+             "goal_noise_yaw": math.radians(0.5)},
+    "loss": {"near_halflife": 10.0},
+}
+VARIANTS = MODELS + tuple(ABLATION_SETS) + ("closed_loop",)
 
 
 def _variant(cfg: ExperimentConfig, variant: str) -> ExperimentConfig:
+    if variant == "closed_loop":
+        cfg = _variant(cfg, "sunnyparking")
+        return replace(cfg, variant=variant, data=replace(cfg.data, **CLOSED_LOOP_OPTIONS["data"]),
+                       loss=replace(cfg.loss, **CLOSED_LOOP_OPTIONS["loss"]))
     if variant == "transfuser":
         model = replace(cfg.model, kind="transfuser", target_encoding="fourier", predict_heading=False,
                         motion_branch=False)

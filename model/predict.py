@@ -109,19 +109,23 @@ class Planner:
     def predicts_heading(self) -> bool:
         return bool(self.model.predicts_heading)
 
-    def predict(self, images: dict, target_ego, calibration: dict | None = None) -> Prediction:
-        """Plan from one frame: camera dict of RGB images and the target slot pose (3,) in base_link."""
-        return self.predict_frames([(images, target_ego, calibration)])[0]
+    def predict(self, images: dict, target_ego, calibration: dict | None = None,
+                ego: tuple[float, int] | None = None) -> Prediction:
+        """Plan from one frame: camera dict of RGB images, the target slot pose (3,) in base_link and the
+        car's ``ego`` = (signed speed [m/s], gear int), which a planner with ``DataConfig.ego_inputs`` needs
+        (the others ignore it)."""
+        return self.predict_frames([(images, target_ego, calibration, ego)])[0]
 
-    def inputs(self, images: dict, target_ego, calibration: dict | None = None) -> dict:
+    def inputs(self, images: dict, target_ego, calibration: dict | None = None,
+               ego: tuple[float, int] | None = None) -> dict:
         """The model inputs of one frame (no batch dim; :func:`model.data.features.inputs_from_frame`)."""
         calibration = calibration or self.calibration
         if calibration is None:
             raise ValueError("no camera calibration: pass one or load a checkpoint that stores it")
-        return inputs_from_frame(images, target_ego, calibration, self.cfg.data, self.cfg.bev)
+        return inputs_from_frame(images, target_ego, calibration, self.cfg.data, self.cfg.bev, ego)
 
     def predict_frames(self, frames) -> list[Prediction]:
-        """Plan from many frames, each ``(images, target_ego, calibration or None)`` as for :meth:`predict`
+        """Plan from many frames, each ``(images, target_ego, calibration or None[, ego])`` as for :meth:`predict`
         -> one :class:`Prediction` per frame, each exactly what :meth:`predict` gives for that frame alone.
         One forward pass for all of them when :meth:`batch_invariant` holds for their number, else one
         per frame."""
@@ -155,10 +159,12 @@ class Planner:
 
     @torch.no_grad()
     def predict_batch(self, batch: dict) -> dict:
-        """A batch with ``images``, ``target``, ``bev_index`` (numpy or tensors, leading batch dim) ->
+        """A batch with ``images``, ``target``, ``bev_index`` (and ``ego`` with ``DataConfig.ego_inputs``;
+        numpy or tensors, leading batch dim) ->
         numpy ``pred_xy`` (B, Q, 2), ``pred_yaw`` (B, Q) (NaN without heading), ``pred_motion`` (B, Q) int8,
         ``pred_valid`` (B, Q) bool and ``motion_prob`` (B, Q, 2) or None."""
-        inp = to_device({k: batch[k] for k in ("images", "target", "bev_index")}, self.device)
+        keys = ("images", "target", "bev_index") + (("ego",) if self.cfg.data.ego_inputs else ())
+        inp = to_device({k: batch[k] for k in keys}, self.device)
         out = self.model.predict(inp)
         wp = out["waypoints"].float().cpu().numpy()
         valid = out["valid"].cpu().numpy()

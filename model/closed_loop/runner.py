@@ -176,9 +176,12 @@ class ModelPolicy:
         return views
 
     def frame(self, obs: Observation) -> tuple:
-        """The planner's frame of this tick: ``(images, target in base_link, calibration)``."""
+        """The planner's frame of this tick: ``(images, target in base_link, calibration, ego)``, ``ego`` =
+        the car's (signed speed [m/s], gear) from the observation (an input of planners trained with
+        ``DataConfig.ego_inputs``, the same :func:`model.data.features.ego_features` training used)."""
         images = {n: v.rgb for n, v in obs.cameras.items()}
-        return images, target_in_ego(self.goal, obs.state.vehicle.pose), self.calibration
+        veh = obs.state.vehicle
+        return images, target_in_ego(self.goal, veh.pose), self.calibration, (float(veh.v), int(veh.gear))
 
     def plan(self, obs: Observation) -> LocalPlan:
         frame = self.frame(obs)

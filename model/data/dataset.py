@@ -20,7 +20,8 @@ each file's split and shot count so that choosing a split opens no file twice.
 
 Each item is a dict of numpy arrays (``model.data.features`` inputs plus ground truth): ``images``, ``target``,
 ``bev_index``, ``depth_labels`` (Ncam, h, w) uint8, ``waypoints`` (Q, 3) float32, ``motion`` (Q,) int8,
-``valid`` (Q,) bool, ``shots``, ``episode``, ``frame`` (ints). An index may be ``(epoch, i)`` (what
+``valid`` (Q,) bool, ``shots``, ``episode``, ``frame`` (ints); ``ego`` (3,) with ``DataConfig.ego_inputs``
+(from the timeline's ``speed`` and ``gear``, which the cache stores). An index may be ``(epoch, i)`` (what
 :class:`EpochSampler` yields) so the training target noise differs per epoch yet is reproducible.
 """
 
@@ -45,6 +46,7 @@ from model.data.features import (
     calibration_from_arrays,
     calibration_to_arrays,
     depth_labels,
+    ego_features,
     prepare_images,
 )
 from model.data.samples import FutureTargets, future_targets, noisy_target, sample_frames, target_in_ego
@@ -125,7 +127,7 @@ def preprocess_episode(path: str, prefix: str, cfg: ExperimentConfig, opener) ->
                           label_valid=fut.valid[frames, :d.horizon])
         else:
             try:
-                frames = sample_frames(tl.valid, d.frame_stride)
+                frames = sample_frames(tl.valid, d.frame_stride, d.standstill_samples)
             except ValueError as e:
                 raise UserError(f"{src.name}: {e}") from None
         want = {int(j): k for k, j in enumerate(frames)}
@@ -153,7 +155,8 @@ def preprocess_episode(path: str, prefix: str, cfg: ExperimentConfig, opener) ->
     cal = calibration_to_arrays(calib, d.cameras)
     tmp = prefix + ".tmp.npz"
     np.savez(tmp, poses=np.asarray(tl.pose, np.float64), motion=np.asarray(tl.motion, np.int8),
-             valid=np.asarray(tl.valid, bool), goal=goal, frames=frames, shots=shots, split=split,
+             valid=np.asarray(tl.valid, bool), speed=np.asarray(tl.speed, np.float64),
+             gear=np.asarray(tl.gear, np.int8), goal=goal, frames=frames, shots=shots, split=split,
              source_size=ident["size"], source_mtime_ns=ident["mtime_ns"],
              cal_size=cal["size"], cal_K=cal["K"], cal_T=cal["T_base_cam"], **labels)
     os.replace(tmp, prefix + ".npz")
@@ -274,17 +277,20 @@ class EpisodeDataset(torch.utils.data.Dataset):
             raise IndexError(i)
         e, s = self.episode_of(i)
         m = self._load(e)
+        d = self.cfg.data
         j = int(m["frames"][s])
         if "label_waypoints" in m:  # an on-policy episode: the expert's future from this state
             fut = FutureTargets(np.array(m["label_waypoints"][s]), np.array(m["label_motion"][s]),
                                 np.array(m["label_valid"][s]))
         else:
-            fut = future_targets(m["poses"], m["motion"], m["valid"], j, self.cfg.data.horizon)
+            fut = future_targets(m["poses"], m["motion"], m["valid"], j, d.horizon, d.standstill_samples > 0)
         target = target_in_ego(m["goal"], m["poses"][j])
         if self.train:
             rng = np.random.default_rng([self.seed, epoch, i])
-            target = noisy_target(target, rng, self.cfg.data.target_noise_xy, self.cfg.data.target_noise_yaw)
-        item = assemble_inputs(np.array(m["images"][s]), target, np.array(m["geometry"]))
+            target = noisy_target(target, rng, d.target_noise_xy, d.target_noise_yaw, d.goal_noise_radius,
+                                  d.goal_noise_xy, d.goal_noise_yaw)
+        ego = ego_features(m["speed"][j], m["gear"][j]) if d.ego_inputs else None
+        item = assemble_inputs(np.array(m["images"][s]), target, np.array(m["geometry"]), ego)
         item.update(depth_labels=np.array(m["depth"][s]), waypoints=fut.waypoints, motion=fut.motion,
                     valid=fut.valid, shots=int(self.episodes[e].shots), episode=e, frame=j)
         return item

@@ -10,6 +10,8 @@ Model inputs of one sample (numpy; the DataLoader batches them):
 * ``target``    (3,) float32 target slot pose x, y [m], yaw [rad] in ``base_link`` of the current frame
 * ``bev_index`` (Ncam, D, h, w) int32: the BEV cell (row * size + col) each frustum point (depth bin d of
   feature pixel (r, c)) falls into, -1 when outside the grid — the LSS geometry, from the calibration
+* ``ego``       (3,) float32, only with ``DataConfig.ego_inputs``: :func:`ego_features` of the car's signed
+  speed [m/s] and gear (training: the recorded frame's; closed loop: the observation's vehicle state)
 """
 
 from __future__ import annotations
@@ -162,18 +164,47 @@ def bev_index(calibration: dict, cfg: DataConfig, bev: BEVConfig) -> np.ndarray:
     return _GEOMETRY[key]
 
 
-def assemble_inputs(images: np.ndarray, target: np.ndarray, geometry: np.ndarray) -> dict:
+EGO_DIM = 3
+
+
+def ego_features(speed: float, gear: int) -> np.ndarray:
+    """The ego input (3,) float32: [signed speed along the heading [m/s], 1 in D else 0, 1 in R else 0]
+    (``gear``: :class:`parksim.vehicle.Gear` as an int, P 0, R 1, N 2, D 3)."""
+    from parksim.vehicle import Gear
+
+    speed, gear = float(speed), int(gear)
+    if not np.isfinite(speed) or gear not in set(Gear):
+        raise ValueError(f"ego speed must be finite and gear one of P, R, N, D; got {speed}, {gear}")
+    return np.array([speed, float(gear == Gear.D), float(gear == Gear.R)], dtype=np.float32)
+
+
+def assemble_inputs(images: np.ndarray, target: np.ndarray, geometry: np.ndarray,
+                    ego: np.ndarray | None = None) -> dict:
     """One sample's model inputs from prepared images (Ncam, 3, H, W) uint8, the target pose (3,) in the
-    ego frame and the BEV geometry from :func:`bev_index`."""
+    ego frame and the BEV geometry from :func:`bev_index`; ``ego`` (3,) from :func:`ego_features` (only for
+    a config with ``ego_inputs``; then the item has an ``ego`` key)."""
     images = np.asarray(images)
     if images.dtype != np.uint8 or images.ndim != 4 or images.shape[1] != 3:
         raise ValueError(f"images must be (Ncam, 3, H, W) uint8, got {images.shape} {images.dtype}")
     target = np.asarray(target, dtype=np.float32)
     if target.shape != (3,) or not np.all(np.isfinite(target)):
         raise ValueError(f"target must be a finite (3,) pose, got {target}")
-    return {"images": images, "target": target, "bev_index": geometry}
+    item = {"images": images, "target": target, "bev_index": geometry}
+    if ego is not None:
+        ego = np.asarray(ego, dtype=np.float32)
+        if ego.shape != (EGO_DIM,) or not np.all(np.isfinite(ego)):
+            raise ValueError(f"ego must be a finite ({EGO_DIM},) vector, got {ego}")
+        item["ego"] = ego
+    return item
 
 
-def inputs_from_frame(rgb: dict, target: np.ndarray, calibration: dict, cfg: DataConfig, bev: BEVConfig) -> dict:
-    """Model inputs of a live frame: camera dict of (H0, W0, 3) uint8 images and the target in the ego frame."""
-    return assemble_inputs(prepare_images(rgb, cfg), target, bev_index(calibration, cfg, bev))
+def inputs_from_frame(rgb: dict, target: np.ndarray, calibration: dict, cfg: DataConfig, bev: BEVConfig,
+                      ego: tuple[float, int] | None = None) -> dict:
+    """Model inputs of a live frame: camera dict of (H0, W0, 3) uint8 images, the target in the ego frame
+    and ``ego`` = (signed speed [m/s], gear int), used when ``cfg.ego_inputs`` (then required)."""
+    feats = None
+    if cfg.ego_inputs:
+        if ego is None:
+            raise ValueError("this planner takes the ego speed and gear as inputs: pass ego=(speed, gear)")
+        feats = ego_features(*ego)
+    return assemble_inputs(prepare_images(rgb, cfg), target, bev_index(calibration, cfg, bev), feats)

@@ -5,7 +5,9 @@ slot pose S_i; the targets are T'_{i,j} = {P_{i, j+b}}_{b=1..Q} and M'_{i,j} = {
 Here every pose is expressed in ``base_link`` of frame j (rear axle on the ground, x forward, y left),
 and only the episode's valid slice counts: waypoints past its last frame are padding, marked by
 ``valid = False`` and filled with the last valid waypoint (the paper's ``min(j + b, N_i)``), so the
-arrays stay finite while losses and metrics ignore them.
+arrays stay finite while losses and metrics ignore them. With the closed-loop option
+``DataConfig.standstill_samples`` those final-pose waypoints count as valid targets (stopping there is
+what the planner should learn) and frames of the final standstill become samples.
 
 All functions are pure numpy; randomness comes from a ``numpy.random.Generator`` passed in.
 """
@@ -39,28 +41,40 @@ def valid_slice(valid: np.ndarray) -> tuple[int, int]:
     return int(idx[0]), int(idx[-1])
 
 
-def sample_frames(valid: np.ndarray, frame_stride: int = 1) -> np.ndarray:
+def sample_frames(valid: np.ndarray, frame_stride: int = 1, standstill: int = 0) -> np.ndarray:
     """Frames that make samples: every ``frame_stride``-th frame of the valid slice that has at least one
-    future frame inside it (the slice's last frame has nothing left to predict). Returns int64 (S,)."""
+    future frame inside it (the slice's last frame has nothing left to predict), then, when ``standstill``
+    K > 0, the slice's last frame (the first of the final standstill) and up to K - 1 recorded frames after
+    it (``valid`` (N,) covers every recorded frame). Returns int64 (S,), increasing."""
     first, last = valid_slice(valid)
-    return np.arange(first, last, frame_stride, dtype=np.int64)
+    frames = np.arange(first, last, frame_stride, dtype=np.int64)
+    if standstill > 0:
+        tail = np.arange(last, min(last + standstill, len(valid)), dtype=np.int64)
+        frames = np.concatenate([frames, tail])
+    return frames
 
 
-def future_targets(poses: np.ndarray, motion: np.ndarray, valid: np.ndarray, j: int, horizon: int) -> FutureTargets:
+def future_targets(poses: np.ndarray, motion: np.ndarray, valid: np.ndarray, j: int, horizon: int,
+                   standstill: bool = False) -> FutureTargets:
     """Waypoints and motion states of frames j+1 .. j+Q, in the ego frame of frame j.
 
     poses (N, 3) rear-axle x, y, yaw in map; motion (N,) int (+1, -1, 0); valid (N,) the episode's valid
-    slice (j must lie inside it).
+    slice (j must lie inside it). ``standstill``: waypoints past the slice's end are valid (the final pose,
+    motion 0) and j may also be a frame after the slice (the final standstill: every waypoint is the
+    final pose).
     """
     first, last = valid_slice(valid)
-    if not first <= j <= last:
-        raise ValueError(f"frame {j} is outside the valid slice [{first}, {last}]")
+    end = len(valid) - 1 if standstill else last
+    if not first <= j <= end:
+        raise ValueError(f"frame {j} is outside the valid slice [{first}, {last}]"
+                         + (f" and its standstill (to {end})" if standstill else ""))
     idx = j + 1 + np.arange(horizon)
-    ok = idx <= last
+    in_slice = idx <= last
     src = np.minimum(idx, last)
     wp = pose_to_frame(np.asarray(poses, dtype=np.float64)[src], np.asarray(poses, dtype=np.float64)[j])
     m = np.asarray(motion)[src].astype(np.int8)
-    m = np.where(ok, m, 0).astype(np.int8)
+    m = np.where(in_slice, m, 0).astype(np.int8)
+    ok = np.ones(horizon, bool) if standstill else in_slice
     return FutureTargets(wp.astype(np.float32), m, ok)
 
 
@@ -69,9 +83,23 @@ def target_in_ego(goal: np.ndarray, pose: np.ndarray) -> np.ndarray:
     return pose_to_frame(np.asarray(goal, dtype=np.float64), np.asarray(pose, dtype=np.float64)).astype(np.float32)
 
 
-def noisy_target(target: np.ndarray, rng: np.random.Generator, noise_xy: float, noise_yaw: float) -> np.ndarray:
-    """Training augmentation: uniform noise of +-noise_xy [m] on x, y and +-noise_yaw [rad] on yaw."""
-    d = rng.uniform(-1.0, 1.0, size=3) * np.array([noise_xy, noise_xy, noise_yaw])
+def noise_widths(target: np.ndarray, noise_xy: float, noise_yaw: float, goal_radius: float = 0.0,
+                 goal_xy: float = 0.0, goal_yaw: float = 0.0) -> tuple[float, float]:
+    """The target noise half-widths (xy [m], yaw [rad]) for a target (3,) in the ego frame: ``goal_xy`` /
+    ``goal_yaw`` when ``goal_radius`` > 0 and the target lies closer than it to the ego rear axle (the
+    closed-loop option ``DataConfig.goal_noise_radius``), else ``noise_xy`` / ``noise_yaw``."""
+    t = np.asarray(target, dtype=np.float64)
+    if goal_radius > 0 and float(np.hypot(t[0], t[1])) < goal_radius:
+        return goal_xy, goal_yaw
+    return noise_xy, noise_yaw
+
+
+def noisy_target(target: np.ndarray, rng: np.random.Generator, noise_xy: float, noise_yaw: float,
+                 goal_radius: float = 0.0, goal_xy: float = 0.0, goal_yaw: float = 0.0) -> np.ndarray:
+    """Training augmentation: uniform noise of +-noise_xy [m] on x, y and +-noise_yaw [rad] on yaw (the
+    near-goal half-widths of :func:`noise_widths` within ``goal_radius``; one draw of 3 uniforms either way)."""
+    nxy, nyaw = noise_widths(target, noise_xy, noise_yaw, goal_radius, goal_xy, goal_yaw)
+    d = rng.uniform(-1.0, 1.0, size=3) * np.array([nxy, nxy, nyaw])
     out = np.asarray(target, dtype=np.float64) + d
     out[2] = wrap_angle(out[2])
     return out.astype(np.float32)

@@ -101,6 +101,7 @@ class FrameTable:
     speed: np.ndarray
     motion: np.ndarray
     valid: np.ndarray
+    gear: np.ndarray  # int8 parksim Gear: R (1) where the motion is reverse, else D (3), as write_synthetic_mcap
 
 
 @dataclass(frozen=True)
@@ -160,7 +161,8 @@ class NpzEpisodeReader:
 
     def timeline(self) -> FrameTable:
         n = self.num_frames
-        return FrameTable(np.arange(n) * 0.2, self._z["poses"], self._z["speed"], self._z["motion"], self._z["valid"])
+        return FrameTable(np.arange(n) * 0.2, self._z["poses"], self._z["speed"], self._z["motion"], self._z["valid"],
+                          np.where(self._z["motion"] < 0, 1, 3).astype(np.int8))
 
     def frames(self, images: bool = True, depth: bool = True):
         depths = {c: ground_depth(cam) for c, cam in self.calibration.items()}
@@ -219,7 +221,7 @@ def synthetic_batch(cfg, b: int = 2, rng: np.random.Generator | None = None, rig
     """A batch as the DataLoader yields it for ``cfg`` (an :class:`model.configs.ExperimentConfig`): ``b``
     frames of random uint8 images from ``rig`` (default :func:`e2e_rig`), the target at (4, -5) m, 1.5 rad,
     and a path of ``horizon`` waypoints driven forward, one stationary waypoint, then reversed (the first
-    sample's last third padded)."""
+    sample's last third padded); with ``ego_inputs`` an ``ego`` of 1.2 m/s in D."""
     import torch
 
     rng = rng if rng is not None else np.random.default_rng(0)
@@ -233,7 +235,8 @@ def synthetic_batch(cfg, b: int = 2, rng: np.random.Generator | None = None, rig
     valid = np.ones((b, q), bool)
     valid[0, q * 2 // 3:] = False
     geo = np.array(bev_index(rig or e2e_rig(), d, cfg.bev))
-    return {
+    extra = {"ego": torch.tensor([[1.2, 1.0, 0.0]]).repeat(b, 1)} if d.ego_inputs else {}  # 1.2 m/s in D
+    return extra | {
         "images": torch.from_numpy(rng.integers(0, 256, (b, n, 3, d.image_height, d.image_width), dtype=np.uint8)),
         "bev_index": torch.from_numpy(geo)[None].repeat(b, 1, 1, 1, 1),
         "target": torch.tensor([[4.0, -5.0, 1.5]]).repeat(b, 1),

@@ -9,6 +9,9 @@
 * :class:`TargetFusion` — learnable H x W spatial queries s_j plus the projected target t_global
   (q_j = s_j + t_global; Fourier mode only), a transformer decoder over the flattened BEV features with a
   learnable positional embedding as key / value; output F_enhanced (B, H*W, d).
+* :class:`EgoEncoding` — the closed-loop option ``DataConfig.ego_inputs``: the ego speed and gear
+  (``model.data.features.ego_features``, (B, 3)) through a small MLP to (B, d), added to every BEV token
+  before the target fusion (so every planner kind sees it the same way).
 """
 
 from __future__ import annotations
@@ -55,6 +58,19 @@ class TargetHeatmap(nn.Module):
 
     def forward(self, target: torch.Tensor) -> torch.Tensor:
         return self.proj(self.render(target))
+
+
+class EgoEncoding(nn.Module):
+    """ego (B, 3) [speed m/s, D, R] -> (B, d)."""
+
+    def __init__(self, d: int):
+        super().__init__()
+        from model.data.features import EGO_DIM
+
+        self.mlp = nn.Sequential(nn.Linear(EGO_DIM, d), nn.GELU(), nn.Linear(d, d))
+
+    def forward(self, ego: torch.Tensor) -> torch.Tensor:
+        return self.mlp(ego)
 
 
 class TargetFusion(nn.Module):

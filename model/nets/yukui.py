@@ -10,7 +10,8 @@ cross-attends to F_enhanced and its output predicts waypoint b+1's tokens throug
 trajectory branch's Q hidden states (stage 1), then a lighter decoder attends to F_enhanced (stage 2);
 a head gives forward / backward logits per waypoint.
 
-Batch keys used (see ``model.data.features`` / ``model.data.dataset``): images, bev_index, target; for training also
+Batch keys used (see ``model.data.features`` / ``model.data.dataset``): images, bev_index, target (and ego with
+``DataConfig.ego_inputs``); for training also
 waypoints (B, Q, 3), valid (B, Q), motion (B, Q).
 """
 
@@ -21,13 +22,14 @@ from torch import nn
 
 from model.configs import ExperimentConfig
 from model.nets.bev import BEVEncoder, LiftSplat
-from model.nets.fusion import TargetFusion, TargetHeatmap
+from model.nets.fusion import EgoEncoding, TargetFusion, TargetHeatmap
 from model.nets.layers import Decoder
 from model.nets.tokens import bin_values, deserialize_waypoints, ranges, serialize_waypoints
 
 
 class PerceptionTrunk(nn.Module):
-    """images + geometry (+ target heatmap in BEV mode) -> BEV tokens (B, H*W, d) and depth logits."""
+    """images + geometry (+ target heatmap in BEV mode, + ego speed and gear with ``ego_inputs``) -> BEV
+    tokens (B, H*W, d) and depth logits."""
 
     def __init__(self, cfg: ExperimentConfig, target_heatmap: bool):
         super().__init__()
@@ -36,13 +38,17 @@ class PerceptionTrunk(nn.Module):
         self.heatmap = TargetHeatmap(bev, m.img_channels, m.heatmap_sigma) if target_heatmap else None
         self.bev_encoder = BEVEncoder(m.img_channels, m.bev_channels, bev.down)
         self.to_tokens = nn.Linear(m.bev_channels, m.d_model)
+        self.ego = EgoEncoding(m.d_model) if cfg.data.ego_inputs else None
 
     def forward(self, batch: dict) -> tuple[torch.Tensor, torch.Tensor]:
         bev, depth_logits = self.lift(batch["images"], batch["bev_index"])
         if self.heatmap is not None:
             bev = bev + self.heatmap(batch["target"])
         x = self.bev_encoder(bev)  # (B, C, H, W)
-        return self.to_tokens(x.flatten(2).transpose(1, 2)), depth_logits
+        tokens = self.to_tokens(x.flatten(2).transpose(1, 2))
+        if self.ego is not None:
+            tokens = tokens + self.ego(batch["ego"].to(tokens.dtype))[:, None]
+        return tokens, depth_logits
 
 
 class YukuiPlanner(nn.Module):

@@ -11,6 +11,10 @@
 * ``smooth``   — the GT-aware smoothness: L1 of the change of the forward probability between consecutive
   valid waypoints, masked out where either waypoint lies within ``smooth_window`` steps of a true
   gear-shift point, so the net is never pushed against a correct, sharp shift.
+
+With ``LossConfig.near_halflife`` > 0 (a closed-loop option) the token CE and the waypoint term are
+weighted means over the waypoints with :func:`near_weights` (the EOS token weighs as the last waypoint);
+at 0 they are the plain means above.
 """
 
 from __future__ import annotations
@@ -33,12 +37,28 @@ def depth_loss(depth_logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor
     return F.cross_entropy(depth_logits.flatten(0, 1), lab.flatten(0, 1), ignore_index=IGNORE)
 
 
-def soft_token_ce(logits: torch.Tensor, targets: torch.Tensor, n_bins: int, pad: int, sigma: float) -> torch.Tensor:
+def near_weights(q: int, halflife: float, device=None) -> torch.Tensor | None:
+    """(q,) float32 weights 2^(-(b - 1) / halflife) of waypoints b = 1 .. q; None when halflife is 0 (uniform)."""
+    if halflife <= 0:
+        return None
+    return torch.pow(2.0, -torch.arange(q, device=device, dtype=torch.float32) / halflife)
+
+
+def _weighted_mean(x: torch.Tensor, mask: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
+    """Mean of x (B, Q) over mask (B, Q) weighted by w (Q,) (None: unweighted)."""
+    m = mask.float() if w is None else mask.float() * w[None]
+    return (x * m).sum() / m.sum().clamp(min=1e-12 if w is not None else 1.0)
+
+
+def soft_token_ce(logits: torch.Tensor, targets: torch.Tensor, n_bins: int, pad: int, sigma: float,
+                  weights: torch.Tensor | None = None) -> torch.Tensor:
     """Cross-entropy against a Gaussian of ``sigma`` bins around each value target (normalized over the value
-    bins); special targets (EOS) stay one-hot, PAD is ignored. logits (..., V), targets (...)."""
+    bins); special targets (EOS) stay one-hot, PAD is ignored. logits (..., V), targets (...); ``weights``
+    (same shape as targets) makes it a weighted mean."""
     lp = logits.float().log_softmax(-1).flatten(0, -2)  # (M, V)
     tg = targets.flatten()
     keep = tg != pad
+    wt = None if weights is None else weights.flatten()[keep].float()
     lp, tg = lp[keep], tg[keep]
     is_val = tg < n_bins
     bins = torch.arange(n_bins, device=lp.device, dtype=lp.dtype)
@@ -47,7 +67,9 @@ def soft_token_ce(logits: torch.Tensor, targets: torch.Tensor, n_bins: int, pad:
     loss_val = -(q * lp[:, :n_bins]).sum(-1)
     loss_spec = -lp.gather(1, tg[:, None])[:, 0]
     per = torch.where(is_val, loss_val, loss_spec)
-    return per.mean() if per.numel() else logits.sum() * 0.0
+    if not per.numel():
+        return logits.sum() * 0.0
+    return per.mean() if wt is None else (per * wt).sum() / wt.sum()
 
 
 def token_losses(logits: torch.Tensor, targets: torch.Tensor, wp: torch.Tensor, valid: torch.Tensor,
@@ -55,13 +77,22 @@ def token_losses(logits: torch.Tensor, targets: torch.Tensor, wp: torch.Tensor, 
     """logits (B, Q+1, K, V), targets (B, Q+1, K), wp (B, Q, 3), valid (B, Q) -> (token CE, expected-value MSE)."""
     t = cfg.tokens
     sigma = cfg.loss.token_sigma
-    if sigma > 0:
-        ce = soft_token_ce(logits, targets, t.n_bins, t.pad, sigma)
-    else:
-        tgt = torch.where(targets == t.pad, IGNORE, targets)
-        ce = F.cross_entropy(logits.flatten(0, 2).float(), tgt.flatten(), ignore_index=IGNORE)
     k = logits.shape[2]
     q = wp.shape[1]
+    w = near_weights(q, cfg.loss.near_halflife, logits.device)
+    # token position p (0 .. Q, the last one EOS after a full horizon) weighs as waypoint min(p, Q - 1)
+    tw = None if w is None else w[torch.arange(targets.shape[1], device=w.device).clamp(max=q - 1)][
+        None, :, None].expand(targets.shape)
+    if sigma > 0:
+        ce = soft_token_ce(logits, targets, t.n_bins, t.pad, sigma, tw)
+    else:
+        tgt = torch.where(targets == t.pad, IGNORE, targets)
+        if tw is None:
+            ce = F.cross_entropy(logits.flatten(0, 2).float(), tgt.flatten(), ignore_index=IGNORE)
+        else:
+            per = F.cross_entropy(logits.flatten(0, 2).float(), tgt.flatten(), ignore_index=IGNORE, reduction="none")
+            wk = tw.flatten() * (tgt.flatten() != IGNORE)
+            ce = (per * wk).sum() / wk.sum().clamp(min=1e-12)
     p = logits[:, :q, :, : t.n_bins].float().softmax(-1)  # (B, Q, K, N_u)
     rs = ranges(t, k == 3)
     err = []
@@ -69,8 +100,7 @@ def token_losses(logits: torch.Tensor, targets: torch.Tensor, wp: torch.Tensor, 
         ev = p[:, :, i] @ bin_values(rs[i], t.n_bins, device=p.device)  # (B, Q)
         err.append((ev - wp[..., i].clamp(-rs[i], rs[i])) ** 2)
     se = torch.stack(err, -1).sum(-1)  # (B, Q)
-    m = valid.float()
-    return ce, (se * m).sum() / m.sum().clamp(min=1.0)
+    return ce, _weighted_mean(se, valid, w)
 
 
 def near_shift(motion: torch.Tensor, valid: torch.Tensor, window: int) -> torch.Tensor:
@@ -107,8 +137,12 @@ def compute_losses(out: dict, batch: dict, cfg: ExperimentConfig) -> tuple[torch
         parts["token_ce"], parts["waypoint"] = token_losses(out["token_logits"], out["token_targets"],
                                                             batch["waypoints"], valid, cfg)
     else:
-        m = valid.float()[..., None]
-        l1 = ((out["xy"] - batch["waypoints"][..., :2]).abs() * m).sum() / (2 * m.sum()).clamp(min=1.0)
+        nw = near_weights(valid.shape[1], w.near_halflife, valid.device)
+        if nw is None:  # the plain mean, summed exactly as before the option
+            m = valid.float()[..., None]
+            l1 = ((out["xy"] - batch["waypoints"][..., :2]).abs() * m).sum() / (2 * m.sum()).clamp(min=1.0)
+        else:
+            l1 = _weighted_mean((out["xy"] - batch["waypoints"][..., :2]).abs().sum(-1) / 2, valid, nw)
         parts["waypoint"] = l1
     if "motion_logits" in out:
         parts["motion_ce"], parts["smooth"] = motion_losses(out["motion_logits"], batch["motion"], valid,
