@@ -26,7 +26,7 @@ from parksim.errors import UserError, check_out_dir
 def register(subparsers) -> None:
     p = subparsers.add_parser("train", help="train SunnyParking or a baseline on generated episodes")
     p.add_argument("--data", required=True, help="directory of generated episodes (*.mcap)")
-    p.add_argument("--config", required=True, help="PRESET[/VARIANT], e.g. cpu, cpu/transfuser, paper/set3, "
+    p.add_argument("--config", required=True, help="PRESET[/VARIANT], e.g. cpu, cpu/transfuser, paper/set3, cpu/closed_loop, "
                                                    "or a config.json")
     p.add_argument("--out", required=True, help="run directory (checkpoints, metrics.csv)")
     p.add_argument("--epochs", type=int, help="number of epochs (default: the preset's)")
