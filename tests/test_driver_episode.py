@@ -58,17 +58,18 @@ def test_episode_parks_and_records_everything(episode):
 # sha256 of the arrays of run_episode(Task("5", 8, 0), "steady", 0). First computed with the code before
 # the rollout loop and the phase machine (commit e435ed2) to prove the port drives the very same episode;
 # renewed for the re-tuned drivers and braking curve of issue 13, again checked equal to that change
-# driven by the old loop (branch `drivers`, d9debc1) on four tasks.
+# driven by the old loop (branch `drivers`, d9debc1) on four tasks. Renewed again (computed with the new code,
+# branch `drivers2`) for the faster `steady` profile and its straight roll-in (`approach`) of issue 13.
 GOLDEN = {
-    "t": "2b7b1fae1699619280431f433e2cee0e722488784c9e29b0abf013d4851257c9",
-    "state": "6bc5b14266f46f7b877a3095d65f64982fae6d9950ca5f4830ca6094e1965672",
-    "gear": "90b18da863090cb2107c837fbb0ff6871c5fa2182df2815f9afa631332bd7291",
-    "controls": "1c604835c61574552d525883b552d14b0a656bf38057ff850ce00389024e3a89",
-    "control_gear": "d1725b3e0add84389a8894ce9dcae5db7f435a6fa8516761564210f57fa4c413",
-    "clearance": "a55da1cc3ba14d1f6823cb824a5e51e357a4596ef21e0d672cc5baf4a02bdd3e",
-    "contact": "fb63b24e10adcc4e4ad6a6dbff9a38d7a95ecba4a91dd4c8e644e87520077727",
-    "phase": "5f54404bcd17a25c04751bcd115c56ff918ed6e2c069c2c4716c942cab2a5cde",
-    "plan_index": "ffdb66ec472e99526ee16d31edf9b19342427360a4ca16d35d6564b5673ed866",
+    "t": "de30694e02df23879543a3644a533793a92d21f0522df0970c4ebea1ad516503",
+    "state": "572ffc86b4309f5cc07ff9e57b407fa483cd3560ca38ccba6c4b141944528b03",
+    "gear": "75586e03a5282e9c834cbb18fbef8deb909c623e368361e63b8f6960b5dcad99",
+    "controls": "82c2f5ef6105fa28bb95f1cb322ad62bca9e5db80e19adb344d1bc96c5bf8a86",
+    "control_gear": "82884baccb3ea586da424acc3c22a5182b7caf9e8baac093c4af83dd14757b09",
+    "clearance": "e21bfe13b5c4a2236326d81fb656be007c6198676bef02499192feaa9652eb7b",
+    "contact": "a0d5e768f703c332e9c7e52584d6e262f490615e66623bf3910acd8ab17771dc",
+    "phase": "b8a0e286446513a44bf9be27ee55a917fde897448941a0fb49aacc87a9a0e100",
+    "plan_index": "285e122b039c64fdd54df1d074165394a921af181d9407a52964373ab89e164d",
 }
 
 
@@ -76,7 +77,7 @@ def test_episode_is_the_golden_one(episode):
     r = episode
     got = {f: hashlib.sha256(np.ascontiguousarray(getattr(r, f)).tobytes()).hexdigest() for f in GOLDEN}
     assert got == GOLDEN
-    assert (r.outcome, r.reason, r.n_shots, r.gear_switches, len(r.t)) == ("success", "", 5, 4, 1014)
+    assert (r.outcome, r.reason, r.n_shots, r.gear_switches, len(r.t)) == ("success", "", 5, 4, 905)
     assert PHASES == ("shift", "wait", "drive", "stop", "park") and [int(p) for p in Phase] == [0, 1, 2, 3, 4]
     assert set(np.unique(r.phase)) <= {int(p) for p in Phase} and r.phase[-1] == Phase.PARK
 

@@ -72,6 +72,7 @@ class DriverProfile:
     switch_cost: float = 2.0
     reverse_cost: float = 1.2
     entry_straight: float = 1.5
+    approach: float = 0.0
     jitter: float = 0.1
 
     _NON_JITTER: ClassVar[tuple[str, ...]] = ("name", "description", "jitter")
@@ -93,6 +94,7 @@ class DriverProfile:
         need(0.5 <= self.steer_limit_frac <= 1.0, "steer_limit_frac must be in [0.5, 1]")
         need(self.switch_cost >= 0 and self.reverse_cost >= 1, "switch_cost >= 0, reverse_cost >= 1")
         need(0 <= self.entry_straight <= 5.0, "entry_straight must be in [0, 5] m")
+        need(0 <= self.approach <= 10.0, "approach must be in [0, 10] m")
         need(0 <= self.jitter < 0.5, "jitter must be in [0, 0.5)")
 
     def sample(self, rng: np.random.Generator) -> DriverProfile:
@@ -113,6 +115,7 @@ class DriverProfile:
         upd["reverse_cost"] = max(upd["reverse_cost"], 1.0)
         upd["margin_car"] = min(upd["margin_car"], 0.6)
         upd["entry_straight"] = min(upd["entry_straight"], 5.0)
+        upd["approach"] = min(upd["approach"], 10.0)
         upd["stop_speed"] = float(np.clip(upd["stop_speed"], 0.05, 0.6))
         upd["tracking_gain"] = float(np.clip(upd["tracking_gain"], 0.3, 2.0))
         return dataclasses.replace(self, **upd)
@@ -123,46 +126,47 @@ class DriverProfile:
 
 _D = math.radians
 PROFILES: dict[str, DriverProfile] = {p.name: p for p in (
-    DriverProfile("steady", "the average driver: brisk in the aisle (2.6 / 2.1 m/s), firm but comfortable pedals, "
-                  "short pauses, keeps a fair gap, plans with 80 % of lock and lines up 2.8 m out before backing in",
-                  forward_speed=2.6, reverse_speed=2.1, accel=1.7, decel=2.6, pedal_rate=2.5, stop_speed=0.35,
-                  steer_rate=_D(34), shift_pause=0.5, reaction_delay=0.2,
+    DriverProfile("steady", "the average driver: brisk (3.4 / 2.7 m/s), firm pedals, short pauses, keeps a fair gap, rolls about 7 m down the aisle before starting the manoeuvre, plans with 80 % of lock and lines up 2.8 m out",
+                  forward_speed=3.4, reverse_speed=2.7, accel=2.4, decel=3.4, pedal_rate=4.0,
+                  reverse_cost=2.0, approach=7.0, stop_speed=0.35,
+                  steer_rate=_D(38), shift_pause=0.35, reaction_delay=0.15,
                   margin_car=0.35, steer_limit_frac=0.8, entry_straight=2.8),
-    DriverProfile("cautious", "the slowest: 1.7 / 1.4 m/s, soft pedals, long pauses at every gear change, wide gaps "
-                  "and wide turns (70 % of lock), stops short of every turning point",
-                  forward_speed=1.7, reverse_speed=1.4, accel=0.9, decel=1.4, pedal_rate=1.6, stop_speed=0.25,
-                  steer_rate=_D(28), shift_pause=1.2, reaction_delay=0.4, stop_early=0.25, margin_car=0.45,
+    DriverProfile("cautious", "the slowest: 1.7 / 1.4 m/s, soft pedals, long pauses at every gear change, wide gaps and wide turns (70 % of lock), stops short of every turning point, a 4 m roll-in",
+                  forward_speed=1.7, reverse_speed=1.4, accel=0.9, decel=1.4, pedal_rate=1.6,
+                  reverse_cost=1.5, approach=4.0, stop_speed=0.25,
+                  steer_rate=_D(30), shift_pause=1.2, reaction_delay=0.4, stop_early=0.25, margin_car=0.45,
                   steer_limit_frac=0.7, switch_cost=1.0, entry_straight=2.5),
-    DriverProfile("confident", "the fastest: 3.8 / 2.9 m/s, hard on both pedals, barely pauses, steers while stopped, "
-                  "small gaps, near full lock, hardly lines up, avoids extra shots (mostly 2-shot)",
-                  forward_speed=3.8, reverse_speed=2.9, accel=2.4, decel=3.6, pedal_rate=4.5, stop_speed=0.4,
-                  steer_rate=_D(40), steer_lag=0.1, dry_steer=1.0, shift_pause=0.3, reaction_delay=0.15,
+    DriverProfile("confident", "the fastest: 4.5 / 3.0 m/s, hard on both pedals, barely pauses, steers while stopped, small gaps, near full lock, a long 6 m roll-in, hardly lines up, avoids extra shots (mostly 2-shot)",
+                  forward_speed=4.5, reverse_speed=3.0, accel=2.8, decel=4.5, pedal_rate=6.0,
+                  reverse_cost=1.8, approach=6.0, stop_speed=0.4,
+                  steer_rate=_D(40), steer_lag=0.08, dry_steer=1.0, shift_pause=0.2, reaction_delay=0.1,
                   margin_car=0.2, steer_limit_frac=0.92, switch_cost=4.0, entry_straight=0.8),
-    DriverProfile("shunter", "happy to shunt back and forth: many quick shots with wide, moderate steering (65 % of "
-                  "lock), short pauses",
-                  forward_speed=2.2, reverse_speed=1.9, accel=1.4, decel=2.2, pedal_rate=2.5, stop_speed=0.35,
-                  margin_car=0.3,
-                  steer_limit_frac=0.65, switch_cost=0.4, shift_pause=0.35, reaction_delay=0.2, entry_straight=2.0),
-    DriverProfile("hesitant", "slow to react and to move off, brakes softly and early, wanders a little; "
-                  "moderate speed",
-                  forward_speed=1.9, reverse_speed=1.5, accel=1.0, decel=1.4, pedal_rate=1.3, stop_speed=0.25,
+    DriverProfile("shunter", "quick and happy to shunt back and forth: 3.4 / 2.8 m/s, many short-paused shots with wide, moderate steering (65 % of lock), a 6 m roll-in",
+                  forward_speed=3.4, reverse_speed=2.8, accel=2.6, decel=3.6, pedal_rate=4.5,
+                  reverse_cost=1.8, approach=6.0, stop_speed=0.35,
+                  margin_car=0.3, steer_rate=_D(38), dry_steer=0.9,
+                  steer_limit_frac=0.65, switch_cost=0.4, shift_pause=0.25, reaction_delay=0.15, entry_straight=2.0),
+    DriverProfile("hesitant", "slow to react and to move off, brakes softly and early, wanders a little; moderate speed, a short 2.5 m roll-in",
+                  forward_speed=1.9, reverse_speed=1.5, accel=1.0, decel=1.4, pedal_rate=1.3,
+                  reverse_cost=1.5, approach=2.5, stop_speed=0.25,
                   reaction_delay=0.7, shift_pause=1.0, tracking_gain=0.8, steer_noise=_D(0.6), stop_noise=0.06,
                   stop_early=0.15, margin_car=0.35, steer_limit_frac=0.9, switch_cost=1.5, entry_straight=2.5),
-    DriverProfile("precise", "tracks tightly, steers while stopped, stops exactly; moderate speed, lines up 3 m out "
-                  "before backing in",
-                  forward_speed=2.4, reverse_speed=1.9, accel=1.3, decel=2.0, pedal_rate=2.5, stop_speed=0.3,
-                  tracking_gain=1.3,
+    DriverProfile("precise", "tracks tightly, steers while stopped, stops exactly; moderate speed (2.9 / 2.3 m/s), a 6 m roll-in, lines up 3 m out",
+                  forward_speed=2.9, reverse_speed=2.3, accel=1.8, decel=2.6, pedal_rate=3.0,
+                  reverse_cost=2.0, approach=6.0, stop_speed=0.3,
+                  tracking_gain=1.3, steer_rate=_D(36),
                   steer_noise=_D(0.1), stop_noise=0.015, dry_steer=1.0, preview=0.6, margin_car=0.3,
                   steer_limit_frac=0.75, switch_cost=2.5, entry_straight=3.0),
-    DriverProfile("sloppy", "quick and loose: fast, hard pedals, loose tracking, imprecise stops, corrects afterwards",
-                  forward_speed=3.0, reverse_speed=2.4, accel=2.0, decel=2.8, pedal_rate=3.0, stop_speed=0.3,
-                  tracking_gain=0.65,
-                  steer_noise=_D(0.9), stop_noise=0.09, dry_steer=0.3, steer_lag=0.25, shift_pause=0.4,
+    DriverProfile("sloppy", "quick and loose: fast (3.6 / 2.9 m/s), hard pedals, loose tracking, imprecise stops, corrects afterwards, a 3.5 m roll-in",
+                  forward_speed=3.6, reverse_speed=2.9, accel=2.5, decel=3.4, pedal_rate=4.0,
+                  reverse_cost=2.0, approach=3.5, stop_speed=0.3,
+                  tracking_gain=0.65, steer_rate=_D(38),
+                  steer_noise=_D(0.9), stop_noise=0.09, dry_steer=0.3, steer_lag=0.25, shift_pause=0.3,
                   margin_car=0.3, steer_limit_frac=0.85, switch_cost=2.0, entry_straight=2.4),
-    DriverProfile("pull_past", "drives well past the slot before backing in (dislikes reversing), wide turns, lines up "
-                  "3.5 m out",
-                  forward_speed=2.8, reverse_speed=1.9, accel=1.5, decel=2.2, pedal_rate=3.0, stop_speed=0.35,
-                  reverse_cost=2.0,
+    DriverProfile("pull_past", "drives well down the aisle before starting (a 9 m roll-in, dislikes reversing), fast (4.0 / 2.8 m/s), wide turns, lines up 3.5 m out",
+                  forward_speed=4.0, reverse_speed=2.8, accel=2.5, decel=3.6, pedal_rate=4.5,
+                  reverse_cost=3.0, approach=9.0, stop_speed=0.35,
+                  steer_rate=_D(38), shift_pause=0.35, reaction_delay=0.2,
                   switch_cost=1.5, steer_limit_frac=0.7, margin_car=0.35, entry_straight=3.5),
 )}
 

@@ -83,7 +83,7 @@ class PhaseDriver:
         v = st.vehicle
         res = plan_for_driver(self.scn.with_start([v.x, v.y, v.yaw]), self.prof, start_dir=start_dir,
                               start_steer=v.steer, timeout_s=self.plan_timeout,
-                              max_expansions=self.plan_expansions)
+                              max_expansions=self.plan_expansions, approach=why == "start")
         self.plan_info.append({"success": res.success, "reason": res.reason, "solve_time_s": res.solve_time_s,
                                "expansions": res.expansions, "t": st.t, "why": why, **res.stats})
         if res.success:

@@ -9,6 +9,15 @@ the result says so (``stats["staging"]``). If neither exists with the driver's c
 driver accepts a tighter squeeze: clearance x 0.6, then x 0.3 (``stats["margin_scale"]``). A
 failure of all of these is reported as a failure.
 
+A driver with ``approach > 0`` does not start the manoeuvre where the car stands: they first roll
+straight ahead ``approach`` metres down the aisle (the first plan of an episode only), as people do
+on their way to the slot; the route is that straight line followed by the plan from its end (with
+forward motion as the current motion, so it joins the first forward shot). The plain route is
+planned first; the roll-in is taken only if the route from its end is the same manoeuvre (as many
+shots), so it lengthens the drive without changing its kind. The straight is shortened (to 50 %,
+then none) while it is not clear of obstacles with the driver's clearance (``stats["approach_m"]``
+says what was driven; the expansions of both plans count against the one budget).
+
 What is tried depends on the task and the driver alone: each attempt is bounded by the planner's
 expansion budgets, all attempts of one call together by ``max_expansions`` (:data:`MAX_EXPANSIONS`).
 The wall-clock ``timeout_s`` is a safety net: an attempt that runs past it ends the call with a
@@ -47,11 +56,52 @@ TIME_LIMIT_S = 120.0  # the wall-clock safety net of one call (a reported failur
 
 def plan_for_driver(scn: Scenario, profile: DriverProfile, *, start_dir: int = 0, start_steer: float = 0.0,
                     timeout_s: float = TIME_LIMIT_S, staging: bool = True, base: PlannerConfig | None = None,
-                    max_expansions: int = MAX_EXPANSIONS) -> PlanResult:
-    """Plan ``scn`` the way ``profile`` would (see the module docstring)."""
+                    max_expansions: int = MAX_EXPANSIONS, approach: bool = False) -> PlanResult:
+    """Plan ``scn`` the way ``profile`` would (see the module docstring); ``approach``: the first
+    plan of an episode, which starts with the driver's straight ``profile.approach`` [m]."""
     warm_up()  # compile before the clock starts
     t0 = time.perf_counter()
     deadline = t0 + timeout_s
+    res = _plan_margins(scn, profile, start_dir, start_steer, deadline, staging, base, max_expansions)
+    res = dataclasses.replace(res, stats={**res.stats, "approach_m": 0.0})
+    lead = _approach_rows(scn, profile) if approach and res.success else None
+    if lead is not None and res.expansions < max_expansions:
+        end = lead[-1]
+        alt = _plan_margins(scn.with_start(end[:3]), profile, 1, 0.0, deadline, staging, base,
+                            max_expansions - res.expansions)
+        used = res.expansions + alt.expansions
+        if alt.timed_out:  # the safety net ends the call (never a fallback chosen by the clock)
+            return dataclasses.replace(alt, expansions=used, solve_time_s=time.perf_counter() - t0)
+        path = Path.from_rows(np.vstack([lead, alt.path.rows()[1:]])) if alt.success else None
+        if path is not None and path.n_shots == res.path.n_shots:  # the same manoeuvre, begun further on
+            v = scn.vehicle
+            cf = path_collision_free(path.rows(), v.car, scn.obstacles, scn.bounds, v.dims, margin=0.0)
+            res = dataclasses.replace(alt, path=path, collision_free=cf,
+                                      stats={**alt.stats, "n_shots": path.n_shots,
+                                             "approach_m": float(np.hypot(*(end[:2] - lead[0, :2])))})
+        res = dataclasses.replace(res, expansions=used)
+    return dataclasses.replace(res, solve_time_s=time.perf_counter() - t0)
+
+
+def _approach_rows(scn: Scenario, profile: DriverProfile) -> np.ndarray | None:
+    """The driver's straight roll-in from the start: (N, 5) path rows, or ``None`` when none is clear."""
+    v, st = scn.vehicle, np.asarray(scn.start, dtype=float)
+    for frac in (1.0, 0.5):
+        ell = profile.approach * frac
+        if ell < 0.3:
+            return None
+        n = int(math.ceil(ell / 0.1)) + 1
+        f = np.linspace(0.0, ell, n)
+        rows = np.column_stack([st[0] + f * math.cos(st[2]), st[1] + f * math.sin(st[2]), np.full(n, st[2]),
+                                np.ones(n), np.zeros(n)])
+        if path_collision_free(rows, v.car, scn.obstacles, scn.bounds, v.dims, margin=profile.margin_car):
+            return rows
+    return None
+
+
+def _plan_margins(scn: Scenario, profile: DriverProfile, start_dir: int, start_steer: float, deadline: float,
+                  staging: bool, base: PlannerConfig | None, max_expansions: int) -> PlanResult:
+    """The plain goal (or staging pose) at the driver's clearance, then tighter ones."""
     used = 0
     for scale in MARGIN_SCALES:
         prof = dataclasses.replace(profile, margin_car=profile.margin_car * scale)
@@ -61,8 +111,7 @@ def plan_for_driver(scn: Scenario, profile: DriverProfile, *, start_dir: int = 0
             break
     if not (res.success or res.timed_out) and used >= max_expansions:
         res = dataclasses.replace(res, reason=f"{res.reason}; all {max_expansions} expansions of the budget used")
-    return dataclasses.replace(res, solve_time_s=time.perf_counter() - t0, expansions=used,
-                               stats={**res.stats, "margin_scale": scale})
+    return dataclasses.replace(res, expansions=used, stats={**res.stats, "margin_scale": scale})
 
 
 def _plan_once(scn: Scenario, profile: DriverProfile, start_dir: int, start_steer: float, deadline: float,
