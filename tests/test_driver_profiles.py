@@ -52,3 +52,36 @@ def test_planning_preferences_reach_the_planner():
     cfg = planner_config(p)
     assert cfg.margin_car == p.margin_car and cfg.switch_cost == p.switch_cost
     assert cfg.steer_limit_frac == p.steer_limit_frac and cfg.reverse_cost == p.reverse_cost
+
+
+def test_roll_in_keeps_the_manoeuvre_and_starts_straight_ahead():
+    from datagen.driving.route import plan_for_driver
+    from datagen.planning.collision import path_collision_free
+    from datagen.planning.scenario import Scenario
+    from parksim.tasks import Task, make_scene, scenario_dict
+
+    prof = get_profile("pull_past")
+    assert prof.approach > 0 and get_profile("cautious").approach < prof.approach  # a driver's character
+    taken = 0
+    for spawn in (2, 8, 19, 31):
+        scn = Scenario.from_dict(scenario_dict(make_scene(Task("5", spawn, 0))))
+        plain = plan_for_driver(scn, prof)
+        rolled = plan_for_driver(scn, prof, approach=True)
+        assert plain.success and rolled.success and plain.stats["approach_m"] == 0.0
+        assert rolled.path.n_shots == plain.path.n_shots  # never a different category
+        assert rolled.expansions >= plain.expansions  # both plans count against the one budget
+        ell = rolled.stats["approach_m"]
+        if ell == 0.0:
+            assert np.array_equal(rolled.path.rows(), plain.path.rows())
+            continue
+        taken += 1
+        assert ell in (pytest.approx(prof.approach), pytest.approx(prof.approach / 2))
+        rows = rolled.path.rows()
+        arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(rows[:, :2], axis=0).T))])
+        head = rows[arc < ell - 1e-6]
+        # the roll-in: straight ahead along the start heading, in drive, no steering
+        along = (head[:, 0] - scn.start[0]) * math.cos(scn.start[2]) + (head[:, 1] - scn.start[1]) * math.sin(scn.start[2])
+        assert np.all(head[:, 3] == 1) and np.all(np.diff(along) > 0) and np.allclose(head[:, 4], 0.0)
+        v = scn.vehicle
+        assert path_collision_free(rows, v.car, scn.obstacles, scn.bounds, v.dims, margin=0.0)
+    assert taken >= 1

@@ -5,8 +5,9 @@ one such person's style, in three groups (SI units, radians):
 
 The profiles are tuned so that the raw pool's [p10, p90] of the paper's three slice statistics
 (average speed, slice length in 0.1 s frames, trajectory length; see ``data_schema.md``) come
-close to the paper's filtering table: brisk aisle speeds, firm pedals and short pauses, from the
-cautious driver (about 2.7 km/h on average over a slice) to the confident one (about 4.5 km/h).
+close to the paper's filtering table: brisk aisle speeds, firm pedals, short pauses and a straight
+roll-in before the manoeuvre, from the cautious driver (about 2.7 km/h on average over a slice) to
+the confident and shunting ones (about 5 km/h).
 
 * **Longitudinal** -- ``forward_speed``/``reverse_speed`` preferred cruising speeds [m/s];
   ``accel`` and ``decel`` preferred acceleration and braking [m/s^2]; ``pedal_rate`` how fast the
@@ -25,7 +26,9 @@ cautious driver (about 2.7 km/h on average over a slice) to the confident one (a
   ``switch_cost`` (metres of driving they would rather do than change gear once: low values
   take extra shots readily), ``reverse_cost`` (dislike of reversing: high values pull further
   past the slot before backing in), ``entry_straight`` (length [m] of the straight final reverse
-  they want, i.e. how well they line up before backing in, at most 5 m).
+  they want, i.e. how well they line up before backing in, at most 5 m), ``approach`` (how far
+  [m] they roll straight down the aisle before starting the manoeuvre, taken only when it keeps
+  the route's number of shots; see :mod:`datagen.driving.route`).
 
 :meth:`DriverProfile.sample` draws one episode's variation of a person (every number scaled by
 ``1 + U(-jitter, jitter)``) from the generator it is given, so the same seed gives the same driver.
