@@ -59,17 +59,17 @@ def test_episode_parks_and_records_everything(episode):
 # the rollout loop and the phase machine (commit e435ed2) to prove the port drives the very same episode;
 # renewed for the re-tuned drivers and braking curve of issue 13, again checked equal to that change
 # driven by the old loop (branch `drivers`, d9debc1) on four tasks. Renewed again (computed with the new code,
-# branch `drivers2`) for the faster `steady` profile and its straight roll-in (`approach`) of issue 13.
+# branch `drivers2`) for the faster `steady` profile and its straight roll-in (`approach`, here backwards) of issue 13.
 GOLDEN = {
-    "t": "de30694e02df23879543a3644a533793a92d21f0522df0970c4ebea1ad516503",
-    "state": "572ffc86b4309f5cc07ff9e57b407fa483cd3560ca38ccba6c4b141944528b03",
-    "gear": "75586e03a5282e9c834cbb18fbef8deb909c623e368361e63b8f6960b5dcad99",
-    "controls": "82c2f5ef6105fa28bb95f1cb322ad62bca9e5db80e19adb344d1bc96c5bf8a86",
-    "control_gear": "82884baccb3ea586da424acc3c22a5182b7caf9e8baac093c4af83dd14757b09",
-    "clearance": "e21bfe13b5c4a2236326d81fb656be007c6198676bef02499192feaa9652eb7b",
-    "contact": "a0d5e768f703c332e9c7e52584d6e262f490615e66623bf3910acd8ab17771dc",
-    "phase": "b8a0e286446513a44bf9be27ee55a917fde897448941a0fb49aacc87a9a0e100",
-    "plan_index": "285e122b039c64fdd54df1d074165394a921af181d9407a52964373ab89e164d",
+    "t": "93694aaaac8feaa2add8cc185dc990ecc3887ff88943225731f3f7027c12e6da",
+    "state": "36bcb74ca4fcb0d7ce77a4315c751c74c4fe37045146e2d49f756a526b181ffd",
+    "gear": "df49549ed993eef636e340ae33de992927b590f744ab22cd92c7ad09bec20c13",
+    "controls": "354bd68d721b1de6c110b444423eb04a029a657ccfb532faae7169e461759eeb",
+    "control_gear": "34c528fffe03a85d63a3559cba0b5ee12bb8c8fd7ad9f78a1fbd9e8681672079",
+    "clearance": "949e7e041d331f3a18086fb0685e270c9ee49fe4ecbb8bf8c9833b2c6ef70c32",
+    "contact": "83d771db873e3c4eb3c0bfd3272d33220f6216a850711f261e753525d775c970",
+    "phase": "a0d19157e1f1482c0e40f13f41b76ea3ad4a02cc590bf67888edc09b93a7e8c4",
+    "plan_index": "4b4e82f2a8e8d8e55c557e894254471ce43a1517c09c2b348566c31a652a8863",
 }
 
 
@@ -77,7 +77,7 @@ def test_episode_is_the_golden_one(episode):
     r = episode
     got = {f: hashlib.sha256(np.ascontiguousarray(getattr(r, f)).tobytes()).hexdigest() for f in GOLDEN}
     assert got == GOLDEN
-    assert (r.outcome, r.reason, r.n_shots, r.gear_switches, len(r.t)) == ("success", "", 5, 4, 905)
+    assert (r.outcome, r.reason, r.n_shots, r.gear_switches, len(r.t)) == ("success", "", 5, 4, 895)
     assert PHASES == ("shift", "wait", "drive", "stop", "park") and [int(p) for p in Phase] == [0, 1, 2, 3, 4]
     assert set(np.unique(r.phase)) <= {int(p) for p in Phase} and r.phase[-1] == Phase.PARK
 

@@ -54,7 +54,7 @@ def test_planning_preferences_reach_the_planner():
     assert cfg.steer_limit_frac == p.steer_limit_frac and cfg.reverse_cost == p.reverse_cost
 
 
-def test_roll_in_keeps_the_manoeuvre_and_starts_straight_ahead():
+def test_roll_in_keeps_the_manoeuvre_and_starts_straight():
     from datagen.driving.route import plan_for_driver
     from datagen.planning.collision import path_collision_free
     from datagen.planning.scenario import Scenario
@@ -62,8 +62,8 @@ def test_roll_in_keeps_the_manoeuvre_and_starts_straight_ahead():
 
     prof = get_profile("pull_past")
     assert prof.approach > 0 and get_profile("cautious").approach < prof.approach  # a driver's character
-    taken = 0
-    for spawn in (2, 8, 19, 31):
+    taken, taken_dirs = 0, set()
+    for spawn in (2, 8, 19, 31, 32):
         scn = Scenario.from_dict(scenario_dict(make_scene(Task("5", spawn, 0))))
         plain = plan_for_driver(scn, prof)
         rolled = plan_for_driver(scn, prof, approach=True)
@@ -76,12 +76,14 @@ def test_roll_in_keeps_the_manoeuvre_and_starts_straight_ahead():
             continue
         taken += 1
         assert ell in (pytest.approx(prof.approach), pytest.approx(prof.approach / 2))
+        taken_dirs.add(int(plain.path.direction[1]))
         rows = rolled.path.rows()
         arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(rows[:, :2], axis=0).T))])
         head = rows[arc < ell - 1e-6]
-        # the roll-in: straight ahead along the start heading, in drive, no steering
+        # the roll-in: straight along the start heading (ahead in drive, or back in reverse), no steering
         along = (head[:, 0] - scn.start[0]) * math.cos(scn.start[2]) + (head[:, 1] - scn.start[1]) * math.sin(scn.start[2])
-        assert np.all(head[:, 3] == 1) and np.all(np.diff(along) > 0) and np.allclose(head[:, 4], 0.0)
+        d0 = plain.path.direction[1]  # the roll-in goes the way the plain route begins
+        assert np.all(head[:, 3] == d0) and np.all(np.diff(along) * d0 > 0) and np.allclose(head[:, 4], 0.0)
         v = scn.vehicle
         assert path_collision_free(rows, v.car, scn.obstacles, scn.bounds, v.dims, margin=0.0)
-    assert taken >= 1
+    assert taken >= 2 and taken_dirs == {-1, 1}  # both kinds of roll-in occur

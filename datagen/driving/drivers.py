@@ -27,8 +27,9 @@ the confident and shunting ones (about 5 km/h).
   take extra shots readily), ``reverse_cost`` (dislike of reversing: high values pull further
   past the slot before backing in), ``entry_straight`` (length [m] of the straight final reverse
   they want, i.e. how well they line up before backing in, at most 5 m), ``approach`` (how far
-  [m] they roll straight down the aisle before starting the manoeuvre, taken only when it keeps
-  the route's number of shots; see :mod:`datagen.driving.route`).
+  [m] they roll straight down the aisle -- ahead, or back when the route begins in reverse --
+  before starting the manoeuvre, taken only when it keeps the route's number of shots; see
+  :mod:`datagen.driving.route`).
 
 :meth:`DriverProfile.sample` draws one episode's variation of a person (every number scaled by
 ``1 + U(-jitter, jitter)``) from the generator it is given, so the same seed gives the same driver.

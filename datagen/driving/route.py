@@ -10,13 +10,14 @@ driver accepts a tighter squeeze: clearance x 0.6, then x 0.3 (``stats["margin_s
 failure of all of these is reported as a failure.
 
 A driver with ``approach > 0`` does not start the manoeuvre where the car stands: they first roll
-straight ahead ``approach`` metres down the aisle (the first plan of an episode only), as people do
-on their way to the slot; the route is that straight line followed by the plan from its end (with
-forward motion as the current motion, so it joins the first forward shot). The plain route is
-planned first; the roll-in is taken only if the route from its end is the same manoeuvre (as many
-shots), so it lengthens the drive without changing its kind. The straight is shortened (to 50 %,
-then none) while it is not clear of obstacles with the driver's clearance (``stats["approach_m"]``
-says what was driven; the expansions of both plans count against the one budget).
+straight ``approach`` metres down the aisle (the first plan of an episode only), as people do on
+their way to the slot -- ahead, or backwards when the plain route begins in reverse (the car stands
+past the slot). The route is that straight line followed by the plan from its end (with the
+roll-in's motion as the current one, so it joins the first shot). The plain route is planned
+first; the roll-in is taken only if the route from its end is the same manoeuvre (as many shots),
+so it lengthens the drive without changing its kind. The straight is shortened (to 50 %, then
+none) while it is not clear of obstacles with the driver's clearance (``stats["approach_m"]`` says
+what was driven; the expansions of both plans count against the one budget).
 
 What is tried depends on the task and the driver alone: each attempt is bounded by the planner's
 expansion budgets, all attempts of one call together by ``max_expansions`` (:data:`MAX_EXPANSIONS`).
@@ -64,10 +65,11 @@ def plan_for_driver(scn: Scenario, profile: DriverProfile, *, start_dir: int = 0
     deadline = t0 + timeout_s
     res = _plan_margins(scn, profile, start_dir, start_steer, deadline, staging, base, max_expansions)
     res = dataclasses.replace(res, stats={**res.stats, "approach_m": 0.0})
-    lead = _approach_rows(scn, profile) if approach and res.success else None
+    d0 = int(res.path.direction[min(1, len(res.path) - 1)]) if res.success else 1
+    lead = _approach_rows(scn, profile, d0) if approach and res.success else None
     if lead is not None and res.expansions < max_expansions:
         end = lead[-1]
-        alt = _plan_margins(scn.with_start(end[:3]), profile, 1, 0.0, deadline, staging, base,
+        alt = _plan_margins(scn.with_start(end[:3]), profile, d0, 0.0, deadline, staging, base,
                             max_expansions - res.expansions)
         used = res.expansions + alt.expansions
         if alt.timed_out:  # the safety net ends the call (never a fallback chosen by the clock)
@@ -83,17 +85,18 @@ def plan_for_driver(scn: Scenario, profile: DriverProfile, *, start_dir: int = 0
     return dataclasses.replace(res, solve_time_s=time.perf_counter() - t0)
 
 
-def _approach_rows(scn: Scenario, profile: DriverProfile) -> np.ndarray | None:
-    """The driver's straight roll-in from the start: (N, 5) path rows, or ``None`` when none is clear."""
+def _approach_rows(scn: Scenario, profile: DriverProfile, direction: int) -> np.ndarray | None:
+    """The driver's straight roll-in from the start in ``direction`` (+1 ahead, -1 back):
+    (N, 5) path rows, or ``None`` when none is clear."""
     v, st = scn.vehicle, np.asarray(scn.start, dtype=float)
     for frac in (1.0, 0.5):
         ell = profile.approach * frac
         if ell < 0.3:
             return None
         n = int(math.ceil(ell / 0.1)) + 1
-        f = np.linspace(0.0, ell, n)
+        f = np.linspace(0.0, ell, n) * direction
         rows = np.column_stack([st[0] + f * math.cos(st[2]), st[1] + f * math.sin(st[2]), np.full(n, st[2]),
-                                np.ones(n), np.zeros(n)])
+                                np.full(n, float(direction)), np.zeros(n)])
         if path_collision_free(rows, v.car, scn.obstacles, scn.bounds, v.dims, margin=profile.margin_car):
             return rows
     return None
