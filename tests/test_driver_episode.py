@@ -58,17 +58,18 @@ def test_episode_parks_and_records_everything(episode):
 # sha256 of the arrays of run_episode(Task("5", 8, 0), "steady", 0). First computed with the code before
 # the rollout loop and the phase machine (commit e435ed2) to prove the port drives the very same episode;
 # renewed for the re-tuned drivers and braking curve of issue 13, again checked equal to that change
-# driven by the old loop (branch `drivers`, d9debc1) on four tasks.
+# driven by the old loop (branch `drivers`, d9debc1) on four tasks. Renewed again (computed with the new code,
+# branch `drivers2`) for the faster `steady` profile and its straight roll-in (`approach`, here backwards) of issue 13.
 GOLDEN = {
-    "t": "2b7b1fae1699619280431f433e2cee0e722488784c9e29b0abf013d4851257c9",
-    "state": "6bc5b14266f46f7b877a3095d65f64982fae6d9950ca5f4830ca6094e1965672",
-    "gear": "90b18da863090cb2107c837fbb0ff6871c5fa2182df2815f9afa631332bd7291",
-    "controls": "1c604835c61574552d525883b552d14b0a656bf38057ff850ce00389024e3a89",
-    "control_gear": "d1725b3e0add84389a8894ce9dcae5db7f435a6fa8516761564210f57fa4c413",
-    "clearance": "a55da1cc3ba14d1f6823cb824a5e51e357a4596ef21e0d672cc5baf4a02bdd3e",
-    "contact": "fb63b24e10adcc4e4ad6a6dbff9a38d7a95ecba4a91dd4c8e644e87520077727",
-    "phase": "5f54404bcd17a25c04751bcd115c56ff918ed6e2c069c2c4716c942cab2a5cde",
-    "plan_index": "ffdb66ec472e99526ee16d31edf9b19342427360a4ca16d35d6564b5673ed866",
+    "t": "93694aaaac8feaa2add8cc185dc990ecc3887ff88943225731f3f7027c12e6da",
+    "state": "36bcb74ca4fcb0d7ce77a4315c751c74c4fe37045146e2d49f756a526b181ffd",
+    "gear": "df49549ed993eef636e340ae33de992927b590f744ab22cd92c7ad09bec20c13",
+    "controls": "354bd68d721b1de6c110b444423eb04a029a657ccfb532faae7169e461759eeb",
+    "control_gear": "34c528fffe03a85d63a3559cba0b5ee12bb8c8fd7ad9f78a1fbd9e8681672079",
+    "clearance": "949e7e041d331f3a18086fb0685e270c9ee49fe4ecbb8bf8c9833b2c6ef70c32",
+    "contact": "83d771db873e3c4eb3c0bfd3272d33220f6216a850711f261e753525d775c970",
+    "phase": "a0d19157e1f1482c0e40f13f41b76ea3ad4a02cc590bf67888edc09b93a7e8c4",
+    "plan_index": "4b4e82f2a8e8d8e55c557e894254471ce43a1517c09c2b348566c31a652a8863",
 }
 
 
@@ -76,7 +77,7 @@ def test_episode_is_the_golden_one(episode):
     r = episode
     got = {f: hashlib.sha256(np.ascontiguousarray(getattr(r, f)).tobytes()).hexdigest() for f in GOLDEN}
     assert got == GOLDEN
-    assert (r.outcome, r.reason, r.n_shots, r.gear_switches, len(r.t)) == ("success", "", 5, 4, 1014)
+    assert (r.outcome, r.reason, r.n_shots, r.gear_switches, len(r.t)) == ("success", "", 5, 4, 895)
     assert PHASES == ("shift", "wait", "drive", "stop", "park") and [int(p) for p in Phase] == [0, 1, 2, 3, 4]
     assert set(np.unique(r.phase)) <= {int(p) for p in Phase} and r.phase[-1] == Phase.PARK
 
