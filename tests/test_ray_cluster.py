@@ -53,13 +53,18 @@ def _free_ports(n: int) -> list[int]:
 
 
 def _procs_under(temp_dir: str) -> list[int]:
-    """pids of this user's processes whose command line names ``temp_dir`` (the cluster's own)."""
-    out = []
+    """pids of this user's processes that belong to the cluster of ``temp_dir``: their command line names
+    it, or their environment carries ``PARKSIM_TEST_CLUSTER=temp_dir`` (the agents and the client server
+    that Ray starts rename themselves and do not name the temp dir)."""
+    out, mark = [], f"PARKSIM_TEST_CLUSTER={temp_dir}".encode()
     for d in Path("/proc").iterdir():
         if not d.name.isdigit() or int(d.name) == os.getpid():
             continue
         try:
-            if d.stat().st_uid == os.getuid() and temp_dir in (d / "cmdline").read_bytes().decode(errors="replace"):
+            if d.stat().st_uid != os.getuid():
+                continue
+            if temp_dir in (d / "cmdline").read_bytes().decode(errors="replace") or \
+                    mark in (d / "environ").read_bytes().split(b"\0"):
                 out.append(int(d.name))
         except OSError:
             continue
@@ -67,7 +72,7 @@ def _procs_under(temp_dir: str) -> list[int]:
 
 
 class Cluster:
-    """Head and one worker node, one CPU each, on 127.0.0.1 with their own ports and temp dir."""
+    """Head and one worker node, one CPU each, on 127.0.0.2 (NODE_IP) with their own ports and temp dir."""
 
     def __init__(self):
         self.temp = tempfile.mkdtemp(prefix="pkray", dir="/tmp")  # short: unix socket paths have a limit
@@ -75,6 +80,7 @@ class Cluster:
          self.a3, self.a4, self.m1, self.m2) = _free_ports(12)
         self.address = f"{NODE_IP}:{self.gcs}"
         self.env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32),
+                    "PARKSIM_TEST_CLUSTER": str(self.temp),
                     "RAY_USAGE_STATS_ENABLED": "0", "RAY_ADDRESS": self.address,
                     # multi-node mode (Linux's default), whatever a local instance in this process set
                     "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "1",
