@@ -5,6 +5,10 @@
   when not);
 * ``run_command(register, argv)``: one sub-command's ``register`` on a bare ``parksim`` parser, parsed
   and run in this process; returns the handler's exit code (UserError propagates);
+* ``needs_renderer``: skips the test where there is no headless OpenGL (fails instead on CI, where
+  there must be one);
+* ``tiny_checkpoint``: a ``tiny`` SunnyParking trained 2 steps on 2 synthetic episodes (session-wide),
+  the planner behind the closed-loop tests;
 * ``one_torch_thread``: torch limited to one thread for the test (small models on a shared machine
   run faster than on oversubscribed cores); use it with ``pytest.mark.usefixtures``.
 
@@ -52,3 +56,34 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+
+@pytest.fixture
+def needs_renderer():
+    import os
+
+    from parksim.render import RendererUnavailable, create_context
+
+    try:
+        create_context().release()
+    except RendererUnavailable as e:
+        if os.environ.get("CI"):
+            raise
+        pytest.skip(f"no headless OpenGL here: {e}")
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory):
+    from model.configs import get_config
+    from model.data.synthetic import NpzEpisodeReader, write_synthetic_episode
+    from model.training.train import train
+
+    d = tmp_path_factory.mktemp("tiny_ckpt")
+    eps = d / "eps"
+    eps.mkdir()
+    for s in range(2):
+        write_synthetic_episode(eps / f"ep{s}.npz", s, shots=2, split="train")
+    summary = train(get_config("tiny"), eps, d / "run", opener=NpzEpisodeReader, pattern="*.npz", max_steps=2,
+                    progress=False, log=lambda *_: None)
+    assert summary["steps"] == 2
+    return d / "run" / "checkpoint_last.pt"

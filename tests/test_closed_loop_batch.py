@@ -8,39 +8,12 @@ import pytest
 from model.closed_loop.runner import ClosedLoopConfig, run_closed_loop
 from model.configs import get_config
 from model.data.features import CameraModel
-from model.data.synthetic import NpzEpisodeReader, write_synthetic_episode
 from model.nets.factory import build_model
 from model.predict import Planner
-from model.training.train import train
 from parksim.config import SimConfig
 from parksim.errors import UserError
 from parksim.render import e2e_parking_rig
 from parksim.tasks import Task
-
-
-def _renderer_or_skip():
-    import os
-
-    from parksim.render import RendererUnavailable, create_context
-
-    try:
-        create_context().release()
-    except RendererUnavailable as e:
-        if os.environ.get("CI"):
-            raise
-        pytest.skip(f"no headless OpenGL here: {e}")
-
-
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory):
-    d = tmp_path_factory.mktemp("clb")
-    eps = d / "eps"
-    eps.mkdir()
-    for s in range(2):
-        write_synthetic_episode(eps / f"ep{s}.npz", s, shots=2, split="train")
-    train(get_config("tiny"), eps, d / "run", opener=NpzEpisodeReader, pattern="*.npz", max_steps=2,
-          progress=False, log=lambda *_: None)
-    return d / "run" / "checkpoint_last.pt"
 
 
 def _rig():
@@ -74,8 +47,7 @@ def test_predict_frames_is_the_one_frame_prediction_bit_for_bit(name):
             assert np.array_equal(a.motion, b.motion) and np.array_equal(a.valid, b.valid)
 
 
-def test_results_do_not_depend_on_the_batch(tiny_checkpoint):
-    _renderer_or_skip()
+def test_results_do_not_depend_on_the_batch(tiny_checkpoint, needs_renderer):
     tasks = [Task("15", 16, 100), Task("3", 10, 100), Task("H2", 20, 100)]
     runs = {}
     for b in (1, 3):

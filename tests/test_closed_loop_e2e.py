@@ -3,7 +3,6 @@ the training input builder, the tracking controller, the simulator), and the `cl
 
 import argparse
 import json
-import os
 
 import cv2
 import pytest
@@ -11,35 +10,8 @@ import pytest
 from model.closed_loop.cli import register
 from model.closed_loop.metrics import markdown_table, summarize
 from model.closed_loop.runner import OUTCOMES, ClosedLoopConfig, run_closed_loop
-from model.configs import get_config
-from model.data.synthetic import NpzEpisodeReader, write_synthetic_episode
-from model.training.train import train
 from parksim.errors import UserError
 from parksim.tasks import Task
-
-
-def _renderer_or_skip():
-    from parksim.render import RendererUnavailable, create_context
-
-    try:
-        create_context().release()
-    except RendererUnavailable as e:
-        if os.environ.get("CI"):
-            raise
-        pytest.skip(f"no headless OpenGL here: {e}")
-
-
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory):
-    d = tmp_path_factory.mktemp("cl")
-    eps = d / "eps"
-    eps.mkdir()
-    for s in range(2):
-        write_synthetic_episode(eps / f"ep{s}.npz", s, shots=2, split="train")
-    summary = train(get_config("tiny"), eps, d / "run", opener=NpzEpisodeReader, pattern="*.npz", max_steps=2,
-                    progress=False, log=lambda *_: None)
-    assert summary["steps"] == 2
-    return d / "run" / "checkpoint_last.pt"
 
 
 def _cli(argv):
@@ -49,8 +21,7 @@ def _cli(argv):
     return args.func(args)
 
 
-def test_tiny_planner_drives_one_task_end_to_end(tiny_checkpoint, tmp_path):
-    _renderer_or_skip()
+def test_tiny_planner_drives_one_task_end_to_end(tiny_checkpoint, tmp_path, needs_renderer):
     cfg = ClosedLoopConfig(max_time=30.0, settle_time=2.0, video_dir=str(tmp_path / "videos"))
     (res,) = run_closed_loop(str(tiny_checkpoint), [Task("15", 16, 100)], cfg, workers=1, progress=False)
     assert res["policy"] == "sunnyparking" and res["slot"] == "15" and res["slot_set"] == "train"

@@ -3,7 +3,6 @@ and the near-goal target noise — each off by default (the paper-faithful confi
 ``closed_loop`` variant."""
 
 import math
-import os
 from dataclasses import fields, replace
 
 import numpy as np
@@ -176,24 +175,15 @@ def test_the_ego_input_is_in_the_items_and_changes_the_model_output(tmp_path):
         assert not torch.equal(a[key], z[key])
 
 
-def _renderer_or_skip():
-    from parksim.render import RendererUnavailable, create_context
-
-    try:
-        create_context().release()
-    except RendererUnavailable as e:
-        if os.environ.get("CI"):
-            raise
-        pytest.skip(f"no headless OpenGL here: {e}")
 
 
-def test_a_tiny_closed_loop_planner_drives_one_task_with_the_cars_speed_and_gear(tmp_path, monkeypatch):
+def test_a_tiny_closed_loop_planner_drives_one_task_with_the_cars_speed_and_gear(tmp_path, monkeypatch,
+                                                                                  needs_renderer):
     from model import predict
     from model.closed_loop.runner import OUTCOMES, ClosedLoopConfig, run_closed_loop
     from model.training.train import train
     from parksim.tasks import Task
 
-    _renderer_or_skip()
     eps = tmp_path / "eps"
     eps.mkdir()
     for s in range(2):
