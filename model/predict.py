@@ -27,6 +27,7 @@ from model.configs import ExperimentConfig
 from model.data.features import calibration_from_arrays, inputs_from_frame
 from model.data.motion import motion_from_path, motion_from_probs
 from model.nets.factory import build_model
+from model.pretrained import resolve_checkpoint
 from parksim.errors import UserError
 
 CHECKPOINT_FORMAT = "parksim.model/1"
@@ -43,8 +44,9 @@ class Prediction:
 
 
 def load_checkpoint(path, map_location="cpu") -> dict:
-    """A checkpoint dict; UserError with a one-line message when the file is missing or foreign."""
-    p = Path(path)
+    """A checkpoint dict from a file or a shipped planner's name (``model.pretrained``, e.g.
+    ``sunnyparking-cpu``); UserError with a one-line message when the file is missing or foreign."""
+    p = resolve_checkpoint(path)
     if not p.is_file():
         raise UserError(f"no such checkpoint: {p}")
     try:
@@ -54,6 +56,24 @@ def load_checkpoint(path, map_location="cpu") -> dict:
     if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
         raise UserError(f"{p}: not a parksim model checkpoint (format {CHECKPOINT_FORMAT} expected)")
     return ck
+
+
+# what a slim planner file keeps of a training checkpoint (no optimiser, scheduler or scaler state)
+PLANNER_KEYS = ("format", "config", "model", "calibration", "variant", "step", "epoch", "elapsed_s", "best")
+
+
+def export_planner(src, dst, provenance: dict | None = None) -> dict:
+    """Write the planner of checkpoint ``src`` to ``dst`` without its optimiser state (a ``cpu`` SunnyParking:
+    18 MB -> 6 MB), bit for bit the same weights, with ``provenance`` (commands, code version, ...) stored under
+    ``"provenance"``. Returns what it wrote, less the weights. UserError on a missing or foreign ``src``."""
+    ck = load_checkpoint(src)
+    out = {k: ck[k] for k in PLANNER_KEYS if k in ck}
+    out["provenance"] = dict(provenance or {})
+    Path(dst).parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(str(dst) + ".tmp")
+    torch.save(out, tmp)
+    tmp.replace(dst)
+    return {k: v for k, v in out.items() if k not in ("model", "calibration")}
 
 
 def resolve_device(device: str) -> torch.device:

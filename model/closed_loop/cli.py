@@ -62,7 +62,7 @@ def register(subparsers) -> None:
         "orientation error, parking and inference time, and gear shifts against the expert on the same tasks.",
     )
     p.add_argument("--checkpoint", required=True,
-                   help="a checkpoint written by `parksim train`, `expert` for the datagen expert (reference row), "
+                   help="a checkpoint written by `parksim train` or a shipped planner's name (`sunnyparking-cpu`), `expert` for the datagen expert (reference row), "
                         "or `oracle`: a perfect planner -- the expert's own future from the current state in the "
                         "model's output format (30 waypoints at 5 Hz, motion states, valid mask), followed through "
                         "the same controller as a model; no cameras are rendered. Perturbations: "

@@ -343,11 +343,13 @@ def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, w
 
     if is_oracle(checkpoint):
         OracleSpec.parse(checkpoint)  # a bad spec fails here, with a one-line message
-    elif checkpoint != EXPERT and not Path(checkpoint).is_file():
-        raise UserError(f"no such checkpoint: {checkpoint}")
     elif checkpoint != EXPERT:
         from model.predict import load_checkpoint
+        from model.pretrained import resolve_checkpoint
 
+        checkpoint = str(resolve_checkpoint(checkpoint))  # a shipped planner's name -> its file
+        if not Path(checkpoint).is_file():
+            raise UserError(f"no such checkpoint: {checkpoint}")
         load_checkpoint(checkpoint)  # a foreign file fails here, with a one-line message
     triples = [(t.slot, t.spawn, t.seed) for t in tasks]
     size = 1 if checkpoint == EXPERT or is_oracle(checkpoint) else cfg.batch

@@ -263,8 +263,9 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
     from tqdm import tqdm
 
     from model.predict import load_checkpoint
+    from model.pretrained import resolve_checkpoint
 
-    ckpt, data, out = Path(checkpoint), Path(data_dir), Path(out_dir)
+    ckpt, data, out = resolve_checkpoint(checkpoint), Path(data_dir), Path(out_dir)
     if not data.is_dir():
         raise UserError(f"no such data directory: {data}")
     load_checkpoint(ckpt)  # a missing or foreign file fails here, with a one-line message

@@ -22,10 +22,11 @@ def register(subparsers) -> None:
         description="Run a trained planner over every sample of one split of a generated dataset and report "
         "the SunnyParking paper's open-loop metrics, overall and per shot category.",
     )
-    p.add_argument("--checkpoint", required=True, type=Path, help="a checkpoint written by `parksim train`")
+    p.add_argument("--checkpoint", required=True, type=Path,
+                   help="a checkpoint written by `parksim train`, or a shipped planner's name (sunnyparking-cpu)")
     p.add_argument("--data", required=True, type=Path, help="dataset directory (the output of `parksim generate`)")
-    p.add_argument("--split", default="test", choices=("train", "val", "test"),
-                   help="episodes whose metadata `split` is this (default: test)")
+    p.add_argument("--split", default="test", choices=("train", "val", "test", "all"),
+                   help="episodes whose metadata `split` is this, or all of them (default: test)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON (default: a short table)")
     p.add_argument("--dump-predictions", type=Path, metavar="NPZ",
                    help="write pred_xy, gt_xy, pred_yaw, gt_yaw, pred_motion, gt_motion, valid, shots here")
@@ -59,7 +60,9 @@ def _table(result: dict) -> str:
 
 def handler(args: argparse.Namespace) -> int:
     from model.evaluation.evaluate import EvalOptions, evaluate, write_outputs
+    from model.pretrained import resolve_checkpoint
 
+    args.checkpoint = resolve_checkpoint(args.checkpoint)
     if not args.checkpoint.is_file():
         raise UserError(f"checkpoint not found: {args.checkpoint}")
     if not args.data.is_dir():

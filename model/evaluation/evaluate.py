@@ -152,17 +152,18 @@ def load_predictions(path) -> dict[str, np.ndarray]:
 
 def evaluate_planner(planner, data_dir, split: str = "test", opts: EvalOptions = EvalOptions(), opener=None,
                      pattern: str = "*.mcap", cache_dir=None) -> tuple[dict, dict]:
-    """Evaluate a :class:`model.predict.Planner` on the episodes of ``split`` under ``data_dir``.
+    """Evaluate a :class:`model.predict.Planner` on the episodes of ``split`` (``all``: every episode) under
+    ``data_dir``.
 
     ``opener`` / ``pattern`` select the episode reader and files (default: ``datagen.dataset.reader`` on
     ``*.mcap``). Returns (the JSON-ready result, the predictions dict).
     """
     from model.data.dataset import EpisodeDataset, load_split
 
-    if split not in SPLITS:
-        raise UserError(f"unknown split {split!r}; use one of {', '.join(SPLITS)}")
+    if split not in SPLITS and split != "all":
+        raise UserError(f"unknown split {split!r}; use one of {', '.join(SPLITS)} or all")
     try:
-        episodes = load_split(data_dir, split, planner.cfg, cache_dir=cache_dir, workers=opts.workers,
+        episodes = load_split(data_dir, None if split == "all" else split, planner.cfg, cache_dir=cache_dir, workers=opts.workers,
                               opener=opener, progress=opts.progress, pattern=pattern)
     except FileNotFoundError as e:
         raise UserError(str(e)) from None

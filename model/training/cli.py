@@ -107,3 +107,36 @@ def run(args) -> int:
         print(f"trained {summary['variant']} for {summary['steps']} steps in {summary['elapsed_s'] / 60:.1f} min"
               + (f"; best val L2 {best:.3f} m" if best is not None else "") + f" -> {args.out}")
     return 0
+
+
+def register_export(subparsers) -> None:
+    """Add ``parksim export-planner``: a trained checkpoint -> a slim planner file (what ships as pretrained)."""
+    p = subparsers.add_parser("export-planner", help="write a checkpoint's planner without its optimiser state "
+                                                     "(the form model/pretrained ships)")
+    p.add_argument("--checkpoint", required=True, help="a checkpoint written by `parksim train` or `parksim dagger`")
+    p.add_argument("--out", required=True, help="the planner file to write (.pt)")
+    p.add_argument("--provenance", metavar="JSON",
+                   help="a JSON object stored with the planner (data, training and DAgger commands, code version)")
+    p.set_defaults(func=run_export)
+
+
+def run_export(args) -> int:
+    from datagen.dataset.schema import code_version
+    from model.predict import export_planner
+    from parksim.errors import check_out_file, writing
+
+    out = check_out_file(args.out, "--out", formats=(".pt",))
+    provenance = {}
+    if args.provenance:
+        try:
+            provenance = json.loads(args.provenance)
+        except json.JSONDecodeError as e:
+            raise UserError(f"--provenance: not JSON ({e.msg})") from None
+        if not isinstance(provenance, dict):
+            raise UserError("--provenance must be a JSON object")
+    provenance.setdefault("exported_by", code_version())
+    provenance.setdefault("source", str(args.checkpoint))
+    with writing(out, "--out"):
+        meta = export_planner(args.checkpoint, out, provenance)
+    print(f"{meta['variant']} planner (step {meta.get('step')}) -> {out} ({out.stat().st_size / 1e6:.1f} MB)")
+    return 0
