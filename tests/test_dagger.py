@@ -226,3 +226,26 @@ def test_a_round_on_ray_equals_the_local_one(tiny, one_round, run_command):
     assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
     assert json.loads((one_round / "rounds.json").read_text())["rounds"] == \
         json.loads((out / "rounds.json").read_text())["rounds"]
+
+
+@pytest.mark.slow
+def test_collection_feeds_an_ego_input_planner_its_speed_and_gear(tiny, tmp_path, one_torch_thread):
+    """A planner trained with ``DataConfig.ego_inputs`` (the ``closed_loop`` variant) gets the closed loop's own
+    frame -- the car's speed and gear included -- during collection, the same as ``ModelPolicy`` gives it."""
+    from model.closed_loop.runner import ClosedLoopConfig
+    from model.configs import get_config
+    from model.dagger.collect import collect_episode
+    from model.predict import Planner
+    from model.training.train import TrainOptions, train
+    from parksim.tasks import Task, make_scene
+
+    data, _, _ = tiny
+    cfg = get_config("tiny/closed_loop")
+    assert cfg.data.ego_inputs
+    train(cfg, data, tmp_path / "run", TrainOptions(max_steps=1, progress=False, log=lambda *_: None,
+                                                    cache_dir=tmp_path / "cache"))
+    planner = Planner.from_checkpoint(tmp_path / "run" / "checkpoint_last.pt", device="cpu")
+    ccfg = ClosedLoopConfig(max_time=1.0, compare_expert=False)
+    rec = collect_episode(make_scene(Task("0", 0, 1 << 30), ccfg.sim), planner, ccfg, 0.0, [0, 0, 0, 1], 1 << 30)
+    assert len(rec.ticks) >= 4 and not any(tk.expert_acted for tk in rec.ticks)
+    assert all(np.isfinite(tk.pred).all() for tk in rec.ticks)

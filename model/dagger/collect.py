@@ -37,7 +37,7 @@ from model.closed_loop.control import LocalPlan, TrackerState, plan_from_predict
 from model.closed_loop.expert import ExpertPlanningFailed
 from model.closed_loop.oracle import HORIZON, driving_motion, expert_targets
 from model.closed_loop.runner import ClosedLoopConfig, PlannerDriver, Tracker, end_outcome
-from model.data.samples import FutureTargets, target_in_ego
+from model.data.samples import FutureTargets
 from parksim.errors import InvalidSpawn
 from parksim.rollout import Ending, EndRules, Observation, Rollout, run
 from parksim.sim import Simulator
@@ -134,8 +134,9 @@ class MixedPolicy:
     def plan(self, obs: Observation) -> LocalPlan:
         vs = obs.state.vehicle
         pose = np.asarray(vs.pose, dtype=np.float64)
-        images = {n: v.rgb for n, v in obs.cameras.items()}
-        pred = self.model.planner.predict(images, target_in_ego(self.model.goal, pose), self.model.calibration)
+        # the closed loop's own frame (images, target, calibration, and the ego speed and gear that a planner
+        # trained with DataConfig.ego_inputs takes)
+        pred = self.model.planner.predict(*self.model.frame(obs))
         label = safe_expert_targets(self.scene, pose, self.profile, self.label_seed)
         u = self.rng.random()  # drawn every tick, so the draws do not depend on the labels
         expert = bool(u < self.beta and label.valid[0])
