@@ -6,7 +6,8 @@ tracker at 50 Hz, the same ending rules), with :class:`MixedPolicy` as the plann
 it
 
 1. renders the cameras and asks the planner for its prediction (kept for the on-policy ``l2_1s_m``);
-2. labels the state with the expert's own future from there,
+2. labels the state with the expert's own future from there (every ``label_stride``-th tick -- the planner's
+   ``frame_stride``: the loader makes samples of those ticks only -- and every tick the expert acts on),
    :func:`model.closed_loop.oracle.expert_targets` -- the datagen expert driving from the car's
    rear-axle pose at rest, recorded and labelled by the dataset's functions: the dataset's target
    format, made by the code the dataset labels come from;
@@ -114,17 +115,19 @@ def safe_expert_targets(scene: Scene, pose, profile: DriverProfile, seed: int) -
 class MixedPolicy:
     """The planner with the expert in the loop (see the module docstring); a closed-loop planner
     (``plan(obs) -> LocalPlan``, ``cameras = True``, ``render(pose)``) for :class:`PlannerDriver`.
-    ``rng``: the mixing draws; ``label_seed``: the expert's driver seed for every label."""
+    ``rng``: the mixing draws; ``label_seed``: the expert's driver seed for every label; ``label_stride``:
+    label tick k when k % label_stride == 0 or the expert acts there (the others get an empty label)."""
 
     cameras = True
 
     def __init__(self, planner, scene: Scene, beta: float, rng: np.random.Generator, label_seed: int,
-                 profile: DriverProfile, rec: Recording):
+                 profile: DriverProfile, rec: Recording, label_stride: int = 1):
         from model.closed_loop.runner import ModelPolicy
 
         self.model = ModelPolicy(planner, scene)
         self.scene, self.beta, self.rng, self.label_seed, self.profile, self.rec = \
             scene, float(beta), rng, int(label_seed), profile, rec
+        self.label_stride = max(1, int(label_stride))
         self.name = f"dagger[{planner.name}]"
         self.render_s = self.model.render_s
 
@@ -137,8 +140,12 @@ class MixedPolicy:
         # the closed loop's own frame (images, target, calibration, and the ego speed and gear that a planner
         # trained with DataConfig.ego_inputs takes)
         pred = self.model.planner.predict(*self.model.frame(obs))
-        label = safe_expert_targets(self.scene, pose, self.profile, self.label_seed)
         u = self.rng.random()  # drawn every tick, so the draws do not depend on the labels
+        if u < self.beta or len(self.rec.ticks) % self.label_stride == 0:
+            label = safe_expert_targets(self.scene, pose, self.profile, self.label_seed)
+        else:  # a tick that makes no sample and where the planner acts: no expert solve
+            label = FutureTargets(np.zeros((HORIZON, 3), np.float32), np.zeros(HORIZON, np.int8),
+                                  np.zeros(HORIZON, bool))
         expert = bool(u < self.beta and label.valid[0])
         self.rec.ticks.append(Tick(float(obs.state.t), tuple(float(a) for a in (vs.x, vs.y, vs.yaw, vs.v, vs.steer,
                                    vs.accel, vs.yaw_rate)), int(vs.gear), float(obs.info.clearance), label,
@@ -173,7 +180,8 @@ def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, m
     rec.v.append(vs0.v)
     rec.throttle.append(0.0)
     rec.gear.append(int(vs0.gear))
-    policy = MixedPolicy(planner, scene, beta, np.random.default_rng(list(mix_seed)), label_seed, prof, rec)
+    policy = MixedPolicy(planner, scene, beta, np.random.default_rng(list(mix_seed)), label_seed, prof, rec,
+                         label_stride=planner.cfg.data.frame_stride)
     tracker = Tracker(TrackerState(gear=vs0.gear), prof, vcfg, dt, rng, cfg.shift_pause)
     driver = PlannerDriver(policy, tracker, n_sub, vcfg, cfg.reach_tol, cfg.path_fit)
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,

@@ -11,8 +11,8 @@ first use of an episode runs it once through :func:`model.data.features.prepare_
   calibration, split, shots and the source file's size and mtime (written last: its presence marks a
   complete entry); for an on-policy episode (``parksim dagger``, schema 2.1) also the expert's future of
   each sample frame (``label_waypoints`` (S, Q, 3), ``label_motion``, ``label_valid``), which is then the
-  target instead of the episode's own future, and the sample frames are those whose label has a valid
-  first waypoint (every ``frame_stride``-th).
+  target instead of the episode's own future, and the sample frames are the frames k with k % ``frame_stride``
+  == 0 whose label has a valid first waypoint.
 
 ``key`` hashes the reader's schema version and the preprocessing fields of ``DataConfig``, so changing
 either starts a new cache; a changed source file (size or mtime) is re-processed. ``index.json`` keeps
@@ -120,7 +120,8 @@ def preprocess_episode(path: str, prefix: str, cfg: ExperimentConfig, opener) ->
             if fut.waypoints.shape[1] < d.horizon:
                 raise UserError(f"{src.name}: expert labels of {fut.waypoints.shape[1]} waypoints, the config "
                                 f"predicts {d.horizon}")
-            frames = np.flatnonzero(fut.valid[:, 0])[::d.frame_stride].astype(np.int64)
+            every = np.arange(len(fut.valid)) % d.frame_stride == 0  # DAgger labels these ticks (and expert ones)
+            frames = np.flatnonzero(fut.valid[:, 0] & every).astype(np.int64)
             if not len(frames):
                 raise UserError(f"{src.name}: no frame has a valid expert label")
             labels = dict(label_waypoints=fut.waypoints[frames, :d.horizon], label_motion=fut.motion[frames, :d.horizon],
