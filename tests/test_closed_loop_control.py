@@ -7,7 +7,9 @@ import pytest
 
 from model.closed_loop.control import (
     LocalPlan,
+    StopCommit,
     TrackerState,
+    commit_stop,
     make_segment,
     plan_from_prediction,
     segment_path,
@@ -162,3 +164,67 @@ def test_expert_policy_parks_through_the_loop(slot, spawn):
     r = drive(scene, pol, cfg, seed=100)
     assert r.outcome == "success" and r.pos_err_m < 0.1 and r.gear_shifts >= 1, r
     assert pol.replans == 0
+
+
+def _receding_stub_drive(stop_commit: bool, ticks: int = 25) -> tuple[float | None, float]:
+    """A planner that, from every pose, plans 0.8 m forward and then a reverse run: the stop point recedes as
+    the car moves. Returns (where the car first came to rest after moving off [m] or None, distance driven
+    in ``ticks`` 5 Hz ticks [m])."""
+    prof, rng, dt = tracking_profile(), np.random.default_rng(0), 0.02
+    vs, ts, committed = VehicleState(0.0, 0.0, 0.0, v=0.0, gear=Gear.D), TrackerState(gear=Gear.D), None
+    fwd, mf = _line(0.1, 0.8, 5, 1)
+    back, mb = _line(0.7, -3.0, 10, -1)
+    first_rest, moved = None, False
+    for _ in range(ticks):  # 5 Hz ticks of 10 physics steps
+        seg = make_segment(LocalPlan(np.vstack([fwd, back]), np.concatenate([mf, mb])), vs.pose, V)
+        if stop_commit:
+            seg, committed = commit_stop(seg, committed, vs.v == 0.0)
+        for _ in range(10):
+            ts, c = track_step(ts, seg, vs, prof, V, dt, rng)
+            vs = step_vehicle(vs, c, V, dt)
+            moved = moved or vs.v > 0.05
+            if moved and vs.v == 0.0 and first_rest is None:
+                first_rest = vs.x
+    return first_rest, vs.x
+
+
+def test_stop_commit_stops_where_a_receding_stub_first_ended():
+    rest_free, x_free = _receding_stub_drive(False)
+    assert rest_free is None and x_free > 3.0  # without the option the car never stops: it rolls on
+    rest, x = _receding_stub_drive(True)
+    assert rest == pytest.approx(0.8, abs=0.1)  # with it, the car stops where the first stub ended
+    assert x < x_free  # (and from rest plans afresh: this planner's stubs then move it on, stop by stop)
+
+
+def test_commit_stop_rules():
+    fwd, mf = _line(0.0, 2.0, 9, 1)
+    seg = make_segment(LocalPlan(fwd, mf), [0.0, 0.0, 0.0], V)
+    near = StopCommit(1, (1.0, 0.0))
+    cut, kept = commit_stop(seg, near, standing=False)
+    assert kept == near and cut.stop_s == pytest.approx(1.0, abs=0.06) and cut.ref is seg.ref
+    again, new = commit_stop(seg, near, standing=True)  # standing releases: the new stop point binds
+    assert again is seg and new.xy == pytest.approx((seg.ref.poses[-1, 0], seg.ref.poses[-1, 1]))
+    other, new = commit_stop(seg, StopCommit(-1, (1.0, 0.0)), standing=False)  # another direction
+    assert other is seg and new.direction == 1
+    far, new = commit_stop(seg, StopCommit(1, (1.0, 3.0)), standing=False)  # off the new path: no longer binds
+    assert far is seg and new.xy[0] == pytest.approx(seg.ref.poses[-1, 0])
+    assert commit_stop(None, near, standing=False) == (None, near)
+
+
+def test_cusp_geometry_ends_a_run_where_its_waypoints_turn_back():
+    # reverse 0.19 m, but the fifth reverse-labelled waypoint already lies 0.17 m ahead (the next, forward run)
+    x = np.array([-0.05, -0.09, -0.13, -0.19, 0.17, 0.53, 0.9, 1.3])
+    poses = np.column_stack([x, np.zeros(8), np.zeros(8)])
+    motion = np.array([-1, -1, -1, -1, -1, 1, 1, 1], np.int8)
+    # by the labels alone the run folds back past the car, which then counts it as driven -- and as the
+    # forward run that follows starts behind the fold, the plan says "stand" (a deadlock seen in closed loop)
+    assert segment_path(LocalPlan(poses, motion)) is None
+    d, xy, t, stops = segment_path(LocalPlan(poses, motion), cusp_geometry=True)
+    assert d == -1 and stops and xy[-1, 0] == pytest.approx(-0.19) and (np.diff(xy[:, 0]) < 0).all()
+    # without headings (a planner that predicts none) the labels alone decide
+    no_yaw = poses.copy()
+    no_yaw[:, 2] = np.nan
+    assert segment_path(LocalPlan(no_yaw, motion), cusp_geometry=True) is None
+    # a run whose waypoints all go its way is not cut
+    fwd, mf = _line(0.2, 3.0, 12, 1)
+    assert len(segment_path(LocalPlan(fwd, mf), cusp_geometry=True)[1]) == len(segment_path(LocalPlan(fwd, mf))[1])

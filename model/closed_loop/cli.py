@@ -80,6 +80,14 @@ def register(subparsers) -> None:
     add_ray_arg(p, "--video must then be storage every node sees; the checkpoint travels through Ray's object "
                    "store")
     p.add_argument("--max-time", type=float, default=60.0, help="time limit per task, simulated s (default 60)")
+    p.add_argument("--stop-commit", action="store_true",
+                   help="follower option: a planned stop point holds until the car has stood still, so a stop "
+                        "point that recedes as the car approaches it cannot keep the car rolling (off by default; "
+                        "report it as its own row)")
+    p.add_argument("--cusp-geometry", action="store_true",
+                   help="follower option: a direction run also ends where its waypoints step back against it "
+                        "along the planner's headings (a motion label lagging the geometry at a cusp); off by "
+                        "default, its own row")
     p.add_argument("--settle-time", type=float, default=6.0,
                    help="end a task once the car has stood still this long, s (default 6)")
     p.add_argument("--driver", default="steady",
@@ -128,7 +136,8 @@ def handler(args: argparse.Namespace) -> int:
         check_out_file(args.report, "--report", make_parent=True)
     cfg = ClosedLoopConfig(max_time=args.max_time, settle_time=args.settle_time, driver=args.driver,
                            compare_expert=not args.no_expert and args.checkpoint != EXPERT,
-                           video_dir=args.video, device=_device(args), batch=args.batch)
+                           video_dir=args.video, device=_device(args), batch=args.batch,
+                           stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry)
     tasks = tasks_for(slots, spawns, seeds)
     from parksim.config import SimConfig
 

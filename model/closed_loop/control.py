@@ -32,7 +32,16 @@ Rules where the planner's output is ambiguous (documented choices):
   and clipped to the car's lock;
 * a path shorter than 5 cm means "stand": the car holds on the brake; so does a plan whose every run
   has been reached (the predicted end);
-* the speed profile aims ``STOP_LEAD`` (5 cm) before the stop point, what the brake lag adds back.
+* the speed profile aims ``STOP_LEAD`` (5 cm) before the stop point, what the brake lag adds back;
+* option ``cusp_geometry`` (``ClosedLoopConfig.cusp_geometry``, off by default): a run also ends where its
+  waypoints step back against its direction along the planner's own headings -- a motion label that lags
+  the geometry at a cusp (one waypoint of the next run still labelled with this one) otherwise folds
+  the run back on itself, and the car, projected onto the fold, stands at what it takes for the end;
+* option ``stop_commit`` (``ClosedLoopConfig.stop_commit``, off by default): a stop point, once planned,
+  holds until the car has stood still (:func:`commit_stop`). A planner whose stop point recedes as the car
+  approaches it (a short forward stub before a cusp, predicted again from every new pose) otherwise
+  keeps the car rolling into whatever lies ahead; with the option it stops where it first meant to,
+  then plans afresh from rest.
 """
 
 from __future__ import annotations
@@ -143,16 +152,43 @@ def _ahead(xy: np.ndarray, d: int) -> tuple[float, int]:
     return rem, j + 1
 
 
-def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL) -> tuple[int, np.ndarray, np.ndarray, bool] | None:
+def _split_by_geometry(runs: list[tuple[int, int]], m: np.ndarray, poses: np.ndarray) -> list[tuple[int, int]]:
+    """Each run cut before its first waypoint that steps against the run's direction by more than
+    ``CUSP_STEP`` along the planner's heading there (the waypoint then begins a run of its own): a motion
+    label that lags the geometry at a cusp otherwise makes the run fold back on itself."""
+    out = []
+    for a, b in runs:
+        while b > a:
+            st = np.diff(poses[a:b + 1, :2], axis=0)
+            yaw = poses[a + 1:b + 1, 2]
+            back = np.flatnonzero(int(m[a]) * (st[:, 0] * np.cos(yaw) + st[:, 1] * np.sin(yaw)) < -CUSP_STEP)
+            if not len(back):
+                break
+            out.append((a, a + int(back[0])))
+            a = a + int(back[0]) + 1
+        out.append((a, b))
+    return out
+
+
+CUSP_STEP = 0.02  # m, a step this far against the run's direction ends the run (cusp_geometry)
+
+
+def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: bool = False
+                 ) -> tuple[int, np.ndarray, np.ndarray, bool] | None:
     """The direction run of ``plan`` to drive now, in ``base_link``: ``(direction, xy (K, 2), t (K,),
     ends_in_stop)`` -- the car's position (row 0, ``t = 0``) and the run's waypoints still ahead of it,
     with ``t`` their waypoint index (the prediction's time axis) -- or None when the plan says stand.
-    A leading run is skipped only when it reaches no more than ``reach_tol`` ahead of the car."""
+    A leading run is skipped only when it reaches no more than ``reach_tol`` ahead of the car. With
+    ``cusp_geometry`` (and the planner's headings) runs also end where the waypoints turn back
+    (:func:`_split_by_geometry`)."""
     if len(plan.poses) == 0:
         return None
     m = _smooth_motion(plan.motion)
     runs = _runs(m)
-    xy_all = np.asarray(plan.poses, dtype=np.float64)[:, :2]
+    poses = np.asarray(plan.poses, dtype=np.float64)
+    if cusp_geometry and np.isfinite(poses[:, 2]).all():
+        runs = _split_by_geometry(runs, m, poses)
+    xy_all = poses[:, :2]
     for i, (a, b) in enumerate(runs):  # noqa: B007 (i names the run driven, read after the loop)
         d = int(m[a])
         rem, first = _ahead(xy_all[a:b + 1], d)
@@ -276,10 +312,10 @@ def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE
 
 
 def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: float = REACH_TOL, fit: str = "polyline",
-                 use_yaw: bool = True) -> Segment | None:
+                 use_yaw: bool = True, cusp_geometry: bool = False) -> Segment | None:
     """:func:`segment_path` fitted (:func:`fit_path`) and turned into a followable :class:`Segment` in
     ``map`` (``pose_map``: the rear-axle pose at which the plan was made), or None to stand."""
-    sp = segment_path(plan, reach_tol)
+    sp = segment_path(plan, reach_tol, cusp_geometry)
     if sp is None:
         return None
     d, xy, t, stops = sp
@@ -295,6 +331,48 @@ def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: floa
     ref = SegmentRef(poses, s, k, np.arctan(vcfg.wheelbase * k), d)
     stop_s = ref.length if stops else ref.length + OPEN_END_EXTRA
     return Segment(ref, float(stop_s))
+
+
+COMMIT_LATERAL = 0.5  # m, a committed stop point farther than this from the new path no longer binds
+COMMIT_TOL = 0.05  # m, a new stop point this much beyond the committed one is cut back to it
+
+
+@dataclass(frozen=True)
+class StopCommit:
+    """A stop point the follower has committed to: travel ``direction`` (+1 / -1) and ``xy`` (2,) in map."""
+
+    direction: int
+    xy: tuple
+
+
+def commit_stop(seg: Segment | None, committed: StopCommit | None, standing: bool
+                ) -> tuple[Segment | None, StopCommit | None]:
+    """The ``stop_commit`` rule for one tick: ``(segment to follow, commitment after the tick)``.
+
+    Standing still releases the commitment. Otherwise a new segment in the committed direction whose stop
+    point lies more than ``COMMIT_TOL`` beyond the committed one (measured along the new path, at its
+    vertex nearest the committed point, when that is within ``COMMIT_LATERAL``) is cut back to stop there;
+    a nearer stop point becomes the commitment. A segment in the other direction, or the first one after
+    standing, commits to its own stop point (an open end commits to nothing). ``None`` (stand) keeps the
+    commitment."""
+    if standing:
+        committed = None
+    if seg is None:
+        return None, committed
+    stops = seg.stop_s <= seg.ref.length + 1e-9
+    if committed is not None and committed.direction == seg.direction:
+        d = np.hypot(*(seg.ref.poses[:, :2] - np.asarray(committed.xy)).T)
+        j = int(np.argmin(d))
+        if d[j] <= COMMIT_LATERAL:
+            s_c = float(seg.ref.s[j])
+            if seg.stop_s > s_c + COMMIT_TOL:
+                return Segment(seg.ref, s_c), committed
+            if stops:
+                return seg, StopCommit(seg.direction, tuple(map(float, seg.ref.poses[-1, :2])))
+            return seg, committed
+    if stops:
+        return seg, StopCommit(seg.direction, tuple(map(float, seg.ref.poses[-1, :2])))
+    return seg, None
 
 
 @dataclass(frozen=True)

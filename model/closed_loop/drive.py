@@ -20,7 +20,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from datagen.driving.episode import motion_shots
-from model.closed_loop.control import LocalPlan, TrackerState, make_segment, track_step, tracking_profile
+from model.closed_loop.control import (
+    LocalPlan,
+    TrackerState,
+    commit_stop,
+    make_segment,
+    track_step,
+    tracking_profile,
+)
 from model.closed_loop.expert import ExpertPlanningFailed
 from model.closed_loop.results import DriveResult
 from parksim.footprint import body_centre
@@ -116,9 +123,12 @@ class PlannerDriver:
     :class:`ExpertPlanningFailed` ends the episode (``planner_failure``). ``call_s``: wall time of each
     call [s] (a planner that renders adds its last ``render_s``)."""
 
-    def __init__(self, planner, tracker: Tracker, period: int, vcfg, reach_tol: float, path_fit: str):
+    def __init__(self, planner, tracker: Tracker, period: int, vcfg, reach_tol: float, path_fit: str,
+                 stop_commit: bool = False, cusp_geometry: bool = False):
         self.planner, self.tracker, self.period = planner, tracker, period
         self.vcfg, self.reach_tol, self.path_fit = vcfg, reach_tol, path_fit
+        self.stop_commit, self.committed = bool(stop_commit), None
+        self.cusp_geometry = bool(cusp_geometry)
         self.cameras = bool(getattr(planner, "cameras", False))
         self.call_s: list[float] = []
 
@@ -133,7 +143,10 @@ class PlannerDriver:
     def follow(self, obs: Observation, plan: LocalPlan, call_s: float) -> Follow:
         """The tick's action for ``plan`` (made elsewhere, e.g. in a batch, in ``call_s`` seconds)."""
         self.call_s.append(call_s + (self.planner.render_s[-1] if self.cameras else 0.0))
-        seg = make_segment(plan, obs.state.vehicle.pose, self.vcfg, self.reach_tol, self.path_fit)
+        seg = make_segment(plan, obs.state.vehicle.pose, self.vcfg, self.reach_tol, self.path_fit,
+                           cusp_geometry=self.cusp_geometry)
+        if self.stop_commit:
+            seg, self.committed = commit_stop(seg, self.committed, obs.state.vehicle.v == 0.0)
         return self.tracker.follow(seg, plan)
 
 
@@ -166,7 +179,7 @@ def _setup(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int, trace: Trace 
     rng = np.random.default_rng([seed, scene.slot.index, scene.task.spawn, 77])
     st = sim.initial_state()
     tracker = Tracker(TrackerState(gear=st.vehicle.gear), tracking_profile(cfg.driver), vcfg, dt, rng, cfg.shift_pause)
-    driver = PlannerDriver(policy, tracker, n_sub, vcfg, cfg.reach_tol, cfg.path_fit)
+    driver = PlannerDriver(policy, tracker, n_sub, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry)
     speeds = [0.0]
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
                      outbound_radius=cfg.outbound_radius)

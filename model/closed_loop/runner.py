@@ -85,7 +85,11 @@ class ClosedLoopConfig:
     ``reach_tol``: the tracker's cusp rule -- a leading run whose end lies no more than this ahead of
     the car is reached and the next run is driven (:func:`model.closed_loop.control.segment_path`);
     ``path_fit``: how the tracker draws the run through the waypoints (``polyline`` or ``spline``,
-    :func:`model.closed_loop.control.fit_path`); ``driver``: the datagen driver
+    :func:`model.closed_loop.control.fit_path`); ``stop_commit``: the follower keeps a planned stop point
+    until the car has stood still (:func:`model.closed_loop.control.commit_stop`; off by default, a
+    follower option reported in its own row); ``cusp_geometry``: runs also end where the waypoints turn back
+    along the planner's headings (:func:`model.closed_loop.control.segment_path`; off by default, likewise);
+    ``driver``: the datagen driver
     profile whose tracking settings (and, for the expert, route preferences) are used;
     ``compare_expert``: also drive the expert on each model task; ``video_dir``: write a replay of
     each failed task there; ``device``: torch device of the planner; ``expert_max_replans``: the expert's
@@ -102,6 +106,8 @@ class ClosedLoopConfig:
     min_segment: float = 0.15
     reach_tol: float = 0.05
     path_fit: str = "savgol"
+    stop_commit: bool = False
+    cusp_geometry: bool = False
     driver: str = "steady"
     sim_preset: str = "default"
     compare_expert: bool = True

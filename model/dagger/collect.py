@@ -183,7 +183,7 @@ def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, m
     policy = MixedPolicy(planner, scene, beta, np.random.default_rng(list(mix_seed)), label_seed, prof, rec,
                          label_stride=planner.cfg.data.frame_stride)
     tracker = Tracker(TrackerState(gear=vs0.gear), prof, vcfg, dt, rng, cfg.shift_pause)
-    driver = PlannerDriver(policy, tracker, n_sub, vcfg, cfg.reach_tol, cfg.path_fit)
+    driver = PlannerDriver(policy, tracker, n_sub, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry)
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
                      outbound_radius=cfg.outbound_radius)
     try:
