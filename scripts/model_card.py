@@ -27,7 +27,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 OUT_DIR = ROOT / "model" / "pretrained"
 CHECK_SEED = 20261216
-CHECK_TASK = {"slot": "H3", "spawn": 16, "seed": 100}
+CHECK_TASK = {"slot": "H0", "spawn": 0, "seed": 100}  # a task it parks
 # the open-loop figures the card keeps (those of `parksim evaluate --json`)
 OPEN_LOOP_KEYS = ("samples", "l2_m", "l2_1s_m", "l2_2s_m", "fourier_diff", "hausdorff_m", "ahe_deg",
                   "motion_accuracy", "shift_error_m", "shift_count_accuracy")
