@@ -132,6 +132,11 @@ class PlannerDriver:
         self.cameras = bool(getattr(planner, "cameras", False))
         self.call_s: list[float] = []
 
+    @classmethod
+    def for_config(cls, planner, tracker: Tracker, period: int, vcfg, cfg: ClosedLoopConfig) -> PlannerDriver:
+        """The driver with the follower settings of ``cfg`` (cusp rule, path fit, follower options)."""
+        return cls(planner, tracker, period, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry)
+
     def act(self, obs: Observation) -> Follow | PolicyEnd:
         t0 = time.perf_counter()
         try:
@@ -179,7 +184,7 @@ def _setup(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int, trace: Trace 
     rng = np.random.default_rng([seed, scene.slot.index, scene.task.spawn, 77])
     st = sim.initial_state()
     tracker = Tracker(TrackerState(gear=st.vehicle.gear), tracking_profile(cfg.driver), vcfg, dt, rng, cfg.shift_pause)
-    driver = PlannerDriver(policy, tracker, n_sub, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry)
+    driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg)
     speeds = [0.0]
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
                      outbound_radius=cfg.outbound_radius)

@@ -102,6 +102,11 @@ class Recording:
         return np.asarray(out)
 
 
+def no_label() -> FutureTargets:
+    """A label with no valid waypoint: the frame makes no sample."""
+    return FutureTargets(np.zeros((HORIZON, 3), np.float32), np.zeros(HORIZON, np.int8), np.zeros(HORIZON, bool))
+
+
 def safe_expert_targets(scene: Scene, pose, profile: DriverProfile, seed: int) -> FutureTargets:
     """:func:`expert_targets`, with a state the expert cannot start from (a footprint in contact, no
     plan) labelled as nothing valid: such a state makes no sample. A wrapper here, so the oracle module
@@ -109,7 +114,7 @@ def safe_expert_targets(scene: Scene, pose, profile: DriverProfile, seed: int) -
     try:
         return expert_targets(scene, pose, profile, seed)
     except (InvalidSpawn, ExpertPlanningFailed):
-        return FutureTargets(np.zeros((HORIZON, 3), np.float32), np.zeros(HORIZON, np.int8), np.zeros(HORIZON, bool))
+        return no_label()
 
 
 class MixedPolicy:
@@ -144,8 +149,7 @@ class MixedPolicy:
         if u < self.beta or len(self.rec.ticks) % self.label_stride == 0:
             label = safe_expert_targets(self.scene, pose, self.profile, self.label_seed)
         else:  # a tick that makes no sample and where the planner acts: no expert solve
-            label = FutureTargets(np.zeros((HORIZON, 3), np.float32), np.zeros(HORIZON, np.int8),
-                                  np.zeros(HORIZON, bool))
+            label = no_label()
         expert = bool(u < self.beta and label.valid[0])
         self.rec.ticks.append(Tick(float(obs.state.t), tuple(float(a) for a in (vs.x, vs.y, vs.yaw, vs.v, vs.steer,
                                    vs.accel, vs.yaw_rate)), int(vs.gear), float(obs.info.clearance), label,
@@ -183,7 +187,7 @@ def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, m
     policy = MixedPolicy(planner, scene, beta, np.random.default_rng(list(mix_seed)), label_seed, prof, rec,
                          label_stride=planner.cfg.data.frame_stride)
     tracker = Tracker(TrackerState(gear=vs0.gear), prof, vcfg, dt, rng, cfg.shift_pause)
-    driver = PlannerDriver(policy, tracker, n_sub, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry)
+    driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg)
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
                      outbound_radius=cfg.outbound_radius)
     try:
