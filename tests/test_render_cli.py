@@ -1,7 +1,6 @@
 """``parksim render`` and the mesh export, called through their argparse handlers."""
 
 import argparse
-import os
 
 import cv2
 import numpy as np
@@ -10,7 +9,6 @@ import trimesh
 
 from parksim.errors import UserError
 from parksim.render.cli import add_render_command, export_mesh
-from parksim.render.gl import RendererUnavailable, create_context
 from parksim.tasks import Task, make_scene
 
 
@@ -20,17 +18,8 @@ def parse(argv):
     return parser.parse_args(argv)
 
 
-def needs_gl():
-    try:
-        create_context().release()
-    except RendererUnavailable as e:
-        if os.environ.get("CI"):
-            raise
-        pytest.skip(f"no headless EGL here: {e}")
-
-
+@pytest.mark.usefixtures("needs_renderer")
 def test_render_writes_a_labelled_mosaic(tmp_path):
-    needs_gl()
     out = tmp_path / "views.png"
     args = parse(["render", "--slot", "H3", "--spawn", "5", "--seed", "2", "--out", str(out), "--bev"])
     assert args.func(args) == 0
