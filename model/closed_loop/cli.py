@@ -88,6 +88,10 @@ def register(subparsers) -> None:
                    help="follower option: a direction run also ends where its waypoints step back against it "
                         "along the planner's headings (a motion label lagging the geometry at a cusp); off by "
                         "default, its own row")
+    p.add_argument("--guard", action="store_true",
+                   help="follower option: stop short of obstacles the depth cameras see in the followed path "
+                        "(parking sensors / emergency braking beneath the planner; model.closed_loop.guard); off "
+                        "by default, its own row")
     p.add_argument("--settle-time", type=float, default=6.0,
                    help="end a task once the car has stood still this long, s (default 6)")
     p.add_argument("--driver", default="steady",
@@ -137,7 +141,8 @@ def handler(args: argparse.Namespace) -> int:
     cfg = ClosedLoopConfig(max_time=args.max_time, settle_time=args.settle_time, driver=args.driver,
                            compare_expert=not args.no_expert and args.checkpoint != EXPERT,
                            video_dir=args.video, device=_device(args), batch=args.batch,
-                           stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry)
+                           stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry,
+                           guard=args.guard)
     tasks = tasks_for(slots, spawns, seeds)
     from parksim.config import SimConfig
 

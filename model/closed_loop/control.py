@@ -173,14 +173,15 @@ def _split_by_geometry(runs: list[tuple[int, int]], m: np.ndarray, poses: np.nda
 CUSP_STEP = 0.02  # m, a step this far against the run's direction ends the run (cusp_geometry)
 
 
-def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: bool = False
+def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: bool = False, skip: int = 0
                  ) -> tuple[int, np.ndarray, np.ndarray, bool] | None:
     """The direction run of ``plan`` to drive now, in ``base_link``: ``(direction, xy (K, 2), t (K,),
     ends_in_stop)`` -- the car's position (row 0, ``t = 0``) and the run's waypoints still ahead of it,
     with ``t`` their waypoint index (the prediction's time axis) -- or None when the plan says stand.
     A leading run is skipped only when it reaches no more than ``reach_tol`` ahead of the car. With
     ``cusp_geometry`` (and the planner's headings) runs also end where the waypoints turn back
-    (:func:`_split_by_geometry`)."""
+    (:func:`_split_by_geometry`). ``skip``: that many runs still ahead are passed over as if driven (the
+    guard's rule for a run the car cannot drive: :mod:`model.closed_loop.guard`)."""
     if len(plan.poses) == 0:
         return None
     m = _smooth_motion(plan.motion)
@@ -193,7 +194,9 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: b
         d = int(m[a])
         rem, first = _ahead(xy_all[a:b + 1], d)
         if rem > reach_tol:
-            break
+            if skip <= 0:
+                break
+            skip -= 1
     else:
         return None  # every run reached: the end of the plan
     body = xy_all[a + first:b + 1]
@@ -312,10 +315,11 @@ def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE
 
 
 def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: float = REACH_TOL, fit: str = "polyline",
-                 use_yaw: bool = True, cusp_geometry: bool = False) -> Segment | None:
+                 use_yaw: bool = True, cusp_geometry: bool = False, skip: int = 0) -> Segment | None:
     """:func:`segment_path` fitted (:func:`fit_path`) and turned into a followable :class:`Segment` in
-    ``map`` (``pose_map``: the rear-axle pose at which the plan was made), or None to stand."""
-    sp = segment_path(plan, reach_tol, cusp_geometry)
+    ``map`` (``pose_map``: the rear-axle pose at which the plan was made), or None to stand (``skip``: see
+    :func:`segment_path`)."""
+    sp = segment_path(plan, reach_tol, cusp_geometry, skip)
     if sp is None:
         return None
     d, xy, t, stops = sp

@@ -21,6 +21,7 @@ import numpy as np
 
 from datagen.driving.episode import motion_shots
 from model.closed_loop.control import (
+    MIN_PATH,
     LocalPlan,
     TrackerState,
     commit_stop,
@@ -29,6 +30,7 @@ from model.closed_loop.control import (
     tracking_profile,
 )
 from model.closed_loop.expert import ExpertPlanningFailed
+from model.closed_loop.guard import guard_segment, obstacle_points
 from model.closed_loop.results import DriveResult
 from parksim.footprint import body_centre
 from parksim.geometry import pose_from_frame, wrap_angle
@@ -124,18 +126,24 @@ class PlannerDriver:
     call [s] (a planner that renders adds its last ``render_s``)."""
 
     def __init__(self, planner, tracker: Tracker, period: int, vcfg, reach_tol: float, path_fit: str,
-                 stop_commit: bool = False, cusp_geometry: bool = False):
+                 stop_commit: bool = False, cusp_geometry: bool = False, guard: bool = False):
         self.planner, self.tracker, self.period = planner, tracker, period
         self.vcfg, self.reach_tol, self.path_fit = vcfg, reach_tol, path_fit
         self.stop_commit, self.committed = bool(stop_commit), None
         self.cusp_geometry = bool(cusp_geometry)
         self.cameras = bool(getattr(planner, "cameras", False))
+        if guard and not self.cameras:
+            raise ValueError("the guard senses with the cameras: the planner must render them (cameras = True)")
+        self.guard = bool(guard)
+        self.guard_stops = 0  # ticks at which the guard moved the stop point back
+        self.guard_skips = 0  # ticks at which it passed over a run the standing car could not drive
         self.call_s: list[float] = []
 
     @classmethod
     def for_config(cls, planner, tracker: Tracker, period: int, vcfg, cfg: ClosedLoopConfig) -> PlannerDriver:
         """The driver with the follower settings of ``cfg`` (cusp rule, path fit, follower options)."""
-        return cls(planner, tracker, period, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry)
+        return cls(planner, tracker, period, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry,
+                   cfg.guard)
 
     def act(self, obs: Observation) -> Follow | PolicyEnd:
         t0 = time.perf_counter()
@@ -152,7 +160,26 @@ class PlannerDriver:
                            cusp_geometry=self.cusp_geometry)
         if self.stop_commit:
             seg, self.committed = commit_stop(seg, self.committed, obs.state.vehicle.v == 0.0)
+        if self.guard and seg is not None:
+            seg = self._guarded(obs, plan, seg)
         return self.tracker.follow(seg, plan)
+
+    def _guarded(self, obs: Observation, plan: LocalPlan, seg):
+        """The guard's segment (:mod:`model.closed_loop.guard`): ``seg`` stopped short of what the cameras
+        sense; a run the standing car cannot drive at all counts as driven, and the plan's next run is
+        followed instead (the cusp comes early, where the way ends), itself guarded."""
+        vs = obs.state.vehicle
+        pts = obstacle_points(obs.cameras, self.planner.calibration)
+        guarded = guard_segment(seg, pts, vs.pose, self.vcfg)
+        self.guard_stops += guarded is not seg
+        if guarded.stop_s < MIN_PATH and vs.v == 0.0:
+            nxt = make_segment(plan, vs.pose, self.vcfg, self.reach_tol, self.path_fit,
+                               cusp_geometry=self.cusp_geometry, skip=1)
+            nxt = guard_segment(nxt, pts, vs.pose, self.vcfg)
+            if nxt is not None and nxt.stop_s >= MIN_PATH:
+                self.guard_skips += 1
+                return nxt
+        return guarded
 
 
 def drive(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int = 0, trace: Trace | None = None) -> DriveResult:
@@ -210,4 +237,4 @@ def _drive_result(scene: Scene, cfg: ClosedLoopConfig, end, driver: PlannerDrive
         reason = f"left the lot / the {cfg.outbound_radius:g} m area at t={st.t:.2f} s"
     n_shots, shifts = motion_shots(np.asarray(speeds))
     return DriveResult(outcome, reason, round(st.t, 6), info.pos_err, math.degrees(info.yaw_err), shifts, n_shots,
-                       tuple(driver.call_s), (v.x, v.y, v.yaw), v.v)
+                       tuple(driver.call_s), (v.x, v.y, v.yaw), v.v, driver.guard_stops)

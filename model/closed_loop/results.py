@@ -30,7 +30,8 @@ class DriveResult:
     """One drive of a policy on a task: the outcome (one of :data:`OUTCOMES`) and why, the sim time
     [s] at the end, the final position [m] / heading [deg] errors to the goal, gear shifts and shots of
     the driven speed, the policy calls and their wall times [s], the final rear-axle pose (x, y [m],
-    yaw [rad]) and speed [m/s]."""
+    yaw [rad]) and speed [m/s]; ``guard_stops``: the ticks at which the follower's guard moved the stop
+    point back (0 without the guard)."""
 
     outcome: str
     reason: str
@@ -42,6 +43,7 @@ class DriveResult:
     call_s: tuple[float, ...]
     final_pose: tuple[float, float, float]
     final_speed: float
+    guard_stops: int = 0
 
     def __post_init__(self) -> None:
         if self.outcome not in OUTCOMES:
@@ -60,7 +62,8 @@ class DriveResult:
                 "parking_time_s": self.parking_time_s, "pos_err_m": self.pos_err_m, "yaw_err_deg": self.yaw_err_deg,
                 "gear_shifts": self.gear_shifts, "n_shots": self.n_shots, "policy_calls": self.policy_calls,
                 "call_ms_mean": _ms_mean(self.call_s), "call_ms_max": _ms_max(self.call_s),
-                "final_pose": list(self.final_pose), "final_speed": self.final_speed}
+                "final_pose": list(self.final_pose), "final_speed": self.final_speed,
+                "guard_stops": self.guard_stops}
 
 
 @dataclass(frozen=True)

@@ -89,6 +89,8 @@ class ClosedLoopConfig:
     until the car has stood still (:func:`model.closed_loop.control.commit_stop`; off by default, a
     follower option reported in its own row); ``cusp_geometry``: runs also end where the waypoints turn back
     along the planner's headings (:func:`model.closed_loop.control.segment_path`; off by default, likewise);
+    ``guard``: the follower stops short of obstacles its depth cameras see in the followed path
+    (:mod:`model.closed_loop.guard`; off by default, likewise; the oracle then renders the cameras too);
     ``driver``: the datagen driver
     profile whose tracking settings (and, for the expert, route preferences) are used;
     ``compare_expert``: also drive the expert on each model task; ``video_dir``: write a replay of
@@ -108,6 +110,7 @@ class ClosedLoopConfig:
     path_fit: str = "savgol"
     stop_commit: bool = False
     cusp_geometry: bool = False
+    guard: bool = False
     driver: str = "steady"
     sim_preset: str = "default"
     compare_expert: bool = True
@@ -156,23 +159,19 @@ def tasks_for(slots: str | list[str], spawns, seeds) -> list[Task]:
 
 
 # ---------------------------------------------------------------------------------------------- policies
-class ModelPolicy:
-    """A trained planner behind the loop: asks for the cameras (rendered by :meth:`render`, which the
-    loop calls) and calls ``Planner.predict``. ``render_s`` / ``infer_s``: wall times [s] per tick."""
+class CameraRig:
+    """The car's four cameras for a policy: :meth:`render` (which the loop calls at each tick, timed in
+    ``render_s`` [s]) and their ``calibration`` (name -> :class:`model.data.features.CameraModel`)."""
 
     cameras = True
 
-    def __init__(self, planner, scene: Scene):
+    def __init__(self, scene: Scene):
         from model.data.features import CameraModel
         from parksim.render import Renderer
 
-        self.planner = planner
-        self.name = planner.name
         self.renderer = Renderer(scene)
         self.calibration = {c.name: CameraModel(c.width, c.height, c.K, c.T_base_cam) for c in self.renderer.rig}
-        self.goal = scene.goal.as_array()
         self.render_s: list[float] = []
-        self.infer_s: list[float] = []
 
     def render(self, pose) -> dict:
         """The four camera views at rear-axle ``pose`` (map), timed."""
@@ -180,6 +179,33 @@ class ModelPolicy:
         views = self.renderer.render(pose)
         self.render_s.append(time.perf_counter() - t0)
         return views
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+class SensingPolicy(CameraRig):
+    """A policy that plans without cameras (the oracle) on a car that has them: for the follower's guard,
+    which senses with their depth images. ``plan`` is the wrapped policy's."""
+
+    def __init__(self, policy, scene: Scene):
+        super().__init__(scene)
+        self.policy, self.name = policy, policy.name
+
+    def plan(self, obs: Observation) -> LocalPlan:
+        return self.policy.plan(obs)
+
+
+class ModelPolicy(CameraRig):
+    """A trained planner behind the loop: asks for the cameras (rendered by :meth:`render`, which the
+    loop calls) and calls ``Planner.predict``. ``render_s`` / ``infer_s``: wall times [s] per tick."""
+
+    def __init__(self, planner, scene: Scene):
+        super().__init__(scene)
+        self.planner = planner
+        self.name = planner.name
+        self.goal = scene.goal.as_array()
+        self.infer_s: list[float] = []
 
     def frame(self, obs: Observation) -> tuple:
         """The planner's frame of this tick: ``(images, target in base_link, calibration, ego)``, ``ego`` =
@@ -195,9 +221,6 @@ class ModelPolicy:
         pred = self.planner.predict(*frame)
         self.infer_s.append(time.perf_counter() - t1)
         return plan_from_prediction(pred.waypoints, pred.motion, pred.valid)
-
-    def close(self) -> None:
-        self.renderer.close()
 
 
 def calibration_mismatch(planner, calibration: dict, tol: float = 1e-6) -> bool:
@@ -240,7 +263,7 @@ def _expert(scene: Scene, cfg: ClosedLoopConfig) -> ExpertPolicy:
 def _expert_run(scene: Scene, cfg: ClosedLoopConfig, seed: int) -> ExpertRun:
     """The expert on the same task: the comparison row of a model's (or the oracle's) result."""
     try:
-        e = drive(scene, _expert(scene, cfg), cfg, seed)
+        e = drive(scene, _expert(scene, cfg), replace(cfg, guard=False), seed)  # the expert's own follower
         return ExpertRun(e.outcome, e.gear_shifts, e.time_s, e.reason)
     except ExpertPlanningFailed as err:
         return ExpertRun("planner_failure", None, 0.0, str(err))
@@ -279,7 +302,12 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> TaskRe
         except ExpertPlanningFailed as e:
             return TaskResult(**who, policy=spec.name, outcome="planner_failure", reason=str(e),
                               wall_s=time.perf_counter() - t_wall)
-        d = drive(scene, policy, cfg, int(seed), trace)
+        sensing = SensingPolicy(policy, scene) if cfg.guard else None
+        try:
+            d = drive(scene, sensing or policy, cfg, int(seed), trace)
+        finally:
+            if sensing is not None:
+                sensing.close()
         res = TaskResult(**who, policy=spec.name, outcome=d.outcome, reason=d.reason, drive=d, replans=policy.replans,
                          expert=_expert_run(scene, cfg, int(seed)) if cfg.compare_expert else None)
     else:

@@ -47,6 +47,13 @@ def register(subparsers) -> None:
     add_ray_arg(p, "the collection rollouts and probes run there; --out must then be storage every node sees")
     p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
     p.add_argument("--seed", type=int, default=0, help="run seed: tasks, scene seeds and mixing draws (default 0)")
+    p.add_argument("--guard", action="store_true", help="follower option of `parksim closed-loop --guard` "
+                                                        "in the rollouts and probes (stop short of what the depth "
+                                                        "cameras see; the planner then learns the states it leads to)")
+    p.add_argument("--cusp-geometry", action="store_true", help="follower option of `parksim closed-loop "
+                                                                "--cusp-geometry` in the rollouts and probes")
+    p.add_argument("--stop-commit", action="store_true", help="follower option of `parksim closed-loop "
+                                                              "--stop-commit` in the rollouts and probes")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     add_quiet_arg(p)
     p.set_defaults(func=run)
@@ -61,7 +68,8 @@ def run(args) -> int:
     b0, decay = parse_beta(args.beta)
     cfg = DaggerConfig(rounds=args.rounds, tasks_per_round=args.tasks_per_round, beta0=b0, beta_decay=decay,
                        epochs_per_round=args.epochs_per_round, max_steps=args.max_steps, seed=args.seed,
-                       max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers))
+                       max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers),
+                       stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry, guard=args.guard)
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
                          progress=not args.quiet, ray=args.ray)

@@ -135,6 +135,7 @@ class MixedPolicy:
         self.label_stride = max(1, int(label_stride))
         self.name = f"dagger[{planner.name}]"
         self.render_s = self.model.render_s
+        self.calibration = self.model.calibration  # the cameras' (the follower's guard senses with them)
 
     def render(self, pose) -> dict:
         return self.model.render(pose)

@@ -69,7 +69,9 @@ class DaggerConfig:
     ``max_steps``: stop each fine-tuning after this many optimiser steps (None: every epoch);
     ``max_time`` [s]: the time limit of a collection rollout and of a probe; ``probe``: (slot, spawn)
     tasks at seed 100; ``driver``: the tracking profile (the expert's labels use it too); ``workers``:
-    collection processes (1: in this process)."""
+    collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``: the
+    follower options of :class:`model.closed_loop.runner.ClosedLoopConfig`, used by the collection rollouts
+    and the probes alike (so the planner learns the states the follower it will be run with leads to)."""
 
     rounds: int = 3
     tasks_per_round: int = 16
@@ -82,6 +84,9 @@ class DaggerConfig:
     probe: tuple = (("0", 0), ("5", 0), ("H3", 16))
     driver: str = "steady"
     workers: int = 1
+    stop_commit: bool = False
+    cusp_geometry: bool = False
+    guard: bool = False
 
     def __post_init__(self) -> None:
         if self.rounds < 1 or self.tasks_per_round < 1 or self.epochs_per_round < 1 or self.workers < 1:
@@ -95,6 +100,13 @@ class DaggerConfig:
         if self.seed < 0:
             raise UserError(f"--seed must be non-negative, got {self.seed}")
         object.__setattr__(self, "probe", tuple((str(s), int(j)) for s, j in self.probe))
+
+    def loop_config(self):
+        """The :class:`model.closed_loop.runner.ClosedLoopConfig` of the collection rollouts and the probes."""
+        from model.closed_loop.runner import ClosedLoopConfig
+
+        return ClosedLoopConfig(max_time=self.max_time, driver=self.driver, compare_expert=False,
+                                stop_commit=self.stop_commit, cusp_geometry=self.cusp_geometry, guard=self.guard)
 
     def beta(self, r: int) -> float:
         return float(self.beta0 * self.beta_decay ** r)
@@ -157,12 +169,12 @@ def collect_task(checkpoint: str, planner_name: str, task: tuple, i: int, r: int
                  episodes_dir: str, collect_dir: str) -> dict:
     """One task of a round (a picklable top-level function for the worker pool): drive, label, write the
     episode and its ``collect/<name>.json``; returns that row."""
-    from model.closed_loop.runner import ClosedLoopConfig, _planner
+    from model.closed_loop.runner import _planner
     from model.dagger.collect import OnPolicyInfo, collect_episode, write_on_policy_episode
     from parksim.tasks import Task, make_scene
 
     cfg = DaggerConfig(**{**dcfg, "probe": tuple(tuple(p) for p in dcfg["probe"])})
-    ccfg = ClosedLoopConfig(max_time=cfg.max_time, driver=cfg.driver, compare_expert=False)
+    ccfg = cfg.loop_config()
     t = Task(*task)
     scene = make_scene(t, ccfg.sim)
     planner = _planner(checkpoint, "cpu")
@@ -216,13 +228,11 @@ def finetune(checkpoint: str, union: Path, out: Path, r: int, cfg: DaggerConfig,
 def probe(checkpoint: str, cfg: DaggerConfig, ray: str | None = None) -> dict:
     """Closed-loop success of ``checkpoint`` on the probe tasks (seed 100): ``{"success", "tasks",
     "outcomes"}`` (skipped spawns count in neither)."""
-    from model.closed_loop.runner import ClosedLoopConfig, run_closed_loop
+    from model.closed_loop.runner import run_closed_loop
     from parksim.tasks import Task
 
     tasks = [Task(s, j, EVAL_SEED) for s, j in cfg.probe]
-    res = run_closed_loop(checkpoint, tasks, ClosedLoopConfig(max_time=cfg.max_time, driver=cfg.driver,
-                                                              compare_expert=False), workers=1, progress=False,
-                          ray=ray)
+    res = run_closed_loop(checkpoint, tasks, cfg.loop_config(), workers=1, progress=False, ray=ray)
     outs = [r.get("outcome") for r in res]
     run = [o for o in outs if o is not None]
     return {"success": sum(o == "success" for o in run) / len(run) if run else None, "tasks": len(run),
@@ -275,6 +285,8 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         if not resume:
             raise UserError(f"{out} already holds a DAgger run; pass --resume to continue it or choose another --out")
         stored = json.loads(spath.read_text())
+        # runs from before the follower options were settings drove the plain follower
+        stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard")}, **stored["dagger"]}
         if stored != settings:
             diff = sorted(k for k in set(stored["dagger"]) | set(settings["dagger"])
                           if stored["dagger"].get(k) != settings["dagger"].get(k))
