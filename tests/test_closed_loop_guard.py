@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from model.closed_loop.control import LocalPlan, make_segment
-from model.closed_loop.guard import GUARD_MARGIN, guard_segment, obstacle_points
+from model.closed_loop.guard import GUARD_MARGIN, SensedMap, guard_segment, obstacle_points, to_map
 from parksim.config import VehicleConfig
 
 V = VehicleConfig()
@@ -66,13 +66,13 @@ def _straight(n=30, step=0.3, d=1, open_end=False):
 def test_guard_stops_short_of_a_wall_ahead_and_leaves_a_clear_path_alone():
     seg = make_segment(_straight(), (0.0, 0.0, 0.0), V, fit="savgol")
     wall = np.column_stack([np.full(40, 7.0), np.linspace(-2, 2, 40)])
-    g = guard_segment(seg, wall, (0.0, 0.0, 0.0), V)
+    g = guard_segment(seg, wall, V)
     assert g is not seg and g.ref is seg.ref
     assert g.stop_s + FRONT <= 7.0 - GUARD_MARGIN + 1e-9  # the bumper stops before the inflated contact
     assert g.stop_s + FRONT >= 7.0 - GUARD_MARGIN - 0.25  # and not far before it
     beside = np.column_stack([np.linspace(0, 9, 40), np.full(40, V.width / 2 + GUARD_MARGIN + 0.02)])
-    assert guard_segment(seg, beside, (0.0, 0.0, 0.0), V) is seg
-    assert guard_segment(None, wall, (0.0, 0.0, 0.0), V) is None
+    assert guard_segment(seg, beside, V) is seg
+    assert guard_segment(None, wall, V) is None
 
 
 def test_guard_sees_beyond_an_open_end_and_works_in_map_and_in_reverse():
@@ -80,13 +80,13 @@ def test_guard_sees_beyond_an_open_end_and_works_in_map_and_in_reverse():
     seg = make_segment(_straight(open_end=True), (0.0, 0.0, 0.0), V, fit="savgol")
     assert seg.stop_s > seg.ref.length
     wall = np.column_stack([np.full(40, 9.0 + FRONT + 1.0), np.linspace(-2, 2, 40)])
-    g = guard_segment(seg, wall, (0.0, 0.0, 0.0), V)
+    g = guard_segment(seg, wall, V)
     assert g.stop_s + FRONT <= 9.0 + FRONT + 1.0 - GUARD_MARGIN + 1e-9
     # reversing from a pose in map towards a wall behind the car (points in base_link of that pose)
     pose = (3.0, -2.0, math.radians(30.0))
     seg = make_segment(_straight(d=-1), pose, V, fit="savgol")
     behind = np.column_stack([np.full(40, -5.0), np.linspace(-2, 2, 40)])
-    g = guard_segment(seg, behind, pose, V)
+    g = guard_segment(seg, to_map(behind, pose), V)
     assert g.stop_s <= 5.0 - V.rear_overhang - GUARD_MARGIN + 1e-9
 
 
@@ -96,7 +96,17 @@ def test_a_run_that_begins_ahead_of_a_reversing_car_does_not_block_on_what_lies_
     plan = LocalPlan(np.column_stack([xs, np.zeros(20), np.zeros(20)]), np.full(20, -1, np.int8), False)
     seg = make_segment(plan, (0.0, 0.0, 0.0), V, fit="savgol")
     car_ahead = np.column_stack([np.full(20, FRONT + 0.15), np.linspace(-1, 1, 20)])  # 0.15 m off the bumper
-    assert guard_segment(seg, car_ahead, (0.0, 0.0, 0.0), V) is seg
+    assert guard_segment(seg, car_ahead, V) is seg
+
+
+def test_the_sensed_map_remembers_the_last_ticks_in_map_and_thins_them():
+    m = SensedMap(ticks=2, cell=0.1)
+    a = to_map(np.array([[1.0, 0.0]]), (0.0, 0.0, math.pi / 2))
+    np.testing.assert_allclose(a, [[0.0, 1.0]], atol=1e-12)
+    assert len(m.add(a)) == 1
+    assert len(m.add(np.array([[0.0, 1.01], [5.0, 5.0]]))) == 2  # the same cell once, a new one
+    assert len(m.add(np.array([[9.0, 9.0]]))) == 3  # the first tick is forgotten, its cell kept by tick 2
+    assert len(m.add(np.array([[9.0, 9.0]]))) == 1
 
 
 # ---------------------------------------------------------------------------------------------- in the loop

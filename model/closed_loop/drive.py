@@ -30,7 +30,7 @@ from model.closed_loop.control import (
     tracking_profile,
 )
 from model.closed_loop.expert import ExpertPlanningFailed
-from model.closed_loop.guard import guard_segment, obstacle_points
+from model.closed_loop.guard import SensedMap, guard_segment, obstacle_points, to_map
 from model.closed_loop.results import DriveResult
 from parksim.footprint import body_centre
 from parksim.geometry import pose_from_frame, wrap_angle
@@ -135,6 +135,7 @@ class PlannerDriver:
         if guard and not self.cameras:
             raise ValueError("the guard senses with the cameras: the planner must render them (cameras = True)")
         self.guard = bool(guard)
+        self.sensed = SensedMap()  # what the cameras saw of late (the guard's memory)
         self.guard_stops = 0  # ticks at which the guard moved the stop point back
         self.guard_skips = 0  # ticks at which it passed over a run the standing car could not drive
         self.call_s: list[float] = []
@@ -169,13 +170,13 @@ class PlannerDriver:
         sense; a run the standing car cannot drive at all counts as driven, and the plan's next run is
         followed instead (the cusp comes early, where the way ends), itself guarded."""
         vs = obs.state.vehicle
-        pts = obstacle_points(obs.cameras, self.planner.calibration)
-        guarded = guard_segment(seg, pts, vs.pose, self.vcfg)
+        pts = self.sensed.add(to_map(obstacle_points(obs.cameras, self.planner.calibration), vs.pose))
+        guarded = guard_segment(seg, pts, self.vcfg)
         self.guard_stops += guarded is not seg
         if guarded.stop_s < MIN_PATH and vs.v == 0.0:
             nxt = make_segment(plan, vs.pose, self.vcfg, self.reach_tol, self.path_fit,
                                cusp_geometry=self.cusp_geometry, skip=1)
-            nxt = guard_segment(nxt, pts, vs.pose, self.vcfg)
+            nxt = guard_segment(nxt, pts, self.vcfg)
             if nxt is not None and nxt.stop_s >= MIN_PATH:
                 self.guard_skips += 1
                 return nxt

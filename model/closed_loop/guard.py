@@ -12,6 +12,8 @@ images of its four cameras, never the map:
   lot is flat: a curb, 0.15 m, is an obstacle, a painted line is not) and within ``max_range``; the
   car's own body, which the cameras see, is removed by its static self-mask (the renderer's ego class,
   what a real rig knows from calibration), then thinned to one point per ``cell`` metres.
+* :class:`SensedMap`: those points kept in ``map`` for the last ``GUARD_MEMORY`` ticks -- the cameras
+  cannot see beside the car's corners, where a reverse turn swings the front into the next car.
 * :func:`guard_segment`: the followed segment's swept footprint, inflated by ``margin``, checked against
   those points along the path up to its stop point (an open end: the path plus the stretch the follower
   drives beyond it, straight on); the stop point moves back to ``backoff`` before the first pose that
@@ -38,6 +40,7 @@ GUARD_STRIDE = 4  # px, every stride-th row and column of each depth image
 GUARD_CELL = 0.05  # m, the sensed points are thinned to one per cell of this size
 Z_MIN, Z_MAX = 0.05, 2.5  # m above the ground: obstacle points
 MAX_RANGE = 10.0  # m, depth beyond this is ignored
+GUARD_MEMORY = 25  # policy ticks (5 s at 5 Hz) of sensed points the guard remembers (SensedMap)
 EGO_CLASS = 6  # parksim.render.scene_mesh.EGO: the car's own body in its cameras (the static self-mask)
 
 
@@ -98,18 +101,43 @@ def _first_move(poses: np.ndarray, direction: int) -> int:
     return k + int(back[0]) if len(back) else len(poses)
 
 
-def guard_segment(seg: Segment | None, points_base: np.ndarray, pose_map, vcfg: VehicleConfig,
-                  margin: float = GUARD_MARGIN, backoff: float = GUARD_BACKOFF) -> Segment | None:
-    """``seg`` with its stop point moved back before the first pose of its swept footprint (inflated by
-    ``margin`` [m]) that holds one of ``points_base`` (N, 2, ``base_link`` of the rear-axle ``pose_map``);
-    ``seg`` unchanged when the way is clear (or None: stand)."""
-    if seg is None or not len(points_base):
-        return seg
-    ref = seg.ref
+def to_map(points_base: np.ndarray, pose_map) -> np.ndarray:
+    """Points (N, 2) in ``base_link`` of the rear-axle ``pose_map`` (x, y, yaw) -> (N, 2) in ``map``."""
     x, y, yaw = (float(v) for v in pose_map)
     c, s = math.cos(yaw), math.sin(yaw)
-    pts = np.column_stack([x + c * points_base[:, 0] - s * points_base[:, 1],
-                           y + s * points_base[:, 0] + c * points_base[:, 1]])
+    return np.column_stack([x + c * points_base[:, 0] - s * points_base[:, 1],
+                            y + s * points_base[:, 0] + c * points_base[:, 1]])
+
+
+class SensedMap:
+    """The guard's short memory of what the cameras saw: the obstacle points of the last ``ticks`` policy
+    ticks in ``map`` (the lot is static, and the car knows its own motion), thinned to one per ``cell``.
+    The cameras cannot see beside the front and rear corners; a car the cameras saw a moment ago, now
+    in that blind spot, is still there."""
+
+    def __init__(self, ticks: int = GUARD_MEMORY, cell: float = GUARD_CELL):
+        self.ticks, self.cell = int(ticks), float(cell)
+        self._frames: list[np.ndarray] = []
+
+    def add(self, points_map: np.ndarray) -> np.ndarray:
+        """Remember this tick's points (N, 2, map); returns every remembered point (M, 2, map)."""
+        self._frames = (self._frames + [np.asarray(points_map, dtype=np.float64)])[-self.ticks:]
+        pts = np.concatenate(self._frames)
+        if len(pts) and self.cell > 0:
+            _, first = np.unique(np.floor(pts / self.cell).astype(np.int64), axis=0, return_index=True)
+            pts = pts[np.sort(first)]
+        return pts
+
+
+def guard_segment(seg: Segment | None, points_map: np.ndarray, vcfg: VehicleConfig,
+                  margin: float = GUARD_MARGIN, backoff: float = GUARD_BACKOFF) -> Segment | None:
+    """``seg`` with its stop point moved back before the first pose of its swept footprint (inflated by
+    ``margin`` [m]) that holds one of ``points_map`` (N, 2, ``map``); ``seg`` unchanged when the way is
+    clear (or None: stand)."""
+    if seg is None or not len(points_map):
+        return seg
+    ref = seg.ref
+    pts = np.asarray(points_map, dtype=np.float64)
     poses, ss = np.asarray(ref.poses, dtype=np.float64), np.asarray(ref.s, dtype=np.float64)
     end = min(seg.stop_s, float(ss[-1]) + OPEN_END_EXTRA)
     if end > ss[-1] + 1e-9:  # an open end: the follower drives on straight beyond the path
