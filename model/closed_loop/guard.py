@@ -67,11 +67,7 @@ def obstacle_points(cameras: dict, calibration: dict, stride: int = GUARD_STRIDE
         T = np.asarray(cal.T_base_cam, dtype=np.float64)
         pb = T[:3, :3] @ pc + T[:3, 3:4]
         out.append(pb[:2, (pb[2] >= z_min) & (pb[2] <= z_max)].T)
-    pts = np.concatenate(out) if out else np.zeros((0, 2))
-    if len(pts) and cell > 0:
-        _, first = np.unique(np.floor(pts / cell).astype(np.int64), axis=0, return_index=True)
-        pts = pts[np.sort(first)]
-    return pts
+    return thin(np.concatenate(out) if out else np.zeros((0, 2)), cell)
 
 
 def _inside(points_local: np.ndarray, front: float, rear: float, half_w: float) -> np.ndarray:
@@ -122,11 +118,16 @@ class SensedMap:
     def add(self, points_map: np.ndarray) -> np.ndarray:
         """Remember this tick's points (N, 2, map); returns every remembered point (M, 2, map)."""
         self._frames = (self._frames + [np.asarray(points_map, dtype=np.float64)])[-self.ticks:]
-        pts = np.concatenate(self._frames)
-        if len(pts) and self.cell > 0:
-            _, first = np.unique(np.floor(pts / self.cell).astype(np.int64), axis=0, return_index=True)
-            pts = pts[np.sort(first)]
-        return pts
+        return thin(np.concatenate(self._frames), self.cell)
+
+
+def thin(points: np.ndarray, cell: float) -> np.ndarray:
+    """The first point (in order) of each ``cell`` x ``cell`` square that ``points`` (N, 2) [m] fall in."""
+    if not len(points) or cell <= 0:
+        return points
+    ij = np.floor(points / cell).astype(np.int64)
+    _, first = np.unique(ij[:, 0] * (1 << 32) + ij[:, 1], return_index=True)  # one int64 key per cell
+    return points[np.sort(first)]
 
 
 def guard_segment(seg: Segment | None, points_map: np.ndarray, vcfg: VehicleConfig,
