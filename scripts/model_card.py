@@ -43,27 +43,29 @@ def parksim(*args: str) -> str:
     return subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
 
 
-def check_commands(name: str, data: str) -> dict:
-    """The check's command lines (argument lists) for the shipped planner ``name`` on the dataset ``data``."""
-    t = CHECK_TASK
+def check_commands(name: str, data: str, task: dict | None = None, follower: tuple = ()) -> dict:
+    """The check's command lines (argument lists) for the shipped planner ``name`` on the dataset ``data``:
+    the closed-loop ``task`` (default ``CHECK_TASK``) with the ``follower`` flags (e.g. ``("--guard",)``)."""
+    t = task or CHECK_TASK
     return {"generate": ["generate", "--tasks", "2", "--seed", str(CHECK_SEED), "--out", data, "--quiet"],
             "evaluate": ["evaluate", "--checkpoint", name, "--data", data, "--split", "all", "--json", "--quiet",
                          "--threads", "1"],
             "closed_loop": ["closed-loop", "--checkpoint", name, "--slots", t["slot"], "--spawns", str(t["spawn"]),
-                            "--seeds", str(t["seed"]), "--no-expert", "--json", "--quiet", "--workers", "1"]}
+                            "--seeds", str(t["seed"]), *follower, "--no-expert", "--json", "--quiet", "--workers", "1"]}
 
 
-def run_check(name: str) -> dict:
+def run_check(name: str, task: dict | None = None, follower: tuple = ()) -> dict:
     """Run the check on the shipped planner ``name``: its open-loop figures on the check set and its one
     closed-loop task (outcome, final errors, ticks)."""
+    task = task or CHECK_TASK
     with tempfile.TemporaryDirectory() as tmp:
-        cmds = check_commands(name, str(Path(tmp) / "check"))
+        cmds = check_commands(name, str(Path(tmp) / "check"), task, follower)
         parksim(*cmds["generate"])
         ev = json.loads(parksim(*cmds["evaluate"]))
         cl = json.loads(parksim(*cmds["closed_loop"]))
     task = cl["tasks"][0]
     return {"open_loop": {k: ev.get(k) for k in OPEN_LOOP_KEYS},
-            "closed_loop_task": {**CHECK_TASK, **{k: task.get(k) for k in ("outcome", "time_s", "pos_err_m",
+            "closed_loop_task": {**task, **{k: task.get(k) for k in ("outcome", "time_s", "pos_err_m",
                                                                           "yaw_err_deg", "gear_shifts",
                                                                           "policy_calls", "final_pose")}}}
 
@@ -81,7 +83,8 @@ def markdown(card: dict) -> str:
     lines = [f"# Model card: `{card['name']}`", "",
              f"{card['summary']}", "",
              f"* config: `{card['config']}` ({card['parameters']:,} parameters, {card['file_mb']:.1f} MB file)",
-             f"* code version: `{card['code_version']}`", "",
+             f"* code version: `{card['code_version']}`",
+             f"* follower: `{' '.join(card.get('follower') or []) or 'the plain follower (no options)'}`", "",
              "## How it was made", ""]
     for k, v in card["commands"].items():
         if k != "code_version":
@@ -123,6 +126,10 @@ def main() -> int:
     ap.add_argument("--open-loop-command", default="")
     ap.add_argument("--closed-loop", nargs="*", default=[], help="`parksim closed-loop --json` outputs")
     ap.add_argument("--closed-loop-command", nargs="*", default=[])
+    ap.add_argument("--check-task", default="H0:0", help="the check's closed-loop task SLOT:SPAWN at seed 100 "
+                                                          "(one the planner parks; default H0:0)")
+    ap.add_argument("--follower", default="", help="the follower flags the planner is meant to run with, e.g. "
+                                                   "'--guard' (used by the check and stated in the card)")
     ap.add_argument("--summary", default="")
     ap.add_argument("--notes", default="")
     args = ap.parse_args()
@@ -148,8 +155,12 @@ def main() -> int:
         cmd = args.closed_loop_command[i] if i < len(args.closed_loop_command) else ""
         card["closed_loop"].append({"command": cmd, "summary": {
             k: {m: v.get(m) for m in CLOSED_LOOP_KEYS} for k, v in cl["summary"].items()}})
-    check = run_check(args.name)
-    card["check"] = {"commands": check_commands(args.name, "CHECK_DIR"), **check}
+    slot, _, spawn = args.check_task.partition(":")
+    task = {"slot": slot, "spawn": int(spawn or 0), "seed": 100}
+    follower = tuple(args.follower.split())
+    card["follower"] = list(follower)
+    check = run_check(args.name, task, follower)
+    card["check"] = {"commands": check_commands(args.name, "CHECK_DIR", task, follower), **check}
     card["notes"] = args.notes
     (OUT_DIR / f"{args.name}.json").write_text(json.dumps(card, indent=1) + "\n")
     (OUT_DIR / f"{args.name}.md").write_text(markdown(card))

@@ -39,6 +39,8 @@ def test_config_checks_and_beta_schedule():
                 dict(max_steps=0), dict(max_time=0.0), dict(seed=-1), dict(workers=0)):
         with pytest.raises(UserError):
             L.DaggerConfig(**bad)
+    lc = L.DaggerConfig(max_time=30.0, cusp_geometry=True).loop_config()  # the follower options reach the loop
+    assert (lc.max_time, lc.cusp_geometry, lc.guard, lc.stop_commit, lc.compare_expert) == (30.0, True, False, False, False)
 
 
 def test_round_tasks_are_training_tasks_with_fresh_seeds():
@@ -249,3 +251,8 @@ def test_collection_feeds_an_ego_input_planner_its_speed_and_gear(tiny, tmp_path
     rec = collect_episode(make_scene(Task("0", 0, 1 << 30), ccfg.sim), planner, ccfg, 0.0, [0, 0, 0, 1], 1 << 30)
     assert len(rec.ticks) >= 4 and not any(tk.expert_acted for tk in rec.ticks)
     assert all(np.isfinite(tk.pred).all() for tk in rec.ticks)
+    # the follower's guard senses through the collection policy's cameras (DaggerConfig.guard)
+    gcfg = L.DaggerConfig(max_time=1.0, guard=True).loop_config()
+    assert gcfg.guard and not gcfg.compare_expert
+    rec = collect_episode(make_scene(Task("0", 0, 1 << 30), gcfg.sim), planner, gcfg, 0.0, [0, 0, 0, 1], 1 << 30)
+    assert len(rec.ticks) >= 4
