@@ -22,7 +22,8 @@ wall time per task and per 5 Hz tick, the planner call per tick, their ratios to
 projected (32 slots x 33 spawns = 1056 tasks, every task the 300 ticks of the 60 s limit, on 2 cores) against
 the 30-minute goal, with and without the expert's comparison run (timed on one task unless ``--no-expert``).
 The machine yardstick (a fixed pure-Python loop, timed before and after) puts the figures on another
-machine's scale: divide by it.
+machine's scale: divide by it. ``--ticks-from CL.json`` also projects the grid with the mean episode length
+of a real run (a trained planner's tasks end early: success, collision, or 6 s standing).
 """
 
 from __future__ import annotations
@@ -155,6 +156,19 @@ def bench_grid(args) -> None:
         print(f"expert comparison run: {expert_s:.2f} s on one task ({GRID_TASKS * expert_s / GRID_CORES / 60:.1f} min "
               f"for the grid on {GRID_CORES} cores)")
     print("tick time in yardsticks: " + ", ".join(f"batch {b}: {r['tick'] / y0:.3f}" for b, r in rows.items()))
+    if args.ticks_from:
+        import json
+
+        res = json.loads(open(args.ticks_from).read())["tasks"]
+        run = [r for r in res if r.get("policy_calls")]
+        mean_ticks = sum(r["policy_calls"] for r in run) / len(run)
+        print(f"with the episode lengths of {args.ticks_from} ({len(run)} tasks, {mean_ticks:.0f} ticks per task "
+              f"on average instead of {GRID_TICKS}):")
+        for b, r in rows.items():
+            grid = GRID_TASKS * mean_ticks * r["tick"] / GRID_CORES / 60
+            grid_e = grid + GRID_TASKS * expert_s / GRID_CORES / 60
+            print(f"  batch {b}: grid {grid:.1f} min, with the expert's comparison run {grid_e:.1f} min "
+                  f"({'<=' if grid_e <= GOAL_MIN else '>'} {GOAL_MIN:g} min)")
 
 
 def main() -> None:
@@ -169,6 +183,9 @@ def main() -> None:
     ap.add_argument("--max-time", type=float, default=10.0, help="--grid: time limit per task, simulated s")
     ap.add_argument("--batches", default="1,4", help="--grid: batch sizes to time (the first is the base)")
     ap.add_argument("--no-expert", action="store_true", help="--grid: do not time the expert's comparison run")
+    ap.add_argument("--ticks-from", metavar="CL.json", help="--grid: also project the grid with the mean episode "
+                                                            "length (policy calls per task) of this `parksim "
+                                                            "closed-loop --json` result instead of every task's 300")
     args = ap.parse_args()
     if not args.no_pin and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
