@@ -96,6 +96,12 @@ def yardstick() -> float:
     return best
 
 
+def _grid_minutes(ticks_per_task: float, tick_s: float, expert_s: float) -> tuple[float, float]:
+    """The full grid's projected minutes on ``GRID_CORES`` cores: without and with the expert's comparison run."""
+    grid = GRID_TASKS * ticks_per_task * tick_s / GRID_CORES / 60
+    return grid, grid + GRID_TASKS * expert_s / GRID_CORES / 60
+
+
 def bench_grid(args) -> None:
     import tempfile
 
@@ -146,8 +152,7 @@ def bench_grid(args) -> None:
     print(f"{'batch':>5} {'s/task':>7} {'ms/tick':>8} {'x b1':>6} {'model ms/tick':>14} {'x b1':>6} {'render ms':>10} "
           f"{'grid min':>9} {'+expert':>8} {'<= 30 min':>9} {'same results':>13}")
     for b, r in rows.items():
-        grid = GRID_TASKS * GRID_TICKS * r["tick"] / GRID_CORES / 60
-        grid_e = grid + GRID_TASKS * expert_s / GRID_CORES / 60
+        grid, grid_e = _grid_minutes(GRID_TICKS, r["tick"], expert_s)
         print(f"{b:>5} {r['task']:>7.2f} {1000 * r['tick']:>8.1f} {r['tick'] / base['tick']:>6.2f} "
               f"{1000 * r['infer']:>14.1f} {r['infer'] / base['infer']:>6.2f} {1000 * r['render']:>10.1f} "
               f"{grid:>9.1f} {grid_e if expert_s else float('nan'):>8.1f} {'yes' if grid <= GOAL_MIN else 'NO':>9} "
@@ -165,8 +170,7 @@ def bench_grid(args) -> None:
         print(f"with the episode lengths of {args.ticks_from} ({len(run)} tasks, {mean_ticks:.0f} ticks per task "
               f"on average instead of {GRID_TICKS}):")
         for b, r in rows.items():
-            grid = GRID_TASKS * mean_ticks * r["tick"] / GRID_CORES / 60
-            grid_e = grid + GRID_TASKS * expert_s / GRID_CORES / 60
+            grid, grid_e = _grid_minutes(mean_ticks, r["tick"], expert_s)
             print(f"  batch {b}: grid {grid:.1f} min, with the expert's comparison run {grid_e:.1f} min "
                   f"({'<=' if grid_e <= GOAL_MIN else '>'} {GOAL_MIN:g} min)")
 

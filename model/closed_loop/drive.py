@@ -137,7 +137,6 @@ class PlannerDriver:
         self.guard = bool(guard)
         self.sensed = SensedMap()  # what the cameras saw of late (the guard's memory)
         self.guard_stops = 0  # ticks at which the guard moved the stop point back
-        self.guard_skips = 0  # ticks at which it passed over a run the standing car could not drive
         self.call_s: list[float] = []
 
     @classmethod
@@ -178,7 +177,6 @@ class PlannerDriver:
                                cusp_geometry=self.cusp_geometry, skip=1)
             nxt = guard_segment(nxt, pts, self.vcfg)
             if nxt is not None and nxt.stop_s >= MIN_PATH:
-                self.guard_skips += 1
                 return nxt
         return guarded
 
