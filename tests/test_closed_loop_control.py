@@ -70,6 +70,19 @@ def test_a_leading_run_the_car_has_reached_is_skipped_a_short_one_ahead_is_not()
     np.testing.assert_allclose(np.cos(seg.ref.poses[:, 2]), 1.0, atol=1e-9)
 
 
+def test_a_predicted_pause_that_jitters_about_the_car_is_passed_over():
+    # a pause at the cusp as a trained planner predicts it: 8 "forward" waypoints scattered about the car
+    # (a polyline 0.14 m long by its jitter, none more than 3 cm ahead), then the reverse run
+    rng = np.random.default_rng(3)
+    pause = np.column_stack([rng.uniform(-0.03, 0.03, 8), rng.uniform(-0.01, 0.01, 8), np.zeros(8)])
+    back, mb = _line(-0.1, -4.0, 22, -1)
+    plan = LocalPlan(np.vstack([pause, back]), np.concatenate([np.ones(8, np.int8), mb]))
+    d, xy, _, stops = segment_path(plan)
+    assert d == -1 and xy[-1, 0] == pytest.approx(-4.0) and stops
+    # the same pause alone: nothing to drive, stand
+    assert segment_path(LocalPlan(pause, np.ones(8, np.int8))) is None
+
+
 def test_stand_when_the_plan_is_empty_tiny_or_contradicts_its_motion():
     assert segment_path(LocalPlan.hold()) is None
     tiny, m = _line(0.005, 0.03, 3, 1)

@@ -17,8 +17,11 @@ Rules where the planner's output is ambiguous (documented choices):
 * near-waypoint motion: motion states are smoothed by a majority vote over 3 neighbours, so one
   stray waypoint does not make a cusp;
 * the cusp rule: a leading run is driven as long as its waypoints reach more than ``reach_tol``
-  (5 cm) ahead of the car (arc length left after the car's projection on them), however short it is;
-  only a run the car has reached or passed is skipped for the next one;
+  (5 cm) ahead of the car (arc length left after the car's projection on them, and the farthest
+  waypoint along the car's axis in the run's direction), however short it is; only a run the car has
+  reached or passed is skipped for the next one -- so is a predicted pause, waypoints that jitter a few
+  centimetres about the car (without the second test their jitter made a "run" that the car, already
+  past its waypoints, could only stand at: a deadlock seen in closed loop);
 * the run is fitted over the waypoint index (the prediction's time axis) so jitter between waypoints
   does not steer: by default (``ClosedLoopConfig.path_fit``) a Savitzky-Golay fit (``savgol``, cubic
   over 9 waypoints), or a smoothing spline (``spline``), or the waypoints themselves (``polyline``);
@@ -178,7 +181,10 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: b
     """The direction run of ``plan`` to drive now, in ``base_link``: ``(direction, xy (K, 2), t (K,),
     ends_in_stop)`` -- the car's position (row 0, ``t = 0``) and the run's waypoints still ahead of it,
     with ``t`` their waypoint index (the prediction's time axis) -- or None when the plan says stand.
-    A leading run is skipped only when it reaches no more than ``reach_tol`` ahead of the car. With
+    A leading run is skipped only when it reaches no more than ``reach_tol`` ahead of the car: by its arc
+    length left, and by its farthest waypoint along the car's axis in the run's direction (a predicted
+    pause -- waypoints jittering a few centimetres about the car, whose polyline is long only by the
+    jitter -- or a run wholly behind the car has nothing to drive, and the next run is taken). With
     ``cusp_geometry`` (and the planner's headings) runs also end where the waypoints turn back
     (:func:`_split_by_geometry`). ``skip``: that many runs still ahead are passed over as if driven (the
     guard's rule for a run the car cannot drive: :mod:`model.closed_loop.guard`)."""
@@ -193,7 +199,7 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: b
     for i, (a, b) in enumerate(runs):  # noqa: B007 (i names the run driven, read after the loop)
         d = int(m[a])
         rem, first = _ahead(xy_all[a:b + 1], d)
-        if rem > reach_tol:
+        if rem > reach_tol and float((d * xy_all[a:b + 1, 0]).max()) > reach_tol:
             if skip <= 0:
                 break
             skip -= 1
