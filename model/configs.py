@@ -9,7 +9,8 @@ A named configuration is ``PRESET`` or ``PRESET/VARIANT``:
   ``set1`` .. ``set8`` (Table "Ablation Study"; ``set1`` is the ParkingE2E-style planner and ``set7``
   SunnyParking, so they are the same configurations under another name) and ``closed_loop``: SunnyParking
   with every closed-loop option on (standstill samples, ego speed and gear inputs, near-weighted loss,
-  near-goal target noise; see :data:`CLOSED_LOOP_OPTIONS`). Every option is off by default, which is the
+  near-goal target noise; see :data:`CLOSED_LOOP_OPTIONS`) and ``closed_loop_nopause``: the same with the
+  targets' pauses dropped (``DataConfig.drop_pauses``). Every option is off by default, which is the
   paper-faithful configuration every other variant keeps.
 
 ``get_config("cpu/transfuser")`` returns an :class:`ExperimentConfig`; ``ExperimentConfig.to_dict`` /
@@ -54,6 +55,9 @@ class DataConfig:
     * ``goal_noise_radius`` [m]: 0 — off. > 0 — when the target lies closer than this to the ego rear axle,
       its noise half-widths are ``goal_noise_xy`` [m] / ``goal_noise_yaw`` [rad] instead (below the success
       tolerance, 0.25 m / 2.5 deg, so the noise never moves the target out of the goal).
+    * ``drop_pauses``: the waypoints where the car stands inside the future (a shift pause, a standing
+      start) are dropped and the later ones moved up (``model.data.samples.without_pauses``): the target
+      traces the path, and "stand" is taught only by the final standstill. Labels only; the cache is shared.
     """
 
     image_width: int = 128
@@ -72,12 +76,14 @@ class DataConfig:
     goal_noise_radius: float = 0.0
     goal_noise_xy: float = 0.05
     goal_noise_yaw: float = math.radians(0.5)
+    drop_pauses: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "cameras", tuple(self.cameras))
         _check(isinstance(self.standstill_samples, int) and self.standstill_samples >= 0,
                "standstill_samples must be an int >= 0")
         _check(isinstance(self.ego_inputs, bool), "ego_inputs must be a bool")
+        _check(isinstance(self.drop_pauses, bool), "drop_pauses must be a bool")
         _check(self.goal_noise_radius >= 0 and self.goal_noise_xy >= 0 and self.goal_noise_yaw >= 0,
                "goal noise radius and half-widths must be >= 0")
         _check(self.image_width % self.feature_stride == 0 and self.image_height % self.feature_stride == 0,
@@ -378,10 +384,13 @@ CLOSED_LOOP_OPTIONS = {
              "goal_noise_yaw": math.radians(0.5)},
     "loss": {"near_halflife": 10.0},
 }
-VARIANTS = MODELS + tuple(ABLATION_SETS) + ("closed_loop",)
+VARIANTS = MODELS + tuple(ABLATION_SETS) + ("closed_loop", "closed_loop_nopause")
 
 
 def _variant(cfg: ExperimentConfig, variant: str) -> ExperimentConfig:
+    if variant == "closed_loop_nopause":  # closed_loop with the targets' pauses dropped
+        cfg = _variant(cfg, "closed_loop")
+        return replace(cfg, variant=variant, data=replace(cfg.data, drop_pauses=True))
     if variant == "closed_loop":
         cfg = _variant(cfg, "sunnyparking")
         return replace(cfg, variant=variant, data=replace(cfg.data, **CLOSED_LOOP_OPTIONS["data"]),

@@ -14,7 +14,15 @@ from hypothesis import strategies as st
 from model.configs import CLOSED_LOOP_OPTIONS, DataConfig, ExperimentConfig, LossConfig, get_config
 from model.data.dataset import EpisodeCache, EpisodeDataset
 from model.data.features import ego_features, inputs_from_frame
-from model.data.samples import future_targets, noise_widths, noisy_target, sample_frames
+from model.data.samples import (
+    PAUSE_EPS,
+    FutureTargets,
+    future_targets,
+    noise_widths,
+    noisy_target,
+    sample_frames,
+    without_pauses,
+)
 from model.data.synthetic import NpzEpisodeReader, e2e_rig, synthetic_batch, write_synthetic_episode
 from model.nets.factory import build_model
 from model.training.losses import compute_losses, near_weights
@@ -27,7 +35,8 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 TINY = get_config("tiny")
 TINY_CL = replace(TINY, data=replace(TINY.data, **CLOSED_LOOP_OPTIONS["data"]),
                   loss=replace(TINY.loss, **CLOSED_LOOP_OPTIONS["loss"]))
-NEW_FIELDS = {"data": ("standstill_samples", "ego_inputs", "goal_noise_radius", "goal_noise_xy", "goal_noise_yaw"),
+NEW_FIELDS = {"data": ("standstill_samples", "ego_inputs", "goal_noise_radius", "goal_noise_xy", "goal_noise_yaw",
+                       "drop_pauses"),
               "loss": ("near_halflife",)}
 
 
@@ -37,8 +46,12 @@ def test_options_are_off_by_default_and_the_variant_turns_them_on():
     for name in ("cpu", "paper", "tiny", "cpu/transfuser", "cpu/parking_e2e", "cpu/set8"):
         c = get_config(name)
         assert c.data.standstill_samples == 0 and not c.data.ego_inputs and c.data.goal_noise_radius == 0
-        assert c.loss.near_halflife == 0
+        assert c.loss.near_halflife == 0 and not c.data.drop_pauses
     cl, sp = get_config("cpu/closed_loop"), get_config("cpu")
+    assert not cl.data.drop_pauses
+    nop = get_config("cpu/closed_loop_nopause")
+    assert nop.data == replace(cl.data, drop_pauses=True) and nop.model == cl.model and nop.loss == cl.loss
+    assert nop.data.cache_dict() == cl.data.cache_dict()  # labels only: the same preprocessed cache
     assert cl.variant == "closed_loop" and cl.model == sp.model and cl.train == sp.train
     assert cl.data == replace(sp.data, **CLOSED_LOOP_OPTIONS["data"])
     assert cl.loss == replace(sp.loss, **CLOSED_LOOP_OPTIONS["loss"])
@@ -60,7 +73,7 @@ def test_old_config_dicts_without_the_new_fields_load_as_before():
 
 
 @pytest.mark.parametrize("bad", [dict(standstill_samples=-1), dict(standstill_samples=1.5), dict(ego_inputs=1),
-                                 dict(goal_noise_radius=-0.1), dict(goal_noise_xy=-1.0)])
+                                 dict(goal_noise_radius=-0.1), dict(goal_noise_xy=-1.0), dict(drop_pauses=1)])
 def test_bad_data_options_are_refused(bad):
     with pytest.raises(ValueError):
         DataConfig(**bad)
@@ -282,3 +295,72 @@ def test_noise_near_the_goal_is_the_small_one_and_far_from_it_the_paper_one(x, y
     # off (radius 0): the same draw as before the option
     np.testing.assert_array_equal(noisy_target(t, np.random.default_rng(seed), d.target_noise_xy, d.target_noise_yaw),
                                   noisy_target(t, np.random.default_rng(seed), *args[:2], 0.0, 0.0, 0.0))
+
+
+# ----------------------------------------------------------------------------- drop_pauses
+
+def _fut(xs, motion, valid=None):
+    xs = np.asarray(xs, float)
+    wp = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)]).astype(np.float32)
+    v = np.ones(len(xs), bool) if valid is None else np.asarray(valid, bool)
+    return FutureTargets(wp, np.asarray(motion, np.int8), v)
+
+
+def test_a_shift_pause_is_dropped_and_the_final_standstill_kept():
+    # forward 0.2 m steps, a 3-waypoint shift pause, reverse, then the final standstill (valid copies)
+    xs = [0.2, 0.4, 0.6, 0.6, 0.6, 0.6, 0.4, 0.2, 0.1, 0.1, 0.1]
+    mo = [1, 1, 1, 0, 0, 0, -1, -1, -1, 0, 0]
+    out = without_pauses(_fut(xs, mo), horizon=8)
+    np.testing.assert_allclose(out.waypoints[:, 0], [0.2, 0.4, 0.6, 0.4, 0.2, 0.1, 0.1, 0.1], atol=1e-6)
+    assert out.motion.tolist() == [1, 1, 1, -1, -1, -1, 0, 0] and out.valid.all()
+    # a standing start: the waypoints on the car are dropped too
+    out = without_pauses(_fut([0.0, 0.0, 0.02, 0.1, 0.3], [0, 0, 1, 1, 1]), horizon=3)
+    np.testing.assert_allclose(out.waypoints[:, 0], [0.02, 0.1, 0.3], atol=1e-6)
+    # fewer than the horizon left (fixed-length on-policy labels): invalid copies of the last one after them
+    out = without_pauses(_fut([0.2, 0.2, 0.2, 0.4], [1, 0, 0, 1]), horizon=4)
+    assert out.valid.tolist() == [True, True, False, False]
+    np.testing.assert_allclose(out.waypoints[:, 0], [0.2, 0.4, 0.4, 0.4], atol=1e-6)
+    # the paper's padding (invalid) stays padding
+    out = without_pauses(_fut([0.2, 0.4, 0.4, 0.4], [1, 1, 0, 0], [True, True, False, False]), horizon=4)
+    assert out.valid.tolist() == [True, True, False, False]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.sampled_from([0.0, 0.0, 0.004, 0.05, 0.3, -0.2]), min_size=2, max_size=40),
+       st.integers(0, 40), st.integers(2, 30))
+def test_without_pauses_keeps_an_ordered_subsequence_with_no_interior_pause(steps, n_valid, horizon):
+    xs = np.cumsum(steps)
+    n_valid = min(n_valid, len(xs))
+    valid = np.arange(len(xs)) < n_valid
+    fut = _fut(xs, np.sign(steps).astype(int), valid)
+    out = without_pauses(fut, horizon)
+    assert out.waypoints.shape == (horizon, 3) and out.motion.shape == out.valid.shape == (horizon,)
+    v = out.valid
+    assert not (v[1:] & ~v[:-1]).any()  # still a prefix mask
+    kept = out.waypoints[v, 0]
+    src = list(fut.waypoints[fut.valid, 0])
+    pos = 0
+    for x in kept:  # an ordered subsequence of the valid input
+        pos = src.index(x, pos) + 1
+    # no waypoint within PAUSE_EPS of the one before it, except in the trailing standstill
+    gaps = np.abs(np.diff(np.concatenate([[0.0], kept])))
+    still = gaps <= PAUSE_EPS
+    if still.any():
+        assert still[int(np.argmax(still)):].all()
+
+
+def test_the_dataset_drops_the_pauses_of_its_targets(tmp_path):
+    write_synthetic_episode(tmp_path / "ep0.npz", 0, shots=3, split="train")
+    cfg = replace(TINY_CL, data=replace(TINY_CL.data, drop_pauses=True))
+    (ep,) = EpisodeCache(tmp_path / "cache", cfg, NpzEpisodeReader).episodes([tmp_path / "ep0.npz"])
+    ds, ds0 = EpisodeDataset([ep], cfg), EpisodeDataset([ep], TINY_CL)
+    changed = 0
+    for i in range(len(ds)):
+        a, b = ds[i], ds0[i]
+        wp = a["waypoints"][a["valid"]]
+        gaps = np.hypot(*np.diff(np.vstack([[0.0, 0.0], wp[:, :2]]), axis=0).T)
+        still = gaps <= PAUSE_EPS
+        if still.any():
+            assert still[int(np.argmax(still)):].all()  # only the final standstill stands
+        changed += not np.array_equal(a["waypoints"], b["waypoints"])
+    assert changed > 0  # the synthetic episode pauses at its gear changes

@@ -49,7 +49,15 @@ from model.data.features import (
     ego_features,
     prepare_images,
 )
-from model.data.samples import FutureTargets, future_targets, noisy_target, sample_frames, target_in_ego
+from model.data.samples import (
+    PAUSE_LOOKAHEAD,
+    FutureTargets,
+    future_targets,
+    noisy_target,
+    sample_frames,
+    target_in_ego,
+    without_pauses,
+)
 from parksim.errors import UserError
 
 PREPROC_VERSION = 1
@@ -284,7 +292,10 @@ class EpisodeDataset(torch.utils.data.Dataset):
             fut = FutureTargets(np.array(m["label_waypoints"][s]), np.array(m["label_motion"][s]),
                                 np.array(m["label_valid"][s]))
         else:
-            fut = future_targets(m["poses"], m["motion"], m["valid"], j, d.horizon, d.standstill_samples > 0)
+            ahead = d.horizon * (PAUSE_LOOKAHEAD if d.drop_pauses else 1)
+            fut = future_targets(m["poses"], m["motion"], m["valid"], j, ahead, d.standstill_samples > 0)
+        if d.drop_pauses:
+            fut = without_pauses(fut, d.horizon)
         target = target_in_ego(m["goal"], m["poses"][j])
         if self.train:
             rng = np.random.default_rng([self.seed, epoch, i])

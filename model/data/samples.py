@@ -7,7 +7,8 @@ and only the episode's valid slice counts: waypoints past its last frame are pad
 ``valid = False`` and filled with the last valid waypoint (the paper's ``min(j + b, N_i)``), so the
 arrays stay finite while losses and metrics ignore them. With the closed-loop option
 ``DataConfig.standstill_samples`` those final-pose waypoints count as valid targets (stopping there is
-what the planner should learn) and frames of the final standstill become samples.
+what the planner should learn) and frames of the final standstill become samples; with
+``DataConfig.drop_pauses`` the standing waypoints inside the future are dropped (:func:`without_pauses`).
 
 All functions are pure numpy; randomness comes from a ``numpy.random.Generator`` passed in.
 """
@@ -76,6 +77,39 @@ def future_targets(poses: np.ndarray, motion: np.ndarray, valid: np.ndarray, j: 
     m = np.where(in_slice, m, 0).astype(np.int8)
     ok = np.ones(horizon, bool) if standstill else in_slice
     return FutureTargets(wp.astype(np.float32), m, ok)
+
+
+PAUSE_EPS = 0.01  # m, a waypoint this close to the one before it (the car standing) is a pause
+PAUSE_LOOKAHEAD = 4  # the future is read this many horizons ahead before the pauses are dropped
+
+
+def without_pauses(fut: FutureTargets, horizon: int, eps: float = PAUSE_EPS) -> FutureTargets:
+    """The closed-loop option ``DataConfig.drop_pauses``: the future with its pauses dropped -- every valid
+    waypoint that lies within ``eps`` [m] of the waypoint kept before it (the first: of the car, the origin
+    of ``base_link``) while the car moves on later (a shift pause, a hesitation at a standing start) -- and
+    the rest moved up, so the Q waypoints trace the path at the 5 Hz spacing of motion instead of the time.
+    A trailing standstill (the final stop: ``standstill_samples`` copies of the final pose) and the invalid
+    padding stay as they are. ``fut`` may be longer than ``horizon`` (read ``PAUSE_LOOKAHEAD`` horizons ahead
+    to fill the Q after the drop); when fewer than ``horizon`` waypoints remain, the rest are invalid copies
+    of the last one. Returns (horizon,)-long arrays."""
+    wp, m, v = np.asarray(fut.waypoints), np.asarray(fut.motion), np.asarray(fut.valid, bool)
+    keep = ~v  # padding stays
+    last_xy, moved = np.zeros(2), []
+    for b in np.flatnonzero(v):
+        if float(np.hypot(*(wp[b, :2] - last_xy))) > eps:
+            keep[b], last_xy = True, wp[b, :2]
+            moved.append(b)
+    tail = (moved[-1] + 1) if moved else 0
+    keep[tail:] |= v[tail:]  # the trailing standstill
+    idx = np.flatnonzero(keep)[:horizon]
+    out_wp, out_m, out_v = wp[idx], m[idx], v[idx]
+    if len(idx) < horizon:
+        k = horizon - len(idx)
+        fill = out_wp[-1:] if len(idx) else np.zeros((1, wp.shape[1]), wp.dtype)
+        out_wp = np.concatenate([out_wp, np.repeat(fill, k, 0)])
+        out_m = np.concatenate([out_m, np.zeros(k, m.dtype)])
+        out_v = np.concatenate([out_v, np.zeros(k, bool)])
+    return FutureTargets(out_wp.astype(np.float32), out_m.astype(np.int8), out_v)
 
 
 def target_in_ego(goal: np.ndarray, pose: np.ndarray) -> np.ndarray:

@@ -33,6 +33,9 @@ def register(subparsers) -> None:
     p.add_argument("--max-steps", type=int, help="stop after this many optimiser steps in total (the learning-rate "
                                                  "schedule still spans --epochs, so --resume continues it)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from checkpoint_last.pt")
+    p.add_argument("--init-weights", metavar="CHECKPOINT",
+                   help="start from this checkpoint's (or shipped planner's, e.g. sunnyparking-cpu) weights: "
+                        "fine-tuning, e.g. under a config with other targets; the network must be the same")
     p.add_argument("--batch-size", type=int, help="global batch size (default: the preset's)")
     add_loader_workers_arg(p, default=None, default_text="the preset's")
     p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
@@ -87,7 +90,15 @@ def run(args) -> int:
                          num_workers=args.loader_workers, seed=args.seed)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     cuda = (device or ("cuda" if torch.cuda.is_available() else "cpu")).startswith("cuda")
-    common = dict(max_steps=args.max_steps, resume=args.resume, cache_dir=args.cache, progress=not args.quiet)
+    init = None
+    if args.init_weights:
+        from model.pretrained import resolve_checkpoint
+
+        init = resolve_checkpoint(args.init_weights)
+        if not Path(init).is_file():
+            raise UserError(f"--init-weights {args.init_weights}: no such checkpoint")
+    common = dict(max_steps=args.max_steps, resume=args.resume, cache_dir=args.cache, progress=not args.quiet,
+                  init_weights=init)
     if "WORLD_SIZE" in os.environ:  # launched by torchrun: this process is one rank
         world = int(os.environ["WORLD_SIZE"])
         torch.set_num_threads(args.threads or max(1, cores // world))
