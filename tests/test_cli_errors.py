@@ -196,3 +196,10 @@ def test_the_process_prints_one_line_and_exits_2(tmp_path):
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.strip().splitlines() == [f"parksim: error: --out 'afile/x.png': {tmp_path}/afile is a file, "
                                              "not a folder"]
+
+
+def test_train_from_missing_init_weights_is_a_one_line_error(capsys, cwd):
+    (cwd / "data").mkdir()
+    _bad(capsys, "train", "--data", "data", "--config", "tiny", "--out", "run", "--init-weights", "nope.pt",
+         match="--init-weights nope.pt: no such checkpoint")
+    assert not (cwd / "run").exists()

@@ -251,3 +251,23 @@ def test_near_horizon_l2_of_an_error_growing_along_the_horizon():
     v[:, :] = False
     assert np.isnan(M.error_by_horizon(pred, gt, v)).all()
     assert np.isnan(M.l2_prefix_per_sample(pred, gt, v, 5)).all()
+
+
+def test_false_stands_golden():
+    # three samples, 4 waypoints: the expert moves 1.5 m / moves 1.5 m / stands (reach 0.05 m)
+    gt = np.array([[[0.5, 0], [1.0, 0], [1.5, 0], [1.5, 0]]] * 2 + [[[0.05, 0]] * 4], float)
+    pred = np.array([[[0.02, 0], [0.05, 0], [0.09, 0], [0.0, 0.05]],  # reach 0.09 < 0.1: a false stand
+                     [[0.02, 0], [0.05, 0], [0.11, 0], [0.11, 0]],  # reach 0.11: moves (badly), not a stand
+                     [[0.0, 0]] * 4], float)  # the expert stands too: not counted
+    valid = np.ones((3, 4), bool)
+    moving, stands = M.false_stands(pred, gt, valid)
+    assert moving.tolist() == [True, True, False] and stands.tolist() == [True, False, False]
+    # only valid waypoints count: with the last two padded sample 0's truth reaches 1.0 m, still moving;
+    # a truth cut to its first waypoint (0.5 m) is still a move, one of 0.05 m not
+    v = valid.copy()
+    v[0, 2:] = False
+    v[1, 1:] = False
+    moving, stands = M.false_stands(pred, gt, v)
+    assert moving.tolist() == [True, True, False] and stands.tolist() == [True, True, False]
+    s = M.summarize(pred, gt, np.full((3, 4), np.nan), np.zeros((3, 4)), np.ones((3, 4)), np.ones((3, 4)), valid)
+    assert s["moving_samples"] == 2 and s["false_stand_rate"] == pytest.approx(0.5)

@@ -60,6 +60,8 @@ FOURIER_COEFFS = 10
 HAUSDORFF_SUBDIV = 16
 NEAR_1S = 5  # waypoints in the first second at the 5 Hz recording rate (l2_1s_m)
 NEAR_2S = 10  # waypoints in the first two seconds (l2_2s_m)
+MOVE_REACH = 0.5  # m, a ground truth reaching this far from the car is a move (false_stand_rate)
+STAND_REACH = 0.1  # m, a prediction staying this close to the car is a stand (false_stand_rate)
 
 
 # ----------------------------------------------------------------------------- checks
@@ -280,6 +282,19 @@ def shift_errors(pred_xy, gt_xy, pred_motion, gt_motion, valid) -> dict[str, np.
 # ----------------------------------------------------------------------------- aggregation
 
 
+def false_stands(pred_xy, gt_xy, valid) -> tuple[np.ndarray, np.ndarray]:
+    """The closed loop's "stands far from the goal" failure in open loop: per sample ``moving`` -- the ground
+    truth reaches ``MOVE_REACH`` (0.5 m) or farther from the car (the origin of ``base_link``) on its valid
+    waypoints -- and ``stands`` -- moving, yet the prediction stays within ``STAND_REACH`` (0.1 m) of the car
+    on all of them (the follower then holds the car on the brake). (N,) bool each; ``false_stand_rate`` is
+    ``stands.sum() / moving.sum()``."""
+    pred_xy, gt_xy, valid = _check(pred_xy, gt_xy, valid)
+    reach_gt = np.where(valid, np.linalg.norm(gt_xy, axis=-1), 0.0).max(axis=1)
+    reach_pred = np.where(valid, np.linalg.norm(pred_xy, axis=-1), 0.0).max(axis=1)
+    moving = reach_gt >= MOVE_REACH
+    return moving, moving & (reach_pred < STAND_REACH)
+
+
 def per_sample_metrics(pred_xy, gt_xy, pred_yaw, gt_yaw, pred_motion, gt_motion, valid) -> dict[str, np.ndarray]:
     """Every per-sample quantity the summaries are built from (shapes as in the module docstring).
 
@@ -298,7 +313,10 @@ def per_sample_metrics(pred_xy, gt_xy, pred_yaw, gt_yaw, pred_motion, gt_motion,
     else:
         ahe = ahe_per_sample(np.nan_to_num(pred_yaw), gt_yaw, valid)
     correct, scored = motion_scores(pred_motion, gt_motion, valid)
+    moving, stands = false_stands(pred_xy, gt_xy, valid)
     out = {
+        "moving": moving,
+        "false_stand": stands,
         "has_points": valid.any(axis=1),
         "l2_m": l2_per_sample(pred_xy, gt_xy, valid),
         "l2_1s_m": l2_prefix_per_sample(pred_xy, gt_xy, valid, NEAR_1S),
@@ -334,6 +352,9 @@ def _block(ps: dict[str, np.ndarray], sel: np.ndarray) -> dict:
         "l2_m": _nanmean(ps["l2_m"][sel]),
         "l2_1s_m": _nanmean(ps["l2_1s_m"][sel]),
         "l2_2s_m": _nanmean(ps["l2_2s_m"][sel]),
+        "false_stand_rate": _num(ps["false_stand"][sel].sum() / ps["moving"][sel].sum()) if ps["moving"][sel].any()
+        else None,
+        "moving_samples": int(ps["moving"][sel].sum()),
         "fourier_diff": _nanmean(ps["fourier_diff"][sel]),
         "hausdorff_m": _nanmean(ps["hausdorff_m"][sel]),
         "ahe_deg": _nanmean(ps["ahe_deg"][sel]),
@@ -379,7 +400,8 @@ def summarize(pred_xy, gt_xy, pred_yaw, gt_yaw, pred_motion, gt_motion, valid, s
     """All metrics of a batch as a JSON-ready dict (None where a figure is undefined).
 
     Top level: the figures of :func:`_block` over every sample with at least one valid waypoint
-    (``l2_m``, ``l2_1s_m`` / ``l2_2s_m`` (first 5 / 10 waypoints), ``fourier_diff``, ``hausdorff_m``, ``ahe_deg``, ``motion_accuracy``, ``shift_error_m``,
+    (``l2_m``, ``l2_1s_m`` / ``l2_2s_m`` (first 5 / 10 waypoints), ``false_stand_rate`` (of the
+    ``moving_samples``, those predicted standing: :func:`false_stands`), ``fourier_diff``, ``hausdorff_m``, ``ahe_deg``, ``motion_accuracy``, ``shift_error_m``,
     ``shift_count_accuracy`` and counts), ``shift_table`` (the kS[P_n] table, k from the window's true
     shifts), ``shift_error_by_nth`` ({"P1": m, ...} over all windows), ``l2_by_horizon_m`` (Q,) the
     mean error at each waypoint index (:func:`error_by_horizon`). With ``shots`` (N,) int — the

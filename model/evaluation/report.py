@@ -246,10 +246,12 @@ def horizon_figure(preds: dict[str, dict], path: Path, record_hz: float = 5.0) -
 
 
 def near_horizon_table(runs: dict[str, dict]) -> str:
-    """Markdown: each run's L2 over the first 1 s, 2 s and the whole 6 s horizon."""
-    lines = ["| Run | L2 1 s (m) | L2 2 s (m) | L2 6 s (m) |", "|---|---|---|---|"]
+    """Markdown: each run's L2 over the first 1 s, 2 s and the whole 6 s horizon, and its false-stand rate
+    (the moving samples predicted standing: :func:`model.evaluation.metrics.false_stands`)."""
+    lines = ["| Run | L2 1 s (m) | L2 2 s (m) | L2 6 s (m) | false stands |", "|---|---|---|---|---|"]
     for name, r in runs.items():
-        lines.append(f"| {name} | {_f(r.get('l2_1s_m'))} | {_f(r.get('l2_2s_m'))} | {_f(r.get('l2_m'))} |")
+        lines.append(f"| {name} | {_f(r.get('l2_1s_m'))} | {_f(r.get('l2_2s_m'))} | {_f(r.get('l2_m'))} | "
+                     f"{_f(r.get('false_stand_rate'))} |")
     return "\n".join(lines)
 
 
