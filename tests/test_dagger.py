@@ -256,3 +256,30 @@ def test_collection_feeds_an_ego_input_planner_its_speed_and_gear(tiny, tmp_path
     assert gcfg.guard and not gcfg.compare_expert
     rec = collect_episode(make_scene(Task("0", 0, 1 << 30), gcfg.sim), planner, gcfg, 0.0, [0, 0, 0, 1], 1 << 30)
     assert len(rec.ticks) >= 4
+
+
+def test_on_policy_false_stands_count_the_labels_that_move_where_the_planner_stands():
+    from model.dagger.collect import Recording, Tick, no_label
+    from model.data.samples import FutureTargets
+
+    q = 30
+    moving = np.zeros((q, 3), np.float32)
+    moving[:, 0] = np.linspace(0.1, 3.0, q)  # the expert drives 3 m
+    label = FutureTargets(moving, np.ones(q, np.int8), np.ones(q, bool))
+    on_car = np.zeros((q, 3))
+    on_car[:, 0] = 0.02
+    ahead = np.zeros((q, 3))
+    ahead[:, 0] = np.linspace(0.1, 2.0, q)
+    ended = ahead.copy()  # its prediction ends after one waypoint 0.09 m ahead, held there: a stand
+    ended[0, 0] = 0.09
+    rec = Recording()
+    for pred, valid, lab in [(on_car, np.ones(q, bool), label), (ahead, np.ones(q, bool), label),
+                             (ended, np.arange(q) < 1, label), (on_car, np.ones(q, bool), no_label())]:
+        rec.ticks.append(Tick(0.0, (0.0,) * 7, 3, 1.0, lab, pred, False, pred_valid=valid))
+    # 3 labelled ticks, all moving; the first stands on the car, the third ends 0.09 m ahead (< 0.1 m)
+    assert rec.false_stands() == (3, 2)
+    assert L._stand_rate([{"moving": 3, "false_stands": 2}, {"moving": 1, "false_stands": 0}]) == 0.5
+    assert L._stand_rate([{"l2_1s_m": []}]) is None  # rows from before the counts
+    assert "stands" in L.format_table([{"round": 0, "beta": 0.5, "episodes": 1, "frames": 2, "l2_1s_m": 0.3,
+                                        "false_stand_rate": 0.25, "collect_success": 0.0, "probe_success": None,
+                                        "probe_tasks": 0, "train_steps": 1}])

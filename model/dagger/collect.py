@@ -51,8 +51,9 @@ NEAR_1S = 5  # waypoints of the first second at 5 Hz (l2_1s_m, as model.evaluati
 class Tick:
     """One recorded policy tick: sim time ``t`` [s], the vehicle state (x, y, yaw, v, steer, accel,
     yaw_rate) in map, ``gear``, ``clearance`` [m], the expert ``label`` (:class:`FutureTargets`), the
-    planner's predicted waypoints ``pred`` (Q, 3) in base_link, whether the expert acted, and the
-    controls of the first physics step after the tick (throttle, brake, steer command, gear)."""
+    planner's predicted waypoints ``pred`` (Q, 3) in base_link, whether the expert acted, the
+    controls of the first physics step after the tick (throttle, brake, steer command, gear) and the
+    prediction's valid mask ``pred_valid`` (Q,)."""
 
     t: float
     state: tuple
@@ -62,6 +63,7 @@ class Tick:
     pred: np.ndarray
     expert_acted: bool
     controls: tuple | None = None
+    pred_valid: np.ndarray | None = None
 
 
 @dataclass
@@ -100,6 +102,35 @@ class Recording:
                 d = np.hypot(*(tk.pred[:NEAR_1S, :2] - tk.label.waypoints[:NEAR_1S, :2]).T)
                 out.append(float(d[ok].mean()))
         return np.asarray(out)
+
+
+    def false_stands(self) -> tuple[int, int]:
+        """On-policy ``(moving, stands)`` counts over the labelled ticks (:func:`model.evaluation.metrics.
+        false_stands`: the expert label moves 0.5 m or more, the prediction -- its waypoints past its end held
+        at its last one -- stays within 0.1 m of the car): the closed loop's standing failure, which the
+        dataset's expert states hardly show."""
+        from model.evaluation.metrics import false_stands
+
+        rows = [tk for tk in self.ticks if tk.label.valid.any()]
+        if not rows:
+            return 0, 0
+        pred = np.stack([_held(tk.pred[:, :2], tk.pred_valid) for tk in rows])
+        label = np.stack([tk.label.waypoints[:, :2] for tk in rows]).astype(np.float64)
+        moving, stands = false_stands(pred, label, np.stack([tk.label.valid for tk in rows]))
+        return int(moving.sum()), int(stands.sum())
+
+
+def _held(xy: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
+    """(Q, 2) predicted waypoints with those past the prediction's end held at its last valid one (at the car,
+    the origin, when none is valid)."""
+    if valid is None:
+        return xy
+    n = int(np.asarray(valid, bool).sum())
+    if n == 0:
+        return np.zeros_like(xy)
+    out = xy.copy()
+    out[n:] = xy[n - 1]
+    return out
 
 
 def no_label() -> FutureTargets:
@@ -154,7 +185,8 @@ class MixedPolicy:
         expert = bool(u < self.beta and label.valid[0])
         self.rec.ticks.append(Tick(float(obs.state.t), tuple(float(a) for a in (vs.x, vs.y, vs.yaw, vs.v, vs.steer,
                                    vs.accel, vs.yaw_rate)), int(vs.gear), float(obs.info.clearance), label,
-                                   np.asarray(pred.waypoints, np.float64), expert))
+                                   np.asarray(pred.waypoints, np.float64), expert,
+                                   pred_valid=np.asarray(pred.valid, bool)))
         if expert:
             current = int(R.motion_labels(np.array([vs.v]))[0])
             valid = np.asarray(label.valid, bool)

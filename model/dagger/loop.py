@@ -44,8 +44,8 @@ from parksim.errors import UserError
 EVAL_SEED = 100  # the closed-loop evaluation seed: never a DAgger scene seed
 SEED_LO, SEED_HI = 1 << 30, 1 << 31  # DAgger scene seeds (the dataset's are 1000 * seed + r)
 TRAIN_SLOTS = tuple(str(i) for i in range(16))
-ROUND_COLUMNS = ("round", "beta", "episodes", "frames", "labelled", "expert_ticks", "l2_1s_m", "collect_success",
-                 "probe_success", "probe_tasks", "train_steps")
+ROUND_COLUMNS = ("round", "beta", "episodes", "frames", "labelled", "expert_ticks", "l2_1s_m", "false_stand_rate",
+                 "collect_success", "probe_success", "probe_tasks", "train_steps")
 
 
 def parse_probe(text: str) -> tuple[tuple[str, int], ...]:
@@ -183,7 +183,8 @@ def collect_task(checkpoint: str, planner_name: str, task: tuple, i: int, r: int
     frames = write_on_policy_episode(Path(episodes_dir) / name, scene, rec,
                                      OnPolicyInfo(name[:-5], r, beta, t.seed, planner_name, cfg.driver))
     l2 = rec.l2_1s()
-    row = {"episode": name, "slot": t.slot, "spawn": t.spawn, "seed": t.seed, "outcome": rec.outcome,
+    moving, stands = rec.false_stands()
+    row = {"moving": moving, "false_stands": stands, "episode": name, "slot": t.slot, "spawn": t.spawn, "seed": t.seed, "outcome": rec.outcome,
            "frames": frames, "labelled": int(sum(bool(tk.label.valid[0]) for tk in rec.ticks)),
            "expert_ticks": int(sum(tk.expert_acted for tk in rec.ticks)), "l2_1s_m": [float(x) for x in l2]}
     _write_json(Path(collect_dir) / (name[:-5] + ".json"), row)
@@ -244,14 +245,23 @@ def _settings(checkpoint, data_dir, cfg: DaggerConfig) -> dict:
             "dagger": cfg.to_dict()}
 
 
+def _stand_rate(rows: list[dict]) -> float | None:
+    """The round's on-policy false-stand rate from its episodes' counts (None without moving labels, or for
+    episodes collected before the counts existed)."""
+    moving = sum(x.get("moving", 0) for x in rows)
+    return sum(x.get("false_stands", 0) for x in rows) / moving if moving else None
+
+
 def format_table(rows: list[dict]) -> str:
     """The per-round table (one line per round)."""
-    head = f"{'round':>5} {'beta':>6} {'episodes':>8} {'frames':>7} {'l2_1s_m':>8} {'collect':>8} {'probe':>9} {'steps':>6}"
+    head = (f"{'round':>5} {'beta':>6} {'episodes':>8} {'frames':>7} {'l2_1s_m':>8} {'stands':>7} {'collect':>8} "
+            f"{'probe':>9} {'steps':>6}")
     lines = [head, "-" * len(head)]
     for r in rows:
         l2 = "" if r["l2_1s_m"] is None else f"{r['l2_1s_m']:.3f}"
+        fs = "" if r.get("false_stand_rate") is None else f"{r['false_stand_rate']:.1%}"
         pr = "" if r["probe_success"] is None else f"{r['probe_success']:.0%}/{r['probe_tasks']}"
-        lines.append(f"{r['round']:>5} {r['beta']:>6.3f} {r['episodes']:>8} {r['frames']:>7} {l2:>8} "
+        lines.append(f"{r['round']:>5} {r['beta']:>6.3f} {r['episodes']:>8} {r['frames']:>7} {l2:>8} {fs:>7} "
                      f"{r['collect_success']:>8.0%} {pr:>9} {r['train_steps']:>6}")
     return "\n".join(lines)
 
@@ -357,6 +367,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         row = {"round": r, "beta": beta, "episodes": len(rows), "frames": sum(x["frames"] for x in rows),
                "labelled": sum(x["labelled"] for x in rows), "expert_ticks": sum(x["expert_ticks"] for x in rows),
                "l2_1s_m": float(np.mean(l2)) if l2 else None,
+               "false_stand_rate": _stand_rate(rows),
                "collect_success": sum(x["outcome"] == "success" for x in rows) / len(rows),
                "probe_success": pr["success"], "probe_tasks": pr["tasks"], "probe_outcomes": pr["outcomes"],
                "train_steps": summary["steps"], "checkpoint": str(Path(current).relative_to(out))}
