@@ -31,6 +31,9 @@ CHECK_TASK = {"slot": "H0", "spawn": 0, "seed": 100}  # a task it parks
 # the open-loop figures the card keeps (those of `parksim evaluate --json`)
 OPEN_LOOP_KEYS = ("samples", "l2_m", "l2_1s_m", "l2_2s_m", "fourier_diff", "hausdorff_m", "ahe_deg",
                   "motion_accuracy", "shift_error_m", "shift_count_accuracy")
+# the check task's figures the card keeps: what the seeds fix (never wall-clock times such as call_ms_mean)
+TASK_KEYS = ("slot", "spawn", "seed", "outcome", "time_s", "pos_err_m", "yaw_err_deg", "gear_shifts", "policy_calls",
+             "final_pose")
 CLOSED_LOOP_KEYS = ("tasks", "target_success_rate", "target_fail_rate", "non_target_success_rate", "collision_rate",
                     "outbound_rate", "timeout_rate", "planner_failure_rate", "crash_rate", "avg_position_error_m",
                     "avg_orientation_error_deg", "avg_parking_time_s", "avg_inference_time_ms", "gear_shifts_mean",
@@ -65,9 +68,7 @@ def run_check(name: str, task: dict | None = None, follower: tuple = ()) -> dict
         cl = json.loads(parksim(*cmds["closed_loop"]))
     task = cl["tasks"][0]
     return {"open_loop": {k: ev.get(k) for k in OPEN_LOOP_KEYS},
-            "closed_loop_task": {**task, **{k: task.get(k) for k in ("outcome", "time_s", "pos_err_m",
-                                                                          "yaw_err_deg", "gear_shifts",
-                                                                          "policy_calls", "final_pose")}}}
+            "closed_loop_task": {k: task.get(k) for k in TASK_KEYS}}
 
 
 def _pct(x) -> str:

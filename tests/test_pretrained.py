@@ -65,6 +65,8 @@ def test_the_cards_figures_are_what_evaluate_and_closed_loop_give_now(tmp_path, 
     ev = json.loads(run_parksim(*cmds["evaluate"]).stdout)
     for k, v in check["open_loop"].items():
         _close(ev[k], v, k)
+    assert not {k for k in check["closed_loop_task"] if k.endswith("_ms_mean") or k.endswith("_ms_max")
+                or k == "wall_s"}  # figures a seed fixes, not timings
     task = json.loads(run_parksim(*cmds["closed_loop"]).stdout)["tasks"][0]
     for k, v in check["closed_loop_task"].items():
         if k == "final_pose":
