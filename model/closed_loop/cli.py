@@ -92,6 +92,10 @@ def register(subparsers) -> None:
                    help="follower option: stop short of obstacles the depth cameras see in the followed path "
                         "(parking sensors / emergency braking beneath the planner; model.closed_loop.guard); off "
                         "by default, its own row")
+    p.add_argument("--finish", type=float, default=0.0, metavar="R",
+                   help="outside help: once the car stands still within R metres of the goal outside the success "
+                        "tolerance, the Hybrid A* expert finishes the task (model.closed_loop.finish; default 0 = "
+                        "off; report it as its own row, never as the planner's)")
     p.add_argument("--settle-time", type=float, default=6.0,
                    help="end a task once the car has stood still this long, s (default 6)")
     p.add_argument("--driver", default="steady",
@@ -142,7 +146,7 @@ def handler(args: argparse.Namespace) -> int:
                            compare_expert=not args.no_expert and args.checkpoint != EXPERT,
                            video_dir=args.video, device=_device(args), batch=args.batch,
                            stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry,
-                           guard=args.guard)
+                           guard=args.guard, finish=args.finish)
     tasks = tasks_for(slots, spawns, seeds)
     from parksim.config import SimConfig
 

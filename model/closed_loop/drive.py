@@ -30,6 +30,7 @@ from model.closed_loop.control import (
     tracking_profile,
 )
 from model.closed_loop.expert import ExpertPlanningFailed
+from model.closed_loop.finish import Finisher
 from model.closed_loop.guard import SensedMap, guard_segment, obstacle_points, to_map
 from model.closed_loop.results import DriveResult
 from parksim.footprint import body_centre
@@ -126,8 +127,10 @@ class PlannerDriver:
     call [s] (a planner that renders adds its last ``render_s``)."""
 
     def __init__(self, planner, tracker: Tracker, period: int, vcfg, reach_tol: float, path_fit: str,
-                 stop_commit: bool = False, cusp_geometry: bool = False, guard: bool = False):
+                 stop_commit: bool = False, cusp_geometry: bool = False, guard: bool = False,
+                 finisher: Finisher | None = None):
         self.planner, self.tracker, self.period = planner, tracker, period
+        self.finisher = finisher
         self.vcfg, self.reach_tol, self.path_fit = vcfg, reach_tol, path_fit
         self.stop_commit, self.committed = bool(stop_commit), None
         self.cusp_geometry = bool(cusp_geometry)
@@ -140,21 +143,35 @@ class PlannerDriver:
         self.call_s: list[float] = []
 
     @classmethod
-    def for_config(cls, planner, tracker: Tracker, period: int, vcfg, cfg: ClosedLoopConfig) -> PlannerDriver:
-        """The driver with the follower settings of ``cfg`` (cusp rule, path fit, follower options)."""
+    def for_config(cls, planner, tracker: Tracker, period: int, vcfg, cfg: ClosedLoopConfig,
+                   finisher: Finisher | None = None) -> PlannerDriver:
+        """The driver with the follower settings of ``cfg`` (cusp rule, path fit, follower options; the
+        ``finish`` option's :class:`~model.closed_loop.finish.Finisher`, made by the caller, who knows the task)."""
         return cls(planner, tracker, period, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry,
-                   cfg.guard)
+                   cfg.guard, finisher)
 
     def act(self, obs: Observation) -> Follow | PolicyEnd:
         t0 = time.perf_counter()
+        finishing = self.finisher is not None and self.finisher.due(obs)
         try:
-            plan = self.planner.plan(obs)
+            plan = self.finisher.plan(obs) if finishing else self.planner.plan(obs)
         except ExpertPlanningFailed as e:
             return PolicyEnd("planner_failure", str(e))
-        return self.follow(obs, plan, time.perf_counter() - t0)
+        return self._follow(obs, plan, time.perf_counter() - t0)
 
-    def follow(self, obs: Observation, plan: LocalPlan, call_s: float) -> Follow:
-        """The tick's action for ``plan`` (made elsewhere, e.g. in a batch, in ``call_s`` seconds)."""
+    def follow(self, obs: Observation, plan: LocalPlan, call_s: float) -> Follow | PolicyEnd:
+        """The tick's action for ``plan`` (made elsewhere, e.g. in a batch, in ``call_s`` seconds). Once the
+        ``finish`` option has taken over, the expert's plan replaces it, as in :meth:`act`."""
+        if self.finisher is not None and self.finisher.due(obs):
+            t0 = time.perf_counter()
+            try:
+                plan = self.finisher.plan(obs)
+            except ExpertPlanningFailed as e:
+                return PolicyEnd("planner_failure", str(e))
+            call_s += time.perf_counter() - t0
+        return self._follow(obs, plan, call_s)
+
+    def _follow(self, obs: Observation, plan: LocalPlan, call_s: float) -> Follow:
         self.call_s.append(call_s + (self.planner.render_s[-1] if self.cameras else 0.0))
         seg = make_segment(plan, obs.state.vehicle.pose, self.vcfg, self.reach_tol, self.path_fit,
                            cusp_geometry=self.cusp_geometry)
@@ -209,8 +226,10 @@ def _setup(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int, trace: Trace 
     n_sub = int(round(scfg.physics_hz / cfg.policy_hz))
     rng = np.random.default_rng([seed, scene.slot.index, scene.task.spawn, 77])
     st = sim.initial_state()
-    tracker = Tracker(TrackerState(gear=st.vehicle.gear), tracking_profile(cfg.driver), vcfg, dt, rng, cfg.shift_pause)
-    driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg)
+    profile = tracking_profile(cfg.driver)
+    tracker = Tracker(TrackerState(gear=st.vehicle.gear), profile, vcfg, dt, rng, cfg.shift_pause)
+    finisher = Finisher(scene, cfg.finish, profile, seed) if cfg.finish > 0 else None
+    driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg, finisher)
     speeds = [0.0]
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
                      outbound_radius=cfg.outbound_radius)
@@ -236,4 +255,5 @@ def _drive_result(scene: Scene, cfg: ClosedLoopConfig, end, driver: PlannerDrive
         reason = f"left the lot / the {cfg.outbound_radius:g} m area at t={st.t:.2f} s"
     n_shots, shifts = motion_shots(np.asarray(speeds))
     return DriveResult(outcome, reason, round(st.t, 6), info.pos_err, math.degrees(info.yaw_err), shifts, n_shots,
-                       tuple(driver.call_s), (v.x, v.y, v.yaw), v.v, driver.guard_stops)
+                       tuple(driver.call_s), (v.x, v.y, v.yaw), v.v, driver.guard_stops,
+                       driver.finisher.at_s if driver.finisher is not None else None)

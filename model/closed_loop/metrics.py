@@ -13,7 +13,8 @@
   (E2E Parking's AIT); ``avg_render_time_ms`` likewise;
 * gear shifts: ``gear_shifts_mean`` over successes; with an expert run per task, ``expert_gear_shifts_mean``
   over the tasks the expert parked, and over the tasks both parked ``gear_shift_diff_mean`` (model minus
-  expert), ``gear_shift_abs_diff_mean`` and ``gear_shift_match_rate`` (same count); ``expert_success_rate``.
+  expert), ``gear_shift_abs_diff_mean`` and ``gear_shift_match_rate`` (same count); ``expert_success_rate``;
+* ``expert_finish_rate``: the share of tasks the ``finish`` follower option handed to the expert (0 without it).
 
 Rates pool tasks (E2E Parking averages per slot first; with the same number of tasks per slot that is
 the same number, and ``by_slot`` gives the per-slot success rates). Values are None where undefined.
@@ -66,6 +67,7 @@ def summarize(results: list[dict]) -> dict:
     out["max_inference_time_ms"] = max((r["infer_ms_max"] for r in ev if r.get("infer_ms_max") is not None),
                                        default=None)
     out["gear_shifts_mean"] = _mean(r["gear_shifts"] for r in ok)
+    out["expert_finish_rate"] = sum(r.get("finish_s") is not None for r in ev) / n if n else None
     with_expert = [r for r in ev if r.get("expert")]
     if with_expert:
         e_ok = [r for r in with_expert if r["expert"]["outcome"] == "success"]

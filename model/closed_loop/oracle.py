@@ -189,11 +189,12 @@ def perturbed(fut: FutureTargets, spec: OracleSpec, rng: np.random.Generator, cu
 # ---------------------------------------------------------------------------------------------- policy
 class OraclePolicy:
     """See the module docstring. ``profile``: the expert's driver profile (the loop's tracking profile);
-    ``seed``: the task's seed (episodes and noise)."""
+    ``seed``: the task's seed (episodes and noise); ``start``: the rear-axle pose (map) of the first
+    episode, the car at rest there (default: the task's spawn)."""
 
     def __init__(self, scene: Scene, spec: OracleSpec, profile: DriverProfile, seed: int,
                  replan_pos_dev: float = 0.25, replan_yaw_dev: float = math.radians(5.0), max_replans: int = 40,
-                 window_s: float = 3.0):
+                 window_s: float = 3.0, start=None):
         self.scene, self.spec, self.profile, self.seed = scene, spec, profile, int(seed)
         self.name = spec.name
         self.replan_pos_dev, self.replan_yaw_dev, self.max_replans = replan_pos_dev, replan_yaw_dev, max_replans
@@ -201,7 +202,7 @@ class OraclePolicy:
         self.rng = np.random.default_rng([self.seed, scene.slot.index, scene.task.spawn, 12])
         self.replans = 0
         self.episodes = 0
-        self._rollout(scene.start.as_array())
+        self._rollout(scene.start.as_array() if start is None else np.asarray(start, dtype=np.float64))
 
     def _rollout(self, pose) -> None:
         res = expert_episode_from(self.scene, pose, self.profile, self.seed)

@@ -35,6 +35,7 @@ shifts are the comparison the report makes).
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from dataclasses import asdict, dataclass, replace
@@ -91,6 +92,8 @@ class ClosedLoopConfig:
     along the planner's headings (:func:`model.closed_loop.control.segment_path`; off by default, likewise);
     ``guard``: the follower stops short of obstacles its depth cameras see in the followed path
     (:mod:`model.closed_loop.guard`; off by default, likewise; the oracle then renders the cameras too);
+    ``finish``: once the car stands within this many metres of the goal outside the success tolerance, the
+    expert finishes the task (:mod:`model.closed_loop.finish`; 0 = off, the default; outside help, its own row);
     ``driver``: the datagen driver
     profile whose tracking settings (and, for the expert, route preferences) are used;
     ``compare_expert``: also drive the expert on each model task; ``video_dir``: write a replay of
@@ -111,6 +114,7 @@ class ClosedLoopConfig:
     stop_commit: bool = False
     cusp_geometry: bool = False
     guard: bool = False
+    finish: float = 0.0
     driver: str = "steady"
     sim_preset: str = "default"
     compare_expert: bool = True
@@ -131,6 +135,8 @@ class ClosedLoopConfig:
             raise UserError("max_time, settle_time and outbound_radius must be positive")
         if self.shift_pause < 0 or self.min_segment < 0 or self.reach_tol < 0:
             raise UserError("shift_pause, min_segment and reach_tol must be non-negative")
+        if not (isinstance(self.finish, (int, float)) and math.isfinite(self.finish) and self.finish >= 0):
+            raise UserError(f"finish must be a distance >= 0 m (0 = off), got {self.finish!r}")
         tracking_profile(self.driver)  # an unknown driver is a UserError
         if self.path_fit not in FITS:
             raise UserError(f"path_fit must be one of {', '.join(FITS)}, got {self.path_fit!r}")
