@@ -131,7 +131,8 @@ class Cluster:
         shutil.rmtree(self.temp, ignore_errors=True)
 
 
-def _cli(args: list[str], env: dict, timeout: float = 300) -> str:
+# a hang guard, not a speed test: a loaded 2-core machine has taken more than 300 s for the generate run
+def _cli(args: list[str], env: dict, timeout: float = 900) -> str:
     r = subprocess.run(CLI + args, env=env, capture_output=True, text=True, timeout=timeout, cwd=REPO)
     assert r.returncode == 0, r.stderr[-3000:]
     return r.stdout
@@ -214,6 +215,6 @@ def test_killed_worker_node_costs_no_results(cluster, local_closed_loop):
             os.kill(p, signal.SIGKILL)
         except ProcessLookupError:
             pass
-    out, err = proc.communicate(timeout=300)
+    out, err = proc.communicate(timeout=900)
     assert proc.returncode == 0 and out.strip(), err[-3000:]
     assert _untimed(json.loads(out)) == local_closed_loop
