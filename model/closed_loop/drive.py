@@ -152,16 +152,17 @@ class PlannerDriver:
 
     def act(self, obs: Observation) -> Follow | PolicyEnd:
         t0 = time.perf_counter()
-        finishing = self.finisher is not None and self.finisher.due(obs)
-        try:
-            plan = self.finisher.plan(obs) if finishing else self.planner.plan(obs)
-        except ExpertPlanningFailed as e:
-            return PolicyEnd("planner_failure", str(e))
-        return self._follow(obs, plan, time.perf_counter() - t0)
+        plan = LocalPlan.hold()  # replaced by the expert's in follow() once the finish option has taken over
+        if self.finisher is None or not self.finisher.due(obs):
+            try:
+                plan = self.planner.plan(obs)
+            except ExpertPlanningFailed as e:
+                return PolicyEnd("planner_failure", str(e))
+        return self.follow(obs, plan, time.perf_counter() - t0)
 
     def follow(self, obs: Observation, plan: LocalPlan, call_s: float) -> Follow | PolicyEnd:
         """The tick's action for ``plan`` (made elsewhere, e.g. in a batch, in ``call_s`` seconds). Once the
-        ``finish`` option has taken over, the expert's plan replaces it, as in :meth:`act`."""
+        ``finish`` option has taken over, the expert's plan replaces it."""
         if self.finisher is not None and self.finisher.due(obs):
             t0 = time.perf_counter()
             try:
@@ -169,9 +170,6 @@ class PlannerDriver:
             except ExpertPlanningFailed as e:
                 return PolicyEnd("planner_failure", str(e))
             call_s += time.perf_counter() - t0
-        return self._follow(obs, plan, call_s)
-
-    def _follow(self, obs: Observation, plan: LocalPlan, call_s: float) -> Follow:
         self.call_s.append(call_s + (self.planner.render_s[-1] if self.cameras else 0.0))
         seg = make_segment(plan, obs.state.vehicle.pose, self.vcfg, self.reach_tol, self.path_fit,
                            cusp_geometry=self.cusp_geometry)
