@@ -13,7 +13,7 @@ in ms. Goal for the ``cpu`` preset: planner call <= 50 ms, real time at 5 Hz (20
 Without ``--checkpoint`` the networks are freshly initialised (their latency does not depend on the
 weights: decoding always runs all Q steps); with checkpoints, their planners are used instead.
 
-    python bench/bench_closed_loop.py --grid [--config cpu] [--tasks 4] [--max-time 10] [--batches 1,4]
+    python bench/bench_closed_loop.py --grid [--config cpu] [--tasks 8] [--max-time 10] [--batches 1,4,8]
 
 ``--grid``: the throughput of ``run_closed_loop`` (issue 12) for a fresh SunnyParking of ``--config`` saved
 as a checkpoint, on one core with one torch thread: ``--tasks`` tasks (slots 0, 5, 10, 15, ... at spawn 16,
@@ -183,9 +183,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100, help="planner calls per planner (after 3 warm-up calls)")
     ap.add_argument("--no-pin", action="store_true", help="do not pin the process to one core")
     ap.add_argument("--grid", action="store_true", help="the full-grid throughput benchmark (see above)")
-    ap.add_argument("--tasks", type=int, default=4, help="--grid: tasks per batch setting")
+    ap.add_argument("--tasks", type=int, default=8, help="--grid: tasks per batch setting")
     ap.add_argument("--max-time", type=float, default=10.0, help="--grid: time limit per task, simulated s")
-    ap.add_argument("--batches", default="1,4", help="--grid: batch sizes to time (the first is the base)")
+    ap.add_argument("--batches", default="1,4,8", help="--grid: batch sizes to time (the first is the base)")
     ap.add_argument("--no-expert", action="store_true", help="--grid: do not time the expert's comparison run")
     ap.add_argument("--ticks-from", metavar="CL.json", help="--grid: also project the grid with the mean episode "
                                                             "length (policy calls per task) of this `parksim "

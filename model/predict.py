@@ -155,7 +155,8 @@ class Planner:
         if n == 1 or self._invariant.get(n) is False:
             outs = [self.predict_batch(stack([x])) for x in inps]
         elif n in self._invariant:
-            outs = [_row(self.predict_batch(stack(inps)), i) for i in range(n)]
+            together = self.predict_batch(stack(inps))
+            outs = [_row(together, i) for i in range(n)]
         else:
             outs = self._probe(stack(inps), [stack([x]) for x in inps])
         return [Prediction(np.concatenate([o["pred_xy"][0], o["pred_yaw"][0][:, None]], 1), o["pred_motion"][0],

@@ -29,13 +29,14 @@ acted (not for a :class:`PolicyEnd`), ``on_physics(before, controls, after)`` fo
 
 **Lockstep.** :class:`Rollout` is a stepwise object: ``needs_action()`` says it waits at a tick,
 ``observe()`` gives the observation, ``step(action)`` runs the physics up to the next tick or the end.
-:func:`run_batch` advances many rollouts together with one batched policy call per round;
+:func:`run_batch` advances many rollouts together with one batched policy call per round (:func:`run_pool`:
+at most so many at a time, refilled from a queue as they end);
 :func:`run` is that loop for one rollout and one policy.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any, Protocol
@@ -278,6 +279,42 @@ def run_batch(rollouts: Sequence[Rollout], act: Callable[[list[Observation]], Se
         for ro, a in zip(live, actions):
             ro.step(a)
     return [ro.result for ro in rollouts]
+
+
+def run_pool(rollouts: Iterable[tuple[Any, Rollout]], act: Callable[[list, list[Observation]], Sequence[Action]],
+             size: int, on_end: Callable[[Any, RolloutResult], None], cameras: bool = False) -> None:
+    """:func:`run_batch` with at most ``size`` rollouts live at a time, refilled as they end: ``rollouts``
+    yields ``(key, rollout)`` pairs and is read only when there is room (a rollout is set up when it
+    starts). Each round, one call ``act(keys, observations)`` for the live rollouts (in the order they
+    started) gives their actions; a rollout that ends goes to ``on_end(key, result)`` and the next one takes
+    its place in the following round. A rollout's course never depends on the ones beside it (as in
+    :func:`run_batch`, the rounds only group the policy calls)."""
+    if size < 1:
+        raise ValueError(f"size must be >= 1, got {size}")
+    source = iter(rollouts)
+    live: list[tuple[Any, Rollout]] = []
+    while True:
+        while len(live) < size:
+            nxt = next(source, None)
+            if nxt is None:
+                break
+            if nxt[1].needs_action():
+                live.append(nxt)
+            else:  # ended before its first tick
+                on_end(nxt[0], nxt[1].result)
+        if not live:
+            return
+        actions = act([k for k, _ in live], [ro.observe(cameras) for _, ro in live])
+        if len(actions) != len(live):
+            raise ValueError(f"the batched policy gave {len(actions)} actions for {len(live)} observations")
+        still = []
+        for (k, ro), a in zip(live, actions):
+            res = ro.step(a)
+            if res is None:
+                still.append((k, ro))
+            else:
+                on_end(k, res)
+        live = still
 
 
 def run(rollout: Rollout, policy: Policy) -> RolloutResult:

@@ -5,7 +5,8 @@ used."""
 import numpy as np
 import pytest
 
-from model.closed_loop.runner import ClosedLoopConfig, run_closed_loop
+from model.closed_loop.batch import evaluate_tasks
+from model.closed_loop.runner import ClosedLoopConfig, chunk_size, run_closed_loop
 from model.configs import get_config
 from model.data.features import CameraModel
 from model.nets.factory import build_model
@@ -47,18 +48,50 @@ def test_predict_frames_is_the_one_frame_prediction_bit_for_bit(name):
             assert np.array_equal(a.motion, b.motion) and np.array_equal(a.valid, b.valid)
 
 
+@pytest.mark.parametrize("name", ["cpu/closed_loop_nopause", "cpu/parking_e2e", "tiny/set8"])
+def test_the_yukui_planners_batch_for_real(name):
+    """SunnyParking and the ParkingE2E-style planner are batch-invariant by construction (per-sample
+    perception and motion branch, row-wise decoder steps): the batched pass is taken, not the per-frame
+    fallback, and every output -- the motion probabilities too -- is bitwise the one-frame pass."""
+    import torch
+
+    torch.set_num_threads(1)
+    c = get_config(name)
+    torch.manual_seed(1)
+    planner = Planner(build_model(c), c, _rig(), device="cpu")
+    frames = [f + ((0.3 * i, 1),) for i, f in enumerate(_frames(4, seed=2))]
+    alone = [planner.predict(*f) for f in frames]
+    together = planner.predict_frames(frames)
+    assert planner.batch_invariant(4) is True
+    for a, b in zip(alone, together):
+        for k in ("waypoints", "motion", "valid", "motion_prob"):
+            x, y = getattr(a, k), getattr(b, k)
+            assert (x is None and y is None) or np.array_equal(x, y, equal_nan=True), k
+
+
 def test_results_do_not_depend_on_the_batch(tiny_checkpoint, needs_renderer):
-    tasks = [Task("15", 16, 100), Task("3", 10, 100), Task("H2", 20, 100)]
+    tasks = [Task("15", 16, 100), Task("3", 10, 100), Task("H2", 20, 100), Task("7", 4, 100)]
     runs = {}
     for b in (1, 3):
         cfg = ClosedLoopConfig(max_time=8.0, settle_time=2.0, compare_expert=False, batch=b)
         runs[b] = run_closed_loop(str(tiny_checkpoint), tasks, cfg, workers=1, progress=False)
+    # one work item of all four at batch 2: the third and fourth start as others end
+    cfg = ClosedLoopConfig(max_time=8.0, settle_time=2.0, compare_expert=False, batch=2)
+    runs["pool"] = [r.to_dict() for r in evaluate_tasks(str(tiny_checkpoint), tuple((t.slot, t.spawn, t.seed)
+                                                                                     for t in tasks), cfg)]
     assert [(r["slot"], r["spawn"]) for r in runs[3]] == [(t.slot, t.spawn) for t in tasks]
-    for one, three in zip(runs[1], runs[3]):
+    for one, three, pool in zip(runs[1], runs[3], runs["pool"]):
         assert one["policy_calls"] >= 1
         for k in ("outcome", "reason", "time_s", "final_pose", "final_speed", "gear_shifts", "n_shots",
                   "policy_calls", "pos_err_m", "yaw_err_deg"):
-            assert one[k] == three[k], k  # exact
+            assert one[k] == three[k] == pool[k], k  # exact
+
+
+def test_work_items_keep_the_batch_full_and_the_workers_even():
+    assert chunk_size(100, 1, 2) == 1
+    assert chunk_size(1056, 8, 2) == 32  # at most 4 batches
+    assert chunk_size(80, 8, 2) == 20  # two items per worker
+    assert chunk_size(5, 8, 2) == 8  # never under a batch
 
 
 def test_batch_must_be_positive():

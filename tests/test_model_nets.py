@@ -27,6 +27,22 @@ def test_incremental_decoding_equals_the_causal_pass():
     assert torch.allclose(full, steps, atol=1e-5)
 
 
+def test_rowwise_steps_do_not_depend_on_the_batch_beside_a_sample():
+    torch.manual_seed(0)
+    dec = Decoder(2, 32, 4, 2, dropout=0.0).eval()
+    x, mem = torch.randn(5, 4, 32), torch.randn(5, 11, 32)
+
+    def run(xs, ms):
+        caches = dec.start(ms, rowwise=True)
+        return torch.cat([dec.step(xs[:, i:i + 1], caches, rowwise=True) for i in range(xs.shape[1])], 1)
+
+    with torch.no_grad():
+        together = run(x, mem)
+        for i in range(5):
+            assert torch.equal(together[i:i + 1], run(x[i:i + 1], mem[i:i + 1]))
+        assert torch.allclose(together, dec(x, mem, causal=True), atol=1e-5)
+
+
 VARIANTS = ["tiny", "tiny/parking_e2e", "tiny/transfuser", "tiny/set2", "tiny/set3", "tiny/set5", "tiny/set8"]
 
 

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from parksim.lot import Obstacle
-from parksim.rollout import TIME_TOL, Ending, EndRules, PolicyEnd, Rollout, run, run_batch
+from parksim.rollout import TIME_TOL, Ending, EndRules, PolicyEnd, Rollout, run, run_batch, run_pool
 from parksim.sim import SimState, Simulator
 from parksim.tasks import Task, make_scene
 from parksim.vehicle import Controls, Gear, VehicleState
@@ -150,6 +150,34 @@ def test_lockstep_batch_gives_the_same_results_as_one_by_one():
     assert sizes[0] == 3 and sizes == sorted(sizes, reverse=True)  # one call per round, finished ones drop out
     with pytest.raises(RuntimeError, match="ended"):
         ros[0].step(STAND)
+
+
+def test_a_pool_refills_as_rollouts_end_and_gives_the_same_results():
+    scenes = [make_scene(Task(s, 8, 0)) for s in ("3", "5", "H2", "7")]
+    policies = [Hold(STAND), Hold(DRIVE), Hold(STAND), Hold(Controls(throttle=0.3, steer=0.5, gear=Gear.D))]
+    rules = [EndRules(max_time=t, settle_time=None) for t in (1.0, 3.0, 2.0, 1.6)]
+    alone = [run(Rollout(Simulator(sc), r, 5), p) for sc, r, p in zip(scenes, rules, policies)]
+    started, rounds, ended = [], [], {}
+
+    def source():
+        for k, (sc, r) in enumerate(zip(scenes, rules)):
+            started.append(k)
+            yield k, Rollout(Simulator(sc), r, 5)
+
+    def act(keys, observations):
+        rounds.append(list(keys))
+        return [policies[k].act(o) for k, o in zip(keys, observations)]
+
+    run_pool(source(), act, 2, lambda k, res: ended.__setitem__(k, res))
+    assert [ended[k].ending for k in range(4)] == [r.ending for r in alone]
+    assert [ended[k].state for k in range(4)] == [r.state for r in alone]
+    assert max(len(r) for r in rounds) == 2 and rounds[0] == [0, 1]
+    for k in (2, 3):  # a task starts the round after one ends, in its place
+        i = next(i for i, r in enumerate(rounds) if k in r)
+        assert len(rounds[i - 1]) == 2 and set(rounds[i - 1]) - set(rounds[i]) and rounds[i][-1] == k
+    assert sum(len(r) for r in rounds) == sum(r.state.ticks for r in alone)  # one call per live tick
+    with pytest.raises(ValueError):
+        run_pool(iter(()), act, 0, lambda k, r: None)
 
 
 def test_bad_rules_and_periods_are_refused():

@@ -372,13 +372,27 @@ def crash_result(task: tuple, checkpoint: str) -> TaskResult:
                       reason="the worker process died three times on this task")
 
 
+CHUNK_BATCHES = 4  # a batched work item holds at most this many batches of tasks
+
+
+def chunk_size(n_tasks: int, batch: int, workers: int) -> int:
+    """Tasks per work item with ``batch`` > 1: enough to keep ``batch`` rollouts live most of the time
+    (an item's last tasks run with fewer beside them), at most ``CHUNK_BATCHES`` batches (progress and a
+    crashed worker's loss come per item), and at least two items per worker where the tasks allow, so the
+    workers end together. 1 with ``batch`` 1."""
+    if batch <= 1:
+        return 1
+    return max(batch, min(CHUNK_BATCHES * batch, -(-n_tasks // (2 * max(1, workers)))))
+
+
 def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, workers: int = 1,
                     progress: bool = True, ray: str | None = None) -> list[dict]:
     """Evaluate every task (on ``workers`` processes; 1 = in this process; or as Ray tasks on the cluster at
     ``ray``, the checkpoint shipped through the object store) -> their result dicts
-    (:meth:`TaskResult.to_dict`, the JSON form) in task order. A trained planner's tasks go in work items
-    of up to ``cfg.batch`` consecutive tasks (:func:`model.closed_loop.batch.evaluate_tasks`); a worker
-    that dies takes its whole item's tasks to ``crash``."""
+    (:meth:`TaskResult.to_dict`, the JSON form) in task order. With ``cfg.batch`` > 1 a trained planner's
+    tasks go in work items of consecutive tasks (:func:`chunk_size`), each driven ``cfg.batch`` at a time
+    (:func:`model.closed_loop.batch.evaluate_tasks`); a worker that dies takes its whole item's tasks to
+    ``crash``."""
     from tqdm import tqdm
 
     if is_oracle(checkpoint):
@@ -392,7 +406,7 @@ def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, w
             raise UserError(f"no such checkpoint: {checkpoint}")
         load_checkpoint(checkpoint)  # a foreign file fails here, with a one-line message
     triples = [(t.slot, t.spawn, t.seed) for t in tasks]
-    size = 1 if checkpoint == EXPERT or is_oracle(checkpoint) else cfg.batch
+    size = 1 if checkpoint == EXPERT or is_oracle(checkpoint) else chunk_size(len(triples), cfg.batch, workers)
     if size == 1:  # one task per work item: evaluate_task
         fn, items = evaluate_task, [(i, (checkpoint, tr, cfg)) for i, tr in enumerate(triples)]
         crash = lambda i: crash_result(triples[i], checkpoint)  # noqa: E731

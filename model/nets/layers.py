@@ -6,6 +6,12 @@ cache of the earlier ones and gives the same numbers as ``forward`` with a causa
 autoregressive decoding costs one position per step.
 Shapes: x (B, T, d), memory (B, S, d). Dropout acts on the residual branches only (not on attention
 weights, so the CPU's fused attention kernels stay usable).
+
+``rowwise=True`` (the incremental path and :meth:`Decoder.start` take it) computes every linear layer as B
+separate (T, d) x (d, out) products (:func:`linear`), so a sample's numbers never depend on how many samples
+are stacked beside it: a plain linear layer is one GEMM over B * T rows, whose kernel (and summation order)
+the CPU's BLAS picks by the row count -- at a few rows the last bits differ between B = 1 and B = 4.
+Attention, LayerNorm and the element-wise functions work per row already.
 """
 
 from __future__ import annotations
@@ -13,6 +19,15 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+
+def linear(layer: nn.Linear, x: torch.Tensor, rowwise: bool = False) -> torch.Tensor:
+    """``layer(x)`` for x (B, T, d_in) -> (B, T, d_out); with ``rowwise`` as B batched matrix products of
+    the one-sample shape (``torch.baddbmm``), bitwise independent of B (see the module docstring)."""
+    if not rowwise:
+        return layer(x)
+    w = layer.weight.t().expand(x.shape[0], -1, -1)
+    return torch.bmm(x, w) if layer.bias is None else torch.baddbmm(layer.bias, x, w)
 
 
 class Attention(nn.Module):
@@ -27,15 +42,16 @@ class Attention(nn.Module):
         b, t, _ = x.shape
         return x.view(b, t, self.h, self.dh).transpose(1, 2)
 
-    def keys_values(self, src: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        k, v = self.kv(src).chunk(2, -1)
+    def keys_values(self, src: torch.Tensor, rowwise: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        k, v = linear(self.kv, src, rowwise).chunk(2, -1)
         return self._split(k), self._split(v)
 
-    def attend(self, x: torch.Tensor, k: torch.Tensor, v: torch.Tensor, causal: bool = False) -> torch.Tensor:
-        q = self._split(self.q(x))
+    def attend(self, x: torch.Tensor, k: torch.Tensor, v: torch.Tensor, causal: bool = False,
+               rowwise: bool = False) -> torch.Tensor:
+        q = self._split(linear(self.q, x, rowwise))
         y = F.scaled_dot_product_attention(q, k, v, is_causal=causal)
         b, _, t, _ = y.shape
-        return self.o(y.transpose(1, 2).reshape(b, t, -1))
+        return linear(self.o, y.transpose(1, 2).reshape(b, t, -1), rowwise)
 
     def forward(self, x: torch.Tensor, src: torch.Tensor, causal: bool = False) -> torch.Tensor:
         k, v = self.keys_values(src)
@@ -66,18 +82,21 @@ class DecoderLayer(nn.Module):
         x = x + self.drop(self.ca.attend(self.n2(x), k, v))
         return x + self.drop(self.ff(self.n3(x)))
 
-    def step(self, x: torch.Tensor, cache: dict) -> torch.Tensor:
+    def step(self, x: torch.Tensor, cache: dict, rowwise: bool = False) -> torch.Tensor:
         """One new position x (B, 1, d). ``cache`` holds 'mem' (k, v) of the memory and grows 'k', 'v'."""
         if self.has_self:
             y = self.n1(x)
-            k, v = self.sa.keys_values(y)
+            k, v = self.sa.keys_values(y, rowwise)
             if "k" in cache:
                 k, v = torch.cat([cache["k"], k], 2), torch.cat([cache["v"], v], 2)
             cache["k"], cache["v"] = k, v
-            x = x + self.sa.attend(y, k, v)
+            x = x + self.sa.attend(y, k, v, rowwise=rowwise)
         mk, mv = cache["mem"]
-        x = x + self.ca.attend(self.n2(x), mk, mv)
-        return x + self.ff(self.n3(x))
+        x = x + self.ca.attend(self.n2(x), mk, mv, rowwise=rowwise)
+        if not rowwise:
+            return x + self.ff(self.n3(x))
+        up, act, down = self.ff
+        return x + linear(down, act(linear(up, self.n3(x), True)), True)
 
 
 class Decoder(nn.Module):
@@ -93,13 +112,13 @@ class Decoder(nn.Module):
             x = layer(x, memory, causal)
         return self.norm(x)
 
-    def start(self, memory: torch.Tensor) -> list[dict]:
+    def start(self, memory: torch.Tensor, rowwise: bool = False) -> list[dict]:
         """Caches for incremental decoding against ``memory`` (B, S, d)."""
-        return [{"mem": layer.ca.keys_values(memory)} for layer in self.layers]
+        return [{"mem": layer.ca.keys_values(memory, rowwise)} for layer in self.layers]
 
-    def step(self, x: torch.Tensor, caches: list[dict]) -> torch.Tensor:
+    def step(self, x: torch.Tensor, caches: list[dict], rowwise: bool = False) -> torch.Tensor:
         for layer, cache in zip(self.layers, caches):
-            x = layer.step(x, cache)
+            x = layer.step(x, cache, rowwise)
         return self.norm(x)
 
 

@@ -23,7 +23,7 @@ from torch import nn
 from model.configs import ExperimentConfig
 from model.nets.bev import BEVEncoder, LiftSplat
 from model.nets.fusion import EgoEncoding, TargetFusion, TargetHeatmap
-from model.nets.layers import Decoder
+from model.nets.layers import Decoder, linear
 from model.nets.tokens import bin_values, deserialize_waypoints, ranges, serialize_waypoints
 
 
@@ -89,8 +89,8 @@ class YukuiPlanner(nn.Module):
         e = self.embed(tok + self.offsets).sum(-2)
         return e + self.step_pos[start:start + tok.shape[1]]
 
-    def _logits(self, hidden: torch.Tensor) -> torch.Tensor:
-        return self.heads(hidden).unflatten(-1, (self.k, self.tok.vocab))  # (B, T, K, V)
+    def _logits(self, hidden: torch.Tensor, rowwise: bool = False) -> torch.Tensor:
+        return linear(self.heads, hidden, rowwise).unflatten(-1, (self.k, self.tok.vocab))  # (B, T, K, V)
 
     def _motion(self, traj_hidden: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
         q = self.motion_queries[None].expand(traj_hidden.shape[0], -1, -1)
@@ -140,17 +140,26 @@ class YukuiPlanner(nn.Module):
     def predict(self, batch: dict) -> dict:
         """Autoregressive greedy decoding. Returns ``waypoints`` (B, Q, 3) (theta NaN without heading),
         ``valid`` (B, Q) (False from the predicted EOS on), ``motion_prob`` (B, Q, 2) forward / backward
-        probabilities (None without the motion branch)."""
-        memory, _ = self.encode(batch)
-        b = memory.shape[0]
-        caches = self.traj.start(memory)
+        probabilities (None without the motion branch).
+
+        Each sample's outputs are bitwise those it gets alone (B = 1), whatever stands beside it: the
+        perception and the motion branch run sample by sample (a convolution's or a small GEMM's kernel
+        depends on the batch size), the decoder's steps, the costly part, batched but row-wise
+        (:func:`model.nets.layers.linear`)."""
+        b = batch["target"].shape[0]
+        one = lambda i: {k: v[i:i + 1] if isinstance(v, torch.Tensor) else v for k, v in batch.items()}  # noqa: E731
+        memory = torch.cat([self.encode(one(i))[0] for i in range(b)])
+        caches = self.traj.start(memory, rowwise=True)
         tok = torch.full((b, 1, self.k), self.tok.bos, dtype=torch.long, device=memory.device)
         hidden, toks = [], []
         for step in range(self.q):
-            h = self.traj.step(self._embed(tok, step), caches)  # (B, 1, d)
-            tok = self._greedy(self._logits(h))
+            h = self.traj.step(self._embed(tok, step), caches, rowwise=True)  # (B, 1, d)
+            tok = self._greedy(self._logits(h, rowwise=True))
             hidden.append(h)
             toks.append(tok)
         wp, valid = deserialize_waypoints(torch.cat(toks, 1), self.tok, self.predicts_heading)
-        prob = self._motion(torch.cat(hidden, 1), memory).softmax(-1) if self.has_motion else None
+        prob = None
+        if self.has_motion:
+            hid = torch.cat(hidden, 1)
+            prob = torch.cat([self._motion(hid[i:i + 1], memory[i:i + 1]) for i in range(b)]).softmax(-1)
         return {"waypoints": wp, "valid": valid, "motion_prob": prob}
