@@ -20,7 +20,8 @@ as a checkpoint, on one core with one torch thread: ``--tasks`` tasks (slots 0, 
 seed 100) with ``max_time = --max-time`` at each ``--batches`` value, in this one process. Printed per batch:
 wall time per task and per 5 Hz tick, the planner call per tick, their ratios to batch 1, and the full grid
 projected (32 slots x 33 spawns = 1056 tasks, every task the 300 ticks of the 60 s limit, on 2 cores) against
-the 30-minute goal, with and without the expert's comparison run (timed on one task unless ``--no-expert``).
+the 30-minute goal, with and without the expert's comparison run (its mean over the same tasks, after a
+warm-up task, unless ``--no-expert``).
 The machine yardstick (a fixed pure-Python loop, timed before and after) puts the figures on another
 machine's scale: divide by it. ``--ticks-from CL.json`` also projects the grid with the mean episode length
 of a real run (a trained planner's tasks end early: success, collision, or 6 s standing).
@@ -135,9 +136,12 @@ def bench_grid(args) -> None:
         from model.closed_loop.runner import _expert_run
         from parksim.tasks import make_scene
 
+        ecfg = ClosedLoopConfig()
+        _expert_run(make_scene(Task("1", 16, 100), ecfg.sim), ecfg, 100)  # warm-up (imports, caches)
         t0 = time.perf_counter()
-        _expert_run(make_scene(tasks[0], ClosedLoopConfig().sim), ClosedLoopConfig(), 100)
-        expert_s = time.perf_counter() - t0
+        for t in tasks:
+            _expert_run(make_scene(t, ecfg.sim), ecfg, 100)
+        expert_s = (time.perf_counter() - t0) / len(tasks)
     from model.closed_loop.runner import _PLANNERS
 
     inv = {n: v for p in _PLANNERS.values() for n, v in sorted(p._invariant.items())}
@@ -158,8 +162,8 @@ def bench_grid(args) -> None:
               f"{grid:>9.1f} {grid_e if expert_s else float('nan'):>8.1f} {'yes' if grid <= GOAL_MIN else 'NO':>9} "
               f"{'yes' if outcomes[b] == outcomes[first] else 'NO':>13}", flush=True)
     if expert_s:
-        print(f"expert comparison run: {expert_s:.2f} s on one task ({GRID_TASKS * expert_s / GRID_CORES / 60:.1f} min "
-              f"for the grid on {GRID_CORES} cores)")
+        print(f"expert comparison run: {expert_s:.2f} s per task, mean of the {len(tasks)} tasks after a warm-up one "
+              f"({GRID_TASKS * expert_s / GRID_CORES / 60:.1f} min for the grid on {GRID_CORES} cores)")
     print("tick time in yardsticks: " + ", ".join(f"batch {b}: {r['tick'] / y0:.3f}" for b, r in rows.items()))
     if args.ticks_from:
         import json
