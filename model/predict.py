@@ -165,11 +165,13 @@ class Planner:
     def batch_invariant(self, n: int) -> bool | None:
         """Whether a forward pass over ``n`` frames gave, on its first use, bit for bit the per-frame passes
         (None: not tried yet; 1 always holds). Batched CPU kernels may sum in another order for another
-        batch size (oneDNN picks its convolution algorithm by shape: the TransFuser-style BEV encoder differs
-        in the last bit at batch > 1, SunnyParking's networks do not); the kernels are chosen by the shapes,
-        not the values, so one exact comparison per batch size decides for that planner. The comparison is
-        of the decoded outputs: where they are all discrete (token waypoints without a motion head) a probe
-        can match while the logits differ, which is why batching stays opt-in (``--batch``, default 1)."""
+        batch size (oneDNN picks its convolution algorithm, the BLAS its GEMM kernel, by shape); the kernels
+        are chosen by the shapes, not the values, so one exact comparison per batch size decides for that
+        planner. SunnyParking and the ParkingE2E-style planner pass by construction
+        (:meth:`model.nets.yukui.YukuiPlanner.predict`); the TransFuser-style planner's convolutions do
+        not, and it runs frame by frame. The comparison is of the decoded outputs: where they are all
+        discrete a probe could match while the logits differ -- the construction, not the probe, is what
+        makes the yukui planners exact."""
         return True if n == 1 else self._invariant.get(n)
 
     def _probe(self, batch: dict, singles: list[dict]) -> list[dict]:
