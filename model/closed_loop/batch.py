@@ -49,12 +49,11 @@ def evaluate_tasks(checkpoint: str, tasks: tuple, cfg: ClosedLoopConfig) -> list
     wall = [0.0] * len(tasks)
     clock = {"t": time.perf_counter(), "keys": []}  # the round's start and the tasks live in it
 
-    def charge(keys: list[int]) -> None:
-        """The time since the last mark, evenly over ``keys`` (or the last round's tasks)."""
+    def charge() -> None:
+        """The time since the last mark, evenly over the tasks live in the last round."""
         now = time.perf_counter()
-        ks = keys or clock["keys"]
-        for k in ks:
-            wall[k] += (now - clock["t"]) / len(ks)
+        for k in clock["keys"]:
+            wall[k] += (now - clock["t"]) / len(clock["keys"])
         clock["t"] = now
 
     def start():
@@ -73,7 +72,7 @@ def evaluate_tasks(checkpoint: str, tasks: tuple, cfg: ClosedLoopConfig) -> list
             yield k, d.rollout
 
     def act(keys: list[int], observations: list[Observation]):
-        charge(clock["keys"])  # the last round's stepping and this round's renders
+        charge()  # the last round's stepping and this round's renders
         clock["keys"] = keys
         t0 = time.perf_counter()
         preds = planner.predict_frames([live[k][2].frame(o) for k, o in zip(keys, observations)])
@@ -86,7 +85,7 @@ def evaluate_tasks(checkpoint: str, tasks: tuple, cfg: ClosedLoopConfig) -> list
         return actions
 
     def on_end(k: int, end) -> None:
-        charge(clock["keys"])
+        charge()
         scene, who, policy, d, trace = live.pop(k)
         t0 = time.perf_counter()
         res = model_result(who, scene, planner, policy, d.result(end), cfg)
