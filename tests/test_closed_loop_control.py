@@ -83,6 +83,19 @@ def test_a_predicted_pause_that_jitters_about_the_car_is_passed_over():
     assert segment_path(LocalPlan(pause, np.ones(8, np.int8))) is None
 
 
+def test_a_forward_run_that_folds_back_behind_the_car_does_not_stop_it_for_good():
+    # seen in closed loop (held-out slot H10, spawn 0): "forward" waypoints 3, 7, 15 cm ahead, then back
+    # behind the car, still labelled forward (the label lags the cusp), then the reverse run. The car
+    # projects onto the fold, nothing of the forward run is left ahead of it, and it stood there for good
+    x_f = np.array([0.03, 0.07, 0.15, -0.05, -0.15, -0.33, -0.57, -0.47, -0.45, -0.31])
+    back, mb = _line(-0.6, -2.6, 12, -1)
+    poses = np.vstack([np.column_stack([x_f, np.zeros(10), np.full(10, np.nan)]), back])
+    d, xy, _, stops = segment_path(LocalPlan(poses, np.concatenate([np.ones(10, np.int8), mb])))
+    assert d == -1 and stops and xy[-1, 0] == pytest.approx(-2.6)
+    # a plan of that forward run alone: nothing to drive, stand
+    assert segment_path(LocalPlan(poses[:10], np.ones(10, np.int8))) is None
+
+
 def test_stand_when_the_plan_is_empty_tiny_or_contradicts_its_motion():
     assert segment_path(LocalPlan.hold()) is None
     tiny, m = _line(0.005, 0.03, 3, 1)
@@ -229,15 +242,16 @@ def test_cusp_geometry_ends_a_run_where_its_waypoints_turn_back():
     x = np.array([-0.05, -0.09, -0.13, -0.19, 0.17, 0.53, 0.9, 1.3])
     poses = np.column_stack([x, np.zeros(8), np.zeros(8)])
     motion = np.array([-1, -1, -1, -1, -1, 1, 1, 1], np.int8)
-    # by the labels alone the run folds back past the car, which then counts it as driven -- and as the
-    # forward run that follows starts behind the fold, the plan says "stand" (a deadlock seen in closed loop)
-    assert segment_path(LocalPlan(poses, motion)) is None
+    # by the labels alone the run folds back past the car, which projects onto the fold: nothing of it is
+    # left to drive, so the forward run that follows is driven (it once said "stand", for good: a deadlock)
+    d, xy, _, _ = segment_path(LocalPlan(poses, motion))
+    assert d == 1 and xy[-1, 0] == pytest.approx(1.3)
     d, xy, t, stops = segment_path(LocalPlan(poses, motion), cusp_geometry=True)
     assert d == -1 and stops and xy[-1, 0] == pytest.approx(-0.19) and (np.diff(xy[:, 0]) < 0).all()
     # without headings (a planner that predicts none) the labels alone decide
     no_yaw = poses.copy()
     no_yaw[:, 2] = np.nan
-    assert segment_path(LocalPlan(no_yaw, motion), cusp_geometry=True) is None
+    assert segment_path(LocalPlan(no_yaw, motion), cusp_geometry=True)[0] == 1
     # a run whose waypoints all go its way is not cut
     fwd, mf = _line(0.2, 3.0, 12, 1)
     assert len(segment_path(LocalPlan(fwd, mf), cusp_geometry=True)[1]) == len(segment_path(LocalPlan(fwd, mf))[1])

@@ -21,7 +21,10 @@ Rules where the planner's output is ambiguous (documented choices):
   waypoint along the car's axis in the run's direction), however short it is; only a run the car has
   reached or passed is skipped for the next one -- so is a predicted pause, waypoints that jitter a few
   centimetres about the car (without the second test their jitter made a "run" that the car, already
-  past its waypoints, could only stand at: a deadlock seen in closed loop);
+  past its waypoints, could only stand at: a deadlock seen in closed loop); and so is a run that leaves
+  nothing to drive once the car is projected onto it (under 5 cm, or every waypoint past the projection
+  behind the car): a run whose motion label lags its geometry folds back on itself, the car projects onto
+  the fold, and standing there for good was another deadlock seen in closed loop -- the next run is driven;
 * the run is fitted over the waypoint index (the prediction's time axis) so jitter between waypoints
   does not steer: by default (``ClosedLoopConfig.path_fit``) a Savitzky-Golay fit (``savgol``, cubic
   over 9 waypoints), or a smoothing spline (``spline``), or the waypoints themselves (``polyline``);
@@ -184,7 +187,8 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: b
     A leading run is skipped only when it reaches no more than ``reach_tol`` ahead of the car: by its arc
     length left, and by its farthest waypoint along the car's axis in the run's direction (a predicted
     pause -- waypoints jittering a few centimetres about the car, whose polyline is long only by the
-    jitter -- or a run wholly behind the car has nothing to drive, and the next run is taken). With
+    jitter -- or a run wholly behind the car has nothing to drive, and the next run is taken; so is a run
+    that leaves under ``MIN_PATH`` to drive, or none of it ahead, once the car is projected onto it). With
     ``cusp_geometry`` (and the planner's headings) runs also end where the waypoints turn back
     (:func:`_split_by_geometry`). ``skip``: that many runs still ahead are passed over as if driven (the
     guard's rule for a run the car cannot drive: :mod:`model.closed_loop.guard`)."""
@@ -196,26 +200,25 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: b
     if cusp_geometry and np.isfinite(poses[:, 2]).all():
         runs = _split_by_geometry(runs, m, poses)
     xy_all = poses[:, :2]
-    for i, (a, b) in enumerate(runs):  # noqa: B007 (i names the run driven, read after the loop)
+    for i, (a, b) in enumerate(runs):
         d = int(m[a])
         rem, first = _ahead(xy_all[a:b + 1], d)
-        if rem > reach_tol and float((d * xy_all[a:b + 1, 0]).max()) > reach_tol:
-            if skip <= 0:
-                break
+        if rem <= reach_tol or float((d * xy_all[a:b + 1, 0]).max()) <= reach_tol:
+            continue  # reached or passed
+        body = xy_all[a + first:b + 1]
+        idx = np.arange(a + first, b + 1, dtype=np.float64) + 1.0
+        xy = np.vstack([[0.0, 0.0], body])
+        t = np.concatenate([[0.0], idx])
+        keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-3])
+        xy, t = xy[keep], t[keep]
+        length = float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
+        if length < MIN_PATH or not (d * body[:, 0] > 0.0).any():
+            continue  # nothing of it left to drive (too short, or all of it behind the car): as if reached
+        if skip > 0:
             skip -= 1
-    else:
-        return None  # every run reached: the end of the plan
-    body = xy_all[a + first:b + 1]
-    idx = np.arange(a + first, b + 1, dtype=np.float64) + 1.0
-    xy = np.vstack([[0.0, 0.0], body])
-    t = np.concatenate([[0.0], idx])
-    keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-3])
-    xy, t = xy[keep], t[keep]
-    stops = i + 1 < len(runs) or not plan.open_end
-    length = float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
-    if length < MIN_PATH or not (d * body[:, 0] > 0.0).any():  # too short, or all of it behind the car
-        return None
-    return d, xy, t, stops
+            continue
+        return d, xy, t, i + 1 < len(runs) or not plan.open_end
+    return None  # every run reached: the end of the plan
 
 
 FADE_MIN = 1.5  # m, the shortest distance over which the car's offset from the plan is faded out
