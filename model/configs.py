@@ -9,8 +9,10 @@ A named configuration is ``PRESET`` or ``PRESET/VARIANT``:
   ``set1`` .. ``set8`` (Table "Ablation Study"; ``set1`` is the ParkingE2E-style planner and ``set7``
   SunnyParking, so they are the same configurations under another name) and ``closed_loop``: SunnyParking
   with every closed-loop option on (standstill samples, ego speed and gear inputs, near-weighted loss,
-  near-goal target noise; see :data:`CLOSED_LOOP_OPTIONS`) and ``closed_loop_nopause``: the same with the
-  targets' pauses dropped (``DataConfig.drop_pauses``). Every option is off by default, which is the
+  near-goal target noise; see :data:`CLOSED_LOOP_OPTIONS`), ``closed_loop_nopause``: the same with the
+  targets' pauses dropped (``DataConfig.drop_pauses``), and ``closed_loop_exact``: that with the target
+  noise below the success tolerance everywhere (:data:`EXACT_TARGET_NOISE`), not only near the goal, so
+  the planner learns to reach the target it is given. Every option is off by default, which is the
   paper-faithful configuration every other variant keeps.
 
 ``get_config("cpu/transfuser")`` returns an :class:`ExperimentConfig`; ``ExperimentConfig.to_dict`` /
@@ -384,10 +386,17 @@ CLOSED_LOOP_OPTIONS = {
              "goal_noise_yaw": math.radians(0.5)},
     "loss": {"near_halflife": 10.0},
 }
-VARIANTS = MODELS + tuple(ABLATION_SETS) + ("closed_loop", "closed_loop_nopause")
+# closed_loop_exact: the near-goal noise everywhere. With the paper's +-0.3 m / +-2 deg the planner learns to
+# reach the slot it sees, not the target it is given (docs/results.md, "the target it is given")
+EXACT_TARGET_NOISE = {"target_noise_xy": CLOSED_LOOP_OPTIONS["data"]["goal_noise_xy"],
+                      "target_noise_yaw": CLOSED_LOOP_OPTIONS["data"]["goal_noise_yaw"]}
+VARIANTS = MODELS + tuple(ABLATION_SETS) + ("closed_loop", "closed_loop_nopause", "closed_loop_exact")
 
 
 def _variant(cfg: ExperimentConfig, variant: str) -> ExperimentConfig:
+    if variant == "closed_loop_exact":  # closed_loop_nopause with the target noise below the tolerance
+        cfg = _variant(cfg, "closed_loop_nopause")
+        return replace(cfg, variant=variant, data=replace(cfg.data, **EXACT_TARGET_NOISE))
     if variant == "closed_loop_nopause":  # closed_loop with the targets' pauses dropped
         cfg = _variant(cfg, "closed_loop")
         return replace(cfg, variant=variant, data=replace(cfg.data, drop_pauses=True))

@@ -52,6 +52,10 @@ def test_options_are_off_by_default_and_the_variant_turns_them_on():
     nop = get_config("cpu/closed_loop_nopause")
     assert nop.data == replace(cl.data, drop_pauses=True) and nop.model == cl.model and nop.loss == cl.loss
     assert nop.data.cache_dict() == cl.data.cache_dict()  # labels only: the same preprocessed cache
+    exact = get_config("cpu/closed_loop_exact")  # the near-goal noise everywhere, below the success tolerance
+    assert exact.data == replace(nop.data, target_noise_xy=0.05, target_noise_yaw=math.radians(0.5))
+    assert exact.model == nop.model and exact.loss == nop.loss and exact.data.cache_dict() == nop.data.cache_dict()
+    assert exact.data.target_noise_xy < 0.25 and exact.data.target_noise_yaw < math.radians(2.5)
     assert cl.variant == "closed_loop" and cl.model == sp.model and cl.train == sp.train
     assert cl.data == replace(sp.data, **CLOSED_LOOP_OPTIONS["data"])
     assert cl.loss == replace(sp.loss, **CLOSED_LOOP_OPTIONS["loss"])
