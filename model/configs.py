@@ -79,6 +79,7 @@ class DataConfig:
     goal_noise_xy: float = 0.05
     goal_noise_yaw: float = math.radians(0.5)
     drop_pauses: bool = False
+    mirror_prob: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "cameras", tuple(self.cameras))
@@ -86,6 +87,7 @@ class DataConfig:
                "standstill_samples must be an int >= 0")
         _check(isinstance(self.ego_inputs, bool), "ego_inputs must be a bool")
         _check(isinstance(self.drop_pauses, bool), "drop_pauses must be a bool")
+        _check(0.0 <= self.mirror_prob <= 1.0, "mirror_prob must be in [0, 1]")
         _check(self.goal_noise_radius >= 0 and self.goal_noise_xy >= 0 and self.goal_noise_yaw >= 0,
                "goal noise radius and half-widths must be >= 0")
         _check(self.image_width % self.feature_stride == 0 and self.image_height % self.feature_stride == 0,
@@ -390,10 +392,17 @@ CLOSED_LOOP_OPTIONS = {
 # reach the slot it sees, not the target it is given (docs/results.md, "the target it is given")
 EXACT_TARGET_NOISE = {"target_noise_xy": CLOSED_LOOP_OPTIONS["data"]["goal_noise_xy"],
                       "target_noise_yaw": CLOSED_LOOP_OPTIONS["data"]["goal_noise_yaw"]}
-VARIANTS = MODELS + tuple(ABLATION_SETS) + ("closed_loop", "closed_loop_nopause", "closed_loop_exact")
+# closed_loop_mirror: closed_loop_exact with half the training samples reflected left-right (model.data.mirror):
+# every planner before it parked only into the row on the car's right (docs/results.md, "row 2")
+MIRROR_PROB = 0.5
+VARIANTS = MODELS + tuple(ABLATION_SETS) + ("closed_loop", "closed_loop_nopause", "closed_loop_exact",
+                                            "closed_loop_mirror")
 
 
 def _variant(cfg: ExperimentConfig, variant: str) -> ExperimentConfig:
+    if variant == "closed_loop_mirror":  # closed_loop_exact with left-right mirror augmentation
+        cfg = _variant(cfg, "closed_loop_exact")
+        return replace(cfg, variant=variant, data=replace(cfg.data, mirror_prob=MIRROR_PROB))
     if variant == "closed_loop_exact":  # closed_loop_nopause with the target noise below the tolerance
         cfg = _variant(cfg, "closed_loop_nopause")
         return replace(cfg, variant=variant, data=replace(cfg.data, **EXACT_TARGET_NOISE))

@@ -36,7 +36,7 @@ TINY = get_config("tiny")
 TINY_CL = replace(TINY, data=replace(TINY.data, **CLOSED_LOOP_OPTIONS["data"]),
                   loss=replace(TINY.loss, **CLOSED_LOOP_OPTIONS["loss"]))
 NEW_FIELDS = {"data": ("standstill_samples", "ego_inputs", "goal_noise_radius", "goal_noise_xy", "goal_noise_yaw",
-                       "drop_pauses"),
+                       "drop_pauses", "mirror_prob"),
               "loss": ("near_halflife",)}
 
 

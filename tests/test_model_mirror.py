@@ -1,0 +1,162 @@
+"""Left-right mirror augmentation (``model.data.mirror``, ``DataConfig.mirror_prob``): the reflected sample is
+what the renderer shows of the reflected world, the rig check, and the dataset's seeded draw."""
+
+import math
+import os
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from model.configs import CAMERAS, get_config
+from model.data.dataset import EpisodeCache, EpisodeDataset
+from model.data.features import depth_labels
+from model.data.mirror import mirror_permutation, mirror_pose, mirror_views
+from model.data.synthetic import NpzEpisodeReader, write_synthetic_episode
+from parksim.errors import UserError
+from parksim.render.gl import Renderer, RendererUnavailable
+from parksim.render.rig import Camera, e2e_parking_rig
+from parksim.render.scene_mesh import CAR, PHASE_SOLID, SceneMesh, TriSoup, _hull, box_points
+
+TINY = get_config("tiny")
+RIG = e2e_parking_rig()
+
+
+def _render(boxes) -> dict:
+    """Depth and semantic views of solid boxes ((N, 3) corner points each, base_link = map) seen from the origin."""
+    soups = [TriSoup.make(_hull(p), (0.2 + 0.1 * k, 0.5, 0.7), CAR) for k, p in enumerate(boxes)]
+    try:
+        r = Renderer(SceneMesh.from_parts([(s, None, PHASE_SOLID) for s in soups]), rig=RIG, background=False)
+    except RendererUnavailable as e:
+        if os.environ.get("CI"):
+            raise
+        pytest.skip(f"no headless EGL here: {e}")
+    try:
+        views = r.render((0.0, 0.0, 0.0))
+        return {c: (views[c].depth.copy(), views[c].semantic.copy()) for c in CAMERAS}
+    finally:
+        r.close()
+
+
+def test_the_parksim_rig_is_mirror_symmetric():
+    assert mirror_permutation({c.name: c for c in RIG}, CAMERAS) == (0, 2, 1, 3)  # left <-> right
+    assert mirror_permutation({c.name: c for c in RIG}, ("front", "rear")) == (0, 1)
+    rig = {c.name: c for c in RIG}
+    cam = rig["left"]
+    t = cam.T_base_cam.copy()
+    t[0, 3] += 0.1  # the left camera 10 cm ahead of the right one
+    rig["left"] = Camera(cam.name, cam.width, cam.height, cam.K, t)
+    with pytest.raises(ValueError, match="'left' has no mirror partner"):
+        mirror_permutation(rig, CAMERAS)
+    with pytest.raises(ValueError, match="'left' has no mirror partner"):
+        mirror_permutation({c.name: c for c in RIG}, ("front", "left"))
+    off = {c.name: c for c in RIG}
+    k = off["right"].K.copy()
+    k[0, 2] += 3.0  # principal point 3 px off centre: the flip would not be exact
+    off["right"] = Camera("right", RIG["right"].width, RIG["right"].height, k, RIG["right"].T_base_cam)
+    with pytest.raises(ValueError, match="no mirror partner"):
+        mirror_permutation(off, CAMERAS)
+
+
+def test_the_reflected_views_are_what_the_renderer_shows_of_the_reflected_world():
+    # boxes all around the car, none symmetric to another: each camera sees one or more
+    specs = [(6.0, -1.5, 2.0, 1.0, 1.4), (3.0, 3.5, 1.0, 2.5, 0.8), (1.0, -4.0, 3.0, 1.5, 1.8),
+             (-5.0, 1.0, 1.5, 1.5, 1.2), (-3.0, -3.0, 2.0, 1.0, 1.0), (9.0, 2.5, 1.0, 1.0, 2.0)]
+    boxes = [box_points(lx, ly, 0.0, h) + np.array([x, y, 0.0]) for x, y, lx, ly, h in specs]
+    world = _render(boxes)
+    mirrored = _render([b * np.array([1.0, -1.0, 1.0]) for b in boxes])
+    perm = mirror_permutation({c.name: c for c in RIG}, CAMERAS)
+    depth = mirror_views(np.stack([world[c][0] for c in CAMERAS]), perm)
+    sem = mirror_views(np.stack([world[c][1] for c in CAMERAS]), perm)
+    want_d, want_s = np.stack([mirrored[c][0] for c in CAMERAS]), np.stack([mirrored[c][1] for c in CAMERAS])
+    for k, cam in enumerate(CAMERAS):
+        assert (want_s[k] == CAR).mean() > 0.01, cam  # every camera sees a box
+        same = (sem[k] == want_s[k]).mean()
+        assert same > 0.999, (cam, same)  # all but edge pixels (the rasterizer's tie rule)
+        both = (sem[k] == CAR) & (want_s[k] == CAR)
+        assert np.abs(depth[k][both] - want_d[k][both]).max() < 2e-3, cam
+    # and so are the depth labels the model is trained on
+    d = TINY.data
+    got = mirror_views(depth_labels({c: world[c][0] for c in CAMERAS}, d), perm)
+    want = depth_labels({c: mirrored[c][0] for c in CAMERAS}, d)
+    assert (got == want).mean() > 0.99
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-20, 20), min_size=3, max_size=3))
+def test_mirror_pose_is_an_involution_that_keeps_x(p):
+    p = np.array(p)
+    m = mirror_pose(p)
+    assert m[0] == p[0] and m[1] == -p[1] and m[2] == -p[2]
+    np.testing.assert_array_equal(mirror_pose(m), p)
+    views = np.arange(4 * 2 * 3).reshape(4, 2, 3)
+    np.testing.assert_array_equal(mirror_views(mirror_views(views, (0, 2, 1, 3)), (0, 2, 1, 3)), views)
+
+
+def _datasets(tmp_path, prob, train=True, seed=0):
+    write_synthetic_episode(tmp_path / "ep0.npz", 3, shots=2, split="train")
+    cfg = replace(TINY, data=replace(TINY.data, mirror_prob=prob, target_noise_xy=0.0, target_noise_yaw=0.0))
+    (ep,) = EpisodeCache(tmp_path / "cache", cfg, NpzEpisodeReader).episodes([tmp_path / "ep0.npz"])
+    rng = np.random.default_rng(0)  # the synthetic views are left-right symmetric: random ones in the cache
+    for suffix in (".images.npy", ".depth.npy"):
+        views = np.load(ep.prefix + suffix)
+        np.save(ep.prefix + suffix, rng.integers(0, 255, views.shape, dtype=np.uint8))
+    return EpisodeDataset([ep], cfg, train=train, seed=seed)
+
+
+def test_a_mirrored_item_is_the_reflection_of_the_plain_one(tmp_path):
+    plain, always = _datasets(tmp_path, 0.0), _datasets(tmp_path, 1.0)
+    assert len(plain) == len(always)
+    for i in range(0, len(plain), 3):
+        a, b = plain[i], always[i]
+        assert not np.array_equal(a["images"], b["images"])
+        assert a["frame"] == b["frame"]
+        np.testing.assert_array_equal(b["images"], a["images"][[0, 2, 1, 3]][..., ::-1])
+        np.testing.assert_array_equal(b["depth_labels"], a["depth_labels"][[0, 2, 1, 3]][..., ::-1])
+        np.testing.assert_array_equal(b["target"], a["target"] * np.array([1, -1, -1], np.float32))
+        np.testing.assert_array_equal(b["waypoints"], a["waypoints"] * np.array([1, -1, -1], np.float32))
+        np.testing.assert_array_equal(b["motion"], a["motion"])
+        np.testing.assert_array_equal(b["valid"], a["valid"])
+        np.testing.assert_array_equal(b["bev_index"], a["bev_index"])
+    # evaluation never mirrors
+    ev = _datasets(tmp_path, 1.0, train=False)
+    np.testing.assert_array_equal(ev[0]["images"], plain[0]["images"])
+
+
+def test_half_the_samples_are_mirrored_the_same_way_for_a_seed(tmp_path):
+    plain, half, again = _datasets(tmp_path, 0.0), _datasets(tmp_path, 0.5), _datasets(tmp_path, 0.5)
+    flipped = []
+    for epoch in (0, 1):
+        for i in range(len(plain)):
+            a, b = plain[(epoch, i)], half[(epoch, i)]
+            np.testing.assert_array_equal(b["target"], again[(epoch, i)]["target"])
+            flipped.append(not np.array_equal(a["images"], b["images"]))
+            assert flipped[-1] == (b["target"][1] == -a["target"][1] != 0)
+    assert 0.3 < np.mean(flipped) < 0.7
+    n = len(plain)
+    assert flipped[:n] != flipped[n:]  # redrawn each epoch
+
+
+def test_mirror_prob_is_checked_and_the_variant_is_closed_loop_exact_plus_mirror():
+    with pytest.raises(ValueError, match="mirror_prob"):
+        replace(TINY.data, mirror_prob=1.5)
+    exact, mirror = get_config("cpu/closed_loop_exact"), get_config("cpu/closed_loop_mirror")
+    assert mirror.data == replace(exact.data, mirror_prob=0.5) and mirror.model == exact.model
+    assert mirror.loss == exact.loss and mirror.data.cache_dict() == exact.data.cache_dict()
+    assert get_config("cpu").data.mirror_prob == 0.0
+
+
+def test_an_asymmetric_rig_is_a_clear_error_at_the_first_sample(tmp_path):
+    path = write_synthetic_episode(tmp_path / "ep0.npz", 3, shots=2, split="train")
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["cal_T"][1, 0, 3] += 0.1  # the left camera (index 1) 10 cm ahead of the right one
+    np.savez(path, **arrays)
+    cfg = replace(TINY, data=replace(TINY.data, mirror_prob=0.5))
+    (ep,) = EpisodeCache(tmp_path / "cache", cfg, NpzEpisodeReader).episodes([path])
+    with pytest.raises(UserError, match=r"ep0\.npz: camera 'left' has no mirror partner"):
+        EpisodeDataset([ep], cfg, train=True)[0]
+    assert math.isfinite(float(EpisodeDataset([ep], replace(cfg, data=replace(cfg.data, mirror_prob=0.0)),
+                                              train=True)[0]["target"][0]))
