@@ -55,6 +55,23 @@ def test_round_tasks_are_training_tasks_with_fresh_seeds():
     assert a[0].seed not in {t.seed for t in b}
 
 
+def test_round_tasks_on_chosen_slots():
+    # all 16 slots: exactly the tasks of before the option; a subset: only its slots, still fresh seeds
+    assert L.round_tasks(7, 0, 6, exclude=set(), slots=L.TRAIN_SLOTS) == L.round_tasks(7, 0, 6, exclude=set())
+    row2 = L.round_tasks(7, 0, 12, exclude=set(), slots=L.parse_slots("8-15"))
+    assert {t.slot for t in row2} <= {str(k) for k in range(8, 16)} and len({t.slot for t in row2}) > 3
+    assert all(L.SEED_LO <= t.seed < L.SEED_HI for t in row2)
+    assert L.parse_slots("0,3,5-7,3") == ("0", "3", "5", "6", "7")
+    for bad in ("8-", "x", "9-8", ""):
+        with pytest.raises(UserError, match="--slots"):
+            L.parse_slots(bad)
+    for bad in (("16",), (), ("3", "3"), ("H3",)):
+        with pytest.raises(UserError, match="--slots"):
+            L.DaggerConfig(slots=bad)
+    d = L.DaggerConfig(slots=("8", "9")).to_dict()
+    assert d["slots"] == ["8", "9"] and L.DaggerConfig(**{**d, "probe": ()}).slots == ("8", "9")
+
+
 def test_dataset_seeds_from_episode_names(tmp_path):
     for name in (S.episode_name(0, "3", 12, 1001, "steady"), S.episode_name(1, "4", 2, 7, "hasty")):
         (tmp_path / "episodes").mkdir(exist_ok=True)

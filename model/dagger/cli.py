@@ -45,6 +45,8 @@ def register(subparsers) -> None:
                                                         "0,5,H3:16)")
     add_workers_arg(p, "rollout (collection) worker processes (not used with --ray)")
     add_ray_arg(p, "the collection rollouts and probes run there; --out must then be storage every node sees")
+    p.add_argument("--slots", default="0-15", help="training slots the collection tasks are drawn from: "
+                   "K, K-L or a comma list of them (default 0-15, all; e.g. 8-15 for row 2)")
     p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
     p.add_argument("--seed", type=int, default=0, help="run seed: tasks, scene seeds and mixing draws (default 0)")
     p.add_argument("--guard", action="store_true", help="follower option of `parksim closed-loop --guard` "
@@ -60,7 +62,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from model.dagger.loop import DaggerConfig, format_table, parse_probe, run_dagger
+    from model.dagger.loop import DaggerConfig, format_table, parse_probe, parse_slots, run_dagger
 
     check_out_dir(args.out, "--out")
     if args.cache:
@@ -69,7 +71,8 @@ def run(args) -> int:
     cfg = DaggerConfig(rounds=args.rounds, tasks_per_round=args.tasks_per_round, beta0=b0, beta_decay=decay,
                        epochs_per_round=args.epochs_per_round, max_steps=args.max_steps, seed=args.seed,
                        max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers),
-                       stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry, guard=args.guard)
+                       stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry, guard=args.guard,
+                       slots=parse_slots(args.slots))
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
                          progress=not args.quiet, ray=args.ray)

@@ -2,7 +2,8 @@
 
 Round ``r`` (0-based) of a run directory ``RUN``:
 
-1. **tasks** (:func:`round_tasks`): ``tasks_per_round`` training tasks -- target slots 0-15, any spawn
+1. **tasks** (:func:`round_tasks`): ``tasks_per_round`` training tasks -- a target slot of ``slots`` (default
+   all 16 training slots, 0-15), any spawn
    cell, a fresh scene seed in [2^30, 2^31) -- drawn from ``(seed, r)``; a draw whose scene seed the
    dataset used (a ``_S<seed>_`` in one of its episode names), the closed-loop evaluation seed 100, or an
    invalid spawn is drawn again;
@@ -71,7 +72,8 @@ class DaggerConfig:
     tasks at seed 100; ``driver``: the tracking profile (the expert's labels use it too); ``workers``:
     collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``: the
     follower options of :class:`model.closed_loop.runner.ClosedLoopConfig`, used by the collection rollouts
-    and the probes alike (so the planner learns the states the follower it will be run with leads to)."""
+    and the probes alike (so the planner learns the states the follower it will be run with leads to);
+    ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only)."""
 
     rounds: int = 3
     tasks_per_round: int = 16
@@ -87,6 +89,7 @@ class DaggerConfig:
     stop_commit: bool = False
     cusp_geometry: bool = False
     guard: bool = False
+    slots: tuple = TRAIN_SLOTS
 
     def __post_init__(self) -> None:
         if self.rounds < 1 or self.tasks_per_round < 1 or self.epochs_per_round < 1 or self.workers < 1:
@@ -100,6 +103,11 @@ class DaggerConfig:
         if self.seed < 0:
             raise UserError(f"--seed must be non-negative, got {self.seed}")
         object.__setattr__(self, "probe", tuple((str(s), int(j)) for s, j in self.probe))
+        object.__setattr__(self, "slots", tuple(str(s) for s in self.slots))
+        bad = [s for s in self.slots if s not in TRAIN_SLOTS]
+        if not self.slots or bad or len(set(self.slots)) != len(self.slots):
+            raise UserError(f"--slots {','.join(self.slots)}: give distinct training slots 0-15"
+                            + (f" ({', '.join(bad)} is not one)" if bad else ""))
 
     def loop_config(self):
         """The :class:`model.closed_loop.runner.ClosedLoopConfig` of the collection rollouts and the probes."""
@@ -114,7 +122,21 @@ class DaggerConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["probe"] = [list(p) for p in self.probe]
+        d["slots"] = list(self.slots)
         return d
+
+
+def parse_slots(text: str) -> tuple[str, ...]:
+    """``"8-15"``, ``"0,3,5-7"`` -> training slot labels ("8", ..., "15"), in order, each once."""
+    out: list[str] = []
+    for part in str(text).split(","):
+        m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
+        if not m or int(m.group(2) or m.group(1)) < int(m.group(1)):
+            raise UserError(f"--slots item {part.strip()!r}: write K or K-L with training slots 0-15 (e.g. 8-15)")
+        for k in range(int(m.group(1)), int(m.group(2) or m.group(1)) + 1):
+            if str(k) not in out:
+                out.append(str(k))
+    return tuple(out)
 
 
 def dataset_seeds(data_dir) -> set[int]:
@@ -127,8 +149,10 @@ def dataset_seeds(data_dir) -> set[int]:
     return out
 
 
-def round_tasks(seed: int, r: int, n: int, exclude: set[int], sim_preset: str = "default") -> list:
-    """The ``n`` tasks (:class:`parksim.tasks.Task`) of round ``r``: see the module docstring."""
+def round_tasks(seed: int, r: int, n: int, exclude: set[int], sim_preset: str = "default",
+                slots: tuple = TRAIN_SLOTS) -> list:
+    """The ``n`` tasks (:class:`parksim.tasks.Task`) of round ``r`` on target ``slots``: see the module
+    docstring (all 16 slots draw exactly the tasks of runs from before the option)."""
     from datagen.generation.generate import N_SPAWNS
     from parksim.config import SimConfig
     from parksim.tasks import Task, make_scene
@@ -139,7 +163,7 @@ def round_tasks(seed: int, r: int, n: int, exclude: set[int], sim_preset: str = 
     for _ in range(1000 * n):
         if len(tasks) == n:
             break
-        slot = TRAIN_SLOTS[int(rng.integers(len(TRAIN_SLOTS)))]
+        slot = slots[int(rng.integers(len(slots)))]
         spawn, sseed = int(rng.integers(N_SPAWNS)), int(rng.integers(SEED_LO, SEED_HI))
         if sseed in exclude or sseed == EVAL_SEED or (slot, spawn, sseed) in seen:
             continue
@@ -296,7 +320,8 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
             raise UserError(f"{out} already holds a DAgger run; pass --resume to continue it or choose another --out")
         stored = json.loads(spath.read_text())
         # runs from before the follower options were settings drove the plain follower
-        stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard")}, **stored["dagger"]}
+        stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard")},
+                            "slots": list(TRAIN_SLOTS), **stored["dagger"]}
         if stored != settings:
             diff = sorted(k for k in set(stored["dagger"]) | set(settings["dagger"])
                           if stored["dagger"].get(k) != settings["dagger"].get(k))
@@ -323,7 +348,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
             current = str(nxt)
             continue
         beta = cfg.beta(r)
-        tasks = round_tasks(cfg.seed, r, cfg.tasks_per_round, exclude)
+        tasks = round_tasks(cfg.seed, r, cfg.tasks_per_round, exclude, slots=cfg.slots)
         (rdir / "episodes").mkdir(parents=True, exist_ok=True)
         (rdir / "collect").mkdir(parents=True, exist_ok=True)
         name = ckpt.name if r == 0 else f"round_{r - 1}"
