@@ -21,9 +21,9 @@ each file's split and shot count so that choosing a split opens no file twice.
 Each item is a dict of numpy arrays (``model.data.features`` inputs plus ground truth): ``images``, ``target``,
 ``bev_index``, ``depth_labels`` (Ncam, h, w) uint8, ``waypoints`` (Q, 3) float32, ``motion`` (Q,) int8,
 ``valid`` (Q,) bool, ``shots``, ``episode``, ``frame`` (ints); ``ego`` (3,) with ``DataConfig.ego_inputs``
-(a training item may be the sample's left-right reflection: ``DataConfig.mirror_prob``, ``model.data.mirror``)
 (from the timeline's ``speed`` and ``gear``, which the cache stores). An index may be ``(epoch, i)`` (what
-:class:`EpochSampler` yields) so the training target noise differs per epoch yet is reproducible.
+:class:`EpochSampler` yields) so the training target noise differs per epoch yet is reproducible. A training
+item may be the sample's left-right reflection (``DataConfig.mirror_prob``, :mod:`model.data.mirror`).
 """
 
 from __future__ import annotations
