@@ -16,11 +16,13 @@ weights: decoding always runs all Q steps); with checkpoints, their planners are
     python bench/bench_closed_loop.py --grid [--config cpu] [--tasks 8] [--max-time 10] [--batches 1,4,8]
 
 ``--grid``: the throughput of ``run_closed_loop`` (issue 12) for a fresh SunnyParking of ``--config`` saved
-as a checkpoint, on one core with one torch thread: ``--tasks`` tasks (slots 0, 5, 10, 15, ... at spawn 16,
+as a checkpoint (or the first ``--checkpoint``, a path or a shipped planner's name), on one core with one
+torch thread: ``--tasks`` tasks (slots 0, 5, 10, 15, ... at spawn 16,
 seed 100) with ``max_time = --max-time`` at each ``--batches`` value, in this one process. Printed per batch:
 wall time per task and per 5 Hz tick, the planner call per tick, their ratios to batch 1, and the full grid
 projected (32 slots x 33 spawns = 1056 tasks, every task the 300 ticks of the 60 s limit, on 2 cores) against
-the 30-minute goal, with and without the expert's comparison run (its mean over the same tasks, after a
+the 30-minute goal -- a tick's own cost (the run's wall time less its tasks' set-ups) times the ticks, plus
+each task's set-up, timed apart (a slot's first spawn builds the scene mesh, its 32 later spawns share it) --, with and without the expert's comparison run (its mean over the same tasks, after a
 warm-up task, unless ``--no-expert``).
 The machine yardstick (a fixed pure-Python loop, timed before and after) puts the figures on another
 machine's scale: divide by it. ``--ticks-from CL.json`` also projects the grid with the mean episode length
@@ -97,25 +99,58 @@ def yardstick() -> float:
     return best
 
 
-def _grid_minutes(ticks_per_task: float, tick_s: float, expert_s: float) -> tuple[float, float]:
-    """The full grid's projected minutes on ``GRID_CORES`` cores: without and with the expert's comparison run."""
-    grid = GRID_TASKS * ticks_per_task * tick_s / GRID_CORES / 60
+GRID_SLOTS = 32  # the grid's scenes: a scene's mesh is built once per slot and seed (``scene_mesh``), then shared
+
+
+def _grid_minutes(ticks_per_task: float, tick_s: float, setup: tuple[float, float], expert_s: float
+                  ) -> tuple[float, float]:
+    """The full grid's projected minutes on ``GRID_CORES`` cores, without and with the expert's comparison
+    run: every task's ticks, plus its set-up (``setup`` = (first spawn of a slot, a later spawn) [s])."""
+    first, later = setup
+    grid = (GRID_TASKS * ticks_per_task * tick_s + GRID_SLOTS * first + (GRID_TASKS - GRID_SLOTS) * later)
+    grid /= GRID_CORES * 60
     return grid, grid + GRID_TASKS * expert_s / GRID_CORES / 60
+
+
+def setup_seconds(planner, tasks, cfg) -> tuple[float, float]:
+    """A task's set-up [s] (scene, renderer, simulator, tracker; what ``evaluate_tasks`` does before the
+    first tick), the median over ``tasks`` for the first spawn of a slot (its scene mesh is built) and for
+    the next spawn of the same slot (the mesh is shared)."""
+    import parksim.render.scene_mesh as sm
+    from model.closed_loop.runner import Drive, ModelPolicy, task_scene
+
+    first, later = [], []
+    for t in tasks:
+        for spawn, out in ((t.spawn, first), (t.spawn + 1, later)):
+            if out is first:
+                sm._MESH_CACHE.clear()
+            t0 = time.perf_counter()
+            scene, who = task_scene((t.slot, spawn, t.seed), cfg)
+            policy = ModelPolicy(planner, scene, depth=cfg.guard)
+            Drive(scene, policy, cfg, who["seed"])
+            out.append(time.perf_counter() - t0)
+            policy.close()
+    return float(np.median(first)), float(np.median(later))
 
 
 def bench_grid(args) -> None:
     import tempfile
 
-    from model.closed_loop.runner import run_closed_loop
+    from model.closed_loop.runner import _planner, run_closed_loop
+    from model.pretrained import resolve_checkpoint
 
     torch.set_num_threads(1)
-    c = get_config(args.config)
-    torch.manual_seed(0)
-    net = build_model(c)
-    tmp = tempfile.mkdtemp(prefix="bench_cl_")
-    ckpt = os.path.join(tmp, "fresh.pt")
-    torch.save({"format": "parksim.model/1", "config": c.to_dict(), "model": net.state_dict(),
-                "variant": c.variant}, ckpt)
+    if args.checkpoint:
+        ckpt = str(resolve_checkpoint(args.checkpoint[0]))
+        label = args.checkpoint[0]
+    else:
+        c = get_config(args.config)
+        torch.manual_seed(0)
+        net = build_model(c)
+        ckpt = os.path.join(tempfile.mkdtemp(prefix="bench_cl_"), "fresh.pt")
+        torch.save({"format": "parksim.model/1", "config": c.to_dict(), "model": net.state_dict(),
+                    "variant": c.variant}, ckpt)
+        label = f"fresh {c.name} SunnyParking"
     slots = [str((5 * k) % 16) for k in range(args.tasks)]
     tasks = [Task(s, 16, 100) for s in slots]
     y0 = yardstick()
@@ -123,14 +158,20 @@ def bench_grid(args) -> None:
     outcomes = {}
     for b in [int(x) for x in args.batches.split(",")]:
         cfg = ClosedLoopConfig(max_time=args.max_time, compare_expert=False, batch=b)
+        import parksim.render.scene_mesh as sm
+
+        sm._MESH_CACHE.clear()  # every task of this run builds its scene: the bench's slots differ
         t0 = time.perf_counter()
         res = run_closed_loop(ckpt, tasks, cfg, workers=1, progress=False)
         wall = time.perf_counter() - t0
         ticks = sum(r["policy_calls"] or 0 for r in res)
         infer = sum((r["infer_ms_mean"] or 0) * (r["policy_calls"] or 0) for r in res) / 1000
         render = sum((r["render_ms_mean"] or 0) * (r["policy_calls"] or 0) for r in res) / 1000
-        rows[b] = dict(task=wall / len(tasks), tick=wall / ticks, infer=infer / ticks, render=render / ticks)
+        rows[b] = dict(task=wall / len(tasks), wall=wall, ticks=ticks, infer=infer / ticks, render=render / ticks)
         outcomes[b] = [(r["outcome"], r["final_pose"], r["gear_shifts"]) for r in res]
+    setup = setup_seconds(_planner(ckpt, "cpu"), tasks[:4], ClosedLoopConfig(max_time=args.max_time))
+    for r in rows.values():  # a tick's own cost: the run less its tasks' set-ups (each the first of its slot)
+        r["tick"] = (r["wall"] - len(tasks) * setup[0]) / r["ticks"]
     expert_s = 0.0
     if not args.no_expert:
         from model.closed_loop.runner import _expert_run
@@ -148,19 +189,25 @@ def bench_grid(args) -> None:
     y1 = yardstick()
     first = next(iter(rows))
     base = rows[first]
-    print(f"torch {torch.__version__}, 1 thread, cores {sorted(os.sched_getaffinity(0))}; fresh {c.name} "
-          f"SunnyParking; {len(tasks)} tasks (slots {','.join(slots)}, spawn 16, seed 100), max_time {args.max_time:g} s")
+    print(f"torch {torch.__version__}, 1 thread, cores {sorted(os.sched_getaffinity(0))}; {label}; "
+          f"{len(tasks)} tasks (slots {','.join(slots)}, spawn 16, seed 100), max_time {args.max_time:g} s")
     print("batched forward bitwise the per-frame one (else frame by frame), by batch size: "
           + (", ".join(f"{n}: {'yes' if v else 'NO'}" for n, v in inv.items()) or "-"))
     print(f"yardstick (pure-Python loop): {y0:.3f} s before, {y1:.3f} s after")
+    print(f"task set-up: {1000 * setup[0]:.0f} ms for a slot's first spawn (its scene mesh built), "
+          f"{1000 * setup[1]:.0f} ms for a later one (shared)")
     print(f"{'batch':>5} {'s/task':>7} {'ms/tick':>8} {'x b1':>6} {'model ms/tick':>14} {'x b1':>6} {'render ms':>10} "
-          f"{'grid min':>9} {'+expert':>8} {'<= 30 min':>9} {'same results':>13}")
+          f"{'rest ms':>8} {'grid min':>9} {'+expert':>8} {'<= 30 min':>9} {'same results':>13}")
     for b, r in rows.items():
-        grid, grid_e = _grid_minutes(GRID_TICKS, r["tick"], expert_s)
+        grid, grid_e = _grid_minutes(GRID_TICKS, r["tick"], setup, expert_s)
+        rest = r["tick"] - r["infer"] - r["render"]
         print(f"{b:>5} {r['task']:>7.2f} {1000 * r['tick']:>8.1f} {r['tick'] / base['tick']:>6.2f} "
               f"{1000 * r['infer']:>14.1f} {r['infer'] / base['infer']:>6.2f} {1000 * r['render']:>10.1f} "
-              f"{grid:>9.1f} {grid_e if expert_s else float('nan'):>8.1f} {'yes' if grid <= GOAL_MIN else 'NO':>9} "
-              f"{'yes' if outcomes[b] == outcomes[first] else 'NO':>13}", flush=True)
+              f"{1000 * rest:>8.1f} {grid:>9.1f} {grid_e if expert_s else float('nan'):>8.1f} "
+              f"{'yes' if grid <= GOAL_MIN else 'NO':>9} {'yes' if outcomes[b] == outcomes[first] else 'NO':>13}",
+              flush=True)
+    print("(ms/tick: a 5 Hz tick's own wall time, set-up excluded; model: the planner call incl. its input "
+          "building; rest: the 10 physics steps, the follower and the rollout loop)")
     if expert_s:
         print(f"expert comparison run: {expert_s:.2f} s per task, mean of the {len(tasks)} tasks after a warm-up one "
               f"({GRID_TASKS * expert_s / GRID_CORES / 60:.1f} min for the grid on {GRID_CORES} cores)")
@@ -174,9 +221,11 @@ def bench_grid(args) -> None:
         print(f"with the episode lengths of {args.ticks_from} ({len(run)} tasks, {mean_ticks:.0f} ticks per task "
               f"on average instead of {GRID_TICKS}):")
         for b, r in rows.items():
-            grid, grid_e = _grid_minutes(mean_ticks, r["tick"], expert_s)
-            print(f"  batch {b}: grid {grid:.1f} min, with the expert's comparison run {grid_e:.1f} min "
-                  f"({'<=' if grid_e <= GOAL_MIN else '>'} {GOAL_MIN:g} min)")
+            grid, grid_e = _grid_minutes(mean_ticks, r["tick"], setup, expert_s)
+            model = GRID_TASKS * mean_ticks * r["infer"] / GRID_CORES / 60
+            print(f"  batch {b}: grid {grid:.1f} min ({'<=' if grid <= GOAL_MIN else '>'} {GOAL_MIN:g} min), with the "
+                  f"expert's comparison run {grid_e if expert_s else float('nan'):.1f} min; the planner calls alone "
+                  f"{model:.1f} min")
 
 
 def main() -> None:

@@ -1,5 +1,6 @@
 """Render benchmark: frames per second for the four surround views (RGB + z-depth + semantics) on
-one core, then again including JPEG (q90) encoding of the four RGB views and the uint16 millimetre
+one core, then the RGB alone (``render(pose, depth=False)``: what the closed loop's planner reads), then
+again with all three including JPEG (q90) encoding of the four RGB views and the uint16 millimetre
 conversion of the four depth views (what the episode writer stores).
 
     python bench/bench_render.py [--frames 300] [--cpu N] [--slot 3 --spawn 16 --seed 0]
@@ -106,13 +107,13 @@ def main(argv=None) -> int:
     k = np.arange(n + 10)
     poses = np.stack([s.x + 0.05 * k, s.y + 0.3 * np.sin(k / 40.0), s.yaw + 0.25 * np.sin(k / 25.0)], 1)
 
-    def run(encode: bool):
+    def run(encode: bool, depth: bool = True):
         for p in poses[:10]:
-            r.render(p)
+            r.render(p, depth)
         nbytes = 0
         w0, c0 = time.perf_counter(), time.process_time()
         for p in poses[10:]:
-            views = r.render(p)
+            views = r.render(p, depth)
             if encode:
                 for v in views.values():
                     nbytes += len(encode_jpeg(v.rgb, 90)) + depth_to_mm(v.depth).nbytes
@@ -133,6 +134,7 @@ def main(argv=None) -> int:
     print(f"scene: task slot {args.slot} spawn {args.spawn} seed {args.seed}: {r.mesh.n_triangles} triangles; "
           f"{len(r.rig)} views of {r.W}x{r.H}; renderer set-up {t_init * 1000:.0f} ms; {n} frames x {args.repeat} runs")
     line("render only", [run(False) for _ in range(args.repeat)])
+    line("RGB only", [run(False, depth=False) for _ in range(args.repeat)])
     line("render + encoding", [run(True) for _ in range(args.repeat)])
     r.close()
     return 0

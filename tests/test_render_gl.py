@@ -234,6 +234,41 @@ def test_same_state_gives_identical_images_and_frames_are_never_overwritten(full
         assert np.array_equal(d[n].rgb, a[n].rgb) and np.array_equal(d[n].depth, a[n].depth)
 
 
+def test_rgb_only_render_gives_the_same_colour_without_depth_or_semantics(full):
+    pose = SCENE.start.as_array() + np.array([0.7, -0.1, 0.08])
+    a = full.render(pose)
+    b = full.render(pose, depth=False)
+    for n in RIG.names:
+        assert np.array_equal(b[n].rgb, a[n].rgb)
+        assert b[n].depth is None and b[n].semantic is None
+    c = full.render(pose)  # a full frame after an RGB-only one reads its own depth
+    for n in RIG.names:
+        assert np.array_equal(c[n].depth, a[n].depth) and np.array_equal(c[n].semantic, a[n].semantic)
+
+
+def test_scene_meshes_are_shared_by_the_spawns_of_a_slot_and_equal_a_fresh_build():
+    from parksim.render.scene_mesh import build_scene_mesh, scene_mesh
+
+    a, b = make_scene(Task("5", 3, 7)), make_scene(Task("5", 20, 7))
+    other = make_scene(Task("6", 3, 7))
+    m = scene_mesh(a)
+    assert scene_mesh(b) is m and scene_mesh(other) is not m  # same cars and slot; another slot
+    assert scene_mesh(make_scene(Task("5", 3, 8))) is not m  # another seed parks other cars
+    fresh = build_scene_mesh(a)
+    assert np.array_equal(m.solids.triangles, fresh.solids.triangles) and len(m.chunks) == len(fresh.chunks)
+    with pytest.raises(ValueError):
+        m.solids.triangles[0, 0, 0] = 1.0  # shared: read-only
+    pose = b.start.as_array()
+    r1, r2 = renderer(b), renderer(build_scene_mesh(b), e2e_parking_rig(b.config.vehicle))
+    try:
+        v1, v2 = r1.render(pose), r2.render(pose)
+    finally:
+        r1.close()
+        r2.close()
+    for n in RIG.names:
+        assert np.array_equal(v1[n].rgb, v2[n].rgb) and np.array_equal(v1[n].depth, v2[n].depth)
+
+
 def test_background_equals_drawn_ground_and_culling_changes_nothing():
     """The per-camera ground/sky background and frustum culling are pure speed-ups: drawing the
     asphalt tiles and sky dome, and every chunk in every view, gives the same ground depth and

@@ -64,7 +64,7 @@ def evaluate_tasks(checkpoint: str, tasks: tuple, cfg: ClosedLoopConfig) -> list
                 results[k] = TaskResult(**who, policy=None, skipped=scene.spawn_issue)
                 continue
             trace = Trace() if cfg.video_dir else None
-            policy = ModelPolicy(planner, scene)
+            policy = ModelPolicy(planner, scene, depth=cfg.guard)
             d = Drive(scene, policy, cfg, who["seed"], trace)
             live[k] = (scene, who, policy, d, trace)
             wall[k] += time.perf_counter() - t0

@@ -167,14 +167,17 @@ def tasks_for(slots: str | list[str], spawns, seeds) -> list[Task]:
 # ---------------------------------------------------------------------------------------------- policies
 class CameraRig:
     """The car's four cameras for a policy: :meth:`render` (which the loop calls at each tick, timed in
-    ``render_s`` [s]) and their ``calibration`` (name -> :class:`model.data.features.CameraModel`)."""
+    ``render_s`` [s]) and their ``calibration`` (name -> :class:`model.data.features.CameraModel`).
+    ``depth``: whether the views carry depth and semantics too (the guard senses with them, DAgger
+    records them); False reads back the RGB alone, the same pixels, cheaper."""
 
     cameras = True
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, depth: bool = True):
         from model.data.features import CameraModel
         from parksim.render import Renderer
 
+        self.depth = depth
         self.renderer = Renderer(scene)
         self.calibration = {c.name: CameraModel(c.width, c.height, c.K, c.T_base_cam) for c in self.renderer.rig}
         self.render_s: list[float] = []
@@ -182,7 +185,7 @@ class CameraRig:
     def render(self, pose) -> dict:
         """The four camera views at rear-axle ``pose`` (map), timed."""
         t0 = time.perf_counter()
-        views = self.renderer.render(pose)
+        views = self.renderer.render(pose, self.depth)
         self.render_s.append(time.perf_counter() - t0)
         return views
 
@@ -206,8 +209,8 @@ class ModelPolicy(CameraRig):
     """A trained planner behind the loop: asks for the cameras (rendered by :meth:`render`, which the
     loop calls) and calls ``Planner.predict``. ``render_s`` / ``infer_s``: wall times [s] per tick."""
 
-    def __init__(self, planner, scene: Scene):
-        super().__init__(scene)
+    def __init__(self, planner, scene: Scene, depth: bool = True):
+        super().__init__(scene, depth)
         self.planner = planner
         self.name = planner.name
         self.goal = scene.goal.as_array()
@@ -318,7 +321,7 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> TaskRe
                          expert=_expert_run(scene, cfg, int(seed)) if cfg.compare_expert else None)
     else:
         planner = _planner(checkpoint, cfg.device)
-        policy = ModelPolicy(planner, scene)
+        policy = ModelPolicy(planner, scene, depth=cfg.guard)
         renderer_for_video = policy.renderer
         d = drive(scene, policy, cfg, int(seed), trace)
         res = model_result(who, scene, planner, policy, d, cfg)

@@ -47,7 +47,7 @@ from parksim.render.scene_mesh import (
     SceneMesh,
     TriSoup,
     _polygon_fan,
-    build_scene_mesh,
+    scene_mesh,
     shade,
     shadow_polygon,
 )
@@ -132,11 +132,12 @@ class RendererUnavailable(RuntimeError):
 @dataclass(frozen=True)
 class CameraImage:
     """One camera's frame: ``rgb`` (H, W, 3) uint8 sRGB; ``depth`` (H, W) float32 optical-frame z
-    [m] (``inf`` for sky); ``semantic`` (H, W) uint8 classes of :mod:`parksim.render.scene_mesh`."""
+    [m] (``inf`` for sky); ``semantic`` (H, W) uint8 classes of :mod:`parksim.render.scene_mesh`.
+    ``depth`` and ``semantic`` are None in a frame rendered with ``Renderer.render(pose, depth=False)``."""
 
     rgb: np.ndarray
-    depth: np.ndarray
-    semantic: np.ndarray
+    depth: np.ndarray | None
+    semantic: np.ndarray | None
 
 
 class _Frame:
@@ -227,7 +228,7 @@ class Renderer:
         if isinstance(scene, SceneMesh):
             mesh, vehicle = scene, None
         else:
-            mesh, vehicle = build_scene_mesh(scene), scene.config.vehicle
+            mesh, vehicle = scene_mesh(scene), scene.config.vehicle
         self.mesh = mesh
         self.rig = rig or e2e_parking_rig(vehicle)
         self.names = self.rig.names
@@ -450,19 +451,24 @@ class Renderer:
         self._read(f, pose)
         return f.rgba, f.z
 
-    def _read(self, f: _Frame, pose) -> None:
+    def _read(self, f: _Frame, pose, depth: bool = True) -> None:
         with self.ctx:
             self._draw(pose)
             self.fbo.read_into(f.rgba, components=4, attachment=0)
-            self.fbo.read_into(f.z, components=1, attachment=1, dtype="f4")
+            if depth:
+                self.fbo.read_into(f.z, components=1, attachment=1, dtype="f4")
 
-    def render(self, pose) -> dict[str, CameraImage]:
+    def render(self, pose, depth: bool = True) -> dict[str, CameraImage]:
         """The views at the rear-axle ``pose`` (x, y, yaw) in ``map``: name -> :class:`CameraImage`.
-        The arrays belong to the caller: later frames never overwrite them."""
+        The arrays belong to the caller: later frames never overwrite them. ``depth=False`` reads back
+        the colour only (``depth`` and ``semantic`` None; the RGB is the same): what a planner that sees
+        RGB needs, a third cheaper (``bench/bench_render.py``)."""
         f = self._frame()
-        self._read(f, pose)
+        self._read(f, pose, depth)
         V, H, W = len(self.rig), self.H, self.W
         cv2.cvtColor(f.rgba, cv2.COLOR_RGBA2RGB, dst=f.rgb.reshape(V * H, W, 3))
+        if not depth:
+            return {name: CameraImage(f.rgb[i], None, None) for i, name in enumerate(self.names)}
         cv2.extractChannel(f.rgba, 3, dst=f.sem.reshape(V * H, W))
         return {name: CameraImage(f.rgb[i], f.z[i * H:(i + 1) * H], f.sem[i]) for i, name in enumerate(self.names)}
 

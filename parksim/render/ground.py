@@ -12,6 +12,7 @@ chunks).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -110,11 +111,25 @@ def background(cam, light) -> tuple[np.ndarray, np.ndarray]:
     """What ``cam`` sees of the infinite flat ground (z = 0 of ``base_link``) and the sky at
     infinity: (H, W, 4) uint8 sRGB + class (GROUND or SKY) and (H, W) float32 optical z [m]
     (``inf`` for sky). It depends only on the camera's height, pitch and roll, which a car on flat
-    ground never changes, so it is computed once per camera."""
-    H, W = cam.height, cam.width
+    ground never changes, so it is computed once per camera and light in a process (~20 ms each)
+    and kept; the arrays are read-only."""
+    K, T = np.asarray(cam.K, float), np.asarray(cam.T_base_cam, float)
+    return _background(int(cam.width), int(cam.height), K.tobytes(), T.tobytes(), light)
+
+
+@functools.lru_cache(maxsize=16)
+def _background(W: int, H: int, K_bytes: bytes, T_bytes: bytes, light) -> tuple[np.ndarray, np.ndarray]:
+    out, z = _compute_background(W, H, np.frombuffer(K_bytes).reshape(3, 3), np.frombuffer(T_bytes).reshape(4, 4),
+                                 light)
+    out.setflags(write=False)
+    z.setflags(write=False)
+    return out, z
+
+
+def _compute_background(W: int, H: int, K: np.ndarray, T_base_cam: np.ndarray, light) -> tuple[np.ndarray, np.ndarray]:
     u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
-    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(cam.K).T  # optical, z = 1
-    R, h = cam.T_base_cam[:3, :3], cam.T_base_cam[2, 3]
+    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T  # optical, z = 1
+    R, h = T_base_cam[:3, :3], T_base_cam[2, 3]
     d = rays @ R.T  # base_link directions
     down = d[..., 2] < -1e-12
     z = np.full((H, W), np.inf, np.float32)

@@ -10,7 +10,10 @@ wind counter-clockwise seen from outside. Colours (``albedo``) are linear RGB in
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
+import pickle
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import cv2
@@ -460,3 +463,27 @@ def build_scene_mesh(scene, light: Light | None = None, ego_color=EGO_COLOR, gro
         parts += [(t, None, phase) for t in layers[name]]
     ego, hull = ego_soup(scene.config.vehicle, ego_color)
     return SceneMesh.from_parts(parts, sky=sky_soup(((x0 + x1) / 2, (y0 + y1) / 2)), ego=ego, ego_hull=hull, light=light)
+
+
+_MESH_CACHE: OrderedDict[bytes, SceneMesh] = OrderedDict()
+MESH_CACHE_SIZE = 2  # scenes kept; a closed-loop worker drives the spawns of one slot one after another
+
+
+def scene_mesh(scene) -> SceneMesh:
+    """:func:`build_scene_mesh` of ``scene`` with the default light, kept for the next scene with the same
+    lot, parked cars, target slot and vehicle (every spawn of a task's slot and seed: the closed loop
+    drives them one after another). The same object is returned for such a scene, so its arrays are
+    read-only. Building one costs ~0.1 s, about 4 closed-loop ticks."""
+    key = hashlib.sha1(pickle.dumps((scene.lot, scene.static_cars, scene.slot, scene.config.vehicle))).digest()
+    mesh = _MESH_CACHE.get(key)
+    if mesh is None:
+        mesh = build_scene_mesh(scene)
+        for soup in (mesh.solids, mesh.sky, mesh.ego):
+            for a in (soup.triangles, soup.albedo, soup.cls, soup.emissive):
+                a.setflags(write=False)
+        mesh.ego_hull.setflags(write=False)
+        _MESH_CACHE[key] = mesh
+        while len(_MESH_CACHE) > MESH_CACHE_SIZE:
+            _MESH_CACHE.popitem(last=False)
+    _MESH_CACHE.move_to_end(key)
+    return mesh
