@@ -60,6 +60,13 @@ class DataConfig:
     * ``drop_pauses``: the waypoints where the car stands inside the future (a shift pause, a standing
       start) are dropped and the later ones moved up (``model.data.samples.without_pauses``): the target
       traces the path, and "stand" is taught only by the final standstill. Labels only; the cache is shared.
+    * ``mirror_prob`` p: a training sample is its left-right reflection with probability p (augmentation;
+      :mod:`model.data.mirror`).
+    * ``reflect_left``: the planner is made left-right equivariant by construction -- every sample whose
+      target lies on the car's left (y > 0 in ``base_link``, the target as input, after its noise) is
+      reflected, in training, in evaluation and at inference (:meth:`model.predict.Planner.predict_frames`
+      reflects the frame, plans, and reflects the plan back), so the network only ever plans into a slot on
+      its right. Needs a mirror-symmetric rig, as ``mirror_prob``.
     """
 
     image_width: int = 128
@@ -80,6 +87,7 @@ class DataConfig:
     goal_noise_yaw: float = math.radians(0.5)
     drop_pauses: bool = False
     mirror_prob: float = 0.0
+    reflect_left: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "cameras", tuple(self.cameras))
@@ -88,6 +96,9 @@ class DataConfig:
         _check(isinstance(self.ego_inputs, bool), "ego_inputs must be a bool")
         _check(isinstance(self.drop_pauses, bool), "drop_pauses must be a bool")
         _check(0.0 <= self.mirror_prob <= 1.0, "mirror_prob must be in [0, 1]")
+        _check(isinstance(self.reflect_left, bool), "reflect_left must be a bool")
+        _check(not (self.reflect_left and self.mirror_prob > 0),
+               "reflect_left and mirror_prob exclude each other (reflect_left decides every reflection)")
         _check(self.goal_noise_radius >= 0 and self.goal_noise_xy >= 0 and self.goal_noise_yaw >= 0,
                "goal noise radius and half-widths must be >= 0")
         _check(self.image_width % self.feature_stride == 0 and self.image_height % self.feature_stride == 0,
@@ -395,11 +406,16 @@ EXACT_TARGET_NOISE = {"target_noise_xy": CLOSED_LOOP_OPTIONS["data"]["goal_noise
 # closed_loop_mirror: closed_loop_exact with half the training samples reflected left-right (model.data.mirror):
 # every planner before it parked only into the row on the car's right (docs/results.md, "row 2")
 MIRROR_PROB = 0.5
+# closed_loop_reflect: closed_loop_exact planning every left target as its reflection (DataConfig.reflect_left):
+# planners park into the row on the car's right only, mirror augmentation or not (docs/results.md, session 10)
 VARIANTS = MODELS + tuple(ABLATION_SETS) + ("closed_loop", "closed_loop_nopause", "closed_loop_exact",
-                                            "closed_loop_mirror")
+                                            "closed_loop_mirror", "closed_loop_reflect")
 
 
 def _variant(cfg: ExperimentConfig, variant: str) -> ExperimentConfig:
+    if variant == "closed_loop_reflect":  # closed_loop_exact, left-right equivariant by construction
+        cfg = _variant(cfg, "closed_loop_exact")
+        return replace(cfg, variant=variant, data=replace(cfg.data, reflect_left=True))
     if variant == "closed_loop_mirror":  # closed_loop_exact with left-right mirror augmentation
         cfg = _variant(cfg, "closed_loop_exact")
         return replace(cfg, variant=variant, data=replace(cfg.data, mirror_prob=MIRROR_PROB))

@@ -24,7 +24,8 @@ import numpy as np
 import torch
 
 from model.configs import ExperimentConfig
-from model.data.features import calibration_from_arrays, inputs_from_frame
+from model.data.features import calibration_from_arrays, calibration_key, inputs_from_frame
+from model.data.mirror import mirror_permutation, mirror_pose, mirror_views, reflects
 from model.data.motion import motion_from_path, motion_from_probs
 from model.nets.factory import build_model
 from model.pretrained import resolve_checkpoint
@@ -107,6 +108,7 @@ class Planner:
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
         self._invariant: dict[int, bool] = {}  # batch size -> batched forward == per-frame forward, bitwise
+        self._mirror: dict[str, tuple[int, ...]] = {}  # calibration key -> mirror permutation (reflect_left)
 
     @classmethod
     def from_checkpoint(cls, path, device: str | None = None, calibration: dict | None = None) -> Planner:
@@ -146,10 +148,13 @@ class Planner:
 
     def predict_frames(self, frames) -> list[Prediction]:
         """Plan from many frames, each ``(images, target_ego, calibration or None[, ego])`` as for :meth:`predict`
-        -> one :class:`Prediction` per frame, each exactly what :meth:`predict` gives for that frame alone.
+        -> one :class:`Prediction` per frame, each exactly what :meth:`predict` gives for that frame alone
+        (a planner with ``DataConfig.reflect_left`` plans a frame with its target on the left as its
+        reflection, and reflects the plan back).
         One forward pass for all of them when :meth:`batch_invariant` holds for their number, else one
         per frame."""
         inps = [self.inputs(*f) for f in frames]
+        flip = [self._reflect(f, x) for f, x in zip(frames, inps)]
         n = len(inps)
         stack = lambda xs: {k: np.stack([x[k] for x in xs]) for k in xs[0]}  # noqa: E731
         if n == 1 or self._invariant.get(n) is False:
@@ -159,8 +164,29 @@ class Planner:
             outs = [_row(together, i) for i in range(n)]
         else:
             outs = self._probe(stack(inps), [stack([x]) for x in inps])
-        return [Prediction(np.concatenate([o["pred_xy"][0], o["pred_yaw"][0][:, None]], 1), o["pred_motion"][0],
-                           o["pred_valid"][0], None if o["motion_prob"] is None else o["motion_prob"][0]) for o in outs]
+        preds = []
+        for o, r in zip(outs, flip):
+            wp = np.concatenate([o["pred_xy"][0], o["pred_yaw"][0][:, None]], 1)
+            preds.append(Prediction(mirror_pose(wp) if r else wp, o["pred_motion"][0], o["pred_valid"][0],
+                                    None if o["motion_prob"] is None else o["motion_prob"][0]))
+        return preds
+
+    def _reflect(self, frame, inp: dict) -> bool:
+        """With ``DataConfig.reflect_left``: whether this frame's target lies on the car's left; if so, ``inp``
+        becomes the reflected frame's inputs (cameras swapped to their mirror partners and flipped, target
+        y and theta negated), in place, and the caller reflects the plan back."""
+        if not self.cfg.data.reflect_left or not reflects(inp["target"]):
+            return False
+        cal = frame[2] if len(frame) > 2 and frame[2] is not None else self.calibration
+        key = calibration_key(cal, self.cfg.data.cameras)
+        if key not in self._mirror:
+            try:
+                self._mirror[key] = mirror_permutation(cal, self.cfg.data.cameras)
+            except ValueError as e:
+                raise UserError(f"planner {self.name} reflects left targets (reflect_left): {e}") from None
+        inp["images"] = mirror_views(inp["images"], self._mirror[key])
+        inp["target"] = mirror_pose(inp["target"])
+        return True
 
     def batch_invariant(self, n: int) -> bool | None:
         """Whether a forward pass over ``n`` frames gave, on its first use, bit for bit the per-frame passes

@@ -20,7 +20,8 @@ each file's split and shot count so that choosing a split opens no file twice.
 
 Each item is a dict of numpy arrays (``model.data.features`` inputs plus ground truth): ``images``, ``target``,
 ``bev_index``, ``depth_labels`` (Ncam, h, w) uint8, ``waypoints`` (Q, 3) float32, ``motion`` (Q,) int8,
-``valid`` (Q,) bool, ``shots``, ``episode``, ``frame`` (ints); ``ego`` (3,) with ``DataConfig.ego_inputs``
+``valid`` (Q,) bool, ``shots``, ``episode``, ``frame`` (ints), ``reflected`` (bool: the item is the
+reflection, by ``mirror_prob`` or ``reflect_left``); ``ego`` (3,) with ``DataConfig.ego_inputs``
 (from the timeline's ``speed`` and ``gear``, which the cache stores). An index may be ``(epoch, i)`` (what
 :class:`EpochSampler` yields) so the training target noise differs per epoch yet is reproducible. A training
 item may be the sample's left-right reflection (``DataConfig.mirror_prob``, :mod:`model.data.mirror`).
@@ -50,7 +51,7 @@ from model.data.features import (
     ego_features,
     prepare_images,
 )
-from model.data.mirror import mirror_permutation, mirror_pose, mirror_views
+from model.data.mirror import mirror_permutation, mirror_pose, mirror_views, reflects
 from model.data.samples import (
     PAUSE_LOOKAHEAD,
     FutureTargets,
@@ -272,7 +273,7 @@ class EpisodeDataset(torch.utils.data.Dataset):
             meta["geometry"] = bev_index(cal, self.cfg.data, self.cfg.bev)
             meta["images"] = np.load(pre + ".images.npy", mmap_mode="r")
             meta["depth"] = np.load(pre + ".depth.npy", mmap_mode="r")
-            if self.train and self.cfg.data.mirror_prob > 0:
+            if (self.train and self.cfg.data.mirror_prob > 0) or self.cfg.data.reflect_left:
                 try:
                     meta["mirror"] = mirror_permutation(cal, self.cfg.data.cameras)
                 except ValueError as err:
@@ -309,14 +310,16 @@ class EpisodeDataset(torch.utils.data.Dataset):
             target = noisy_target(target, rng, d.target_noise_xy, d.target_noise_yaw, d.goal_noise_radius,
                                   d.goal_noise_xy, d.goal_noise_yaw)
         images, depth = np.array(m["images"][s]), np.array(m["depth"][s])
-        if self.train and d.mirror_prob > 0 and rng.random() < d.mirror_prob:  # the left-right reflection
+        reflect = (self.train and d.mirror_prob > 0 and rng.random() < d.mirror_prob) or (
+            d.reflect_left and reflects(target))
+        if reflect:  # the left-right reflection
             images, depth = mirror_views(images, m["mirror"]), mirror_views(depth, m["mirror"])
             target = mirror_pose(target)
             fut = FutureTargets(mirror_pose(fut.waypoints), fut.motion, fut.valid)
         ego = ego_features(m["speed"][j], m["gear"][j]) if d.ego_inputs else None
         item = assemble_inputs(images, target, np.array(m["geometry"]), ego)
         item.update(depth_labels=depth, waypoints=fut.waypoints, motion=fut.motion,
-                    valid=fut.valid, shots=int(self.episodes[e].shots), episode=e, frame=j)
+                    valid=fut.valid, shots=int(self.episodes[e].shots), episode=e, frame=j, reflected=bool(reflect))
         return item
 
 

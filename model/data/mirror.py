@@ -14,6 +14,9 @@ own calibration, which the symmetry makes the reflection of its partner's.
 
 :func:`mirror_permutation` checks the symmetry on the calibration (it raises for a rig without it); the
 flip is exact when the principal point of each image sits at its centre, (W - 1) / 2.
+
+:func:`reflects` is the rule of ``DataConfig.reflect_left`` (the planner made equivariant by construction:
+a sample, or a live frame, whose target lies on the car's left is planned as its reflection).
 """
 
 from __future__ import annotations
@@ -71,3 +74,9 @@ def mirror_views(views: np.ndarray, perm) -> np.ndarray:
     """(Ncam, ..., W) per-camera images or labels -> the reflected views: camera k shows its partner
     ``perm[k]``'s view, flipped along the last axis (a contiguous copy)."""
     return np.ascontiguousarray(np.asarray(views)[list(perm)][..., ::-1])
+
+
+def reflects(target) -> bool:
+    """Whether ``DataConfig.reflect_left`` reflects a sample or frame with this target (x, y [m], theta) in
+    ``base_link``: its target lies on the car's left, y > 0 (a target straight ahead or behind is not)."""
+    return bool(np.asarray(target)[1] > 0)

@@ -82,7 +82,14 @@ def collect_predictions(planner, dataset, opts: EvalOptions) -> dict[str, np.nda
     parts: dict[str, list] = {k: [] for k in NPZ_KEYS + ("pred_valid", "target", "episode", "frame")}
     for batch in tqdm(loader, desc="evaluate", unit="batch", disable=not opts.progress):
         out = planner.predict_batch(batch)
-        wp = _np(batch["waypoints"])
+        wp = _np(batch["waypoints"]).copy()
+        target = _np(batch["target"]).copy()
+        if "reflected" in batch:  # DataConfig.reflect_left: back from the planner's reflected samples
+            r = _np(batch["reflected"]).astype(bool)
+            for a in (wp, target[:, None]):
+                a[r, ..., 1:3] *= -1
+            out["pred_xy"][r, :, 1] *= -1
+            out["pred_yaw"][r] *= -1
         parts["pred_xy"].append(out["pred_xy"])
         parts["pred_yaw"].append(out["pred_yaw"])
         parts["pred_motion"].append(out["pred_motion"])
@@ -92,7 +99,7 @@ def collect_predictions(planner, dataset, opts: EvalOptions) -> dict[str, np.nda
         parts["gt_motion"].append(_np(batch["motion"]))
         parts["valid"].append(_np(batch["valid"]))
         parts["shots"].append(_np(batch["shots"]))
-        parts["target"].append(_np(batch["target"]))
+        parts["target"].append(target)
         parts["episode"].append(_np(batch["episode"]))
         parts["frame"].append(_np(batch["frame"]))
     if not parts["valid"]:
