@@ -160,3 +160,98 @@ def test_an_asymmetric_rig_is_a_clear_error_at_the_first_sample(tmp_path):
         EpisodeDataset([ep], cfg, train=True)[0]
     assert math.isfinite(float(EpisodeDataset([ep], replace(cfg, data=replace(cfg.data, mirror_prob=0.0)),
                                               train=True)[0]["target"][0]))
+
+
+# ---------------------------------------------------------------- reflect_left: equivariant by construction
+def _reflect_datasets(tmp_path, train):
+    plain = _datasets(tmp_path, 0.0, train=train)
+    cfg = replace(plain.cfg, data=replace(plain.cfg.data, reflect_left=True))
+    return plain, EpisodeDataset(plain.episodes, cfg, train=train, seed=0)
+
+
+@pytest.mark.parametrize("train", [True, False])
+def test_reflect_left_plans_every_left_target_as_its_reflection_in_training_and_evaluation(tmp_path, train):
+    plain, refl = _reflect_datasets(tmp_path, train)
+    sides = set()
+    for i in range(len(plain)):
+        a, b = plain[i], refl[i]
+        left = bool(a["target"][1] > 0)
+        sides.add(left)
+        assert b["reflected"] == left and not a["reflected"]
+        assert b["target"][1] <= 0  # the network only ever sees targets on its right (or dead ahead)
+        if left:
+            np.testing.assert_array_equal(b["images"], a["images"][[0, 2, 1, 3]][..., ::-1])
+            np.testing.assert_array_equal(b["depth_labels"], a["depth_labels"][[0, 2, 1, 3]][..., ::-1])
+            np.testing.assert_array_equal(b["waypoints"], mirror_pose(a["waypoints"]))
+        else:
+            np.testing.assert_array_equal(b["images"], a["images"])
+            np.testing.assert_array_equal(b["waypoints"], a["waypoints"])
+        np.testing.assert_array_equal(b["motion"], a["motion"])
+    assert sides == {True, False}, "the synthetic episode should have targets on both sides"
+
+
+def test_reflect_left_excludes_mirror_prob_and_the_variant_is_closed_loop_exact_plus_reflect_left():
+    with pytest.raises(ValueError, match="reflect_left and mirror_prob"):
+        replace(TINY.data, reflect_left=True, mirror_prob=0.5)
+    refl, exact = get_config("cpu/closed_loop_reflect"), get_config("cpu/closed_loop_exact")
+    assert refl.data == replace(exact.data, reflect_left=True) and refl.model == exact.model
+    assert refl.data.cache_dict() == exact.data.cache_dict()  # the same preprocessing cache
+
+
+def test_a_reflect_left_planner_plans_a_left_frame_as_the_reflection_of_its_mirror_image():
+    """Planner.predict_frames: a frame with the target on the left gives the reflected plan of the reflected
+    frame (cameras swapped and flipped, target reflected) through the same network; a right one is unchanged."""
+    import torch
+
+    from model.nets.factory import build_model
+    from model.predict import Planner
+
+    cal = {c.name: c for c in RIG}
+    torch.manual_seed(0)
+    net = build_model(TINY)
+    plain = Planner(net, TINY, cal)
+    refl = Planner(net, replace(TINY, data=replace(TINY.data, reflect_left=True)), cal)
+    rng = np.random.default_rng(3)
+    h, w = TINY.data.image_height, TINY.data.image_width  # model resolution: no resize in the comparison
+    images = {c: rng.integers(0, 255, (h, w, 3), dtype=np.uint8) for c in CAMERAS}
+    swapped = {"front": "front", "left": "right", "right": "left", "rear": "rear"}
+    mirrored = {c: np.ascontiguousarray(images[swapped[c]][:, ::-1]) for c in CAMERAS}
+    left, right = np.array([6.0, 3.5, 1.2]), np.array([6.0, -3.5, -1.2])
+    a = refl.predict(images, left)
+    b = plain.predict(mirrored, mirror_pose(left))
+    np.testing.assert_array_equal(a.waypoints, mirror_pose(b.waypoints))
+    np.testing.assert_array_equal(a.motion, b.motion)
+    np.testing.assert_array_equal(a.valid, b.valid)
+    c, d = refl.predict(images, right), plain.predict(images, right)
+    np.testing.assert_array_equal(c.waypoints, d.waypoints)
+    both = refl.predict_frames([(images, left, None), (images, right, None)])  # batched: the same
+    np.testing.assert_array_equal(both[0].waypoints, a.waypoints)
+    np.testing.assert_array_equal(both[1].waypoints, c.waypoints)
+
+
+def test_evaluation_reports_a_reflect_left_planner_in_the_frame_of_the_episode(tmp_path):
+    """collect_predictions reflects the reflected samples back: labels and targets are the episode's own,
+    and a left sample's plan is the reflection of what the network planned for its reflection."""
+    import torch
+
+    from model.evaluation.evaluate import EvalOptions, collect_predictions
+    from model.nets.factory import build_model
+    from model.predict import Planner
+
+    plain, refl = _reflect_datasets(tmp_path, train=False)
+    torch.manual_seed(0)
+    net = build_model(TINY)
+    opts = EvalOptions(batch_size=4, progress=False)
+    a = collect_predictions(Planner(net, plain.cfg, plain.calibration()), plain, opts)
+    b = collect_predictions(Planner(net, refl.cfg, refl.calibration()), refl, opts)
+    np.testing.assert_array_equal(b["gt_xy"], a["gt_xy"])
+    np.testing.assert_array_equal(b["gt_yaw"], a["gt_yaw"])
+    np.testing.assert_array_equal(b["target"], a["target"])
+    left = a["target"][:, 1] > 0
+    assert left.any() and (~left).any()
+    np.testing.assert_array_equal(b["pred_xy"][~left], a["pred_xy"][~left])
+    one = refl[int(np.flatnonzero(left)[0])]
+    with torch.no_grad():
+        out = Planner(net, refl.cfg).predict_batch({k: np.asarray(v)[None] for k, v in one.items()
+                                                    if k in ("images", "target", "bev_index")})
+    np.testing.assert_array_equal(b["pred_xy"][np.flatnonzero(left)[0], :, 1], -out["pred_xy"][0, :, 1])
