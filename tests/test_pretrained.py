@@ -22,7 +22,7 @@ def test_the_pretrained_planner_ships_small_and_loads_by_name():
     planner = Planner.from_checkpoint(NAME, device="cpu")
     c = card(NAME)
     assert planner.cfg.name == c["config"] and planner.name == c["variant"] in (
-        "closed_loop", "closed_loop_nopause", "closed_loop_exact", "closed_loop_mirror")
+        "closed_loop", "closed_loop_nopause", "closed_loop_exact", "closed_loop_mirror", "closed_loop_reflect")
     assert sum(v.numel() for v in ck["model"].values()) == c["parameters"]
     for key in ("data", "train"):
         assert c["commands"][key].startswith("parksim ")
