@@ -46,6 +46,15 @@ def renderer(*args, **kw) -> Renderer:
         pytest.skip(f"no headless EGL here: {e}")
 
 
+def render_with(pose, *renderers) -> list:
+    """The views of each renderer at ``pose``; every renderer is closed afterwards."""
+    try:
+        return [r.render(pose) for r in renderers]
+    finally:
+        for r in renderers:
+            r.close()
+
+
 @pytest.fixture(scope="module")
 def full():
     r = renderer(SCENE, lod_distance=math.inf)
@@ -259,12 +268,7 @@ def test_scene_meshes_are_shared_by_the_spawns_of_a_slot_and_equal_a_fresh_build
     with pytest.raises(ValueError):
         m.solids.triangles[0, 0, 0] = 1.0  # shared: read-only
     pose = b.start.as_array()
-    r1, r2 = renderer(b), renderer(build_scene_mesh(b), e2e_parking_rig(b.config.vehicle))
-    try:
-        v1, v2 = r1.render(pose), r2.render(pose)
-    finally:
-        r1.close()
-        r2.close()
+    v1, v2 = render_with(pose, renderer(b), renderer(build_scene_mesh(b), e2e_parking_rig(b.config.vehicle)))
     for n in RIG.names:
         assert np.array_equal(v1[n].rgb, v2[n].rgb) and np.array_equal(v1[n].depth, v2[n].depth)
 
@@ -274,13 +278,7 @@ def test_background_equals_drawn_ground_and_culling_changes_nothing():
     asphalt tiles and sky dome, and every chunk in every view, gives the same ground depth and
     the same objects."""
     pose = SCENE.start.as_array() + np.array([0.4, 0.3, 0.1])
-    fast = renderer(SCENE)
-    slow = renderer(SCENE, background=False, cull=False)
-    try:
-        a, b = fast.render(pose), slow.render(pose)
-    finally:
-        fast.close()
-        slow.close()
+    a, b = render_with(pose, renderer(SCENE), renderer(SCENE, background=False, cull=False))
     for n in RIG.names:
         sa, sb = a[n].semantic, b[n].semantic
         assert (sa != sb).mean() < 0.002, n  # a few pixels where the sky dome meets the horizon
