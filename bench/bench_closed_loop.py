@@ -49,7 +49,7 @@ class _Timed(ModelPolicy):
     """ModelPolicy that also times the whole step (policy call + the physics until the next call)."""
 
     def __init__(self, planner, scene):
-        super().__init__(planner, scene)
+        super().__init__(planner, scene, depth=False)  # as the closed loop reads it without the guard
         self.ticks: list[float] = []
         self._last = None
 
