@@ -462,7 +462,7 @@ class Renderer:
         """The views at the rear-axle ``pose`` (x, y, yaw) in ``map``: name -> :class:`CameraImage`.
         The arrays belong to the caller: later frames never overwrite them. ``depth=False`` reads back
         the colour only (``depth`` and ``semantic`` None; the RGB is the same): what a planner that sees
-        RGB needs, a third cheaper (``bench/bench_render.py``)."""
+        RGB needs, a little cheaper (rasterising, not the read-back, is the cost: ``bench/bench_render.py``)."""
         f = self._frame()
         self._read(f, pose, depth)
         V, H, W = len(self.rig), self.H, self.W
