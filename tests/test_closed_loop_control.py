@@ -11,7 +11,9 @@ from model.closed_loop.control import (
     TrackerState,
     commit_stop,
     make_segment,
+    moving_at_end,
     plan_from_prediction,
+    plan_speed_cap,
     segment_path,
     track_step,
     tracking_profile,
@@ -255,3 +257,63 @@ def test_cusp_geometry_ends_a_run_where_its_waypoints_turn_back():
     # a run whose waypoints all go its way is not cut
     fwd, mf = _line(0.2, 3.0, 12, 1)
     assert len(segment_path(LocalPlan(fwd, mf), cusp_geometry=True)[1]) == len(segment_path(LocalPlan(fwd, mf))[1])
+
+
+def test_plan_speed_cap_reads_the_plans_own_speed():
+    xy = np.column_stack([np.concatenate([[0.0], np.cumsum(np.full(10, 0.3))]), np.zeros(11)])
+    t = np.arange(11.0)
+    s = np.linspace(0.0, 3.0, 31)
+    np.testing.assert_allclose(plan_speed_cap(xy, t, 0.2, s), 1.5)  # 0.3 m every 0.2 s
+    steps = np.array([0.4, 0.3, 0.2, 0.1])  # slowing to a stop: 2.0, 1.5, 1.0, 0.5 m/s
+    xy = np.column_stack([np.concatenate([[0.0], np.cumsum(steps)]), np.zeros(5)])
+    s = np.linspace(0.0, 1.0, 11)
+    cap = plan_speed_cap(xy, np.arange(5.0), 0.2, s)
+    assert cap[0] == pytest.approx(2.0) and cap[-1] == pytest.approx(0.5)
+    assert np.all(np.diff(cap) <= 1e-12)
+    # the followed path's arc is matched by proportion (a re-anchored path is a little longer)
+    np.testing.assert_allclose(plan_speed_cap(xy, np.arange(5.0), 0.2, s * 1.1), cap)
+    # a run that starts later in the plan (after a cusp) is timed from the tick: slower, not faster
+    assert plan_speed_cap(xy, np.array([0.0, 4, 5, 6, 7]), 0.2, s)[0] == pytest.approx(0.5)
+
+
+def _braking_plan_drive(plan_speed: bool, goal: float = 3.0) -> float:
+    """A planner that, from every pose, plans its 30 timed waypoints into a stop at ``goal`` (x in map),
+    slowing down over its first 2 s, with the standstill's waypoints jittering 6 cm (so the plan's end reads
+    as open, the follower's stop point 3 m beyond); the car starts at 2 m/s. Returns the farthest x reached."""
+    prof, rng, dt = tracking_profile(), np.random.default_rng(0), 0.02
+    vs, ts, far = VehicleState(0.0, 0.0, 0.0, v=2.0, gear=Gear.D), TrackerState(gear=Gear.D), 0.0
+    for _ in range(40):
+        u = np.minimum(np.arange(1, 31) / 10.0, 1.0)
+        x = vs.x + (goal - vs.x) * (1.0 - (1.0 - u) ** 2) + 0.06 * (np.arange(30) % 2) * (u >= 1.0)
+        wp = np.column_stack([x - vs.x, np.zeros(30), np.zeros(30)])
+        plan = plan_from_prediction(wp, np.ones(30, np.int8), np.ones(30, bool))
+        seg = make_segment(plan, vs.pose, V, plan_speed=plan_speed)
+        for _ in range(10):
+            ts, c = track_step(ts, seg, vs, prof, V, dt, rng)
+            vs = step_vehicle(vs, c, V, dt)
+            far = max(far, vs.x)
+    return far
+
+
+def test_plan_speed_brakes_where_the_plan_slows_down():
+    assert _braking_plan_drive(False) > 3.5  # the open end: the follower's profile rolls on past the stop
+    assert _braking_plan_drive(True) < 3.25  # the plan's own speed brings the car to rest near it
+
+
+def test_plan_speed_reads_a_jittering_standstill_as_rest_and_caps_only_the_last_run():
+    wp, m = _line(0.2, 3.0, 15, 1)
+    rest = np.vstack([wp, np.repeat(wp[-1:], 15, 0)])
+    rest[15::2, 0] += 0.06  # the standstill's waypoints hop 6 cm to and fro
+    assert not moving_at_end(rest) and moving_at_end(wp)
+    timed = plan_from_prediction(rest, np.ones(30, np.int8), np.ones(30, bool))
+    assert timed.open_end and timed.dt == pytest.approx(0.2)  # by its last step alone it reads as moving on
+    plain = make_segment(timed, [0.0, 0.0, 0.0], V)
+    speed = make_segment(timed, [0.0, 0.0, 0.0], V, plan_speed=True)
+    assert plain.stop_s > plain.ref.length + 1.0 and plain.v_cap is None  # the stop point 3 m beyond
+    assert speed.stop_s == pytest.approx(speed.ref.length) and speed.v_cap is not None
+    assert speed.v_cap.max() == pytest.approx(1.0, abs=0.05)  # 0.2 m every 0.2 s
+    # an untimed path (the expert's) and a run before a cusp get no cap
+    assert make_segment(LocalPlan(rest, np.ones(30, np.int8)), [0.0, 0.0, 0.0], V, plan_speed=True).v_cap is None
+    back, mb = _line(2.8, 0.5, 10, -1)
+    cusp = plan_from_prediction(np.vstack([wp, back]), np.concatenate([m, mb]), np.ones(25, bool))
+    assert make_segment(cusp, [0.0, 0.0, 0.0], V, plan_speed=True).v_cap is None

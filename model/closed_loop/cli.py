@@ -88,6 +88,11 @@ def register(subparsers) -> None:
                    help="follower option: a direction run also ends where its waypoints step back against it "
                         "along the planner's headings (a motion label lagging the geometry at a cusp); off by "
                         "default, its own row")
+    p.add_argument("--plan-speed", action=argparse.BooleanOptionalAction, default=True,
+                   help="the follower reads the plan's timing: a standstill's jittering waypoints end the plan in a "
+                        "stop, and on the last run the car drives no faster than the plan moves, so it brakes where "
+                        "the model predicts slowing into the goal (on by default; --no-plan-speed: the follower "
+                        "before it, session 10's figures)")
     p.add_argument("--guard", action="store_true",
                    help="follower option: stop short of obstacles the depth cameras see in the followed path "
                         "(parking sensors / emergency braking beneath the planner; model.closed_loop.guard); off "
@@ -147,7 +152,7 @@ def handler(args: argparse.Namespace) -> int:
                            compare_expert=not args.no_expert and args.checkpoint != EXPERT,
                            video_dir=args.video, device=_device(args), batch=args.batch,
                            stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry,
-                           guard=args.guard, finish=args.finish)
+                           guard=args.guard, finish=args.finish, plan_speed=args.plan_speed)
     tasks = tasks_for(slots, spawns, seeds)
     from parksim.config import SimConfig
 

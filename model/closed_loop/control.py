@@ -90,36 +90,46 @@ def tracking_profile(base: str = "steady") -> DriverProfile:
 class LocalPlan:
     """A policy's plan at one tick: ``poses`` (N, 3) x, y [m], yaw [rad, NaN = unknown] in ``base_link``
     of the tick's pose, ``motion`` (N,) int8 +1 / -1, ``open_end``: the last pose is where the planner's
-    horizon ended while still moving (not a stop)."""
+    horizon ended while still moving (not a stop), ``dt``: seconds between the poses when they are timed
+    (a learned planner's or the oracle's future: pose ``i`` is where the car should be ``(i + 1) dt`` after
+    the tick), 0 for an untimed path (the expert's)."""
 
     poses: np.ndarray
     motion: np.ndarray
     open_end: bool = False
+    dt: float = 0.0
 
     @classmethod
     def hold(cls) -> LocalPlan:
         return cls(np.zeros((0, 3)), np.zeros(0, np.int8), False)
 
 
+WAYPOINT_DT = 0.2  # s, the spacing of a prediction's waypoints (the dataset's 5 Hz future)
+
+
 def plan_from_prediction(waypoints: np.ndarray, motion: np.ndarray, valid: np.ndarray,
-                         moving_step: float = 0.05) -> LocalPlan:
-    """A :class:`model.predict.Prediction`'s arrays -> :class:`LocalPlan`: the valid prefix; the end is
-    open when every waypoint is valid and the last step is longer than ``moving_step`` [m]."""
+                         moving_step: float = 0.05, dt: float = WAYPOINT_DT) -> LocalPlan:
+    """A :class:`model.predict.Prediction`'s arrays -> :class:`LocalPlan` (timed, ``dt`` seconds apart):
+    the valid prefix; the end is open when every waypoint is valid and the last step is longer than
+    ``moving_step`` [m]."""
     valid = np.asarray(valid, dtype=bool)
     n = int(np.argmin(valid)) if not valid.all() else len(valid)  # the valid prefix (False from EOS on)
     wp = np.asarray(waypoints, dtype=np.float64)[:n]
     m = np.asarray(motion, dtype=np.int8)[:n]
     open_end = bool(n == len(valid) and n >= 2 and np.hypot(*(wp[-1, :2] - wp[-2, :2])) > moving_step)
-    return LocalPlan(wp, m, open_end)
+    return LocalPlan(wp, m, open_end, float(dt))
 
 
 @dataclass(frozen=True)
 class Segment:
     """The path to follow until the next policy tick: ``ref`` in ``map`` (see
-    :class:`datagen.driving.controller.SegmentRef`), ``stop_s`` [m] where the car must stand (arc length)."""
+    :class:`datagen.driving.controller.SegmentRef`), ``stop_s`` [m] where the car must stand (arc length),
+    ``v_cap`` (n,) [m/s] or None: the plan's own speed at each of ``ref``'s vertices (the ``plan_speed``
+    option, :func:`plan_speed_cap`), which the speed profile does not exceed."""
 
     ref: SegmentRef
     stop_s: float
+    v_cap: np.ndarray | None = None
 
     @property
     def direction(self) -> int:
@@ -323,11 +333,45 @@ def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE
     return out, s
 
 
+def plan_speed_cap(xy: np.ndarray, t: np.ndarray, dt: float, s_dense: np.ndarray) -> np.ndarray:
+    """The ``plan_speed`` option's cap: the speed [m/s] a timed plan itself moves at, at the followed path's
+    arc lengths ``s_dense`` (n,). ``xy`` (K, 2), ``t`` (K,): the run from the car (row 0, ``t = 0``) as
+    :func:`segment_path` gives it, ``t`` in waypoint steps of ``dt`` seconds. The speed of each step (its
+    length over its time) stands at the step's middle, linear between, the first and last held to the
+    ends; the followed path's arc (re-anchored, smoothed) is matched to the waypoints' by proportion."""
+    step = np.hypot(*np.diff(xy, axis=0).T)
+    if len(step) == 0:
+        return np.zeros(len(s_dense))
+    v = step / (np.maximum(np.diff(t), 1e-9) * dt)
+    s_raw = np.concatenate([[0.0], np.cumsum(step)])
+    mid = 0.5 * (s_raw[:-1] + s_raw[1:])
+    scale = s_raw[-1] / s_dense[-1] if len(s_dense) and s_dense[-1] > 0 else 1.0
+    return np.interp(np.asarray(s_dense) * scale, mid, v)
+
+
+REST_STEPS = 3  # the waypoint steps over which moving_at_end measures the tail's displacement
+
+
+def moving_at_end(poses: np.ndarray, moving_step: float = 0.05) -> bool:
+    """Whether a timed plan's tail still moves: its last ``REST_STEPS`` steps carry the car more than
+    ``moving_step`` [m] a step on average, by net displacement (so a standstill's jitter, waypoints
+    hopping a few centimetres to and fro, is rest)."""
+    xy = np.asarray(poses, dtype=np.float64)[:, :2]
+    k = min(REST_STEPS, len(xy) - 1)
+    return k > 0 and float(np.hypot(*(xy[-1] - xy[-1 - k]))) > k * moving_step
+
+
 def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: float = REACH_TOL, fit: str = "polyline",
-                 use_yaw: bool = True, cusp_geometry: bool = False, skip: int = 0) -> Segment | None:
+                 use_yaw: bool = True, cusp_geometry: bool = False, skip: int = 0,
+                 plan_speed: bool = False) -> Segment | None:
     """:func:`segment_path` fitted (:func:`fit_path`) and turned into a followable :class:`Segment` in
     ``map`` (``pose_map``: the rear-axle pose at which the plan was made), or None to stand (``skip``: see
-    :func:`segment_path`)."""
+    :func:`segment_path`). ``plan_speed`` (a timed plan only, ``plan.dt > 0``): the plan's end counts as
+    open only when its tail moves (:func:`moving_at_end`), and on the manoeuvre's last run, the one that
+    ends in the final rest, the segment carries the plan's own speed as a cap (:func:`plan_speed_cap`):
+    the car brakes where the planner predicts it slowing into the goal."""
+    if plan_speed and plan.dt > 0 and plan.open_end and not moving_at_end(plan.poses):
+        plan = replace(plan, open_end=False)  # its tail stands, jittering: the end is a stop
     sp = segment_path(plan, reach_tol, cusp_geometry, skip)
     if sp is None:
         return None
@@ -343,8 +387,13 @@ def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: floa
     poses[:, 2] = np.unwrap(poses[:, 2])
     ref = SegmentRef(poses, s, k, np.arctan(vcfg.wheelbase * k), d)
     stop_s = ref.length if stops else ref.length + OPEN_END_EXTRA
-    return Segment(ref, float(stop_s))
+    final = stops and int(t[-1]) == len(plan.poses) and not plan.open_end  # the manoeuvre's last run, to rest
+    cap = plan_speed_cap(xy, t, plan.dt, s) if plan_speed and plan.dt > 0 and final else None
+    return Segment(ref, float(stop_s), cap)
 
+
+PLAN_SPEED_LOOKAHEAD = 0.4  # s, the plan_speed cap is read this far ahead of the car (at its speed)
+PLAN_SPEED_FLOOR = 0.25  # m/s, the cap never falls below this while the stop point lies ahead
 
 COMMIT_LATERAL = 0.5  # m, a committed stop point farther than this from the new path no longer binds
 COMMIT_TOL = 0.05  # m, a new stop point this much beyond the committed one is cut back to it
@@ -379,7 +428,7 @@ def commit_stop(seg: Segment | None, committed: StopCommit | None, standing: boo
         if d[j] <= COMMIT_LATERAL:
             s_c = float(seg.ref.s[j])
             if seg.stop_s > s_c + COMMIT_TOL:
-                return Segment(seg.ref, s_c), committed
+                return replace(seg, stop_s=s_c), committed
             if stops:
                 return seg, StopCommit(seg.direction, tuple(map(float, seg.ref.poses[-1, :2])))
             return seg, committed
@@ -418,6 +467,9 @@ def track_step(ts: TrackerState, seg: Segment | None, vs: VehicleState, prof: Dr
         else:
             gear = want
             v_ref = speed_reference(seg.ref, s, seg.stop_s - STOP_LEAD, h.steer, prof, abs(vs.v))
+            if seg.v_cap is not None and v_ref > 0.0:  # the plan_speed option: no faster than the plan moves
+                ahead = s + abs(vs.v) * PLAN_SPEED_LOOKAHEAD
+                v_ref = min(v_ref, max(PLAN_SPEED_FLOOR, float(np.interp(ahead, seg.ref.s, seg.v_cap))))
             h = hands_step(h, delta, v_ref, vs, prof, vcfg, dt, rng)
     c = Controls(h.throttle, h.brake, float(np.clip(h.steer / vcfg.max_steer, -1.0, 1.0)), gear)
     return TrackerState(h, gear, stand_t, row), c

@@ -128,12 +128,13 @@ class PlannerDriver:
 
     def __init__(self, planner, tracker: Tracker, period: int, vcfg, reach_tol: float, path_fit: str,
                  stop_commit: bool = False, cusp_geometry: bool = False, guard: bool = False,
-                 finisher: Finisher | None = None):
+                 finisher: Finisher | None = None, plan_speed: bool = False):
         self.planner, self.tracker, self.period = planner, tracker, period
         self.finisher = finisher
         self.vcfg, self.reach_tol, self.path_fit = vcfg, reach_tol, path_fit
         self.stop_commit, self.committed = bool(stop_commit), None
         self.cusp_geometry = bool(cusp_geometry)
+        self.plan_speed = bool(plan_speed)
         self.cameras = bool(getattr(planner, "cameras", False))
         if guard and not self.cameras:
             raise ValueError("the guard senses with the cameras: the planner must render them (cameras = True)")
@@ -148,7 +149,7 @@ class PlannerDriver:
         """The driver with the follower settings of ``cfg`` (cusp rule, path fit, follower options; the
         ``finish`` option's :class:`~model.closed_loop.finish.Finisher`, made by the caller, who knows the task)."""
         return cls(planner, tracker, period, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry,
-                   cfg.guard, finisher)
+                   cfg.guard, finisher, cfg.plan_speed)
 
     def act(self, obs: Observation) -> Follow | PolicyEnd:
         t0 = time.perf_counter()
@@ -172,7 +173,7 @@ class PlannerDriver:
             call_s += time.perf_counter() - t0
         self.call_s.append(call_s + (self.planner.render_s[-1] if self.cameras else 0.0))
         seg = make_segment(plan, obs.state.vehicle.pose, self.vcfg, self.reach_tol, self.path_fit,
-                           cusp_geometry=self.cusp_geometry)
+                           cusp_geometry=self.cusp_geometry, plan_speed=self.plan_speed)
         if self.stop_commit:
             seg, self.committed = commit_stop(seg, self.committed, obs.state.vehicle.v == 0.0)
         if self.guard and seg is not None:
@@ -189,7 +190,7 @@ class PlannerDriver:
         self.guard_stops += guarded is not seg
         if guarded.stop_s < MIN_PATH and vs.v == 0.0:
             nxt = make_segment(plan, vs.pose, self.vcfg, self.reach_tol, self.path_fit,
-                               cusp_geometry=self.cusp_geometry, skip=1)
+                               cusp_geometry=self.cusp_geometry, skip=1, plan_speed=self.plan_speed)
             nxt = guard_segment(nxt, pts, self.vcfg)
             if nxt is not None and nxt.stop_s >= MIN_PATH:
                 return nxt

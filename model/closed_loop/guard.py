@@ -28,6 +28,7 @@ follower: it changes what the planner's errors cost, not the planner.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -167,4 +168,4 @@ def guard_segment(seg: Segment | None, points_map: np.ndarray, vcfg: VehicleConf
         return seg
     s_hit = float(ss[int(np.argmax(hit))])
     stop = max(0.0, s_hit - backoff - RESAMPLE_DS)
-    return Segment(ref, min(seg.stop_s, stop)) if stop < seg.stop_s else seg
+    return replace(seg, stop_s=min(seg.stop_s, stop)) if stop < seg.stop_s else seg

@@ -92,6 +92,11 @@ class ClosedLoopConfig:
     along the planner's headings (:func:`model.closed_loop.control.segment_path`; off by default, likewise);
     ``guard``: the follower stops short of obstacles its depth cameras see in the followed path
     (:mod:`model.closed_loop.guard`; off by default, likewise; the oracle then renders the cameras too);
+    ``plan_speed`` (on by default; off = the follower of every figure before 2026-12-22, session 11): the
+    follower reads a timed plan's timing -- its end is a stop unless its tail moves
+    (:func:`model.closed_loop.control.moving_at_end`), and on the manoeuvre's last run the car drives no
+    faster than the plan moves there (:func:`model.closed_loop.control.plan_speed_cap`): the model's own
+    braking into the goal, where the follower's profile would brake only for a stop point that jitters;
     ``finish``: once the car stands within this many metres of the goal outside the success tolerance, the
     expert finishes the task (:mod:`model.closed_loop.finish`; 0 = off, the default; outside help, its own row);
     ``driver``: the datagen driver
@@ -114,6 +119,7 @@ class ClosedLoopConfig:
     stop_commit: bool = False
     cusp_geometry: bool = False
     guard: bool = False
+    plan_speed: bool = True
     finish: float = 0.0
     driver: str = "steady"
     sim_preset: str = "default"

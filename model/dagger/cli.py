@@ -10,6 +10,8 @@ through the ``parksim.commands`` entry point ``dagger = "model.dagger.cli:regist
 
 from __future__ import annotations
 
+import argparse
+
 from parksim.cli_args import add_quiet_arg, add_ray_arg, add_workers_arg, resolve_workers
 from parksim.errors import UserError, check_out_dir
 
@@ -56,6 +58,9 @@ def register(subparsers) -> None:
                                                                 "--cusp-geometry` in the rollouts and probes")
     p.add_argument("--stop-commit", action="store_true", help="follower option of `parksim closed-loop "
                                                               "--stop-commit` in the rollouts and probes")
+    p.add_argument("--plan-speed", action=argparse.BooleanOptionalAction, default=True,
+                   help="the follower's reading of the plan's timing, as `parksim closed-loop --plan-speed`, in the "
+                        "rollouts and probes (on by default; --no-plan-speed: the follower before it)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     add_quiet_arg(p)
     p.set_defaults(func=run)
@@ -72,7 +77,7 @@ def run(args) -> int:
                        epochs_per_round=args.epochs_per_round, max_steps=args.max_steps, seed=args.seed,
                        max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers),
                        stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry, guard=args.guard,
-                       slots=parse_slots(args.slots))
+                       plan_speed=args.plan_speed, slots=parse_slots(args.slots))
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
                          progress=not args.quiet, ray=args.ray)

@@ -70,7 +70,7 @@ class DaggerConfig:
     ``max_steps``: stop each fine-tuning after this many optimiser steps (None: every epoch);
     ``max_time`` [s]: the time limit of a collection rollout and of a probe; ``probe``: (slot, spawn)
     tasks at seed 100; ``driver``: the tracking profile (the expert's labels use it too); ``workers``:
-    collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``: the
+    collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``, ``plan_speed`` (on by default): the
     follower options of :class:`model.closed_loop.runner.ClosedLoopConfig`, used by the collection rollouts
     and the probes alike (so the planner learns the states the follower it will be run with leads to);
     ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only)."""
@@ -89,6 +89,7 @@ class DaggerConfig:
     stop_commit: bool = False
     cusp_geometry: bool = False
     guard: bool = False
+    plan_speed: bool = True
     slots: tuple = TRAIN_SLOTS
 
     def __post_init__(self) -> None:
@@ -114,7 +115,8 @@ class DaggerConfig:
         from model.closed_loop.runner import ClosedLoopConfig
 
         return ClosedLoopConfig(max_time=self.max_time, driver=self.driver, compare_expert=False,
-                                stop_commit=self.stop_commit, cusp_geometry=self.cusp_geometry, guard=self.guard)
+                                stop_commit=self.stop_commit, cusp_geometry=self.cusp_geometry, guard=self.guard,
+                                plan_speed=self.plan_speed)
 
     def beta(self, r: int) -> float:
         return float(self.beta0 * self.beta_decay ** r)
@@ -320,7 +322,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
             raise UserError(f"{out} already holds a DAgger run; pass --resume to continue it or choose another --out")
         stored = json.loads(spath.read_text())
         # runs from before the follower options were settings drove the plain follower
-        stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard")},
+        stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed")},
                             "slots": list(TRAIN_SLOTS), **stored["dagger"]}
         if stored != settings:
             diff = sorted(k for k in set(stored["dagger"]) | set(settings["dagger"])
