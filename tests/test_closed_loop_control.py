@@ -317,3 +317,27 @@ def test_plan_speed_reads_a_jittering_standstill_as_rest_and_caps_only_the_last_
     back, mb = _line(2.8, 0.5, 10, -1)
     cusp = plan_from_prediction(np.vstack([wp, back]), np.concatenate([m, mb]), np.ones(25, bool))
     assert make_segment(cusp, [0.0, 0.0, 0.0], V, plan_speed=True).v_cap is None
+
+
+def test_a_creep_against_the_gear_before_a_cusp_is_passed_over_not_shifted_for():
+    creep, mc = _line(0.02, 0.07, 2, 1)  # 7 cm of forward creep, then the reverse run
+    back, mb = _line(0.03, -3.0, 12, -1)
+    plan = LocalPlan(np.vstack([creep, back]), np.concatenate([mc, mb]))
+    assert segment_path(plan, gear=-1)[0] == -1  # in R: the creep is not worth two shifts
+    assert segment_path(plan, gear=1)[0] == 1  # in D (or P) it is the way on: driven
+    assert segment_path(plan, gear=0)[0] == 1
+    longer = LocalPlan(np.vstack([_line(0.05, 0.3, 4, 1)[0], back]), np.concatenate([np.ones(4, np.int8), mb]))
+    assert segment_path(longer, gear=-1)[0] == 1  # a real shot against the gear is driven
+    assert segment_path(LocalPlan(creep, mc), gear=-1)[0] == 1  # and so is a creep that ends the plan
+
+
+def test_a_stub_of_a_few_centimetres_is_driven_not_stood_at():
+    prof, rng, dt = tracking_profile(), np.random.default_rng(0), 0.02
+    vs, ts = VehicleState(0.0, 0.0, 0.0, v=0.0, gear=Gear.D), TrackerState(gear=Gear.D)
+    stub, ms = _line(0.03, 0.055, 2, 1)  # 5.5 cm: aimed 5 cm short, the car would barely stir
+    seg = make_segment(LocalPlan(stub, ms), vs.pose, V)
+    assert seg is not None and seg.stop_s == pytest.approx(0.055, abs=0.005)
+    for _ in range(100):
+        ts, c = track_step(ts, seg, vs, prof, V, dt, rng)
+        vs = step_vehicle(vs, c, V, dt)
+    assert 0.02 < vs.x < 0.1 and vs.v == 0.0  # it moved up to the stub's end and stands there

@@ -38,7 +38,11 @@ Rules where the planner's output is ambiguous (documented choices):
   and clipped to the car's lock;
 * a path shorter than 5 cm means "stand": the car holds on the brake; so does a plan whose every run
   has been reached (the predicted end);
-* the speed profile aims ``STOP_LEAD`` (5 cm) before the stop point, what the brake lag adds back;
+* the speed profile aims ``STOP_LEAD`` (5 cm) before the stop point, what the brake lag adds back -- at
+  most half the way to it, so a stub of a few centimetres is still driven;
+* the shift's hysteresis: a leading run against the car's gear that reaches no more than ``SHIFT_REACH``
+  (10 cm) ahead is passed over for the next run (a few centimetres of predicted creep are not worth two
+  gear changes; otherwise the car shifted to and fro at a standstill);
 * option ``cusp_geometry`` (``ClosedLoopConfig.cusp_geometry``, off by default): a run also ends where its
   waypoints step back against its direction along the planner's own headings -- a motion label that lags
   the geometry at a cusp (one waypoint of the next run still labelled with this one) otherwise folds
@@ -77,6 +81,7 @@ OPEN_END_EXTRA = 3.0  # m added to an open segment's stop point (the horizon is 
 STOP_LEAD = 0.05  # m, the speed profile aims this much before the stop point (brake lag)
 FITS = ("polyline", "spline", "savgol")  # how the followed run is drawn through the waypoints (fit_path)
 REACH_TOL = 0.05  # m, a leading run reaching no farther ahead of the car than this counts as driven
+SHIFT_REACH = 0.10  # m, a leading run against the gear reaching no farther than this counts as driven
 
 
 def tracking_profile(base: str = "steady") -> DriverProfile:
@@ -189,8 +194,8 @@ def _split_by_geometry(runs: list[tuple[int, int]], m: np.ndarray, poses: np.nda
 CUSP_STEP = 0.02  # m, a step this far against the run's direction ends the run (cusp_geometry)
 
 
-def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: bool = False, skip: int = 0
-                 ) -> tuple[int, np.ndarray, np.ndarray, bool] | None:
+def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: bool = False, skip: int = 0,
+                 gear: int = 0) -> tuple[int, np.ndarray, np.ndarray, bool] | None:
     """The direction run of ``plan`` to drive now, in ``base_link``: ``(direction, xy (K, 2), t (K,),
     ends_in_stop)`` -- the car's position (row 0, ``t = 0``) and the run's waypoints still ahead of it,
     with ``t`` their waypoint index (the prediction's time axis) -- or None when the plan says stand.
@@ -201,7 +206,11 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: b
     that leaves under ``MIN_PATH`` to drive, or none of it ahead, once the car is projected onto it). With
     ``cusp_geometry`` (and the planner's headings) runs also end where the waypoints turn back
     (:func:`_split_by_geometry`). ``skip``: that many runs still ahead are passed over as if driven (the
-    guard's rule for a run the car cannot drive: :mod:`model.closed_loop.guard`)."""
+    guard's rule for a run the car cannot drive: :mod:`model.closed_loop.guard`). ``gear``: the direction
+    the car's gear drives (+1 D, -1 R, 0 P / N); a leading run against it that reaches no more than
+    ``SHIFT_REACH`` ahead is passed over too when a later run follows (the shift's hysteresis: a planner
+    that predicts a few centimetres of creep before its cusp, now and then, otherwise has the car shift to
+    and fro at a standstill, never moving -- a deadlock seen in closed loop)."""
     if len(plan.poses) == 0:
         return None
     m = _smooth_motion(plan.motion)
@@ -215,6 +224,8 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: b
         rem, first = _ahead(xy_all[a:b + 1], d)
         if rem <= reach_tol or float((d * xy_all[a:b + 1, 0]).max()) <= reach_tol:
             continue  # reached or passed
+        if gear and d != gear and rem <= SHIFT_REACH and i + 1 < len(runs):
+            continue  # a creep against the gear before the next run: not worth two shifts
         body = xy_all[a + first:b + 1]
         idx = np.arange(a + first, b + 1, dtype=np.float64) + 1.0
         xy = np.vstack([[0.0, 0.0], body])
@@ -363,16 +374,16 @@ def moving_at_end(poses: np.ndarray, moving_step: float = 0.05) -> bool:
 
 def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: float = REACH_TOL, fit: str = "polyline",
                  use_yaw: bool = True, cusp_geometry: bool = False, skip: int = 0,
-                 plan_speed: bool = False) -> Segment | None:
+                 plan_speed: bool = False, gear: int = 0) -> Segment | None:
     """:func:`segment_path` fitted (:func:`fit_path`) and turned into a followable :class:`Segment` in
     ``map`` (``pose_map``: the rear-axle pose at which the plan was made), or None to stand (``skip``: see
-    :func:`segment_path`). ``plan_speed`` (a timed plan only, ``plan.dt > 0``): the plan's end counts as
+    :func:`segment_path`, as ``gear``). ``plan_speed`` (a timed plan only, ``plan.dt > 0``): the plan's end counts as
     open only when its tail moves (:func:`moving_at_end`), and on the manoeuvre's last run, the one that
     ends in the final rest, the segment carries the plan's own speed as a cap (:func:`plan_speed_cap`):
     the car brakes where the planner predicts it slowing into the goal."""
     if plan_speed and plan.dt > 0 and plan.open_end and not moving_at_end(plan.poses):
         plan = replace(plan, open_end=False)  # its tail stands, jittering: the end is a stop
-    sp = segment_path(plan, reach_tol, cusp_geometry, skip)
+    sp = segment_path(plan, reach_tol, cusp_geometry, skip, gear)
     if sp is None:
         return None
     d, xy, t, stops = sp
@@ -466,7 +477,10 @@ def track_step(ts: TrackerState, seg: Segment | None, vs: VehicleState, prof: Dr
                 gear = want
         else:
             gear = want
-            v_ref = speed_reference(seg.ref, s, seg.stop_s - STOP_LEAD, h.steer, prof, abs(vs.v))
+            # aim STOP_LEAD short of the stop point, but never short of half of it: a stub of a few
+            # centimetres is driven, not stood at (a 5-10 cm run otherwise aimed at its start: a deadlock)
+            v_ref = speed_reference(seg.ref, s, seg.stop_s - min(STOP_LEAD, 0.5 * seg.stop_s), h.steer, prof,
+                                    abs(vs.v))
             if seg.v_cap is not None and v_ref > 0.0:  # the plan_speed option: no faster than the plan moves
                 ahead = s + abs(vs.v) * PLAN_SPEED_LOOKAHEAD
                 v_ref = min(v_ref, max(PLAN_SPEED_FLOOR, float(np.interp(ahead, seg.ref.s, seg.v_cap))))

@@ -172,8 +172,9 @@ class PlannerDriver:
                 return PolicyEnd("planner_failure", str(e))
             call_s += time.perf_counter() - t0
         self.call_s.append(call_s + (self.planner.render_s[-1] if self.cameras else 0.0))
-        seg = make_segment(plan, obs.state.vehicle.pose, self.vcfg, self.reach_tol, self.path_fit,
-                           cusp_geometry=self.cusp_geometry, plan_speed=self.plan_speed)
+        vs = obs.state.vehicle
+        seg = make_segment(plan, vs.pose, self.vcfg, self.reach_tol, self.path_fit,
+                           cusp_geometry=self.cusp_geometry, plan_speed=self.plan_speed, gear=vs.gear.direction)
         if self.stop_commit:
             seg, self.committed = commit_stop(seg, self.committed, obs.state.vehicle.v == 0.0)
         if self.guard and seg is not None:
@@ -190,7 +191,8 @@ class PlannerDriver:
         self.guard_stops += guarded is not seg
         if guarded.stop_s < MIN_PATH and vs.v == 0.0:
             nxt = make_segment(plan, vs.pose, self.vcfg, self.reach_tol, self.path_fit,
-                               cusp_geometry=self.cusp_geometry, skip=1, plan_speed=self.plan_speed)
+                               cusp_geometry=self.cusp_geometry, skip=1, plan_speed=self.plan_speed,
+                               gear=vs.gear.direction)
             nxt = guard_segment(nxt, pts, self.vcfg)
             if nxt is not None and nxt.stop_s >= MIN_PATH:
                 return nxt
