@@ -189,3 +189,12 @@ def test_ddp_with_torchrun_on_cpu(data, tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     assert "STEPS 4 2" in r.stdout
     assert (tmp_path / "run" / "checkpoint_last.pt").exists()
+
+
+def test_a_run_stopped_by_max_steps_ends_annealed_with_anneal_to_stop(data, tmp_path):
+    tc = CFG.train
+    mid = _train(data, tmp_path / "mid", max_steps=4)  # the schedule spans every epoch: stopped half-way
+    end = _train(data, tmp_path / "end", max_steps=4, anneal_to_stop=True)
+    lr_mid, lr_end = float(_rows(tmp_path / "mid")[-1]["lr"]), float(_rows(tmp_path / "end")[-1]["lr"])
+    assert mid["steps"] == end["steps"] == 4
+    assert lr_end == pytest.approx(tc.min_lr, rel=1e-6) and lr_mid > 10 * tc.min_lr

@@ -61,6 +61,10 @@ def register(subparsers) -> None:
     p.add_argument("--plan-speed", action=argparse.BooleanOptionalAction, default=True,
                    help="the follower's reading of the plan's timing, as `parksim closed-loop --plan-speed`, in the "
                         "rollouts and probes (on by default; --no-plan-speed: the follower before it)")
+    p.add_argument("--anneal", action=argparse.BooleanOptionalAction, default=True,
+                   help="each round's fine-tuning anneals its learning rate over the steps it takes (--max-steps "
+                        "or every epoch; on by default; --no-anneal: the schedule spans every epoch, and a round "
+                        "stopped by --max-steps ends at its midpoint, as before 2026-12-22)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     add_quiet_arg(p)
     p.set_defaults(func=run)
@@ -77,7 +81,7 @@ def run(args) -> int:
                        epochs_per_round=args.epochs_per_round, max_steps=args.max_steps, seed=args.seed,
                        max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers),
                        stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry, guard=args.guard,
-                       plan_speed=args.plan_speed, slots=parse_slots(args.slots))
+                       plan_speed=args.plan_speed, anneal=args.anneal, slots=parse_slots(args.slots))
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
                          progress=not args.quiet, ray=args.ray)

@@ -67,7 +67,10 @@ def parse_probe(text: str) -> tuple[tuple[str, int], ...]:
 class DaggerConfig:
     """The settings of a run (``RUN/dagger.json``). ``beta0`` in [0, 1], ``beta_decay`` in [0, 1]:
     ``beta_r = beta0 * beta_decay ** r``; ``epochs_per_round``: fine-tuning epochs over the union;
-    ``max_steps``: stop each fine-tuning after this many optimiser steps (None: every epoch);
+    ``max_steps``: stop each fine-tuning after this many optimiser steps (None: every epoch); ``anneal``:
+    each fine-tuning's learning-rate schedule spans the steps it takes, so one stopped by ``max_steps`` ends
+    annealed (off: the schedule spans every epoch and such a round stops at its midpoint, the rounds before
+    2026-12-22);
     ``max_time`` [s]: the time limit of a collection rollout and of a probe; ``probe``: (slot, spawn)
     tasks at seed 100; ``driver``: the tracking profile (the expert's labels use it too); ``workers``:
     collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``, ``plan_speed`` (on by default): the
@@ -90,6 +93,7 @@ class DaggerConfig:
     cusp_geometry: bool = False
     guard: bool = False
     plan_speed: bool = True
+    anneal: bool = True
     slots: tuple = TRAIN_SLOTS
 
     def __post_init__(self) -> None:
@@ -246,7 +250,8 @@ def finetune(checkpoint: str, union: Path, out: Path, r: int, cfg: DaggerConfig,
     ecfg = ExperimentConfig.from_dict(ck["config"])
     ecfg = with_overrides(ecfg, epochs=cfg.epochs_per_round, seed=ecfg.train.seed + r)
     resume = (out / "checkpoint_last.pt").exists()
-    summary = train(ecfg, union, out, TrainOptions(max_steps=cfg.max_steps, resume=resume, cache_dir=cache_dir,
+    summary = train(ecfg, union, out, TrainOptions(max_steps=cfg.max_steps, anneal_to_stop=cfg.anneal,
+                                                     resume=resume, cache_dir=cache_dir,
                                                      device="cpu", progress=progress, log=log,
                                                      init_weights=None if resume else checkpoint))
     return summary.to_dict()
@@ -322,7 +327,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
             raise UserError(f"{out} already holds a DAgger run; pass --resume to continue it or choose another --out")
         stored = json.loads(spath.read_text())
         # runs from before the follower options were settings drove the plain follower
-        stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed")},
+        stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed", "anneal")},
                             "slots": list(TRAIN_SLOTS), **stored["dagger"]}
         if stored != settings:
             diff = sorted(k for k in set(stored["dagger"]) | set(settings["dagger"])

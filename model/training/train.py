@@ -8,7 +8,8 @@ validation L2; only with a ``val`` split), and ``summary.json`` at the end. ``re
 from ``checkpoint_last.pt`` (model, optimiser, schedule, scaler, position inside the epoch) with the
 stored configuration; the data order, the target noise, dropout and the scheduled-sampling draws are all
 functions of (seed, epoch or step, rank), so an interrupted and resumed run ends with the same weights as
-an uninterrupted one. ``max_steps`` only stops early: the learning-rate schedule always spans every epoch.
+an uninterrupted one. ``max_steps`` only stops early: the learning-rate schedule spans every epoch (with
+``TrainOptions.anneal_to_stop`` it spans the steps the run takes).
 ``train_processes`` runs DDP over local CPU processes without torchrun.
 """
 
@@ -193,9 +194,11 @@ def train_processes(nprocs: int, threads: int, cfg: ExperimentConfig, data_dir, 
 class TrainOptions:
     """How to run one training (not what to train: that is the :class:`ExperimentConfig`).
 
-    ``max_steps``: stop after this many optimiser steps (None: train every epoch; the schedule always
-    spans every epoch); ``resume``: continue ``checkpoint_last.pt``; ``cache_dir``: the preprocessed
-    episode cache (default next to the data); ``device``: torch device (None: this rank's CUDA device, else
+    ``max_steps``: stop after this many optimiser steps (None: train every epoch; the schedule spans every
+    epoch unless ``anneal_to_stop``); ``anneal_to_stop``: the schedule (learning rate, scheduled sampling)
+    spans the steps this run takes -- ``max_steps`` when it stops early -- so a run stopped by it ends
+    annealed, not at the schedule's midpoint (``parksim dagger``'s fine-tunings); ``resume``: continue
+    ``checkpoint_last.pt``; ``cache_dir``: the preprocessed episode cache (default next to the data); ``device``: torch device (None: this rank's CUDA device, else
     CPU); ``opener``/``pattern``: how episode files are found and opened; ``progress``: tqdm bars;
     ``log``: where the one-line progress messages go; ``init_weights``: a checkpoint whose model weights a
     new run starts from (fine-tuning, ``parksim dagger``; its config must build the same network; a
@@ -203,6 +206,7 @@ class TrainOptions:
     """
 
     max_steps: int | None = None
+    anneal_to_stop: bool = False
     resume: bool = False
     cache_dir: str | os.PathLike | None = None
     device: str | None = None
@@ -324,8 +328,10 @@ def _setup(cfg: ExperimentConfig, data_dir, opts: TrainOptions, out: Path) -> _R
         drop_last=len(sampler) >= per_rank_batch, pin_memory=device.type == "cuda",
         persistent_workers=tc.num_workers > 0)
     steps_per_epoch = max(len(sampler) // per_rank_batch, 1)
-    total = tc.epochs * steps_per_epoch  # the schedule spans every epoch; max_steps only stops early
+    total = tc.epochs * steps_per_epoch  # the schedule spans every epoch; max_steps only stops early ...
     stop = total if opts.max_steps is None else min(total, opts.max_steps)
+    if opts.anneal_to_stop:
+        total = stop  # ... unless the run is to end annealed
 
     torch.manual_seed(tc.seed)
     net = build_model(cfg).to(device)
