@@ -398,7 +398,10 @@ def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: floa
     poses[:, 2] = np.unwrap(poses[:, 2])
     ref = SegmentRef(poses, s, k, np.arctan(vcfg.wheelbase * k), d)
     stop_s = ref.length if stops else ref.length + OPEN_END_EXTRA
-    final = stops and int(t[-1]) == len(plan.poses) and not plan.open_end  # the manoeuvre's last run, to rest
+    # the manoeuvre's last run, to rest -- as its kept waypoints reach the plan's last one: a plan ending in
+    # exact repeats of its final pose (the oracle's: the expert's own timing, its stop point steady) has those
+    # repeats dropped as duplicates and is not capped; a learned planner's jittering standstill is
+    final = stops and int(t[-1]) == len(plan.poses) and not plan.open_end
     cap = plan_speed_cap(xy, t, plan.dt, s) if plan_speed and plan.dt > 0 and final else None
     return Segment(ref, float(stop_s), cap)
 
