@@ -61,10 +61,10 @@ def register(subparsers) -> None:
     p.add_argument("--plan-speed", action=argparse.BooleanOptionalAction, default=True,
                    help="the follower's reading of the plan's timing, as `parksim closed-loop --plan-speed`, in the "
                         "rollouts and probes (on by default; --no-plan-speed: the follower before it)")
-    p.add_argument("--anneal", action=argparse.BooleanOptionalAction, default=True,
+    p.add_argument("--anneal", action="store_true",
                    help="each round's fine-tuning anneals its learning rate over the steps it takes (--max-steps "
-                        "or every epoch; on by default; --no-anneal: the schedule spans every epoch, and a round "
-                        "stopped by --max-steps ends at its midpoint, as before 2026-12-22)")
+                        "or every epoch); off by default: the schedule spans every epoch, and a round stopped by "
+                        "--max-steps ends part-way down it")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     add_quiet_arg(p)
     p.set_defaults(func=run)

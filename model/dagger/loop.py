@@ -67,10 +67,10 @@ def parse_probe(text: str) -> tuple[tuple[str, int], ...]:
 class DaggerConfig:
     """The settings of a run (``RUN/dagger.json``). ``beta0`` in [0, 1], ``beta_decay`` in [0, 1]:
     ``beta_r = beta0 * beta_decay ** r``; ``epochs_per_round``: fine-tuning epochs over the union;
-    ``max_steps``: stop each fine-tuning after this many optimiser steps (None: every epoch); ``anneal``:
-    each fine-tuning's learning-rate schedule spans the steps it takes, so one stopped by ``max_steps`` ends
-    annealed (off: the schedule spans every epoch and such a round stops at its midpoint, the rounds before
-    2026-12-22);
+    ``max_steps``: stop each fine-tuning after this many optimiser steps (None: every epoch); ``anneal``
+    (off by default): each fine-tuning's learning-rate schedule spans the steps it takes, so one stopped by
+    ``max_steps`` ends annealed (off: the schedule spans every epoch and such a round stops part-way; one
+    round with it, 2026-12-22, left a planner that stands far more often: docs/results.md, session 11);
     ``max_time`` [s]: the time limit of a collection rollout and of a probe; ``probe``: (slot, spawn)
     tasks at seed 100; ``driver``: the tracking profile (the expert's labels use it too); ``workers``:
     collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``, ``plan_speed`` (on by default): the
@@ -93,7 +93,7 @@ class DaggerConfig:
     cusp_geometry: bool = False
     guard: bool = False
     plan_speed: bool = True
-    anneal: bool = True
+    anneal: bool = False
     slots: tuple = TRAIN_SLOTS
 
     def __post_init__(self) -> None:
