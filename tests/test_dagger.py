@@ -218,6 +218,30 @@ def test_resume_after_kill_matches_and_same_seed_same_bytes(tiny, one_round, run
     assert ra == rb
 
 
+@pytest.mark.slow
+def test_a_round_fine_tuned_on_two_processes(tiny, one_round, run_command):
+    """``--procs 2``: the same collection (episode bytes) as one process, fine-tuned by DDP over two CPU
+    processes from the checkpoint's weights; a run of one process does not resume as one of two."""
+    data, ckpt, root = tiny
+    out = root / "dagger_ddp"
+    assert run_command(register, _argv(ckpt, data, out, "--procs", "2")) == 0
+    a_eps = sorted((one_round / "round_0" / "episodes").glob("*.mcap"))
+    b_eps = sorted((out / "round_0" / "episodes").glob("*.mcap"))
+    assert [p.name for p in a_eps] == [p.name for p in b_eps] and a_eps
+    assert all(pa.read_bytes() == pb.read_bytes() for pa, pb in zip(a_eps, b_eps))
+    summary = json.loads((out / "round_0" / "train" / "summary.json").read_text())
+    assert summary["world_size"] == 2 and summary["steps"] == 2
+    (row,) = json.loads((out / "rounds.json").read_text())["rounds"]
+    assert row["train_steps"] == 2
+    w0, w2 = _weights(ckpt), _weights(out / "checkpoint_final.pt")
+    moved = max(float((w2[k] - w0[k]).abs().max()) for k in w0 if w0[k].is_floating_point() and "running" not in k)
+    assert 0 < moved < 0.05  # fine-tuned from the checkpoint's weights
+    with pytest.raises(UserError, match="other settings \\(procs\\)"):
+        run_command(register, _argv(ckpt, data, one_round, "--resume", "--procs", "2"))
+    with pytest.raises(UserError, match="--procs"):
+        run_command(register, _argv(ckpt, data, root / "dagger_bad", "--procs", "0"))
+
+
 def test_resume_without_a_run_is_a_user_error(tmp_path, run_command):
     with pytest.raises(UserError):
         run_command(register, ["dagger", "--checkpoint", tmp_path / "none.pt", "--data", tmp_path, "--out",

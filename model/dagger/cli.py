@@ -2,7 +2,7 @@
 
     parksim dagger --checkpoint CKPT --data DIR --out RUN [--rounds R] [--tasks-per-round N]
                    [--beta B0[,DECAY]] [--epochs-per-round E] [--max-steps N] [--max-time S]
-                   [--probe 0,5,H3:16] [--workers W] [--cache DIR] [--seed S] [--resume] [--quiet]
+                   [--probe 0,5,H3:16] [--workers W] [--procs P] [--cache DIR] [--seed S] [--resume] [--quiet]
 
 See :mod:`model.dagger.loop`. Prints the per-round table (also in ``RUN/rounds.json``). Registered
 through the ``parksim.commands`` entry point ``dagger = "model.dagger.cli:register"``.
@@ -65,6 +65,10 @@ def register(subparsers) -> None:
                    help="each round's fine-tuning anneals its learning rate over the steps it takes (--max-steps "
                         "or every epoch); off by default: the schedule spans every epoch, and a round stopped by "
                         "--max-steps ends part-way down it")
+    p.add_argument("--procs", type=int, default=1,
+                   help="fine-tuning processes: DDP over local CPU processes, as `parksim train --procs` (default "
+                        "1: in this process); the rollouts and the fine-tuning take turns, so --workers 2 --procs 2 "
+                        "keeps both cores of a 2-core machine busy throughout")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     add_quiet_arg(p)
     p.set_defaults(func=run)
@@ -81,7 +85,8 @@ def run(args) -> int:
                        epochs_per_round=args.epochs_per_round, max_steps=args.max_steps, seed=args.seed,
                        max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers),
                        stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry, guard=args.guard,
-                       plan_speed=args.plan_speed, anneal=args.anneal, slots=parse_slots(args.slots))
+                       plan_speed=args.plan_speed, anneal=args.anneal, slots=parse_slots(args.slots),
+                       procs=args.procs)
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
                          progress=not args.quiet, ray=args.ray)

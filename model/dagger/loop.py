@@ -76,7 +76,10 @@ class DaggerConfig:
     collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``, ``plan_speed`` (on by default): the
     follower options of :class:`model.closed_loop.runner.ClosedLoopConfig`, used by the collection rollouts
     and the probes alike (so the planner learns the states the follower it will be run with leads to);
-    ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only)."""
+    ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only);
+    ``procs``: fine-tuning processes -- DDP over local CPU processes of one torch thread each, as
+    ``parksim train --procs`` (1: in this process; a fine-tuning on P processes takes P samples' gradients a
+    step, so it is another training than the one-process one, chosen as part of the run's settings)."""
 
     rounds: int = 3
     tasks_per_round: int = 16
@@ -95,10 +98,13 @@ class DaggerConfig:
     plan_speed: bool = True
     anneal: bool = False
     slots: tuple = TRAIN_SLOTS
+    procs: int = 1
 
     def __post_init__(self) -> None:
-        if self.rounds < 1 or self.tasks_per_round < 1 or self.epochs_per_round < 1 or self.workers < 1:
-            raise UserError("--rounds, --tasks-per-round, --epochs-per-round and --workers must be at least 1")
+        if (self.rounds < 1 or self.tasks_per_round < 1 or self.epochs_per_round < 1 or self.workers < 1
+                or self.procs < 1):
+            raise UserError("--rounds, --tasks-per-round, --epochs-per-round, --workers and --procs must be at "
+                            "least 1")
         if not (0.0 <= self.beta0 <= 1.0 and 0.0 <= self.beta_decay <= 1.0):
             raise UserError(f"--beta {self.beta0:g},{self.beta_decay:g}: both must lie in [0, 1]")
         if self.max_steps is not None and self.max_steps < 1:
@@ -244,16 +250,18 @@ def finetune(checkpoint: str, union: Path, out: Path, r: int, cfg: DaggerConfig,
     returns its summary dict."""
     from model.configs import ExperimentConfig, with_overrides
     from model.predict import load_checkpoint
-    from model.training.train import TrainOptions, train
+    from model.training.train import TrainOptions, train, train_processes
 
     ck = load_checkpoint(checkpoint)
     ecfg = ExperimentConfig.from_dict(ck["config"])
     ecfg = with_overrides(ecfg, epochs=cfg.epochs_per_round, seed=ecfg.train.seed + r)
     resume = (out / "checkpoint_last.pt").exists()
-    summary = train(ecfg, union, out, TrainOptions(max_steps=cfg.max_steps, anneal_to_stop=cfg.anneal,
-                                                     resume=resume, cache_dir=cache_dir,
-                                                     device="cpu", progress=progress, log=log,
-                                                     init_weights=None if resume else checkpoint))
+    opts = dict(max_steps=cfg.max_steps, anneal_to_stop=cfg.anneal, resume=resume, cache_dir=cache_dir,
+                progress=progress, init_weights=None if resume else checkpoint)
+    if cfg.procs > 1:  # the ranks print their own progress lines (a log callable does not cross processes)
+        summary = train_processes(cfg.procs, 1, ecfg, union, out, **opts)
+    else:
+        summary = train(ecfg, union, out, TrainOptions(device="cpu", log=log, **opts))
     return summary.to_dict()
 
 
@@ -328,7 +336,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         stored = json.loads(spath.read_text())
         # runs from before the follower options were settings drove the plain follower
         stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed", "anneal")},
-                            "slots": list(TRAIN_SLOTS), **stored["dagger"]}
+                            "slots": list(TRAIN_SLOTS), "procs": 1, **stored["dagger"]}
         if stored != settings:
             diff = sorted(k for k in set(stored["dagger"]) | set(settings["dagger"])
                           if stored["dagger"].get(k) != settings["dagger"].get(k))
