@@ -78,7 +78,7 @@ class DaggerConfig:
     and the probes alike (so the planner learns the states the follower it will be run with leads to);
     ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only);
     ``procs``: fine-tuning processes -- DDP over local CPU processes of one torch thread each, as
-    ``parksim train --procs`` (1: in this process; a fine-tuning on P processes takes P samples' gradients a
+    ``parksim train --procs`` (1: in this process; a fine-tuning on P processes averages P batches' gradients a
     step, so it is another training than the one-process one, chosen as part of the run's settings)."""
 
     rounds: int = 3
