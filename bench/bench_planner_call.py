@@ -23,20 +23,10 @@ import time
 
 import numpy as np
 import torch
+from bench_closed_loop import yardstick  # the same pure-Python loop as the closed-loop benchmark
 
 import model.nets.layers as layers
 from model.predict import Planner, to_device
-
-
-def yardstick() -> float:
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        acc = 0
-        for i in range(2_000_000):
-            acc = (acc + i * i) % 1_000_003
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def _strided_start(self, memory, rowwise=False):  # the layout before: the keys / values as strided views
