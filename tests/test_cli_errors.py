@@ -106,6 +106,12 @@ def test_lot_out_names(capsys, cwd):
     (("generate", "--tasks", "1", "--record-hz", "nan", "--out", "g"), "--record-hz must be a positive"),
     (("generate", "--tasks", "1", "--record-hz", "inf", "--out", "g"), "--record-hz must be a positive"),
     (("generate", "--tasks", "1", "--record-hz", "3", "--out", "g"), "must divide the physics rate 50 Hz"),
+    (("closed-loop", "--checkpoint", "expert", "--slots", "0", "--spawns", "0", "--policy-hz", "3"),
+     "policy rate 3.0 Hz must divide the physics rate 50.0 Hz"),
+    (("closed-loop", "--checkpoint", "expert", "--slots", "0", "--spawns", "0", "--policy-hz", "0"),
+     "policy rate must be a positive number of Hz"),
+    (("closed-loop", "--checkpoint", "expert", "--slots", "0", "--spawns", "0", "--policy-hz", "nan"),
+     "policy rate must be a positive number of Hz"),
 ])
 def test_bad_numbers_are_refused_before_anything_is_written(capsys, cwd, argv, match):
     _bad(capsys, *argv, match=match)

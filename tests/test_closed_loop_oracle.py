@@ -97,3 +97,12 @@ def test_the_oracle_parks_a_fixed_task():
     cfg = ClosedLoopConfig(compare_expert=False)
     r = evaluate_task("oracle", ("10", 16, 100), cfg).to_dict()
     assert r["outcome"] == "success" and r["policy"] == "oracle" and r["render_ms_mean"] is None, r
+
+
+def test_the_oracle_parks_at_half_the_policy_rate():
+    """``--policy-hz 2.5``: the planner is called every 20 physics steps and each plan followed twice as
+    long; the oracle still parks, with about half the planner calls of 5 Hz."""
+    full = evaluate_task("oracle", ("10", 16, 100), ClosedLoopConfig(compare_expert=False)).to_dict()
+    half = evaluate_task("oracle", ("10", 16, 100), ClosedLoopConfig(compare_expert=False, policy_hz=2.5)).to_dict()
+    assert half["outcome"] == "success", half
+    assert abs(half["policy_calls"] - full["policy_calls"] / 2) <= 0.2 * full["policy_calls"], (half, full)

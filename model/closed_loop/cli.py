@@ -80,6 +80,10 @@ def register(subparsers) -> None:
     add_ray_arg(p, "--video must then be storage every node sees; the checkpoint travels through Ray's object "
                    "store")
     p.add_argument("--max-time", type=float, default=60.0, help="time limit per task, simulated s (default 60)")
+    p.add_argument("--policy-hz", type=float, default=5.0, metavar="HZ",
+                   help="planner calls per simulated second (default 5, the rate the planners' episodes were "
+                        "recorded at); the follower keeps following a plan until the next call; must divide the "
+                        "50 Hz physics rate (e.g. 2.5: every 20 physics steps)")
     p.add_argument("--stop-commit", action="store_true",
                    help="follower option: a planned stop point holds until the car has stood still, so a stop "
                         "point that recedes as the car approaches it cannot keep the car rolling (off by default; "
@@ -152,7 +156,8 @@ def handler(args: argparse.Namespace) -> int:
                            compare_expert=not args.no_expert and args.checkpoint != EXPERT,
                            video_dir=args.video, device=_device(args), batch=args.batch,
                            stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry,
-                           guard=args.guard, finish=args.finish, plan_speed=args.plan_speed)
+                           guard=args.guard, finish=args.finish, plan_speed=args.plan_speed,
+                           policy_hz=args.policy_hz)
     tasks = tasks_for(slots, spawns, seeds)
     from parksim.config import SimConfig
 

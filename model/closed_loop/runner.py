@@ -134,8 +134,10 @@ class ClosedLoopConfig:
         if isinstance(self.batch, bool) or not isinstance(self.batch, int) or self.batch < 1:
             raise UserError(f"batch must be a whole number >= 1, got {self.batch!r}")
         sim = SimConfig.preset(self.sim_preset)
+        if not (isinstance(self.policy_hz, (int, float)) and math.isfinite(self.policy_hz) and self.policy_hz > 0):
+            raise UserError(f"policy rate must be a positive number of Hz, got {self.policy_hz!r}")
         ratio = sim.physics_hz / self.policy_hz
-        if self.policy_hz <= 0 or abs(ratio - round(ratio)) > 1e-9:
+        if abs(ratio - round(ratio)) > 1e-9:
             raise UserError(f"policy rate {self.policy_hz} Hz must divide the physics rate {sim.physics_hz} Hz")
         if not (self.max_time > 0 and self.settle_time > 0 and self.outbound_radius > 0):
             raise UserError("max_time, settle_time and outbound_radius must be positive")
