@@ -114,9 +114,10 @@ class Decoder(nn.Module):
 
     def start(self, memory: torch.Tensor, rowwise: bool = False) -> list[dict]:
         """Caches for incremental decoding against ``memory`` (B, S, d). The memory's keys and values are
-        stored contiguous (B, h, S, dh): every step's cross-attention reads them, about 10 % faster at
-        B = 8 than the strided views, and the same numbers bit for bit (the attention kernel's arithmetic
-        does not depend on the layout)."""
+        stored contiguous (B, h, S, dh): every step's cross-attention reads them; the planner call is 2 % /
+        6 % cheaper at B = 8 / 16 on an idle core than with the strided views (7-8 % with the other core
+        busy; ``bench/bench_planner_call.py``), and the same numbers bit for bit (the attention kernel's
+        arithmetic does not depend on the layout)."""
         return [{"mem": tuple(t.contiguous() for t in layer.ca.keys_values(memory, rowwise))}
                 for layer in self.layers]
 
