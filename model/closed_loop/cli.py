@@ -113,7 +113,7 @@ def register(subparsers) -> None:
                                                             "gear-shift comparison")
     p.add_argument("--batch", type=int, default=8, metavar="N",
                    help="a trained planner's tasks one process drives at once, in lockstep, with one batched "
-                        "planner call per 5 Hz tick, the next task starting as one ends (default 8; 1: one task "
+                        "planner call per policy tick, the next task starting as one ends (default 8; 1: one task "
                         "at a time). The results do not depend on it: a batched forward pass is used only where "
                         "it gives bit for bit the one-frame pass (SunnyParking and ParkingE2E-style: always), "
                         "else the frames run one by one. The expert and the oracle drive one task at a time")
