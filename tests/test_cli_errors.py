@@ -112,6 +112,10 @@ def test_lot_out_names(capsys, cwd):
      "policy rate must be a positive number of Hz"),
     (("closed-loop", "--checkpoint", "expert", "--slots", "0", "--spawns", "0", "--policy-hz", "nan"),
      "policy rate must be a positive number of Hz"),
+    (("closed-loop", "--checkpoint", "expert", "--slots", "0", "--spawns", "0", "--direction-hold", "-1"),
+     "direction_hold must be a whole number of ticks"),
+    (("dagger", "--checkpoint", "c.pt", "--data", "d", "--out", "g", "--direction-hold", "-2"),
+     "--direction-hold must be a whole number of ticks"),
 ])
 def test_bad_numbers_are_refused_before_anything_is_written(capsys, cwd, argv, match):
     _bad(capsys, *argv, match=match)

@@ -5,11 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from model.closed_loop.commitment import StopCommit, commit_stop
 from model.closed_loop.control import (
     LocalPlan,
-    StopCommit,
     TrackerState,
-    commit_stop,
     make_segment,
     moving_at_end,
     plan_from_prediction,

@@ -88,6 +88,11 @@ def register(subparsers) -> None:
                    help="follower option: a planned stop point holds until the car has stood still, so a stop "
                         "point that recedes as the car approaches it cannot keep the car rolling (off by default; "
                         "report it as its own row)")
+    p.add_argument("--direction-hold", type=int, default=0, metavar="N",
+                   help="follower option: the car turns to the other direction of travel only once the plan has "
+                        "asked for it at N consecutive policy ticks, following the newest plan that went the held "
+                        "way until then -- a planner switching between two modes tick by tick cannot rock the car "
+                        "(default 0 = off; report it as its own row)")
     p.add_argument("--cusp-geometry", action="store_true",
                    help="follower option: a direction run also ends where its waypoints step back against it "
                         "along the planner's headings (a motion label lagging the geometry at a cusp); off by "
@@ -157,7 +162,7 @@ def handler(args: argparse.Namespace) -> int:
                            video_dir=args.video, device=_device(args), batch=args.batch,
                            stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry,
                            guard=args.guard, finish=args.finish, plan_speed=args.plan_speed,
-                           policy_hz=args.policy_hz)
+                           policy_hz=args.policy_hz, direction_hold=args.direction_hold)
     tasks = tasks_for(slots, spawns, seeds)
     from parksim.config import SimConfig
 

@@ -47,11 +47,8 @@ Rules where the planner's output is ambiguous (documented choices):
   waypoints step back against its direction along the planner's own headings -- a motion label that lags
   the geometry at a cusp (one waypoint of the next run still labelled with this one) otherwise folds
   the run back on itself, and the car, projected onto the fold, stands at what it takes for the end;
-* option ``stop_commit`` (``ClosedLoopConfig.stop_commit``, off by default): a stop point, once planned,
-  holds until the car has stood still (:func:`commit_stop`). A planner whose stop point recedes as the car
-  approaches it (a short forward stub before a cusp, predicted again from every new pose) otherwise
-  keeps the car rolling into whatever lies ahead; with the option it stops where it first meant to,
-  then plans afresh from rest.
+* the follower options that keep an earlier tick's decision (``stop_commit``, ``direction_hold``) are
+  :mod:`model.closed_loop.commitment`.
 """
 
 from __future__ import annotations
@@ -408,48 +405,6 @@ def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: floa
 
 PLAN_SPEED_LOOKAHEAD = 0.4  # s, the plan_speed cap is read this far ahead of the car (at its speed)
 PLAN_SPEED_FLOOR = 0.25  # m/s, the cap never falls below this while the stop point lies ahead
-
-COMMIT_LATERAL = 0.5  # m, a committed stop point farther than this from the new path no longer binds
-COMMIT_TOL = 0.05  # m, a new stop point this much beyond the committed one is cut back to it
-
-
-@dataclass(frozen=True)
-class StopCommit:
-    """A stop point the follower has committed to: travel ``direction`` (+1 / -1) and ``xy`` (2,) in map."""
-
-    direction: int
-    xy: tuple
-
-
-def commit_stop(seg: Segment | None, committed: StopCommit | None, standing: bool
-                ) -> tuple[Segment | None, StopCommit | None]:
-    """The ``stop_commit`` rule for one tick: ``(segment to follow, commitment after the tick)``.
-
-    Standing still releases the commitment. Otherwise a new segment in the committed direction whose stop
-    point lies more than ``COMMIT_TOL`` beyond the committed one (measured along the new path, at its
-    vertex nearest the committed point, when that is within ``COMMIT_LATERAL``) is cut back to stop there;
-    a nearer stop point becomes the commitment. A segment in the other direction, or the first one after
-    standing, commits to its own stop point (an open end commits to nothing). ``None`` (stand) keeps the
-    commitment."""
-    if standing:
-        committed = None
-    if seg is None:
-        return None, committed
-    stops = seg.stop_s <= seg.ref.length + 1e-9
-    if committed is not None and committed.direction == seg.direction:
-        d = np.hypot(*(seg.ref.poses[:, :2] - np.asarray(committed.xy)).T)
-        j = int(np.argmin(d))
-        if d[j] <= COMMIT_LATERAL:
-            s_c = float(seg.ref.s[j])
-            if seg.stop_s > s_c + COMMIT_TOL:
-                return replace(seg, stop_s=s_c), committed
-            if stops:
-                return seg, StopCommit(seg.direction, tuple(map(float, seg.ref.poses[-1, :2])))
-            return seg, committed
-    if stops:
-        return seg, StopCommit(seg.direction, tuple(map(float, seg.ref.poses[-1, :2])))
-    return seg, None
-
 
 @dataclass(frozen=True)
 class TrackerState:

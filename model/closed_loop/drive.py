@@ -20,11 +20,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from datagen.driving.episode import motion_shots
+from model.closed_loop.commitment import commit_stop, hold_direction
 from model.closed_loop.control import (
     MIN_PATH,
     LocalPlan,
     TrackerState,
-    commit_stop,
     make_segment,
     track_step,
     tracking_profile,
@@ -128,8 +128,9 @@ class PlannerDriver:
 
     def __init__(self, planner, tracker: Tracker, period: int, vcfg, reach_tol: float, path_fit: str,
                  stop_commit: bool = False, cusp_geometry: bool = False, guard: bool = False,
-                 finisher: Finisher | None = None, plan_speed: bool = False):
+                 finisher: Finisher | None = None, plan_speed: bool = False, direction_hold: int = 0):
         self.planner, self.tracker, self.period = planner, tracker, period
+        self.direction_hold, self.held = int(direction_hold), None
         self.finisher = finisher
         self.vcfg, self.reach_tol, self.path_fit = vcfg, reach_tol, path_fit
         self.stop_commit, self.committed = bool(stop_commit), None
@@ -149,7 +150,7 @@ class PlannerDriver:
         """The driver with the follower settings of ``cfg`` (cusp rule, path fit, follower options; the
         ``finish`` option's :class:`~model.closed_loop.finish.Finisher`, made by the caller, who knows the task)."""
         return cls(planner, tracker, period, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry,
-                   cfg.guard, finisher, cfg.plan_speed)
+                   cfg.guard, finisher, cfg.plan_speed, cfg.direction_hold)
 
     def act(self, obs: Observation) -> Follow | PolicyEnd:
         t0 = time.perf_counter()
@@ -175,6 +176,8 @@ class PlannerDriver:
         vs = obs.state.vehicle
         seg = make_segment(plan, vs.pose, self.vcfg, self.reach_tol, self.path_fit,
                            cusp_geometry=self.cusp_geometry, plan_speed=self.plan_speed, gear=vs.gear.direction)
+        if self.direction_hold > 1:
+            seg, self.held = hold_direction(seg, self.held, self.direction_hold)
         if self.stop_commit:
             seg, self.committed = commit_stop(seg, self.committed, obs.state.vehicle.v == 0.0)
         if self.guard and seg is not None:

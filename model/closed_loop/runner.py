@@ -87,7 +87,7 @@ class ClosedLoopConfig:
     the car is reached and the next run is driven (:func:`model.closed_loop.control.segment_path`);
     ``path_fit``: how the tracker draws the run through the waypoints (``polyline`` or ``spline``,
     :func:`model.closed_loop.control.fit_path`); ``stop_commit``: the follower keeps a planned stop point
-    until the car has stood still (:func:`model.closed_loop.control.commit_stop`; off by default, a
+    until the car has stood still (:func:`model.closed_loop.commitment.commit_stop`; off by default, a
     follower option reported in its own row); ``cusp_geometry``: runs also end where the waypoints turn back
     along the planner's headings (:func:`model.closed_loop.control.segment_path`; off by default, likewise);
     ``guard``: the follower stops short of obstacles its depth cameras see in the followed path
@@ -97,6 +97,9 @@ class ClosedLoopConfig:
     (:func:`model.closed_loop.control.moving_at_end`), and on the manoeuvre's last run the car drives no
     faster than the plan moves there (:func:`model.closed_loop.control.plan_speed_cap`): the model's own
     braking into the goal, where the follower's profile would brake only for a stop point that jitters;
+    ``direction_hold``: the follower turns to the other direction of travel only once the plan has asked for
+    it at this many consecutive ticks, and follows the newest segment that went the held way until then
+    (:func:`model.closed_loop.commitment.hold_direction`; 0 = off, the default; a follower option, its own row);
     ``finish``: once the car stands within this many metres of the goal outside the success tolerance, the
     expert finishes the task (:mod:`model.closed_loop.finish`; 0 = off, the default; outside help, its own row);
     ``driver``: the datagen driver
@@ -120,6 +123,7 @@ class ClosedLoopConfig:
     cusp_geometry: bool = False
     guard: bool = False
     plan_speed: bool = True
+    direction_hold: int = 0
     finish: float = 0.0
     driver: str = "steady"
     sim_preset: str = "default"
@@ -145,6 +149,8 @@ class ClosedLoopConfig:
             raise UserError("shift_pause, min_segment and reach_tol must be non-negative")
         if not (isinstance(self.finish, (int, float)) and math.isfinite(self.finish) and self.finish >= 0):
             raise UserError(f"finish must be a distance >= 0 m (0 = off), got {self.finish!r}")
+        if isinstance(self.direction_hold, bool) or not isinstance(self.direction_hold, int) or self.direction_hold < 0:
+            raise UserError(f"direction_hold must be a whole number of ticks >= 0 (0 = off), got {self.direction_hold!r}")
         tracking_profile(self.driver)  # an unknown driver is a UserError
         if self.path_fit not in FITS:
             raise UserError(f"path_fit must be one of {', '.join(FITS)}, got {self.path_fit!r}")

@@ -73,7 +73,8 @@ class DaggerConfig:
     round with it, 2026-12-22, left a planner that stands far more often: docs/results.md, session 11);
     ``max_time`` [s]: the time limit of a collection rollout and of a probe; ``probe``: (slot, spawn)
     tasks at seed 100; ``driver``: the tracking profile (the expert's labels use it too); ``workers``:
-    collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``, ``plan_speed`` (on by default): the
+    collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``, ``plan_speed`` (on by default),
+    ``direction_hold`` (0 = off): the
     follower options of :class:`model.closed_loop.runner.ClosedLoopConfig`, used by the collection rollouts
     and the probes alike (so the planner learns the states the follower it will be run with leads to);
     ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only);
@@ -96,6 +97,7 @@ class DaggerConfig:
     cusp_geometry: bool = False
     guard: bool = False
     plan_speed: bool = True
+    direction_hold: int = 0
     anneal: bool = False
     slots: tuple = TRAIN_SLOTS
     procs: int = 1
@@ -113,6 +115,8 @@ class DaggerConfig:
             raise UserError("--max-time must be a positive number of seconds")
         if self.seed < 0:
             raise UserError(f"--seed must be non-negative, got {self.seed}")
+        if isinstance(self.direction_hold, bool) or not isinstance(self.direction_hold, int) or self.direction_hold < 0:
+            raise UserError(f"--direction-hold must be a whole number of ticks >= 0, got {self.direction_hold!r}")
         object.__setattr__(self, "probe", tuple((str(s), int(j)) for s, j in self.probe))
         object.__setattr__(self, "slots", tuple(str(s) for s in self.slots))
         bad = [s for s in self.slots if s not in TRAIN_SLOTS]
@@ -126,7 +130,7 @@ class DaggerConfig:
 
         return ClosedLoopConfig(max_time=self.max_time, driver=self.driver, compare_expert=False,
                                 stop_commit=self.stop_commit, cusp_geometry=self.cusp_geometry, guard=self.guard,
-                                plan_speed=self.plan_speed)
+                                plan_speed=self.plan_speed, direction_hold=self.direction_hold)
 
     def beta(self, r: int) -> float:
         return float(self.beta0 * self.beta_decay ** r)
@@ -336,7 +340,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         stored = json.loads(spath.read_text())
         # runs from before the follower options were settings drove the plain follower
         stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed", "anneal")},
-                            "slots": list(TRAIN_SLOTS), "procs": 1, **stored["dagger"]}
+                            "slots": list(TRAIN_SLOTS), "procs": 1, "direction_hold": 0, **stored["dagger"]}
         if stored != settings:
             diff = sorted(k for k in set(stored["dagger"]) | set(settings["dagger"])
                           if stored["dagger"].get(k) != settings["dagger"].get(k))
