@@ -24,6 +24,9 @@ projected (32 slots x 33 spawns = 1056 tasks, every task the 300 ticks of the 60
 the 30-minute goal -- a tick's own cost (the run's wall time less its tasks' set-ups) times the ticks, plus
 each task's set-up, timed apart (a slot's first spawn builds the scene mesh, its 32 later spawns share it) --, with and without the expert's comparison run (its mean over the same tasks, after a
 warm-up task, unless ``--no-expert``).
+The last batch runs once more with ``CameraRig.repeat_frames`` off (every frame rendered and planned anew,
+"N anew"): the baseline of the standing car's repeated frames, whose views and prediction are reused; the
+row's "repeated" column is the share of ticks that reused them, and the results must be the same.
 The machine yardstick (a fixed pure-Python loop, timed before and after) puts the figures on another
 machine's scale: divide by it. ``--ticks-from CL.json`` also projects the grid with the mean episode length
 of a real run (a trained planner's tasks end early: success, collision, or 6 s standing).
@@ -156,7 +159,14 @@ def bench_grid(args) -> None:
     y0 = yardstick()
     rows = {}
     outcomes = {}
-    for b in [int(x) for x in args.batches.split(",")]:
+    from model.closed_loop.runner import CameraRig
+
+    batches = [int(x) for x in args.batches.split(",")]
+    # the last batch once more with every frame made anew (CameraRig.repeat_frames off): the baseline of the
+    # standing car's repeated frames (views and prediction reused)
+    for key in [*batches, f"{batches[-1]} anew"]:
+        b = int(str(key).split()[0])
+        CameraRig.repeat_frames = not str(key).endswith("anew")
         cfg = ClosedLoopConfig(max_time=args.max_time, compare_expert=False, batch=b)
         import parksim.render.scene_mesh as sm
 
@@ -164,11 +174,14 @@ def bench_grid(args) -> None:
         t0 = time.perf_counter()
         res = run_closed_loop(ckpt, tasks, cfg, workers=1, progress=False)
         wall = time.perf_counter() - t0
+        CameraRig.repeat_frames = True
         ticks = sum(r["policy_calls"] or 0 for r in res)
-        infer = sum((r["infer_ms_mean"] or 0) * (r["policy_calls"] or 0) for r in res) / 1000
+        calls = sum(r.get("planner_calls", r["policy_calls"]) or 0 for r in res)
+        infer = sum((r["infer_ms_mean"] or 0) * (r.get("planner_calls", r["policy_calls"]) or 0) for r in res) / 1000
         render = sum((r["render_ms_mean"] or 0) * (r["policy_calls"] or 0) for r in res) / 1000
-        rows[b] = dict(task=wall / len(tasks), wall=wall, ticks=ticks, infer=infer / ticks, render=render / ticks)
-        outcomes[b] = [(r["outcome"], r["final_pose"], r["gear_shifts"]) for r in res]
+        rows[key] = dict(task=wall / len(tasks), wall=wall, ticks=ticks, infer=infer / ticks, render=render / ticks,
+                         repeats=1 - calls / ticks)
+        outcomes[key] = [(r["outcome"], r["final_pose"], r["gear_shifts"], r["policy_calls"]) for r in res]
     setup = setup_seconds(_planner(ckpt, "cpu"), tasks[:4], ClosedLoopConfig(max_time=args.max_time))
     for r in rows.values():  # a tick's own cost: the run less its tasks' set-ups (each the first of its slot)
         r["tick"] = (r["wall"] - len(tasks) * setup[0]) / r["ticks"]
@@ -196,18 +209,24 @@ def bench_grid(args) -> None:
     print(f"yardstick (pure-Python loop): {y0:.3f} s before, {y1:.3f} s after")
     print(f"task set-up: {1000 * setup[0]:.0f} ms for a slot's first spawn (its scene mesh built), "
           f"{1000 * setup[1]:.0f} ms for a later one (shared)")
-    print(f"{'batch':>5} {'s/task':>7} {'ms/tick':>8} {'x b1':>6} {'model ms/tick':>14} {'x b1':>6} {'render ms':>10} "
-          f"{'rest ms':>8} {'grid min':>9} {'+expert':>8} {'<= 30 min':>9} {'same results':>13}")
+    print(f"{'batch':>8} {'s/task':>7} {'ms/tick':>8} {'x b1':>6} {'model ms/tick':>14} {'x b1':>6} {'render ms':>10} "
+          f"{'rest ms':>8} {'grid min':>9} {'+expert':>8} {'<= 30 min':>9} {'same results':>13} {'repeated':>9}")
     for b, r in rows.items():
         grid, grid_e = _grid_minutes(GRID_TICKS, r["tick"], setup, expert_s)
         rest = r["tick"] - r["infer"] - r["render"]
-        print(f"{b:>5} {r['task']:>7.2f} {1000 * r['tick']:>8.1f} {r['tick'] / base['tick']:>6.2f} "
+        print(f"{str(b):>8} {r['task']:>7.2f} {1000 * r['tick']:>8.1f} {r['tick'] / base['tick']:>6.2f} "
               f"{1000 * r['infer']:>14.1f} {r['infer'] / base['infer']:>6.2f} {1000 * r['render']:>10.1f} "
               f"{1000 * rest:>8.1f} {grid:>9.1f} {grid_e if expert_s else float('nan'):>8.1f} "
-              f"{'yes' if grid <= GOAL_MIN else 'NO':>9} {'yes' if outcomes[b] == outcomes[first] else 'NO':>13}",
-              flush=True)
-    print("(ms/tick: a 5 Hz tick's own wall time, set-up excluded; model: the planner call incl. its input "
-          "building; rest: the 10 physics steps, the follower and the rollout loop)")
+              f"{'yes' if grid <= GOAL_MIN else 'NO':>9} {'yes' if outcomes[b] == outcomes[first] else 'NO':>13} "
+              f"{100 * r['repeats']:>8.1f}%", flush=True)
+    print("(ms/tick: a 5 Hz tick's own wall time, set-up excluded; model: the planner calls per tick incl. their "
+          "input building; rest: the 10 physics steps, the follower and the rollout loop; repeated: the ticks whose "
+          "frame repeated the last one's -- a standing car -- and reused its views and prediction; 'anew': every "
+          "frame rendered and planned, the baseline)")
+    anew = f"{batches[-1]} anew"
+    print(f"repeated frames reused against made anew, batch {batches[-1]}: tick x "
+          f"{rows[batches[-1]]['tick'] / rows[anew]['tick']:.3f}, the same results: "
+          f"{'yes' if outcomes[batches[-1]] == outcomes[anew] else 'NO'}")
     if expert_s:
         print(f"expert comparison run: {expert_s:.2f} s per task, mean of the {len(tasks)} tasks after a warm-up one "
               f"({GRID_TASKS * expert_s / GRID_CORES / 60:.1f} min for the grid on {GRID_CORES} cores)")

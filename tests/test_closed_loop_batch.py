@@ -97,3 +97,33 @@ def test_work_items_keep_the_batch_full_and_the_workers_even():
 def test_batch_must_be_positive():
     with pytest.raises(UserError):
         ClosedLoopConfig(batch=0)
+
+
+def test_a_standing_cars_repeated_frame_gives_the_same_drive(tiny_checkpoint, needs_renderer, monkeypatch):
+    """A tick whose pose, speed and gear repeat the last one's reuses its views and its prediction
+    (``CameraRig.repeat_frames``): the drives are those that render and call the planner at every tick,
+    exactly, alone and in a batch; the repeats happen (the untrained planner stands) and cost no call."""
+    from model.closed_loop.runner import CameraRig, ModelPolicy
+
+    tasks = [Task("15", 16, 100), Task("H2", 20, 100)]
+    counted = []
+    recall = ModelPolicy.recall
+
+    def counting(self, frame):
+        pred = recall(self, frame)
+        counted.append(pred is not None)
+        return pred
+
+    runs = {}
+    for repeat in (True, False):
+        monkeypatch.setattr(CameraRig, "repeat_frames", repeat)
+        monkeypatch.setattr(ModelPolicy, "recall", counting)
+        counted.clear()
+        for b in (1, 2):
+            cfg = ClosedLoopConfig(max_time=8.0, settle_time=2.0, compare_expert=False, batch=b)
+            runs[repeat, b] = run_closed_loop(str(tiny_checkpoint), tasks, cfg, workers=1, progress=False)
+        runs[repeat, "hits"] = sum(counted)
+    assert runs[True, "hits"] > 0 and runs[False, "hits"] == 0
+    for k in ("outcome", "reason", "time_s", "final_pose", "final_speed", "gear_shifts", "policy_calls", "pos_err_m"):
+        for i in range(len(tasks)):
+            assert runs[True, 1][i][k] == runs[False, 1][i][k] == runs[True, 2][i][k] == runs[False, 2][i][k], k

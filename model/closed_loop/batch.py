@@ -9,7 +9,10 @@ starting as soon as one ends: at each round the cameras of every live rollout ar
 go through :meth:`model.predict.Planner.predict_frames` (one forward pass over the stack when that is
 bitwise the per-frame pass -- SunnyParking and the ParkingE2E-style planner are so by construction --,
 else one per frame), and each prediction becomes that rollout's plan for its own
-:class:`~model.closed_loop.runner.PlannerDriver`.
+:class:`~model.closed_loop.runner.PlannerDriver`. A rollout whose frame repeats its last one -- a car
+standing still, whose views are rendered once (:meth:`~model.closed_loop.runner.CameraRig.render`) --
+takes its last prediction again (:meth:`~model.closed_loop.runner.ModelPolicy.recall`) and is left out of
+the call: the same plan, bit for bit, for no planner time.
 
 A rollout's plans therefore never depend on the rollouts beside it: each task's outcome, final pose and
 gear shifts are those of ``batch = 1``. Only the wall times are shared: the batched planner call's time
@@ -75,13 +78,22 @@ def evaluate_tasks(checkpoint: str, tasks: tuple, cfg: ClosedLoopConfig) -> list
         charge()  # the last round's stepping and this round's renders
         clock["keys"] = keys
         t0 = time.perf_counter()
-        preds = planner.predict_frames([live[k][2].frame(o) for k, o in zip(keys, observations)])
-        share = (time.perf_counter() - t0) / len(keys)
+        frames = [live[k][2].frame(o) for k, o in zip(keys, observations)]
+        preds = [live[k][2].recall(f) for k, f in zip(keys, frames)]  # a standing car's repeated frame
+        todo = [i for i, p in enumerate(preds) if p is None]
+        share = 0.0
+        if todo:
+            for i, pred in zip(todo, planner.predict_frames([frames[i] for i in todo])):
+                preds[i] = pred
+                live[keys[i]][2].remember(frames[i], pred)
+            share = (time.perf_counter() - t0) / len(todo)
         actions = []
-        for k, o, pred in zip(keys, observations, preds):
-            live[k][2].infer_s.append(share)
+        for i, (k, o, pred) in enumerate(zip(keys, observations, preds)):
+            called = i in todo
+            if called:
+                live[k][2].infer_s.append(share)
             actions.append(live[k][3].driver.follow(o, plan_from_prediction(pred.waypoints, pred.motion, pred.valid),
-                                                    share))
+                                                    share if called else 0.0))
         return actions
 
     def on_end(k: int, end) -> None:

@@ -58,8 +58,10 @@ def summarize(results: list[dict]) -> dict:
     out["avg_parking_time_s"] = _mean(r["parking_time_s"] for r in ok)
     out["final_position_error_m"] = _mean(r.get("pos_err_m") for r in ev)
     out["final_orientation_error_deg"] = _mean(r.get("yaw_err_deg") for r in ev)
-    calls = sum(r.get("policy_calls") or 0 for r in ev if r.get("infer_ms_mean") is not None)
-    out["avg_inference_time_ms"] = (sum(r["infer_ms_mean"] * r["policy_calls"] for r in ev
+    # a planner call's mean over the calls made (a standing car's repeated frame makes none: planner_calls)
+    ncalls = lambda r: r.get("planner_calls", r.get("policy_calls")) or 0  # noqa: E731
+    calls = sum(ncalls(r) for r in ev if r.get("infer_ms_mean") is not None)
+    out["avg_inference_time_ms"] = (sum(r["infer_ms_mean"] * ncalls(r) for r in ev
                                         if r.get("infer_ms_mean") is not None) / calls) if calls else None
     rcalls = sum(r.get("policy_calls") or 0 for r in ev if r.get("render_ms_mean") is not None)
     out["avg_render_time_ms"] = (sum(r["render_ms_mean"] * r["policy_calls"] for r in ev

@@ -88,8 +88,9 @@ class TaskResult:
     """One task's result. The task (``slot``, ``spawn``, ``seed``, ``slot_set``) and the ``policy``
     name; then one of: ``skipped`` (an invalid spawn: nothing else is filled in), ``crashed`` (the
     worker died), a planner failure before driving (``drive`` None, ``outcome``/``reason`` set), or a
-    ``drive`` with its timings [s] (``infer_s``: the planner calls, ``render_s``: the renders; None for
-    the expert), for the expert ``plan_solve_s`` and ``replans``, for a model the ``expert`` comparison
+    ``drive`` with its timings [s] (``infer_s``: the planner calls -- fewer than the policy ticks when a
+    standing car's frame repeated and its prediction was reused, ``planner_calls`` in the JSON --,
+    ``render_s``: the ticks' renders, a repeated view's near 0; None for the expert), for the expert ``plan_solve_s`` and ``replans``, for a model the ``expert`` comparison
     run and ``gear_shift_diff``, ``calibration_mismatch``, the ``video`` written and the ``wall_s``."""
 
     slot: str
@@ -134,7 +135,7 @@ class TaskResult:
             d.update(infer_ms_mean=d["call_ms_mean"], infer_ms_max=d["call_ms_max"], render_ms_mean=None)
         else:
             d.update(infer_ms_mean=_ms_mean(self.infer_s), infer_ms_max=_ms_max(self.infer_s),
-                     render_ms_mean=_ms_mean(self.render_s or ()))
+                     render_ms_mean=_ms_mean(self.render_s or ()), planner_calls=len(self.infer_s))
         d.update(expert=self.expert.to_dict() if self.expert is not None else None,
                  gear_shift_diff=self.gear_shift_diff)
         if self.replans is not None:

@@ -176,7 +176,7 @@ class MixedPolicy:
         pose = np.asarray(vs.pose, dtype=np.float64)
         # the closed loop's own frame (images, target, calibration, and the ego speed and gear that a planner
         # trained with DataConfig.ego_inputs takes)
-        pred = self.model.planner.predict(*self.model.frame(obs))
+        pred = self.model.predict(self.model.frame(obs))  # a standing car's repeated frame: the last prediction
         u = self.rng.random()  # drawn every tick, so the draws do not depend on the labels
         if u < self.beta or len(self.rec.ticks) % self.label_stride == 0:
             label = safe_expert_targets(self.scene, pose, self.profile, self.label_seed)
