@@ -12,7 +12,10 @@ A named configuration is ``PRESET`` or ``PRESET/VARIANT``:
   near-goal target noise; see :data:`CLOSED_LOOP_OPTIONS`), ``closed_loop_nopause``: the same with the
   targets' pauses dropped (``DataConfig.drop_pauses``), and ``closed_loop_exact``: that with the target
   noise below the success tolerance everywhere (:data:`EXACT_TARGET_NOISE`), not only near the goal, so
-  the planner learns to reach the target it is given. Every option is off by default, which is the
+  the planner learns to reach the target it is given; ``closed_loop_mirror`` / ``closed_loop_reflect``: that
+  mirrored half the time / every left target planned as its reflection, and ``closed_loop_goal``: the
+  reflect variant with the trajectory tokens in the target's frame (``ModelConfig.output_frame``). Every
+  option is off by default, which is the
   paper-faithful configuration every other variant keeps.
 
 ``get_config("cpu/transfuser")`` returns an :class:`ExperimentConfig`; ``ExperimentConfig.to_dict`` /
@@ -192,6 +195,9 @@ class TokenConfig:
         return self.n_bins + 3
 
 
+OUTPUT_FRAMES = ("base_link", "target")
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Network shape. ``kind``: ``yukui`` (SunnyParking / ParkingE2E-style token planners) or
@@ -199,7 +205,12 @@ class ModelConfig:
     into a waypoint — ``argmax`` (the most likely bin) or ``mean`` (the expected value over the value bins,
     re-serialized as the next step's input). ``target_encoding``: ``fourier`` (Fourier features + cross-domain
     fusion) or ``bev`` (a Gaussian target heatmap added to the BEV features). ``predict_heading``: the
-    trajectory branch serializes (x, y, theta) instead of (x, y); ``motion_branch``: the YUKUI motion branch."""
+    trajectory branch serializes (x, y, theta) instead of (x, y); ``motion_branch``: the YUKUI motion branch.
+    ``output_frame``: the frame the trajectory branch's tokens are in -- ``base_link`` (the paper's: the car's
+    frame at the frame's time) or ``target`` (the target slot pose it is given, ``batch["target"]``: the
+    decoder plans the waypoints relative to the goal, so the final rest is near (0, 0, 0) whatever the goal's
+    place, and the predictions are turned back into ``base_link`` with the same target; the paper's planner
+    copies the goal's coordinates from their Fourier features into its tokens)."""
 
     kind: str = "yukui"
     target_encoding: str = "fourier"
@@ -222,6 +233,7 @@ class ModelConfig:
     gru_hidden: int = 64
     dropout: float = 0.1
     decode: str = "mean"
+    output_frame: str = "base_link"
 
     def __post_init__(self):
         object.__setattr__(self, "enc_channels", tuple(self.enc_channels))
@@ -234,6 +246,9 @@ class ModelConfig:
         _check(not (self.motion_branch and self.kind != "yukui"), "the motion branch belongs to the yukui planner")
         _check(0 <= self.dropout < 1 and self.heatmap_sigma > 0, "bad dropout / heatmap sigma")
         _check(self.decode in ("argmax", "mean"), f"unknown decode {self.decode!r} (argmax or mean)")
+        _check(self.output_frame in OUTPUT_FRAMES, f"unknown output frame {self.output_frame!r} "
+                                                   f"({' or '.join(OUTPUT_FRAMES)})")
+        _check(self.output_frame == "base_link" or self.kind == "yukui", "only a token planner plans in the target frame")
 
 
 @dataclass(frozen=True)
@@ -408,11 +423,16 @@ EXACT_TARGET_NOISE = {"target_noise_xy": CLOSED_LOOP_OPTIONS["data"]["goal_noise
 MIRROR_PROB = 0.5
 # closed_loop_reflect: closed_loop_exact planning every left target as its reflection (DataConfig.reflect_left):
 # planners park into the row on the car's right only, mirror augmentation or not (docs/results.md, session 10)
+# closed_loop_goal: closed_loop_reflect with the trajectory tokens in the target's frame (ModelConfig.output_frame):
+# the planner's plans end 0.2-0.3 m and ~2 deg off the target it is given (docs/results.md, session 14)
 VARIANTS = MODELS + tuple(ABLATION_SETS) + ("closed_loop", "closed_loop_nopause", "closed_loop_exact",
-                                            "closed_loop_mirror", "closed_loop_reflect")
+                                            "closed_loop_mirror", "closed_loop_reflect", "closed_loop_goal")
 
 
 def _variant(cfg: ExperimentConfig, variant: str) -> ExperimentConfig:
+    if variant == "closed_loop_goal":  # closed_loop_reflect planning in the target's frame
+        cfg = _variant(cfg, "closed_loop_reflect")
+        return replace(cfg, variant=variant, model=replace(cfg.model, output_frame="target"))
     if variant == "closed_loop_reflect":  # closed_loop_exact, left-right equivariant by construction
         cfg = _variant(cfg, "closed_loop_exact")
         return replace(cfg, variant=variant, data=replace(cfg.data, reflect_left=True))

@@ -17,6 +17,8 @@ waypoints (B, Q, 3), valid (B, Q), motion (B, Q).
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -25,6 +27,24 @@ from model.nets.bev import BEVEncoder, LiftSplat
 from model.nets.fusion import EgoEncoding, TargetFusion, TargetHeatmap
 from model.nets.layers import Decoder, linear
 from model.nets.tokens import bin_values, deserialize_waypoints, ranges, serialize_waypoints
+
+
+def to_frame(wp: torch.Tensor, frame: torch.Tensor) -> torch.Tensor:
+    """Poses ``wp`` (B, Q, 3) (x, y [m], theta [rad]) in ``base_link`` -> in the frame of the pose ``frame``
+    (B, 3) given in ``base_link``; theta wrapped to [-pi, pi) (NaN stays NaN)."""
+    c, s = frame[:, None, 2].cos(), frame[:, None, 2].sin()
+    dx, dy = wp[..., 0] - frame[:, None, 0], wp[..., 1] - frame[:, None, 1]
+    th = torch.remainder(wp[..., 2] - frame[:, None, 2] + math.pi, 2 * math.pi) - math.pi
+    return torch.stack([c * dx + s * dy, -s * dx + c * dy, th], -1)
+
+
+def from_frame(wp: torch.Tensor, frame: torch.Tensor) -> torch.Tensor:
+    """The inverse of :func:`to_frame`: poses in the frame of ``frame`` (B, 3) -> in ``base_link``."""
+    c, s = frame[:, None, 2].cos(), frame[:, None, 2].sin()
+    x = frame[:, None, 0] + c * wp[..., 0] - s * wp[..., 1]
+    y = frame[:, None, 1] + s * wp[..., 0] + c * wp[..., 1]
+    th = torch.remainder(wp[..., 2] + frame[:, None, 2] + math.pi, 2 * math.pi) - math.pi
+    return torch.stack([x, y, th], -1)
 
 
 class PerceptionTrunk(nn.Module):
@@ -61,6 +81,7 @@ class YukuiPlanner(nn.Module):
         self.has_motion = m.motion_branch
         self.k = 3 if m.predict_heading else 2
         self.decode = m.decode
+        self.in_target_frame = m.output_frame == "target"
         d = m.d_model
         self.trunk = PerceptionTrunk(cfg, target_heatmap=m.target_encoding == "bev")
         self.fusion = TargetFusion(cfg.bev, m)
@@ -117,9 +138,13 @@ class YukuiPlanner(nn.Module):
     # ---------------------------------------------------------------- training
     def forward(self, batch: dict, p_teacher: float = 1.0, generator: torch.Generator | None = None) -> dict:
         """Teacher-forced pass (scheduled sampling when p_teacher < 1). Returns ``token_logits`` (B, Q+1, K, V),
-        ``token_targets`` (B, Q+1, K), ``depth_logits``, and ``motion_logits`` (B, Q, 2) with the motion branch."""
+        ``token_targets`` (B, Q+1, K), ``token_waypoints`` (B, Q, 3) (the labels in the tokens' frame,
+        ``ModelConfig.output_frame``), ``depth_logits``, and ``motion_logits`` (B, Q, 2) with the motion branch."""
         memory, depth_logits = self.encode(batch)
-        inp, tgt = serialize_waypoints(batch["waypoints"], batch["valid"], self.tok, self.predicts_heading)
+        wp = batch["waypoints"]
+        if self.in_target_frame:
+            wp = to_frame(wp.float(), batch["target"].float())
+        inp, tgt = serialize_waypoints(wp, batch["valid"], self.tok, self.predicts_heading)
         if p_teacher < 1.0:
             with torch.no_grad():
                 pred = self._greedy(self._logits(self.traj(self._embed(inp, 0), memory, causal=True)))
@@ -130,7 +155,8 @@ class YukuiPlanner(nn.Module):
             mixed[:, 1:] = torch.where(use_gt[:, 1:, None], inp[:, 1:], pred[:, :-1])
             inp = mixed
         hidden = self.traj(self._embed(inp, 0), memory, causal=True)  # (B, Q+1, d)
-        out = {"token_logits": self._logits(hidden), "token_targets": tgt, "depth_logits": depth_logits}
+        out = {"token_logits": self._logits(hidden), "token_targets": tgt, "depth_logits": depth_logits,
+               "token_waypoints": wp}
         if self.has_motion:
             out["motion_logits"] = self._motion(hidden[:, : self.q], memory)
         return out
@@ -158,6 +184,8 @@ class YukuiPlanner(nn.Module):
             hidden.append(h)
             toks.append(tok)
         wp, valid = deserialize_waypoints(torch.cat(toks, 1), self.tok, self.predicts_heading)
+        if self.in_target_frame:
+            wp = from_frame(wp, batch["target"].to(wp.dtype))
         prob = None
         if self.has_motion:
             hid = torch.cat(hidden, 1)

@@ -135,7 +135,7 @@ def compute_losses(out: dict, batch: dict, cfg: ExperimentConfig) -> tuple[torch
     parts = {"depth": depth_loss(out["depth_logits"], batch["depth_labels"])}
     if "token_logits" in out:
         parts["token_ce"], parts["waypoint"] = token_losses(out["token_logits"], out["token_targets"],
-                                                            batch["waypoints"], valid, cfg)
+                                                            out.get("token_waypoints", batch["waypoints"]), valid, cfg)
     else:
         nw = near_weights(valid.shape[1], w.near_halflife, valid.device)
         if nw is None:  # the plain mean, summed exactly as before the option
