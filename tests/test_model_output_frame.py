@@ -1,0 +1,86 @@
+"""``ModelConfig.output_frame``: the trajectory tokens in the target's frame (variant ``closed_loop_goal``).
+The frame change is exact and invertible, the labels at the target become the zero bins, and a planner in
+the target frame predicts, in ``base_link``, what the same weights in ``base_link`` tokens predict, moved by
+the target's pose."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from model.configs import ModelConfig, get_config
+from model.data.synthetic import synthetic_batch
+from model.nets.factory import build_model
+from model.nets.tokens import value_to_token
+from model.nets.yukui import from_frame, to_frame
+from model.training.losses import compute_losses
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+poses = st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(-math.pi, math.pi))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(poses, min_size=1, max_size=6), poses)
+def test_to_frame_and_from_frame_invert_each_other(wps, frame):
+    wp = torch.tensor([wps], dtype=torch.float64)
+    fr = torch.tensor([frame], dtype=torch.float64)
+    back = from_frame(to_frame(wp, fr), fr)
+    assert torch.allclose(back[..., :2], wp[..., :2], atol=1e-9)
+    d = torch.remainder(back[..., 2] - wp[..., 2] + math.pi, 2 * math.pi) - math.pi
+    assert d.abs().max() < 1e-9
+    assert to_frame(fr[:, None], fr).abs().max() < 1e-9  # the frame's own pose is its origin
+    inner = to_frame(wp, fr)[..., 2]
+    assert (inner >= -math.pi).all() and (inner < math.pi).all()
+
+
+def test_to_frame_golden():
+    # a point 1 m ahead of a target at (2, 1) facing +y (90 deg) lies at (1, 0) in the target's frame
+    out = to_frame(torch.tensor([[[2.0, 2.0, math.pi / 2]]]), torch.tensor([[2.0, 1.0, math.pi / 2]]))
+    assert torch.allclose(out, torch.tensor([[[1.0, 0.0, 0.0]]]), atol=1e-6)
+
+
+def test_the_variant_and_the_check():
+    c = get_config("cpu/closed_loop_goal")
+    assert c.model.output_frame == "target" and c.data.reflect_left
+    assert get_config("cpu/closed_loop_reflect").model.output_frame == "base_link"
+    assert get_config("cpu").model.output_frame == "base_link"  # the paper's
+    with pytest.raises(ValueError, match="output frame"):
+        ModelConfig(output_frame="map")
+    with pytest.raises(ValueError, match="token planner"):
+        ModelConfig(kind="transfuser", motion_branch=False, output_frame="target")
+
+
+def test_labels_at_the_target_are_the_zero_bins():
+    c = get_config("tiny/closed_loop_goal")
+    torch.manual_seed(0)
+    net = build_model(c)
+    b = synthetic_batch(c, 2)
+    b["waypoints"] = b["target"][:, None].expand(-1, b["waypoints"].shape[1], -1).clone()
+    out = net(b)
+    zero = int(value_to_token(torch.tensor(0.0), c.tokens.range_xy, c.tokens.n_bins))
+    tgt = out["token_targets"][:, :-1]  # the waypoints' tokens (then EOS / PAD where invalid)
+    valid = b["valid"].bool()
+    assert (tgt[..., 0][valid] == zero).all() and (tgt[..., 1][valid] == zero).all()
+    loss, parts = compute_losses(out, b, c)
+    assert torch.isfinite(loss)
+
+
+def test_a_target_frame_planner_predicts_the_base_link_one_moved_by_the_target():
+    """Same weights, same inputs: the decoder's tokens are the same, only their frame differs."""
+    goal = get_config("tiny/closed_loop_goal")
+    base = replace(goal, model=replace(goal.model, output_frame="base_link"))
+    torch.manual_seed(3)
+    net_goal = build_model(goal).eval()
+    net_base = build_model(base).eval()
+    net_base.load_state_dict(net_goal.state_dict())
+    b = synthetic_batch(goal, 3, rng=np.random.default_rng(5))
+    pg, pb = net_goal.predict(b), net_base.predict(b)
+    assert torch.equal(pg["valid"], pb["valid"])
+    want = from_frame(pb["waypoints"], b["target"].to(pb["waypoints"].dtype))
+    assert torch.allclose(pg["waypoints"], want, atol=1e-5)
+    assert not torch.allclose(pg["waypoints"], pb["waypoints"], atol=1e-2)
