@@ -223,7 +223,8 @@ def test_a_tiny_closed_loop_planner_drives_one_task_with_the_cars_speed_and_gear
                              workers=1, progress=False)
     assert res["policy"] == "closed_loop" and res["outcome"] in OUTCOMES
     assert res["outcome"] not in ("crash", "planner_failure") and res["policy_calls"] >= 1
-    assert len(seen) == res["policy_calls"] and all(e is not None for e in seen)
+    # one input built per planner call (a standing car's repeated frame makes none)
+    assert len(seen) == res["planner_calls"] <= res["policy_calls"] and all(e is not None for e in seen)
     speeds, gears = np.array([e[0] for e in seen]), [e[1] for e in seen]
     assert speeds[0] == 0.0 and np.isfinite(speeds).all() and set(gears) <= set(map(int, Gear))
     if res["policy_calls"] > 1:
