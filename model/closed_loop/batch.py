@@ -10,8 +10,8 @@ go through :meth:`model.predict.Planner.predict_frames` (one forward pass over t
 bitwise the per-frame pass -- SunnyParking and the ParkingE2E-style planner are so by construction --,
 else one per frame), and each prediction becomes that rollout's plan for its own
 :class:`~model.closed_loop.runner.PlannerDriver`. A rollout whose frame repeats its last one -- a car
-standing still, whose views are rendered once (:meth:`~model.closed_loop.runner.CameraRig.render`) --
-takes its last prediction again (:meth:`~model.closed_loop.runner.ModelPolicy.recall`) and is left out of
+standing still, whose views are rendered once (:meth:`~model.closed_loop.policies.CameraRig.render`) --
+takes its last prediction again (:meth:`~model.closed_loop.policies.ModelPolicy.recall`) and is left out of
 the call: the same plan, bit for bit, for no planner time.
 
 A rollout's plans therefore never depend on the rollouts beside it: each task's outcome, final pose and
@@ -88,8 +88,9 @@ def evaluate_tasks(checkpoint: str, tasks: tuple, cfg: ClosedLoopConfig) -> list
                 live[keys[i]][2].remember(frames[i], pred)
             share = (time.perf_counter() - t0) / len(todo)
         actions = []
+        called_at = set(todo)
         for i, (k, o, pred) in enumerate(zip(keys, observations, preds)):
-            called = i in todo
+            called = i in called_at
             if called:
                 live[k][2].infer_s.append(share)
             actions.append(live[k][3].driver.follow(o, plan_from_prediction(pred.waypoints, pred.motion, pred.valid),
