@@ -39,6 +39,9 @@ def test_config_checks_and_beta_schedule():
                 dict(max_steps=0), dict(max_time=0.0), dict(seed=-1), dict(workers=0)):
         with pytest.raises(UserError):
             L.DaggerConfig(**bad)
+    for bad in (-1, True, 2.0):
+        with pytest.raises(UserError, match="--direction-hold"):
+            L.DaggerConfig(direction_hold=bad)
     lc = L.DaggerConfig(max_time=30.0, cusp_geometry=True).loop_config()  # the follower options reach the loop
     assert (lc.max_time, lc.cusp_geometry, lc.guard, lc.stop_commit, lc.compare_expert) == (30.0, True, False, False, False)
 

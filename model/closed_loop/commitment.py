@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from model.closed_loop.control import Segment
+from parksim.errors import UserError
 
 COMMIT_LATERAL = 0.5  # m, a committed stop point farther than this from the new path no longer binds
 COMMIT_TOL = 0.05  # m, a new stop point this much beyond the committed one is cut back to it
@@ -71,6 +72,13 @@ class DirectionHold:
     direction: int
     seg: Segment
     against: int = 0
+
+
+def check_hold_ticks(value, name: str = "direction_hold") -> None:
+    """Refuse a ``direction_hold`` that is not a whole number of ticks >= 0 (a UserError naming ``name``, the
+    option as the caller's user spells it); the one check behind ``ClosedLoopConfig`` and ``DaggerConfig``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise UserError(f"{name} must be a whole number of ticks >= 0 (0 = off), got {value!r}")
 
 
 def hold_direction(seg: Segment | None, held: DirectionHold | None, ticks: int

@@ -42,6 +42,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
+from model.closed_loop.commitment import check_hold_ticks
 from model.closed_loop.control import (
     FITS,
     tracking_profile,
@@ -144,8 +145,7 @@ class ClosedLoopConfig:
             raise UserError("shift_pause, min_segment and reach_tol must be non-negative")
         if not (isinstance(self.finish, (int, float)) and math.isfinite(self.finish) and self.finish >= 0):
             raise UserError(f"finish must be a distance >= 0 m (0 = off), got {self.finish!r}")
-        if isinstance(self.direction_hold, bool) or not isinstance(self.direction_hold, int) or self.direction_hold < 0:
-            raise UserError(f"direction_hold must be a whole number of ticks >= 0 (0 = off), got {self.direction_hold!r}")
+        check_hold_ticks(self.direction_hold)
         tracking_profile(self.driver)  # an unknown driver is a UserError
         if self.path_fit not in FITS:
             raise UserError(f"path_fit must be one of {', '.join(FITS)}, got {self.path_fit!r}")

@@ -115,8 +115,9 @@ class DaggerConfig:
             raise UserError("--max-time must be a positive number of seconds")
         if self.seed < 0:
             raise UserError(f"--seed must be non-negative, got {self.seed}")
-        if isinstance(self.direction_hold, bool) or not isinstance(self.direction_hold, int) or self.direction_hold < 0:
-            raise UserError(f"--direction-hold must be a whole number of ticks >= 0, got {self.direction_hold!r}")
+        from model.closed_loop.commitment import check_hold_ticks
+
+        check_hold_ticks(self.direction_hold, "--direction-hold")
         object.__setattr__(self, "probe", tuple((str(s), int(j)) for s, j in self.probe))
         object.__setattr__(self, "slots", tuple(str(s) for s in self.slots))
         bad = [s for s in self.slots if s not in TRAIN_SLOTS]
