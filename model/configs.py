@@ -195,7 +195,7 @@ class TokenConfig:
         return self.n_bins + 3
 
 
-OUTPUT_FRAMES = ("base_link", "target")
+OUTPUT_FRAMES = ("base_link", "target", "blend")
 
 
 @dataclass(frozen=True)
@@ -210,7 +210,9 @@ class ModelConfig:
     frame at the frame's time) or ``target`` (the target slot pose it is given, ``batch["target"]``: the
     decoder plans the waypoints relative to the goal, so the final rest is near (0, 0, 0) whatever the goal's
     place, and the predictions are turned back into ``base_link`` with the same target; the paper's planner
-    copies the goal's coordinates from their Fourier features into its tokens)."""
+    copies the goal's coordinates from their Fourier features into its tokens), or ``blend`` (waypoint i in a
+    frame (i + 1) / Q of the way from the car to the target, :func:`model.nets.yukui.token_frames`: the near
+    waypoints almost in ``base_link``, the last one in the target's frame)."""
 
     kind: str = "yukui"
     target_encoding: str = "fourier"
@@ -425,14 +427,18 @@ MIRROR_PROB = 0.5
 # planners park into the row on the car's right only, mirror augmentation or not (docs/results.md, session 10)
 # closed_loop_goal: closed_loop_reflect with the trajectory tokens in the target's frame (ModelConfig.output_frame):
 # the planner's plans end 0.2-0.3 m and ~2 deg off the target it is given (docs/results.md, session 14)
+# closed_loop_blend: closed_loop_reflect with waypoint i's tokens in a frame (i + 1) / Q of the way from the car
+# to the target: the target frame's end without its coarse near waypoints (docs/results.md, session 15)
 VARIANTS = MODELS + tuple(ABLATION_SETS) + ("closed_loop", "closed_loop_nopause", "closed_loop_exact",
-                                            "closed_loop_mirror", "closed_loop_reflect", "closed_loop_goal")
+                                            "closed_loop_mirror", "closed_loop_reflect", "closed_loop_goal",
+                                            "closed_loop_blend")
 
 
 def _variant(cfg: ExperimentConfig, variant: str) -> ExperimentConfig:
-    if variant == "closed_loop_goal":  # closed_loop_reflect planning in the target's frame
+    if variant in ("closed_loop_goal", "closed_loop_blend"):  # closed_loop_reflect, tokens in another frame
         cfg = _variant(cfg, "closed_loop_reflect")
-        return replace(cfg, variant=variant, model=replace(cfg.model, output_frame="target"))
+        frame = "target" if variant == "closed_loop_goal" else "blend"
+        return replace(cfg, variant=variant, model=replace(cfg.model, output_frame=frame))
     if variant == "closed_loop_reflect":  # closed_loop_exact, left-right equivariant by construction
         cfg = _variant(cfg, "closed_loop_exact")
         return replace(cfg, variant=variant, data=replace(cfg.data, reflect_left=True))

@@ -1,4 +1,5 @@
-"""``ModelConfig.output_frame``: the trajectory tokens in the target's frame (variant ``closed_loop_goal``).
+"""``ModelConfig.output_frame``: the trajectory tokens in the target's frame (variant ``closed_loop_goal``) or
+in frames blended from the car to the target along the horizon (``closed_loop_blend``).
 The frame change is exact and invertible, the labels at the target become the zero bins, and a planner in
 the target frame predicts, in ``base_link``, what the same weights in ``base_link`` tokens predict, moved by
 the target's pose."""
@@ -16,7 +17,7 @@ from model.configs import ModelConfig, get_config
 from model.data.synthetic import synthetic_batch
 from model.nets.factory import build_model
 from model.nets.tokens import value_to_token
-from model.nets.yukui import from_frame, to_frame
+from model.nets.yukui import from_frame, to_frame, token_frames
 from model.training.losses import compute_losses
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -84,3 +85,45 @@ def test_a_target_frame_planner_predicts_the_base_link_one_moved_by_the_target()
     want = from_frame(pb["waypoints"], b["target"].to(pb["waypoints"].dtype))
     assert torch.allclose(pg["waypoints"], want, atol=1e-5)
     assert not torch.allclose(pg["waypoints"], pb["waypoints"], atol=1e-2)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(poses, min_size=2, max_size=6), poses)
+def test_blend_frames_run_from_the_car_to_the_target_and_invert(wps, target):
+    wp = torch.tensor([wps], dtype=torch.float64)
+    tg = torch.tensor([target], dtype=torch.float64)
+    q = wp.shape[1]
+    frames = token_frames("blend", tg, q)
+    assert frames.shape == (1, q, 3)
+    assert torch.allclose(frames[0, -1], tg[0]) and torch.allclose(frames[0, 0], tg[0] / q)
+    back = from_frame(to_frame(wp, frames), frames)
+    assert torch.allclose(back[..., :2], wp[..., :2], atol=1e-9)
+    d = torch.remainder(back[..., 2] - wp[..., 2] + math.pi, 2 * math.pi) - math.pi
+    assert d.abs().max() < 1e-9
+    per_sample = to_frame(wp, tg)  # a (B, Q, 3) frame stack of the one target is the (B, 3) target frame
+    assert torch.allclose(to_frame(wp, tg[:, None].expand(-1, q, -1)), per_sample, atol=1e-12)
+    assert token_frames("base_link", tg, q) is None and token_frames("target", tg, q) is tg
+
+
+def test_a_blend_planner_predicts_the_base_link_one_moved_waypoint_by_waypoint():
+    blend = get_config("tiny/closed_loop_blend")
+    assert blend.model.output_frame == "blend" and blend.data.reflect_left
+    base = replace(blend, model=replace(blend.model, output_frame="base_link"))
+    torch.manual_seed(4)
+    net_blend = build_model(blend).eval()
+    net_base = build_model(base).eval()
+    net_base.load_state_dict(net_blend.state_dict())
+    b = synthetic_batch(blend, 3, rng=np.random.default_rng(6))
+    pg, pb = net_blend.predict(b), net_base.predict(b)
+    assert torch.equal(pg["valid"], pb["valid"])
+    q = pb["waypoints"].shape[1]
+    want = from_frame(pb["waypoints"], token_frames("blend", b["target"].to(pb["waypoints"].dtype), q))
+    assert torch.allclose(pg["waypoints"], want, atol=1e-5)
+    # the labels: a waypoint at the target is the zero bins at the horizon's end only
+    b["waypoints"] = b["target"][:, None].expand(-1, q, -1).clone()
+    b["valid"] = torch.ones_like(b["valid"])
+    out = net_blend.train()(b)
+    zero = int(value_to_token(torch.tensor(0.0), blend.tokens.range_xy, blend.tokens.n_bins))
+    last = out["token_targets"][:, q - 1]
+    assert (last[..., 0] == zero).all() and (last[..., 1] == zero).all()
+    assert torch.isfinite(compute_losses(out, b, blend)[0])

@@ -29,22 +29,42 @@ from model.nets.layers import Decoder, linear
 from model.nets.tokens import bin_values, deserialize_waypoints, ranges, serialize_waypoints
 
 
+def _frame_parts(frame: torch.Tensor):
+    """cos, sin, x, y, theta of ``frame`` (B, 3) or (B, Q, 3), each shaped to broadcast over (B, Q)."""
+    f = frame[:, None] if frame.dim() == 2 else frame
+    return f[..., 2].cos(), f[..., 2].sin(), f[..., 0], f[..., 1], f[..., 2]
+
+
 def to_frame(wp: torch.Tensor, frame: torch.Tensor) -> torch.Tensor:
     """Poses ``wp`` (B, Q, 3) (x, y [m], theta [rad]) in ``base_link`` -> in the frame of the pose ``frame``
-    (B, 3) given in ``base_link``; theta wrapped to [-pi, pi) (NaN stays NaN)."""
-    c, s = frame[:, None, 2].cos(), frame[:, None, 2].sin()
-    dx, dy = wp[..., 0] - frame[:, None, 0], wp[..., 1] - frame[:, None, 1]
-    th = torch.remainder(wp[..., 2] - frame[:, None, 2] + math.pi, 2 * math.pi) - math.pi
+    given in ``base_link``: one frame per sample (B, 3) or one per waypoint (B, Q, 3); theta wrapped to
+    [-pi, pi) (NaN stays NaN)."""
+    c, s, fx, fy, fth = _frame_parts(frame)
+    dx, dy = wp[..., 0] - fx, wp[..., 1] - fy
+    th = torch.remainder(wp[..., 2] - fth + math.pi, 2 * math.pi) - math.pi
     return torch.stack([c * dx + s * dy, -s * dx + c * dy, th], -1)
 
 
 def from_frame(wp: torch.Tensor, frame: torch.Tensor) -> torch.Tensor:
-    """The inverse of :func:`to_frame`: poses in the frame of ``frame`` (B, 3) -> in ``base_link``."""
-    c, s = frame[:, None, 2].cos(), frame[:, None, 2].sin()
-    x = frame[:, None, 0] + c * wp[..., 0] - s * wp[..., 1]
-    y = frame[:, None, 1] + s * wp[..., 0] + c * wp[..., 1]
-    th = torch.remainder(wp[..., 2] + frame[:, None, 2] + math.pi, 2 * math.pi) - math.pi
+    """The inverse of :func:`to_frame`: poses in the frame(s) ``frame`` (B, 3) or (B, Q, 3) -> in ``base_link``."""
+    c, s, fx, fy, fth = _frame_parts(frame)
+    x = fx + c * wp[..., 0] - s * wp[..., 1]
+    y = fy + s * wp[..., 0] + c * wp[..., 1]
+    th = torch.remainder(wp[..., 2] + fth + math.pi, 2 * math.pi) - math.pi
     return torch.stack([x, y, th], -1)
+
+
+def token_frames(output_frame: str, target: torch.Tensor, horizon: int) -> torch.Tensor | None:
+    """The frame(s) the trajectory tokens are in, given the target (B, 3) in ``base_link``
+    (``ModelConfig.output_frame``): None for ``base_link``; the target (B, 3) for ``target``; for ``blend``
+    one frame per waypoint (B, Q, 3), waypoint i's the target's pose scaled by (i + 1) / Q -- the first
+    waypoint's frame 1/Q of the way from the car to the target, the last one's the target itself."""
+    if output_frame == "base_link":
+        return None
+    if output_frame == "target":
+        return target
+    w = torch.arange(1, horizon + 1, dtype=target.dtype, device=target.device) / horizon
+    return target[:, None, :] * w[None, :, None]
 
 
 class PerceptionTrunk(nn.Module):
@@ -81,7 +101,7 @@ class YukuiPlanner(nn.Module):
         self.has_motion = m.motion_branch
         self.k = 3 if m.predict_heading else 2
         self.decode = m.decode
-        self.in_target_frame = m.output_frame == "target"
+        self.output_frame = m.output_frame
         d = m.d_model
         self.trunk = PerceptionTrunk(cfg, target_heatmap=m.target_encoding == "bev")
         self.fusion = TargetFusion(cfg.bev, m)
@@ -142,8 +162,9 @@ class YukuiPlanner(nn.Module):
         ``ModelConfig.output_frame``), ``depth_logits``, and ``motion_logits`` (B, Q, 2) with the motion branch."""
         memory, depth_logits = self.encode(batch)
         wp = batch["waypoints"]
-        if self.in_target_frame:
-            wp = to_frame(wp.float(), batch["target"].float())
+        frames = token_frames(self.output_frame, batch["target"].float(), self.q)
+        if frames is not None:
+            wp = to_frame(wp.float(), frames)
         inp, tgt = serialize_waypoints(wp, batch["valid"], self.tok, self.predicts_heading)
         if p_teacher < 1.0:
             with torch.no_grad():
@@ -184,8 +205,9 @@ class YukuiPlanner(nn.Module):
             hidden.append(h)
             toks.append(tok)
         wp, valid = deserialize_waypoints(torch.cat(toks, 1), self.tok, self.predicts_heading)
-        if self.in_target_frame:
-            wp = from_frame(wp, batch["target"].to(wp.dtype))
+        frames = token_frames(self.output_frame, batch["target"].to(wp.dtype), self.q)
+        if frames is not None:
+            wp = from_frame(wp, frames)
         prob = None
         if self.has_motion:
             hid = torch.cat(hidden, 1)
