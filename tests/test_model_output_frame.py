@@ -71,17 +71,23 @@ def test_labels_at_the_target_are_the_zero_bins():
     assert torch.isfinite(loss)
 
 
+def twin_predictions(cfg, seed: int):
+    """The predictions of a planner of ``cfg`` and of its ``base_link`` twin (the same weights) on one
+    synthetic batch: ``(framed, base_link, batch, framed net)``; their valid masks must agree."""
+    base = replace(cfg, model=replace(cfg.model, output_frame="base_link"))
+    torch.manual_seed(seed)
+    net = build_model(cfg).eval()
+    net_base = build_model(base).eval()
+    net_base.load_state_dict(net.state_dict())
+    b = synthetic_batch(cfg, 3, rng=np.random.default_rng(seed + 2))
+    pg, pb = net.predict(b), net_base.predict(b)
+    assert torch.equal(pg["valid"], pb["valid"])
+    return pg, pb, b, net
+
+
 def test_a_target_frame_planner_predicts_the_base_link_one_moved_by_the_target():
     """Same weights, same inputs: the decoder's tokens are the same, only their frame differs."""
-    goal = get_config("tiny/closed_loop_goal")
-    base = replace(goal, model=replace(goal.model, output_frame="base_link"))
-    torch.manual_seed(3)
-    net_goal = build_model(goal).eval()
-    net_base = build_model(base).eval()
-    net_base.load_state_dict(net_goal.state_dict())
-    b = synthetic_batch(goal, 3, rng=np.random.default_rng(5))
-    pg, pb = net_goal.predict(b), net_base.predict(b)
-    assert torch.equal(pg["valid"], pb["valid"])
+    pg, pb, b, _ = twin_predictions(get_config("tiny/closed_loop_goal"), 3)
     want = from_frame(pb["waypoints"], b["target"].to(pb["waypoints"].dtype))
     assert torch.allclose(pg["waypoints"], want, atol=1e-5)
     assert not torch.allclose(pg["waypoints"], pb["waypoints"], atol=1e-2)
@@ -108,14 +114,7 @@ def test_blend_frames_run_from_the_car_to_the_target_and_invert(wps, target):
 def test_a_blend_planner_predicts_the_base_link_one_moved_waypoint_by_waypoint():
     blend = get_config("tiny/closed_loop_blend")
     assert blend.model.output_frame == "blend" and blend.data.reflect_left
-    base = replace(blend, model=replace(blend.model, output_frame="base_link"))
-    torch.manual_seed(4)
-    net_blend = build_model(blend).eval()
-    net_base = build_model(base).eval()
-    net_base.load_state_dict(net_blend.state_dict())
-    b = synthetic_batch(blend, 3, rng=np.random.default_rng(6))
-    pg, pb = net_blend.predict(b), net_base.predict(b)
-    assert torch.equal(pg["valid"], pb["valid"])
+    pg, pb, b, net_blend = twin_predictions(blend, 4)
     q = pb["waypoints"].shape[1]
     want = from_frame(pb["waypoints"], token_frames("blend", b["target"].to(pb["waypoints"].dtype), q))
     assert torch.allclose(pg["waypoints"], want, atol=1e-5)
