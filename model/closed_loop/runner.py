@@ -173,8 +173,6 @@ def tasks_for(slots: str | list[str], spawns, seeds) -> list[Task]:
     return [Task(s, int(j), int(seed)) for s in labels for seed in seeds for j in spawns]
 
 
-
-
 # ---------------------------------------------------------------------------------------------- per task
 _PLANNERS: dict = {}
 
