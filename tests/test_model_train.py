@@ -161,7 +161,7 @@ from model.data.synthetic import NpzEpisodeReader
 from model.training.train import train
 s = train(get_config("tiny"), sys.argv[1], sys.argv[2], max_steps=4, opener=NpzEpisodeReader, pattern="*.npz",
           progress=False)
-print("STEPS", s["steps"], s["world_size"])
+sys.stdout.write(f"STEPS {s['steps']} {s['world_size']}\\n")  # one write: the two ranks share the pipe
 """
 
 
