@@ -116,6 +116,9 @@ def test_lot_out_names(capsys, cwd):
      "direction_hold must be a whole number of ticks"),
     (("dagger", "--checkpoint", "c.pt", "--data", "d", "--out", "g", "--direction-hold", "-2"),
      "--direction-hold must be a whole number of ticks"),
+    (("dagger", "--checkpoint", "c.pt", "--data", "d", "--out", "g", "--lr", "0"), "--lr must be a positive number"),
+    (("train", "--data", "d", "--config", "tiny", "--out", "g", "--lr=-1e-4"), "--lr must be a positive number"),
+    (("train", "--data", "d", "--config", "tiny", "--out", "g", "--lr", "nan"), "--lr must be a positive number"),
 ])
 def test_bad_numbers_are_refused_before_anything_is_written(capsys, cwd, argv, match):
     _bad(capsys, *argv, match=match)

@@ -36,7 +36,8 @@ def test_config_checks_and_beta_schedule():
     cfg = L.DaggerConfig(beta0=0.8, beta_decay=0.5)
     assert [cfg.beta(r) for r in range(3)] == pytest.approx([0.8, 0.4, 0.2])
     for bad in (dict(beta0=1.5), dict(beta_decay=-0.1), dict(rounds=0), dict(tasks_per_round=0),
-                dict(max_steps=0), dict(max_time=0.0), dict(seed=-1), dict(workers=0)):
+                dict(max_steps=0), dict(max_time=0.0), dict(seed=-1), dict(workers=0), dict(lr=0.0),
+                dict(lr=float("inf"))):
         with pytest.raises(UserError):
             L.DaggerConfig(**bad)
     for bad in (-1, True, 2.0):

@@ -83,6 +83,15 @@ def test_resumed_run_matches_an_uninterrupted_one(data, tmp_path):
     assert all(torch.allclose(wa[k].float(), wb[k].float(), atol=1e-5) for k in wa)
 
 
+def test_a_learning_rate_override_sets_the_schedules_peak(data, tmp_path):
+    low = with_overrides(CFG, lr=1e-7)  # below the preset's floor: the floor comes down with it
+    assert (low.train.lr, low.train.min_lr) == (1e-7, 1e-7) and with_overrides(CFG).train == CFG.train
+    assert with_overrides(CFG, lr=1e-3).train.min_lr == CFG.train.min_lr
+    _train(data, tmp_path / "low", cfg=with_overrides(CFG, lr=1e-5), max_steps=2)
+    _train(data, tmp_path / "base", max_steps=2)
+    assert float(_rows(tmp_path / "low")[0]["lr"]) <= 1e-5 < float(_rows(tmp_path / "base")[0]["lr"])
+
+
 def test_schedules():
     assert lr_factor(0, 100, 10, 2e-4, 1e-6) == pytest.approx(0.1)
     assert lr_factor(9, 100, 10, 2e-4, 1e-6) == pytest.approx(1.0)

@@ -1,7 +1,7 @@
 """``parksim dagger``: fine-tune a planner on its own states, labelled by the expert (DAgger).
 
     parksim dagger --checkpoint CKPT --data DIR --out RUN [--rounds R] [--tasks-per-round N]
-                   [--beta B0[,DECAY]] [--epochs-per-round E] [--max-steps N] [--max-time S]
+                   [--beta B0[,DECAY]] [--epochs-per-round E] [--lr LR] [--max-steps N] [--max-time S]
                    [--probe 0,5,H3:16] [--workers W] [--procs P] [--cache DIR] [--seed S] [--resume] [--quiet]
 
 See :mod:`model.dagger.loop`. Prints the per-round table (also in ``RUN/rounds.json``). Registered
@@ -40,6 +40,8 @@ def register(subparsers) -> None:
     p.add_argument("--beta", default="0.5,0.5", help="B0[,DECAY]: the expert acts at a policy tick with "
                                                      "probability B0 * DECAY**round (default 0.5,0.5)")
     p.add_argument("--epochs-per-round", type=int, default=1, help="fine-tuning epochs per round (default 1)")
+    p.add_argument("--lr", type=float, help="peak learning rate of each round's fine-tuning (default: the "
+                                            "checkpoint's training config's)")
     p.add_argument("--max-steps", type=int, help="stop each round's fine-tuning after this many optimiser steps")
     p.add_argument("--max-time", type=float, default=60.0, help="time limit of a rollout and a probe [s] "
                                                                "(default 60)")
@@ -89,7 +91,7 @@ def run(args) -> int:
                        max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers),
                        stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry, guard=args.guard,
                        plan_speed=args.plan_speed, anneal=args.anneal, slots=parse_slots(args.slots),
-                       procs=args.procs, direction_hold=args.direction_hold)
+                       procs=args.procs, direction_hold=args.direction_hold, lr=args.lr)
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
                          progress=not args.quiet, ray=args.ray)

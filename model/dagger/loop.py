@@ -78,6 +78,7 @@ class DaggerConfig:
     follower options of :class:`model.closed_loop.runner.ClosedLoopConfig`, used by the collection rollouts
     and the probes alike (so the planner learns the states the follower it will be run with leads to);
     ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only);
+    ``lr``: the fine-tunings' peak learning rate (None: the checkpoint's training config's);
     ``procs``: fine-tuning processes -- DDP over local CPU processes of one torch thread each, as
     ``parksim train --procs`` (1: in this process; a fine-tuning on P processes averages P batches' gradients a
     step, so it is another training than the one-process one, chosen as part of the run's settings)."""
@@ -101,6 +102,7 @@ class DaggerConfig:
     anneal: bool = False
     slots: tuple = TRAIN_SLOTS
     procs: int = 1
+    lr: float | None = None
 
     def __post_init__(self) -> None:
         if (self.rounds < 1 or self.tasks_per_round < 1 or self.epochs_per_round < 1 or self.workers < 1
@@ -115,6 +117,8 @@ class DaggerConfig:
             raise UserError("--max-time must be a positive number of seconds")
         if self.seed < 0:
             raise UserError(f"--seed must be non-negative, got {self.seed}")
+        if self.lr is not None and not (math.isfinite(self.lr) and self.lr > 0):
+            raise UserError(f"--lr must be a positive number, got {self.lr:g}")
         from model.closed_loop.commitment import check_hold_ticks
 
         check_hold_ticks(self.direction_hold, "--direction-hold")
@@ -259,7 +263,7 @@ def finetune(checkpoint: str, union: Path, out: Path, r: int, cfg: DaggerConfig,
 
     ck = load_checkpoint(checkpoint)
     ecfg = ExperimentConfig.from_dict(ck["config"])
-    ecfg = with_overrides(ecfg, epochs=cfg.epochs_per_round, seed=ecfg.train.seed + r)
+    ecfg = with_overrides(ecfg, epochs=cfg.epochs_per_round, seed=ecfg.train.seed + r, lr=cfg.lr)
     resume = (out / "checkpoint_last.pt").exists()
     opts = dict(max_steps=cfg.max_steps, anneal_to_stop=cfg.anneal, resume=resume, cache_dir=cache_dir,
                 progress=progress, init_weights=None if resume else checkpoint)
@@ -341,7 +345,8 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         stored = json.loads(spath.read_text())
         # runs from before the follower options were settings drove the plain follower
         stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed", "anneal")},
-                            "slots": list(TRAIN_SLOTS), "procs": 1, "direction_hold": 0, **stored["dagger"]}
+                            "slots": list(TRAIN_SLOTS), "procs": 1, "direction_hold": 0, "lr": None,
+                            **stored["dagger"]}
         if stored != settings:
             diff = sorted(k for k in set(stored["dagger"]) | set(settings["dagger"])
                           if stored["dagger"].get(k) != settings["dagger"].get(k))

@@ -1,7 +1,7 @@
 """``parksim train``: train a planner from generated episodes.
 
     parksim train --data DIR --config NAME --out RUN [--epochs E] [--max-steps N] [--resume]
-                  [--batch-size B] [--loader-workers W] [--cache DIR] [--device auto|cpu|cuda[:N]] [--procs P]
+                  [--batch-size B] [--lr LR] [--loader-workers W] [--cache DIR] [--device auto|cpu|cuda[:N]] [--procs P]
                   [--threads T] [--seed S] [--quiet]
 
 NAME is ``PRESET[/VARIANT]`` (``model.configs``: presets paper, cpu, tiny; variants sunnyparking,
@@ -16,6 +16,7 @@ Registered through the ``parksim.commands`` entry point ``train = "model.trainin
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -37,6 +38,8 @@ def register(subparsers) -> None:
                    help="start from this checkpoint's (or shipped planner's, e.g. sunnyparking-cpu) weights: "
                         "fine-tuning, e.g. under a config with other targets; the network must be the same")
     p.add_argument("--batch-size", type=int, help="global batch size (default: the preset's)")
+    p.add_argument("--lr", type=float, help="peak learning rate of the schedule (default: the config's; a "
+                                            "fine-tuning from --init-weights usually takes a fraction of it)")
     add_loader_workers_arg(p, default=None, default_text="the preset's")
     p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
     add_device_arg(p, "training")
@@ -46,6 +49,12 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, help="training seed (default: the preset's)")
     add_quiet_arg(p)
     p.set_defaults(func=run)
+
+
+def check_lr(lr: float | None) -> None:
+    """``--lr``: a positive, finite learning rate (None: the config's)."""
+    if lr is not None and not (math.isfinite(lr) and lr > 0):
+        raise UserError(f"--lr must be a positive number, got {lr:g}")
 
 
 def resolve_config(name: str):
@@ -76,6 +85,7 @@ def run(args) -> int:
         v = getattr(args, flag)
         if v is not None and v < 1:
             raise UserError(f"--{flag.replace('_', '-')} must be at least 1")
+    check_lr(args.lr)
     if args.loader_workers is not None and args.loader_workers < 0:
         raise UserError("--loader-workers must be >= 0")
     if not Path(args.data).is_dir():
@@ -87,7 +97,7 @@ def run(args) -> int:
     if device and device.startswith("cuda") and not torch.cuda.is_available():
         raise UserError("--device cuda: no CUDA device here")
     cfg = with_overrides(resolve_config(args.config), epochs=args.epochs, batch_size=args.batch_size,
-                         num_workers=args.loader_workers, seed=args.seed)
+                         num_workers=args.loader_workers, seed=args.seed, lr=args.lr)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     cuda = (device or ("cuda" if torch.cuda.is_available() else "cpu")).startswith("cuda")
     init = None
