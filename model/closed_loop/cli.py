@@ -93,6 +93,11 @@ def register(subparsers) -> None:
                         "asked for it at N consecutive policy ticks, following the newest plan that went the held "
                         "way until then -- a planner switching between two modes tick by tick cannot rock the car "
                         "(default 0 = off; report it as its own row)")
+    p.add_argument("--rest-average", type=int, default=0, metavar="N",
+                   help="follower option: the plan's final rest is the mean of the rests planned in the same place "
+                        "(within 0.5 m and 15 deg) at the last N policy ticks, and its last run is bent to end there "
+                        "-- a planner whose end pose jitters from tick to tick parks at the mean, not at its last "
+                        "guess (default 0 = off; report it as its own row)")
     p.add_argument("--cusp-geometry", action="store_true",
                    help="follower option: a direction run also ends where its waypoints step back against it "
                         "along the planner's headings (a motion label lagging the geometry at a cusp); off by "
@@ -162,7 +167,8 @@ def handler(args: argparse.Namespace) -> int:
                            video_dir=args.video, device=_device(args), batch=args.batch,
                            stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry,
                            guard=args.guard, finish=args.finish, plan_speed=args.plan_speed,
-                           policy_hz=args.policy_hz, direction_hold=args.direction_hold)
+                           policy_hz=args.policy_hz, direction_hold=args.direction_hold,
+                           rest_average=args.rest_average)
     tasks = tasks_for(slots, spawns, seeds)
     from parksim.config import SimConfig
 

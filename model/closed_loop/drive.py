@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from datagen.driving.episode import motion_shots
-from model.closed_loop.commitment import commit_stop, hold_direction
+from model.closed_loop.commitment import average_rest, commit_stop, hold_direction
 from model.closed_loop.control import (
     MIN_PATH,
     LocalPlan,
@@ -128,9 +128,11 @@ class PlannerDriver:
 
     def __init__(self, planner, tracker: Tracker, period: int, vcfg, reach_tol: float, path_fit: str,
                  stop_commit: bool = False, cusp_geometry: bool = False, guard: bool = False,
-                 finisher: Finisher | None = None, plan_speed: bool = False, direction_hold: int = 0):
+                 finisher: Finisher | None = None, plan_speed: bool = False, direction_hold: int = 0,
+                 rest_average: int = 0):
         self.planner, self.tracker, self.period = planner, tracker, period
         self.direction_hold, self.held = int(direction_hold), None
+        self.rest_average, self.rests, self.ticks = int(rest_average), (), 0
         self.finisher = finisher
         self.vcfg, self.reach_tol, self.path_fit = vcfg, reach_tol, path_fit
         self.stop_commit, self.committed = bool(stop_commit), None
@@ -150,7 +152,7 @@ class PlannerDriver:
         """The driver with the follower settings of ``cfg`` (cusp rule, path fit, follower options; the
         ``finish`` option's :class:`~model.closed_loop.finish.Finisher`, made by the caller, who knows the task)."""
         return cls(planner, tracker, period, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry,
-                   cfg.guard, finisher, cfg.plan_speed, cfg.direction_hold)
+                   cfg.guard, finisher, cfg.plan_speed, cfg.direction_hold, cfg.rest_average)
 
     def act(self, obs: Observation) -> Follow | PolicyEnd:
         t0 = time.perf_counter()
@@ -174,6 +176,10 @@ class PlannerDriver:
             call_s += time.perf_counter() - t0
         self.call_s.append(call_s + (self.planner.render_s[-1] if self.cameras else 0.0))
         vs = obs.state.vehicle
+        self.ticks += 1
+        if self.rest_average > 1:
+            plan, self.rests = average_rest(plan, vs.pose, self.rests, self.rest_average, self.ticks,
+                                            self.plan_speed)
         seg = make_segment(plan, vs.pose, self.vcfg, self.reach_tol, self.path_fit,
                            cusp_geometry=self.cusp_geometry, plan_speed=self.plan_speed, gear=vs.gear.direction)
         if self.direction_hold > 1:

@@ -96,6 +96,9 @@ class ClosedLoopConfig:
     ``direction_hold``: the follower turns to the other direction of travel only once the plan has asked for
     it at this many consecutive ticks, and follows the newest segment that went the held way until then
     (:func:`model.closed_loop.commitment.hold_direction`; 0 = off, the default; a follower option, its own row);
+    ``rest_average``: the plan's final rest is the mean of the rests planned in the same place at the last
+    this many ticks, and its last run is bent to end there (:func:`model.closed_loop.commitment.average_rest`;
+    0 = off, the default; a follower option that uses the planner's own plans only, its own row);
     ``finish``: once the car stands within this many metres of the goal outside the success tolerance, the
     expert finishes the task (:mod:`model.closed_loop.finish`; 0 = off, the default; outside help, its own row);
     ``driver``: the datagen driver
@@ -120,6 +123,7 @@ class ClosedLoopConfig:
     guard: bool = False
     plan_speed: bool = True
     direction_hold: int = 0
+    rest_average: int = 0
     finish: float = 0.0
     driver: str = "steady"
     sim_preset: str = "default"
@@ -146,6 +150,7 @@ class ClosedLoopConfig:
         if not (isinstance(self.finish, (int, float)) and math.isfinite(self.finish) and self.finish >= 0):
             raise UserError(f"finish must be a distance >= 0 m (0 = off), got {self.finish!r}")
         check_hold_ticks(self.direction_hold)
+        check_hold_ticks(self.rest_average, "rest_average")
         tracking_profile(self.driver)  # an unknown driver is a UserError
         if self.path_fit not in FITS:
             raise UserError(f"path_fit must be one of {', '.join(FITS)}, got {self.path_fit!r}")
