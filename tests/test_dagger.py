@@ -43,8 +43,11 @@ def test_config_checks_and_beta_schedule():
     for bad in (-1, True, 2.0):
         with pytest.raises(UserError, match="--direction-hold"):
             L.DaggerConfig(direction_hold=bad)
-    lc = L.DaggerConfig(max_time=30.0, cusp_geometry=True).loop_config()  # the follower options reach the loop
+    with pytest.raises(UserError, match="--rest-average"):
+        L.DaggerConfig(rest_average=-3)
+    lc = L.DaggerConfig(max_time=30.0, cusp_geometry=True, rest_average=4).loop_config()  # the follower options reach the loop
     assert (lc.max_time, lc.cusp_geometry, lc.guard, lc.stop_commit, lc.compare_expert) == (30.0, True, False, False, False)
+    assert lc.rest_average == 4
 
 
 def test_round_tasks_are_training_tasks_with_fresh_seeds():

@@ -63,6 +63,9 @@ def register(subparsers) -> None:
     p.add_argument("--direction-hold", type=int, default=0, metavar="N",
                    help="follower option of `parksim closed-loop --direction-hold N` in the rollouts and probes "
                         "(default 0 = off)")
+    p.add_argument("--rest-average", type=int, default=0, metavar="N",
+                   help="follower option of `parksim closed-loop --rest-average N` in the rollouts and probes "
+                        "(default 0 = off)")
     p.add_argument("--plan-speed", action=argparse.BooleanOptionalAction, default=True,
                    help="the follower's reading of the plan's timing, as `parksim closed-loop --plan-speed`, in the "
                         "rollouts and probes (on by default; --no-plan-speed: the follower before it)")
@@ -91,7 +94,8 @@ def run(args) -> int:
                        max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers),
                        stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry, guard=args.guard,
                        plan_speed=args.plan_speed, anneal=args.anneal, slots=parse_slots(args.slots),
-                       procs=args.procs, direction_hold=args.direction_hold, lr=args.lr)
+                       procs=args.procs, direction_hold=args.direction_hold, lr=args.lr,
+                       rest_average=args.rest_average)
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
                          progress=not args.quiet, ray=args.ray)

@@ -74,7 +74,7 @@ class DaggerConfig:
     ``max_time`` [s]: the time limit of a collection rollout and of a probe; ``probe``: (slot, spawn)
     tasks at seed 100; ``driver``: the tracking profile (the expert's labels use it too); ``workers``:
     collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``, ``plan_speed`` (on by default),
-    ``direction_hold`` (0 = off): the
+    ``direction_hold``, ``rest_average`` (0 = off): the
     follower options of :class:`model.closed_loop.runner.ClosedLoopConfig`, used by the collection rollouts
     and the probes alike (so the planner learns the states the follower it will be run with leads to);
     ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only);
@@ -99,6 +99,7 @@ class DaggerConfig:
     guard: bool = False
     plan_speed: bool = True
     direction_hold: int = 0
+    rest_average: int = 0
     anneal: bool = False
     slots: tuple = TRAIN_SLOTS
     procs: int = 1
@@ -122,6 +123,7 @@ class DaggerConfig:
         from model.closed_loop.commitment import check_hold_ticks
 
         check_hold_ticks(self.direction_hold, "--direction-hold")
+        check_hold_ticks(self.rest_average, "--rest-average")
         object.__setattr__(self, "probe", tuple((str(s), int(j)) for s, j in self.probe))
         object.__setattr__(self, "slots", tuple(str(s) for s in self.slots))
         bad = [s for s in self.slots if s not in TRAIN_SLOTS]
@@ -135,7 +137,8 @@ class DaggerConfig:
 
         return ClosedLoopConfig(max_time=self.max_time, driver=self.driver, compare_expert=False,
                                 stop_commit=self.stop_commit, cusp_geometry=self.cusp_geometry, guard=self.guard,
-                                plan_speed=self.plan_speed, direction_hold=self.direction_hold)
+                                plan_speed=self.plan_speed, direction_hold=self.direction_hold,
+                                rest_average=self.rest_average)
 
     def beta(self, r: int) -> float:
         return float(self.beta0 * self.beta_decay ** r)
@@ -345,7 +348,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         stored = json.loads(spath.read_text())
         # runs from before the follower options were settings drove the plain follower
         stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed", "anneal")},
-                            "slots": list(TRAIN_SLOTS), "procs": 1, "direction_hold": 0, "lr": None,
+                            "slots": list(TRAIN_SLOTS), "procs": 1, "direction_hold": 0, "rest_average": 0, "lr": None,
                             **stored["dagger"]}
         if stored != settings:
             diff = sorted(k for k in set(stored["dagger"]) | set(settings["dagger"])
