@@ -118,9 +118,10 @@ class DaggerConfig:
             raise UserError("--max-time must be a positive number of seconds")
         if self.seed < 0:
             raise UserError(f"--seed must be non-negative, got {self.seed}")
-        if self.lr is not None and not (math.isfinite(self.lr) and self.lr > 0):
-            raise UserError(f"--lr must be a positive number, got {self.lr:g}")
         from model.closed_loop.commitment import check_hold_ticks
+        from model.configs import check_lr
+
+        check_lr(self.lr)
 
         check_hold_ticks(self.direction_hold, "--direction-hold")
         check_hold_ticks(self.rest_average, "--rest-average")
