@@ -481,15 +481,6 @@ def get_config(name: str) -> ExperimentConfig:
     return replace(cfg, name=name)
 
 
-def check_lr(lr: float | None) -> None:
-    """``--lr`` of ``parksim train`` and ``parksim dagger``: a positive, finite learning rate (None: the
-    config's); else a one-line UserError."""
-    if lr is not None and not (math.isfinite(lr) and lr > 0):
-        from parksim.errors import UserError
-
-        raise UserError(f"--lr must be a positive number, got {lr:g}")
-
-
 def with_overrides(cfg: ExperimentConfig, epochs: int | None = None, batch_size: int | None = None,
                    num_workers: int | None = None, seed: int | None = None,
                    lr: float | None = None) -> ExperimentConfig:

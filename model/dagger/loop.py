@@ -119,7 +119,7 @@ class DaggerConfig:
         if self.seed < 0:
             raise UserError(f"--seed must be non-negative, got {self.seed}")
         from model.closed_loop.commitment import check_hold_ticks
-        from model.configs import check_lr
+        from model.training.cli import check_lr
 
         check_lr(self.lr)
 

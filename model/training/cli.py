@@ -16,6 +16,7 @@ Registered through the ``parksim.commands`` entry point ``train = "model.trainin
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -50,6 +51,13 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def check_lr(lr: float | None) -> None:
+    """``--lr`` of ``parksim train`` and ``parksim dagger``: a positive, finite learning rate (None: the
+    config's); else a one-line UserError."""
+    if lr is not None and not (math.isfinite(lr) and lr > 0):
+        raise UserError(f"--lr must be a positive number, got {lr:g}")
+
+
 def resolve_config(name: str):
     """A named config, or one read from a JSON file."""
     from model.configs import ExperimentConfig, get_config
@@ -71,7 +79,7 @@ def resolve_config(name: str):
 def run(args) -> int:
     import torch
 
-    from model.configs import check_lr, with_overrides
+    from model.configs import with_overrides
     from model.training.train import train, train_processes
 
     for flag in ("epochs", "max_steps", "batch_size", "threads", "procs"):
