@@ -196,17 +196,14 @@ class TokenConfig:
 
 
 OUTPUT_FRAMES = ("base_link", "target", "blend")
-DECODES = ("argmax", "mean", "mode")
 
 
 @dataclass(frozen=True)
 class ModelConfig:
     """Network shape. ``kind``: ``yukui`` (SunnyParking / ParkingE2E-style token planners) or
     ``transfuser`` (GRU waypoint decoder). ``decode``: how a token planner turns each step's distribution
-    into a waypoint — ``argmax`` (the most likely bin), ``mean`` (the expected value over the value bins,
-    re-serialized as the next step's input) or ``mode`` (the expected value within ``decode_window`` bins either
-    side of the window that holds the most probability: the mean of the likeliest mode, so two modes -- reverse
-    into the slot, or pull forward -- are never averaged into a plan between them). ``target_encoding``: ``fourier`` (Fourier features + cross-domain
+    into a waypoint — ``argmax`` (the most likely bin) or ``mean`` (the expected value over the value bins,
+    re-serialized as the next step's input). ``target_encoding``: ``fourier`` (Fourier features + cross-domain
     fusion) or ``bev`` (a Gaussian target heatmap added to the BEV features). ``predict_heading``: the
     trajectory branch serializes (x, y, theta) instead of (x, y); ``motion_branch``: the YUKUI motion branch.
     ``output_frame``: the frame the trajectory branch's tokens are in -- ``base_link`` (the paper's: the car's
@@ -238,7 +235,6 @@ class ModelConfig:
     gru_hidden: int = 64
     dropout: float = 0.1
     decode: str = "mean"
-    decode_window: int = 8
     output_frame: str = "base_link"
 
     def __post_init__(self):
@@ -251,9 +247,7 @@ class ModelConfig:
         _check(min(self.traj_layers, self.fusion_layers) >= 1 and self.fourier_L >= 1, "bad layer counts")
         _check(not (self.motion_branch and self.kind != "yukui"), "the motion branch belongs to the yukui planner")
         _check(0 <= self.dropout < 1 and self.heatmap_sigma > 0, "bad dropout / heatmap sigma")
-        _check(self.decode in DECODES, f"unknown decode {self.decode!r} ({', '.join(DECODES)})")
-        _check(isinstance(self.decode_window, int) and self.decode_window >= 1,
-               f"decode_window must be a whole number of bins >= 1, got {self.decode_window!r}")
+        _check(self.decode in ("argmax", "mean"), f"unknown decode {self.decode!r} (argmax or mean)")
         _check(self.output_frame in OUTPUT_FRAMES, f"unknown output frame {self.output_frame!r} "
                                                    f"({' or '.join(OUTPUT_FRAMES)})")
         _check(self.output_frame == "base_link" or self.kind == "yukui", "only a token planner plans in the target frame")

@@ -67,26 +67,6 @@ def token_frames(output_frame: str, target: torch.Tensor, horizon: int) -> torch
     return target[:, None, :] * w[None, :, None]
 
 
-def mode_mean(p: torch.Tensor, bins: torch.Tensor, w: int) -> torch.Tensor:
-    """The expected value of the likeliest mode: p (..., K, N) probabilities over the N value bins of each of
-    K components, bins (K, N) the bins' values, w the half-width in bins. The window of 2 w + 1 bins that
-    holds the most probability (clipped at the range's ends; the first one on a tie) is the mode; the result
-    (..., K) is the probability-weighted mean of the bins in it. Row by row (cumulative sums and gathers, in
-    float64), so a row's value never depends on the rows beside it."""
-    n = p.shape[-1]
-    p = p.double()
-    zero = p.new_zeros(p.shape[:-1] + (1,))
-    mass = torch.cat([zero, p.cumsum(-1)], -1)  # (..., K, N + 1): mass[i] = p[:i].sum()
-    moment = torch.cat([zero, (p * bins.double()).cumsum(-1)], -1)
-    i = torch.arange(n, device=p.device)
-    lo, hi = (i - w).clamp(min=0), (i + w + 1).clamp(max=n)
-    centre = (mass[..., hi] - mass[..., lo]).argmax(-1, keepdim=True)  # (..., K, 1)
-    lo, hi = (centre - w).clamp(min=0), (centre + w + 1).clamp(max=n)
-    den = mass.gather(-1, hi) - mass.gather(-1, lo)
-    num = moment.gather(-1, hi) - moment.gather(-1, lo)
-    return (num / den)[..., 0].float()  # den > 0: the likeliest window holds at least (2w+1)/N of the mass
-
-
 class PerceptionTrunk(nn.Module):
     """images + geometry (+ target heatmap in BEV mode, + ego speed and gear with ``ego_inputs``) -> BEV
     tokens (B, H*W, d) and depth logits."""
@@ -120,7 +100,7 @@ class YukuiPlanner(nn.Module):
         self.predicts_heading = m.predict_heading
         self.has_motion = m.motion_branch
         self.k = 3 if m.predict_heading else 2
-        self.decode, self.decode_window = m.decode, m.decode_window
+        self.decode = m.decode
         self.output_frame = m.output_frame
         d = m.d_model
         self.trunk = PerceptionTrunk(cfg, target_heatmap=m.target_encoding == "bev")
@@ -162,13 +142,11 @@ class YukuiPlanner(nn.Module):
         """Greedy tokens (..., K) from logits (..., K, V). Whether the sequence ends is a yes / no decision of
         the x head: EOS when its probability exceeds that of all value bins together (an argmax over 1200
         bins plus EOS would pick EOS whenever the value mass is spread over more than a few bins); otherwise,
-        and for the other heads always, a value bin: the most likely one (``decode="argmax"``), the one
-        nearest to the expected value (``decode="mean"``) or to the expected value of the likeliest mode
-        (``decode="mode"``, :func:`mode_mean`). BOS and PAD are never predicted."""
+        and for the other heads always, a value bin: the most likely one (``decode="argmax"``) or the one
+        nearest to the expected value (``decode="mean"``). BOS and PAD are never predicted."""
         n = self.tok.n_bins
-        if self.decode in ("mean", "mode"):
-            p = logits[..., :n].float().softmax(-1)
-            ev = (p * self.bins).sum(-1) if self.decode == "mean" else mode_mean(p, self.bins, self.decode_window)
+        if self.decode == "mean":
+            ev = (logits[..., :n].float().softmax(-1) * self.bins).sum(-1)  # (..., K) expected values
             tok = torch.round((ev - self.bins[:, 0]) / (self.bins[:, -1] - self.bins[:, 0]) * (n - 1)).long()
             tok = tok.clamp(0, n - 1)
         else:
