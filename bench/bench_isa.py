@@ -21,6 +21,8 @@ import sys
 
 from bench_closed_loop import yardstick
 
+from model import ISA_VARS
+
 CHILD = r"""
 import json, sys, time
 import numpy as np, torch
@@ -60,7 +62,7 @@ print(json.dumps({"isa": torch.backends.cpu.get_cpu_capability(), "train_step_s"
 
 def run(native: bool, steps: int, calls: int, batch: int) -> dict:
     env = dict(os.environ)
-    for k in ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "MKL_ENABLE_INSTRUCTIONS", "PARKSIM_NATIVE_ISA"):
+    for k in (*ISA_VARS, "PARKSIM_NATIVE_ISA"):
         env.pop(k, None)
     if native:
         env["PARKSIM_NATIVE_ISA"] = "1"
