@@ -121,10 +121,10 @@ def register(subparsers) -> None:
                    help="datagen driver profile for the tracking controller and the expert's routes (default steady)")
     p.add_argument("--no-expert", action="store_true", help="do not drive the expert on each task for the "
                                                             "gear-shift comparison")
-    p.add_argument("--batch", type=int, default=8, metavar="N",
+    p.add_argument("--batch", type=int, default=16, metavar="N",
                    help="a trained planner's tasks one process drives at once, in lockstep, with one batched "
-                        "planner call per policy tick, the next task starting as one ends (default 8; 1: one task "
-                        "at a time). The results do not depend on it: a batched forward pass is used only where "
+                        "planner call per policy tick, the next task starting as one ends (default 16; 1: one "
+                        "task at a time). The results do not depend on it: a batched forward pass is used only where "
                         "it gives bit for bit the one-frame pass (SunnyParking and ParkingE2E-style: always), "
                         "else the frames run one by one. The expert and the oracle drive one task at a time")
     add_device_arg(p)
