@@ -249,6 +249,30 @@ def test_a_round_fine_tuned_on_two_processes(tiny, one_round, run_command):
         run_command(register, _argv(ckpt, data, root / "dagger_bad", "--procs", "0"))
 
 
+@pytest.mark.slow
+def test_resume_adds_rounds_to_a_finished_run(tiny, one_round, run_command):
+    """``--resume --rounds 2`` on a finished 1-round run keeps round 0 and runs round 1 from its weights;
+    fewer rounds than are finished is a user error, as is any other changed setting."""
+    import shutil
+
+    data, ckpt, root = tiny
+    out = root / "dagger_more"
+    shutil.copytree(one_round, out, symlinks=True)
+    argv = _argv(ckpt, data, out, "--resume")
+    argv[argv.index("--rounds") + 1] = "2"
+    with pytest.raises(UserError, match="other settings \\(max_time\\)"):
+        run_command(register, [*argv, "--max-time", "3"])
+    assert run_command(register, argv) == 0
+    rows = json.loads((out / "rounds.json").read_text())["rounds"]
+    assert [r["round"] for r in rows] == [0, 1] and rows[1]["beta"] == 0.25
+    assert rows[0] == json.loads((one_round / "rounds.json").read_text())["rounds"][0]
+    w0, w1 = _weights(one_round / "checkpoint_final.pt"), _weights(out / "checkpoint_final.pt")
+    assert any(not torch.equal(w0[k], w1[k]) for k in w0)  # the final checkpoint is round 1's
+    assert json.loads((out / "dagger.json").read_text())["dagger"]["rounds"] == 2
+    with pytest.raises(UserError, match="2 finished rounds"):
+        run_command(register, _argv(ckpt, data, out, "--resume"))
+
+
 def test_resume_without_a_run_is_a_user_error(tmp_path, run_command):
     with pytest.raises(UserError):
         run_command(register, ["dagger", "--checkpoint", tmp_path / "none.pt", "--data", tmp_path, "--out",

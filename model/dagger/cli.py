@@ -77,7 +77,9 @@ def register(subparsers) -> None:
                    help="fine-tuning processes: DDP over local CPU processes, as `parksim train --procs` (default "
                         "1: in this process); the rollouts and the fine-tuning take turns, so --workers 2 --procs 2 "
                         "keeps both cores of a 2-core machine busy throughout")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out (the same settings; --rounds may be raised to add rounds to a "
+                        "finished run)")
     add_quiet_arg(p)
     p.set_defaults(func=run)
 

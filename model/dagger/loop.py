@@ -22,7 +22,9 @@ Round ``r`` (0-based) of a run directory ``RUN``:
 
 ``RUN/dagger.json`` holds the run's settings; ``--resume`` checks them and continues at the first
 unfinished round, task (finished episodes are kept) or training (``train``'s own resume: the same
-weights as an uninterrupted run). Everything is a function of the seed and the inputs: the same seed
+weights as an uninterrupted run). ``--rounds`` alone may differ on resume, upwards: a finished run of 3
+rounds resumed with ``--rounds 5`` runs rounds 3 and 4 -- the same run as one of 5 rounds, since round
+``r`` depends on nothing but the seed, ``r`` and round ``r - 1``'s weights. Everything is a function of the seed and the inputs: the same seed
 gives the same episode bytes and, on the CPU, the same weights. ``RUN/checkpoint_final.pt`` is the last
 round's checkpoint.
 """
@@ -351,11 +353,18 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed", "anneal")},
                             "slots": list(TRAIN_SLOTS), "procs": 1, "direction_hold": 0, "rest_average": 0, "lr": None,
                             **stored["dagger"]}
-        if stored != settings:
+        # --rounds may grow: a finished run goes on with more rounds (round r is a function of the seed, r
+        # and round r-1's weights alone, so 3 rounds then 2 more are the 5 rounds of one run)
+        same = {**stored, "dagger": {**stored["dagger"], "rounds": cfg.rounds}}
+        if same != settings:
             diff = sorted(k for k in set(stored["dagger"]) | set(settings["dagger"])
-                          if stored["dagger"].get(k) != settings["dagger"].get(k))
+                          if k != "rounds" and stored["dagger"].get(k) != settings["dagger"].get(k))
             what = ", ".join(diff) or ", ".join(k for k in ("checkpoint", "data") if stored[k] != settings[k])
             raise UserError(f"--resume: {out} was started with other settings ({what}); use the same ones")
+        finished = sum(1 for r in range(stored["dagger"]["rounds"]) if (out / f"round_{r}" / "round.json").exists())
+        if cfg.rounds < finished:
+            raise UserError(f"--resume --rounds {cfg.rounds}: {out} has {finished} finished rounds; "
+                            f"pass --rounds {finished} or more")
     elif resume:
         raise UserError(f"--resume: no DAgger run in {out} (no dagger.json)")
     out.mkdir(parents=True, exist_ok=True)
