@@ -79,6 +79,26 @@ def test_round_tasks_on_chosen_slots():
     assert d["slots"] == ["8", "9"] and L.DaggerConfig(**{**d, "probe": ()}).slots == ("8", "9")
 
 
+def test_link_union_repeats_the_on_policy_episodes(tmp_path):
+    from model.data.dataset import find_episodes
+
+    data, rnd = tmp_path / "data", tmp_path / "round_0"
+    for d, names in ((data / "episodes", ("a.mcap", "b.mcap")), (rnd / "episodes", ("c.mcap",))):
+        d.mkdir(parents=True)
+        for n in names:
+            (d / n).write_bytes(n.encode())
+    assert L.link_union(data, [rnd], tmp_path / "u1") == 3
+    assert L.link_union(data, [rnd], tmp_path / "u3", repeat=3) == 5
+    links = find_episodes(tmp_path / "u3")
+    assert sorted(p.relative_to(tmp_path / "u3").parts[0] for p in links) == [
+        "base", "base", "round_0", "round_0_copy1", "round_0_copy2"]
+    assert {p.resolve() for p in links if p.name == "c.mcap"} == {(rnd / "episodes" / "c.mcap").resolve()}
+    assert L.DaggerConfig(onpolicy_repeat=4).to_dict()["onpolicy_repeat"] == 4
+    for bad in (0, -2, 1.5, True):
+        with pytest.raises(UserError, match="--onpolicy-repeat"):
+            L.DaggerConfig(onpolicy_repeat=bad)
+
+
 def test_dataset_seeds_from_episode_names(tmp_path):
     for name in (S.episode_name(0, "3", 12, 1001, "steady"), S.episode_name(1, "4", 2, 7, "hasty")):
         (tmp_path / "episodes").mkdir(exist_ok=True)

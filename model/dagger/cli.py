@@ -77,6 +77,9 @@ def register(subparsers) -> None:
                    help="fine-tuning processes: DDP over local CPU processes, as `parksim train --procs` (default "
                         "1: in this process); the rollouts and the fine-tuning take turns, so --workers 2 --procs 2 "
                         "keeps both cores of a 2-core machine busy throughout")
+    p.add_argument("--onpolicy-repeat", type=int, default=1, metavar="K",
+                   help="each on-policy episode counts K times in the fine-tunings (default 1: once, as a dataset "
+                        "episode); the collections are a few dozen episodes beside the dataset's hundreds")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out (the same settings; --rounds may be raised to add rounds to a "
                         "finished run)")
@@ -97,7 +100,7 @@ def run(args) -> int:
                        stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry, guard=args.guard,
                        plan_speed=args.plan_speed, anneal=args.anneal, slots=parse_slots(args.slots),
                        procs=args.procs, direction_hold=args.direction_hold, lr=args.lr,
-                       rest_average=args.rest_average)
+                       rest_average=args.rest_average, onpolicy_repeat=args.onpolicy_repeat)
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
                          progress=not args.quiet, ray=args.ray)

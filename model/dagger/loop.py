@@ -81,6 +81,9 @@ class DaggerConfig:
     and the probes alike (so the planner learns the states the follower it will be run with leads to);
     ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only);
     ``lr``: the fine-tunings' peak learning rate (None: the checkpoint's training config's);
+    ``onpolicy_repeat``: each on-policy episode counts this many times in a fine-tuning's union (1: once,
+    as a dataset episode does; the collections are a few dozen episodes beside the dataset's hundreds, so
+    K > 1 weights the states the planner's own driving reaches K times as high);
     ``procs``: fine-tuning processes -- DDP over local CPU processes of one torch thread each, as
     ``parksim train --procs`` (1: in this process; a fine-tuning on P processes averages P batches' gradients a
     step, so it is another training than the one-process one, chosen as part of the run's settings)."""
@@ -106,6 +109,7 @@ class DaggerConfig:
     slots: tuple = TRAIN_SLOTS
     procs: int = 1
     lr: float | None = None
+    onpolicy_repeat: int = 1
 
     def __post_init__(self) -> None:
         if (self.rounds < 1 or self.tasks_per_round < 1 or self.epochs_per_round < 1 or self.workers < 1
@@ -120,6 +124,9 @@ class DaggerConfig:
             raise UserError("--max-time must be a positive number of seconds")
         if self.seed < 0:
             raise UserError(f"--seed must be non-negative, got {self.seed}")
+        if isinstance(self.onpolicy_repeat, bool) or not isinstance(self.onpolicy_repeat, int) \
+                or self.onpolicy_repeat < 1:
+            raise UserError(f"--onpolicy-repeat must be a whole number of at least 1, got {self.onpolicy_repeat!r}")
         from model.closed_loop.commitment import check_hold_ticks
         from model.training.cli import check_lr
 
@@ -242,15 +249,19 @@ def collect_task(checkpoint: str, planner_name: str, task: tuple, i: int, r: int
     return row
 
 
-def link_union(data_dir: Path, round_dirs: list[Path], out: Path) -> int:
+def link_union(data_dir: Path, round_dirs: list[Path], out: Path, repeat: int = 1) -> int:
     """``out/base/...`` and ``out/round_<k>/...``: a symbolic link per episode of ``data_dir`` and of each
-    round's ``episodes`` (the loader does not descend into linked directories). Returns the link count."""
+    round's ``episodes`` (the loader does not descend into linked directories); with ``repeat`` K > 1 each
+    round's episodes are linked K times (``out/round_<k>``, ``out/round_<k>_copy1``, ...: the loader's cache
+    is keyed by the file a link resolves to, so the copies share one entry, and each copy is its own items
+    with its own target noise and reflection draws). Returns the link count."""
     from model.data.dataset import find_episodes
 
     if out.exists():
         shutil.rmtree(out)
     n = 0
-    for name, src in [("base", data_dir)] + [(d.name, d / "episodes") for d in round_dirs]:
+    for name, src in [("base", data_dir)] + [(d.name + (f"_copy{c}" if c else ""), d / "episodes")
+                                             for d in round_dirs for c in range(repeat)]:
         for p in find_episodes(src):
             dst = out / name / p.relative_to(src)
             dst.parent.mkdir(parents=True, exist_ok=True)
@@ -352,6 +363,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         # runs from before the follower options were settings drove the plain follower
         stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed", "anneal")},
                             "slots": list(TRAIN_SLOTS), "procs": 1, "direction_hold": 0, "rest_average": 0, "lr": None,
+                            "onpolicy_repeat": 1,
                             **stored["dagger"]}
         # --rounds may grow: a finished run goes on with more rounds (round r is a function of the seed, r
         # and round r-1's weights alone, so 3 rounds then 2 more are the 5 rounds of one run)
@@ -420,7 +432,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
             bar.close()
         rows = [json.loads((rdir / "collect" / (episode_file(i, t)[:-5] + ".json")).read_text())
                 for i, t in enumerate(tasks)]
-        n_links = link_union(data, [out / f"round_{k}" for k in range(r + 1)], rdir / "data")
+        n_links = link_union(data, [out / f"round_{k}" for k in range(r + 1)], rdir / "data", cfg.onpolicy_repeat)
         log(f"round {r}: {len(rows)} on-policy episodes, {sum(x['frames'] for x in rows)} frames; fine-tuning on "
             f"{n_links} episodes")
         summary = finetune(current, rdir / "data", rdir / "train", r, cfg, cache, progress, log)
