@@ -72,6 +72,21 @@ def test_split_selection_and_cache_reuse(npz_dir):
     assert again == train and os.stat(train[0].prefix + ".npz").st_mtime_ns == stamp
 
 
+def test_links_to_one_file_share_one_entry_made_once(npz_dir, monkeypatch):
+    import model.data.dataset as D
+
+    links = npz_dir / "links"
+    links.mkdir()
+    for k in range(3):
+        os.symlink(npz_dir / "ep0.npz", links / f"copy{k}.npz")
+    made = []
+    real = D._preprocess_job
+    monkeypatch.setattr(D, "_preprocess_job", lambda job: made.append(job[0]) or real(job))
+    eps = _cache(npz_dir).episodes([npz_dir / "ep0.npz", *sorted(links.glob("*.npz"))])
+    assert len(made) == 1 and len(eps) == 4  # one preprocessing, four episodes of the same samples
+    assert len({e.prefix for e in eps}) == 1 and len({e.source for e in eps}) == 4
+
+
 def test_cache_key_follows_preprocessing_config_and_schema(npz_dir):
     a = _cache(npz_dir)
     b = _cache(npz_dir, replace(CFG, data=replace(CFG.data, image_width=64, image_height=48)))

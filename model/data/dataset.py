@@ -215,7 +215,7 @@ class EpisodeCache:
                  ) -> list[CachedEpisode]:
         """Cache entries of ``paths`` (preprocessing the missing or stale ones), those of ``split`` only."""
         paths = [Path(p) for p in paths]
-        todo = [p for p in paths if not self._fresh(p)]
+        todo = list({p.resolve(): p for p in paths if not self._fresh(p)}.values())  # links to one file: once
         if todo:
             jobs = [(str(p), self._prefix(p), self.cfg, self.opener) for p in todo]
             bar = tqdm(total=len(jobs), desc="preprocess", unit="ep", disable=not progress)
