@@ -42,7 +42,7 @@ from parksim.config import SimConfig
 from parksim.rollout import Ending, EndRules, Rollout, RolloutState, run
 from parksim.sim import SimState, Simulator
 from parksim.tasks import Scene, Task, make_scene, require_valid, scenario_dict
-from parksim.vehicle import MOTION_THRESHOLD, Controls, Gear
+from parksim.vehicle import MOTION_THRESHOLD, Controls, Gear, VehicleState
 
 OUTCOMES = ("success", "collision", "timeout", "planner_failure")
 STATE_COLUMNS = ("x", "y", "yaw", "v", "steer", "accel", "yaw_rate")
@@ -167,8 +167,13 @@ def _driver_index(name: str) -> int:
 
 
 def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg: SimConfig | None = None,
-                ep: EpisodeConfig | None = None) -> EpisodeResult:
-    """Drive one episode (see the module docstring). ``task`` may be a prepared :class:`Scene`."""
+                ep: EpisodeConfig | None = None, start: VehicleState | None = None) -> EpisodeResult:
+    """Drive one episode (see the module docstring). ``task`` may be a prepared :class:`Scene`. ``start``:
+    the ego's state at t = 0 (its pose must be the scene's start pose); default at rest in P there, as
+    every dataset episode begins. A start that moves (``|v|`` above the motion threshold) is driven on:
+    the first plan prefers the direction of travel, and where its first segment goes that way in the
+    gear the car is in, the driver tracks it from the current speed (no shift, no reaction time); else it
+    brakes to a stop and shifts first (:class:`PhaseDriver`)."""
     t_wall = time.perf_counter()
     scene = task if isinstance(task, Scene) else make_scene(task, cfg or SimConfig())
     require_valid(scene)
@@ -186,7 +191,7 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
         rec.add(before.sim, c, before.info.clearance, before.info.collided, int(drv.phase), drv.plan_index)
 
     rollout = Rollout(sim, EndRules(max_time=ep.max_time, success=False), drv.period,
-                      state=sim.initial_state(Gear.P), on_physics=[record])
+                      state=sim.initial_state(Gear.P) if start is None else SimState(start), on_physics=[record])
     end = run(rollout, drv)
     st, info = end.sim, end.info
     last = Controls(0.0, 1.0, 0.0, Gear.P)  # the final hold

@@ -13,7 +13,9 @@ Per direction segment of its route the driver goes through the phases :class:`Ph
 A done segment leads to the next one, or -- stopped off the turning point, or at the path's end
 outside the success tolerance -- to a re-plan from where the car stands (:class:`ReplanRule`); a
 final stop inside the tolerance leads to ``PARK``: shift to P and hold ``park_hold`` seconds, then
-the driver reports ``success``. It ends the episode itself (:class:`parksim.rollout.PolicyEnd`) with
+the driver reports ``success``. An episode that starts in motion (a DAgger label from a moving state)
+begins in ``DRIVE`` where the first segment goes the way the car moves in its gear, else in ``SHIFT``
+(braking to a stop first). It ends the episode itself (:class:`parksim.rollout.PolicyEnd`) with
 ``planner_failure`` when a plan fails and ``timeout`` when no correction is left.
 """
 
@@ -33,7 +35,7 @@ from datagen.planning.scenario import Scenario
 from parksim.geometry import clamp
 from parksim.rollout import Observation, PolicyEnd
 from parksim.sim import SimState
-from parksim.vehicle import Controls, Gear
+from parksim.vehicle import MOTION_THRESHOLD, Controls, Gear
 
 
 class Phase(enum.IntEnum):
@@ -143,11 +145,16 @@ class PhaseDriver:
         st = obs.state
         prof, vcfg, dt, rng = self.prof, self.vcfg, self.dt, self.rng
         if self.hands is None:  # the first call: plan the route
-            res = self._plan(st, 0, "start")
+            v0 = st.vehicle.v
+            moving = abs(v0) > MOTION_THRESHOLD  # a start in motion (a DAgger label): drive on where it can
+            d0 = (1 if v0 > 0 else -1) if moving else 0
+            res = self._plan(st, d0, "start")
             if not res.success:
                 return PolicyEnd("planner_failure", f"initial plan: {res.reason}")
-            self.hands = Hands(steer=st.vehicle.steer, brake=1.0)
+            self.hands = Hands(steer=st.vehicle.steer, brake=0.0 if moving else 1.0)
             self._begin_segment(st)
+            if moving and self._dir == d0 and st.vehicle.gear == self._gear:
+                self.phase, self._t_phase = Phase.DRIVE, 0.0
         vs = st.vehicle
         while self.phase != Phase.PARK:
             delta, s, self._row, _, _ = steer_target(vs, self._ref, self._row, prof, vcfg)

@@ -48,6 +48,7 @@ from parksim.errors import UserError
 from parksim.geometry import pose_to_frame, wrap_angle_f
 from parksim.rollout import Observation
 from parksim.tasks import Pose, Scene, success_errors, success_from_errors
+from parksim.vehicle import Gear, VehicleState
 
 ORACLE = "oracle"
 HORIZON = 30  # waypoints of the model's output (the training targets)
@@ -114,11 +115,17 @@ def is_oracle(checkpoint: str) -> bool:
 
 # ---------------------------------------------------------------------------------------------- labels
 def expert_episode_from(scene: Scene, pose, profile: DriverProfile, seed: int,
-                        ep: EpisodeConfig | None = None) -> EpisodeResult:
+                        ep: EpisodeConfig | None = None, motion: tuple | None = None) -> EpisodeResult:
     """The expert (datagen driver + planner, :func:`datagen.driving.episode.run_episode`) driving
-    ``scene`` from rear-axle ``pose`` (3,) in ``map``, starting at rest, in a scratch simulation."""
+    ``scene`` from rear-axle ``pose`` (3,) in ``map``, in a scratch simulation: at rest in P, or with
+    ``motion = (v [m/s, signed], steer [rad], gear)`` in that motion (the car's own state: the expert drives
+    on from its speed where its plan goes the way the car moves, else brakes and shifts first)."""
     x, y, yaw = (float(v) for v in pose)
-    return run_episode(dataclasses.replace(scene, start=Pose(x, y, yaw)), profile, int(seed), ep=ep)
+    start = None
+    if motion is not None:
+        v, steer, gear = motion
+        start = VehicleState(x, y, yaw, v=float(v), steer=float(steer), gear=Gear(int(gear)))
+    return run_episode(dataclasses.replace(scene, start=Pose(x, y, yaw)), profile, int(seed), ep=ep, start=start)
 
 
 def future_from_episode(res: EpisodeResult, step: int, pose, horizon: int = HORIZON,
@@ -148,9 +155,10 @@ def future_from_episode(res: EpisodeResult, step: int, pose, horizon: int = HORI
 
 
 def expert_targets(scene: Scene, pose, profile: DriverProfile, seed: int, horizon: int = HORIZON,
-                   ep: EpisodeConfig | None = None) -> FutureTargets:
-    """The expert's future from rear-axle ``pose`` (map) at rest, as a training target (DAgger's label)."""
-    return future_from_episode(expert_episode_from(scene, pose, profile, seed, ep), 0, pose, horizon)
+                   ep: EpisodeConfig | None = None, motion: tuple | None = None) -> FutureTargets:
+    """The expert's future from rear-axle ``pose`` (map), at rest or in ``motion`` ((v, steer, gear), see
+    :func:`expert_episode_from`), as a training target (DAgger's label)."""
+    return future_from_episode(expert_episode_from(scene, pose, profile, seed, ep, motion), 0, pose, horizon)
 
 
 def driving_motion(motion: np.ndarray, valid: np.ndarray, current: int = 0) -> np.ndarray:

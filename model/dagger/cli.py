@@ -80,6 +80,9 @@ def register(subparsers) -> None:
     p.add_argument("--onpolicy-repeat", type=int, default=1, metavar="K",
                    help="each on-policy episode counts K times in the fine-tunings (default 1: once, as a dataset "
                         "episode); the collections are a few dozen episodes beside the dataset's hundreds")
+    p.add_argument("--rest-labels", action="store_true",
+                   help="label every state with the expert starting at rest (the runs before 2026-12-24); by "
+                        "default a moving car's label is the expert driving on from its speed, steer and gear")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out (the same settings; --rounds may be raised to add rounds to a "
                         "finished run)")
@@ -100,7 +103,8 @@ def run(args) -> int:
                        stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry, guard=args.guard,
                        plan_speed=args.plan_speed, anneal=args.anneal, slots=parse_slots(args.slots),
                        procs=args.procs, direction_hold=args.direction_hold, lr=args.lr,
-                       rest_average=args.rest_average, onpolicy_repeat=args.onpolicy_repeat)
+                       rest_average=args.rest_average, onpolicy_repeat=args.onpolicy_repeat,
+                       moving_labels=not args.rest_labels)
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
                          progress=not args.quiet, ray=args.ray)

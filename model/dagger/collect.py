@@ -43,6 +43,7 @@ from parksim.errors import InvalidSpawn
 from parksim.rollout import Ending, EndRules, Observation, Rollout, run
 from parksim.sim import Simulator
 from parksim.tasks import Scene
+from parksim.vehicle import MOTION_THRESHOLD
 
 NEAR_1S = 5  # waypoints of the first second at 5 Hz (l2_1s_m, as model.evaluation.metrics)
 
@@ -138,12 +139,21 @@ def no_label() -> FutureTargets:
     return FutureTargets(np.zeros((HORIZON, 3), np.float32), np.zeros(HORIZON, np.int8), np.zeros(HORIZON, bool))
 
 
-def safe_expert_targets(scene: Scene, pose, profile: DriverProfile, seed: int) -> FutureTargets:
-    """:func:`expert_targets`, with a state the expert cannot start from (a footprint in contact, no
-    plan) labelled as nothing valid: such a state makes no sample. A wrapper here, so the oracle module
-    stays as it is."""
+def label_motion(vs) -> tuple | None:
+    """The motion a label starts in: ``(v, steer, gear)`` of a car that moves (``|v|`` above the motion
+    threshold), None at rest (the expert then starts at rest in P, as every dataset episode does). A label
+    from rest for a moving car begins with the expert's standing start -- its first waypoint ~1 cm ahead
+    at any speed, against ``v * 0.2 s`` in the dataset -- and teaches the planner to slow down and stand."""
+    return (float(vs.v), float(vs.steer), int(vs.gear)) if abs(vs.v) > MOTION_THRESHOLD else None
+
+
+def safe_expert_targets(scene: Scene, pose, profile: DriverProfile, seed: int, motion: tuple | None = None
+                        ) -> FutureTargets:
+    """:func:`expert_targets` (from rest, or in ``motion``: :func:`label_motion`), with a state the expert
+    cannot start from (a footprint in contact, no plan) labelled as nothing valid: such a state makes no
+    sample. A wrapper here, so the oracle module stays as it is."""
     try:
-        return expert_targets(scene, pose, profile, seed)
+        return expert_targets(scene, pose, profile, seed, motion=motion)
     except (InvalidSpawn, ExpertPlanningFailed):
         return no_label()
 
@@ -151,19 +161,21 @@ def safe_expert_targets(scene: Scene, pose, profile: DriverProfile, seed: int) -
 class MixedPolicy:
     """The planner with the expert in the loop (see the module docstring); a closed-loop planner
     (``plan(obs) -> LocalPlan``, ``cameras = True``, ``render(pose)``) for :class:`PlannerDriver`.
-    ``rng``: the mixing draws; ``label_seed``: the expert's driver seed for every label; ``label_stride``:
+    ``rng``: the mixing draws; ``label_seed``: the expert's driver seed for every label; ``moving_labels``: :func:`label_motion`
+    starts a moving car's label in its motion; ``label_stride``:
     label tick k when k % label_stride == 0 or the expert acts there (the others get an empty label)."""
 
     cameras = True
 
     def __init__(self, planner, scene: Scene, beta: float, rng: np.random.Generator, label_seed: int,
-                 profile: DriverProfile, rec: Recording, label_stride: int = 1):
+                 profile: DriverProfile, rec: Recording, label_stride: int = 1, moving_labels: bool = True):
         from model.closed_loop.runner import ModelPolicy
 
         self.model = ModelPolicy(planner, scene)
         self.scene, self.beta, self.rng, self.label_seed, self.profile, self.rec = \
             scene, float(beta), rng, int(label_seed), profile, rec
         self.label_stride = max(1, int(label_stride))
+        self.moving_labels = bool(moving_labels)
         self.name = f"dagger[{planner.name}]"
         self.render_s = self.model.render_s
         self.calibration = self.model.calibration  # the cameras' (the follower's guard senses with them)
@@ -179,7 +191,8 @@ class MixedPolicy:
         pred = self.model.predict(self.model.frame(obs))  # a standing car's repeated frame: the last prediction
         u = self.rng.random()  # drawn every tick, so the draws do not depend on the labels
         if u < self.beta or len(self.rec.ticks) % self.label_stride == 0:
-            label = safe_expert_targets(self.scene, pose, self.profile, self.label_seed)
+            label = safe_expert_targets(self.scene, pose, self.profile, self.label_seed,
+                                        label_motion(vs) if self.moving_labels else None)
         else:  # a tick that makes no sample and where the planner acts: no expert solve
             label = no_label()
         expert = bool(u < self.beta and label.valid[0])
@@ -198,11 +211,13 @@ class MixedPolicy:
         self.model.close()
 
 
-def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, mix_seed, label_seed: int
-                    ) -> Recording:
+def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, mix_seed, label_seed: int,
+                    moving_labels: bool = True) -> Recording:
     """Drive ``scene`` with the planner and the expert mixed at ``beta`` (see the module docstring), on the
     loop of :func:`model.closed_loop.runner.drive` (same tracker seed rule, ending rules and outcomes);
-    ``mix_seed``: the mixing generator's seed (a sequence of ints). Returns the :class:`Recording`."""
+    ``mix_seed``: the mixing generator's seed (a sequence of ints); ``moving_labels``: a moving car's label
+    starts in its motion (:func:`label_motion`; False: every label from rest, the runs before 2026-12-24).
+    Returns the :class:`Recording`."""
     sim = Simulator(scene)
     scfg = scene.config
     vcfg, dt = scfg.vehicle, scfg.physics_dt
@@ -218,7 +233,7 @@ def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, m
     rec.throttle.append(0.0)
     rec.gear.append(int(vs0.gear))
     policy = MixedPolicy(planner, scene, beta, np.random.default_rng(list(mix_seed)), label_seed, prof, rec,
-                         label_stride=planner.cfg.data.frame_stride)
+                         label_stride=planner.cfg.data.frame_stride, moving_labels=moving_labels)
     tracker = Tracker(TrackerState(gear=vs0.gear), prof, vcfg, dt, rng, cfg.shift_pause)
     driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg)
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
@@ -258,6 +273,7 @@ class OnPolicyInfo:
     driver: str
     sim_preset: str = "default"
     record_hz: float = 5.0
+    moving_labels: bool = True
 
 
 def write_on_policy_episode(path, scene: Scene, rec: Recording, info: OnPolicyInfo) -> int:
@@ -296,7 +312,9 @@ def write_on_policy_episode(path, scene: Scene, rec: Recording, info: OnPolicyIn
     config = {"sim": scene.config.to_dict(), "sim_preset": info.sim_preset, "record_hz": info.record_hz,
               "driver_profile": asdict(tracking_profile(info.driver)), "checkpoint": info.checkpoint,
               "labelled_frames": int(len(labelled)), "expert_ticks": int(sum(tk.expert_acted for tk in rec.ticks)),
-              "label": "model.closed_loop.oracle.expert_targets(scene, pose, tracking_profile(driver), label_seed)"}
+              "label": "model.closed_loop.oracle.expert_targets(scene, pose, tracking_profile(driver), label_seed"
+                       + (", motion=model.dagger.collect.label_motion(vehicle))" if info.moving_labels else ")"),
+              "label_start": "motion" if info.moving_labels else "rest"}
     meta = {"episode_id": info.episode_id, "task": tid, "slot": task.slot, "spawn": task.spawn, "seed": task.seed,
             "reverse_in": task.reverse_in, "driver": info.driver, "shots": stats.shots,
             "gear_shifts": stats.gear_shifts, "config": config, "schema_version": S.SCHEMA_VERSION,

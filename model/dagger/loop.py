@@ -83,7 +83,10 @@ class DaggerConfig:
     ``lr``: the fine-tunings' peak learning rate (None: the checkpoint's training config's);
     ``onpolicy_repeat``: each on-policy episode counts this many times in a fine-tuning's union (1: once,
     as a dataset episode does; the collections are a few dozen episodes beside the dataset's hundreds, so
-    K > 1 weights the states the planner's own driving reaches K times as high);
+    K > 1 weights the states the planner's own driving reaches K times as high); ``moving_labels`` (on by
+    default): a moving car's label is the expert driving on from its speed, steer and gear
+    (:func:`model.dagger.collect.label_motion`); off: every label from rest, as every run before
+    2026-12-24 -- whose labels' first waypoint lay ~1 cm ahead at any speed, which taught standing;
     ``procs``: fine-tuning processes -- DDP over local CPU processes of one torch thread each, as
     ``parksim train --procs`` (1: in this process; a fine-tuning on P processes averages P batches' gradients a
     step, so it is another training than the one-process one, chosen as part of the run's settings)."""
@@ -110,6 +113,7 @@ class DaggerConfig:
     procs: int = 1
     lr: float | None = None
     onpolicy_repeat: int = 1
+    moving_labels: bool = True
 
     def __post_init__(self) -> None:
         if (self.rounds < 1 or self.tasks_per_round < 1 or self.epochs_per_round < 1 or self.workers < 1
@@ -236,10 +240,11 @@ def collect_task(checkpoint: str, planner_name: str, task: tuple, i: int, r: int
     t = Task(*task)
     scene = make_scene(t, ccfg.sim)
     planner = _planner(checkpoint, "cpu")
-    rec = collect_episode(scene, planner, ccfg, beta, [cfg.seed, r, i, 1], t.seed)
+    rec = collect_episode(scene, planner, ccfg, beta, [cfg.seed, r, i, 1], t.seed, cfg.moving_labels)
     name = episode_file(i, t)
     frames = write_on_policy_episode(Path(episodes_dir) / name, scene, rec,
-                                     OnPolicyInfo(name[:-5], r, beta, t.seed, planner_name, cfg.driver))
+                                     OnPolicyInfo(name[:-5], r, beta, t.seed, planner_name, cfg.driver,
+                                                  moving_labels=cfg.moving_labels))
     l2 = rec.l2_1s()
     moving, stands = rec.false_stands()
     row = {"moving": moving, "false_stands": stands, "episode": name, "slot": t.slot, "spawn": t.spawn, "seed": t.seed, "outcome": rec.outcome,
@@ -363,7 +368,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         # runs from before the follower options were settings drove the plain follower
         stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed", "anneal")},
                             "slots": list(TRAIN_SLOTS), "procs": 1, "direction_hold": 0, "rest_average": 0, "lr": None,
-                            "onpolicy_repeat": 1,
+                            "onpolicy_repeat": 1, "moving_labels": False,
                             **stored["dagger"]}
         # --rounds may grow: a finished run goes on with more rounds (round r is a function of the seed, r
         # and round r-1's weights alone, so 3 rounds then 2 more are the 5 rounds of one run)
