@@ -53,6 +53,34 @@ def test_future_from_episode_is_the_dataset_target():
         np.testing.assert_array_equal(got.valid, want.valid)
 
 
+def test_a_label_from_a_moving_state_drives_on_at_its_speed():
+    """DAgger's label of a moving car (``expert_targets(..., motion=(v, steer, gear))``) starts at the car's
+    speed: from a state of the expert's own episode, its first waypoints lie where the episode went next (the
+    car covers ~v * 0.2 s per waypoint), where the label from rest stands for the first waypoints (the
+    standing start: shift, reaction, accelerating from 0). At rest, ``motion=None`` is the label of before."""
+    from model.closed_loop.oracle import expert_episode_from, expert_targets
+    from model.dagger.collect import label_motion
+    from parksim.vehicle import VehicleState
+
+    scene = make_scene(Task("3", 16, 100))
+    prof = tracking_profile()
+    res = expert_episode_from(scene, scene.start.as_array(), prof, 100)
+    v = res.state[:, 3]
+    k = int(np.argmax(np.abs(v) > 1.0)) + 40  # cruising, forward
+    st, gear = res.state[k], int(res.gear[k])
+    assert st[3] > 1.5
+    rest = expert_targets(scene, st[:3], prof, 100)
+    moving = expert_targets(scene, st[:3], prof, 100, motion=(st[3], st[4], gear))
+    step = int(round(1.0 / res.dt / 5.0))  # physics steps per 5 Hz waypoint
+    own = np.hypot(*(res.state[k + step, :2] - st[:2]))
+    assert abs(np.hypot(*moving.waypoints[0, :2]) - own) < 0.05 and own > 0.2 * 1.5 * 0.9
+    assert np.hypot(*rest.waypoints[0, :2]) < 0.02  # from rest: still standing 0.2 s on
+    assert moving.valid.all() and (moving.motion[:5] == 1).all()
+    # a car at rest is labelled from rest, as before the option; a moving one carries its motion
+    assert label_motion(VehicleState(0.0, 0.0, 0.0, v=0.01)) is None
+    assert label_motion(VehicleState(0.0, 0.0, 0.0, v=-1.2, steer=0.1, gear=gear)) == (-1.2, 0.1, gear)
+
+
 def _plan(xs, motion):
     xs = np.asarray(xs, float)
     return LocalPlan(np.column_stack([xs, np.zeros_like(xs), np.full_like(xs, np.nan)]), np.asarray(motion, np.int8))

@@ -151,6 +151,8 @@ def _weights(path: Path) -> dict:
 def test_one_round_episodes_labels_checkpoint_table(tiny, one_round):
     from model.closed_loop.control import tracking_profile
     from model.closed_loop.oracle import expert_targets
+    from model.dagger.collect import label_motion
+    from parksim.vehicle import Gear, VehicleState
     from model.configs import ExperimentConfig
     from model.data.dataset import EpisodeDataset, load_split
     from model.predict import Planner, load_checkpoint
@@ -166,7 +168,7 @@ def test_one_round_episodes_labels_checkpoint_table(tiny, one_round):
         n_img = sum(1 for fr in ep.frames(images=True, depth=False) if set(fr.rgb) == set(S.CAMERAS))
     assert md["schema_version"] == S.SCHEMA_VERSION == "2.1.0"
     assert md["source"] == S.SOURCE_ON_POLICY and md["dagger_round"] == 0 and md["dagger_beta"] == 0.5
-    assert md["split"] == "train" and md["record_hz"] == 5.0
+    assert md["split"] == "train" and md["record_hz"] == 5.0 and md["config"]["label_start"] == "motion"
     assert md["slot"] in L.TRAIN_SLOTS and md["seed"] >= L.SEED_LO and md["seed"] == md["label_seed"]
     n = len(tl)
     assert n == 10 == n_img  # 2 s at 5 Hz, the four cameras every frame
@@ -178,7 +180,9 @@ def test_one_round_episodes_labels_checkpoint_table(tiny, one_round):
     scene = make_scene(Task(md["slot"], md["spawn"], md["seed"]))
     prof = tracking_profile(md["driver"])
     for k in (0, n // 2, n - 1):
-        again = expert_targets(scene, tl.pose[k], prof, md["label_seed"])
+        # (a moving car's label starts in its motion: the recorded speed, road-wheel angle and gear)
+        motion = label_motion(VehicleState(*tl.pose[k], v=tl.speed[k], steer=tl.steer[k], gear=Gear(tl.gear[k])))
+        again = expert_targets(scene, tl.pose[k], prof, md["label_seed"], motion=motion)
         np.testing.assert_allclose(fut.waypoints[k], again.waypoints, atol=1e-6)
         np.testing.assert_array_equal(fut.motion[k], again.motion)
         np.testing.assert_array_equal(fut.valid[k], again.valid)
