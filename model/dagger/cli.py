@@ -2,7 +2,8 @@
 
     parksim dagger --checkpoint CKPT --data DIR --out RUN [--rounds R] [--tasks-per-round N]
                    [--beta B0[,DECAY]] [--epochs-per-round E] [--lr LR] [--max-steps N] [--max-time S]
-                   [--probe 0,5,H3:16] [--workers W] [--procs P] [--cache DIR] [--seed S] [--resume] [--quiet]
+                   [--probe 0,5,H3:16] [--workers W] [--procs P] [--onpolicy-repeat K] [--rest-labels]
+                   [--cache DIR] [--seed S] [--resume] [--quiet]
 
 See :mod:`model.dagger.loop`. Prints the per-round table (also in ``RUN/rounds.json``). Registered
 through the ``parksim.commands`` entry point ``dagger = "model.dagger.cli:register"``.
