@@ -151,12 +151,12 @@ def _weights(path: Path) -> dict:
 def test_one_round_episodes_labels_checkpoint_table(tiny, one_round):
     from model.closed_loop.control import tracking_profile
     from model.closed_loop.oracle import expert_targets
-    from model.dagger.collect import label_motion
-    from parksim.vehicle import Gear, VehicleState
     from model.configs import ExperimentConfig
+    from model.dagger.collect import label_motion
     from model.data.dataset import EpisodeDataset, load_split
     from model.predict import Planner, load_checkpoint
     from parksim.tasks import Task, make_scene
+    from parksim.vehicle import Gear, VehicleState
 
     data, ckpt, root = tiny
     out = one_round
