@@ -76,6 +76,8 @@ def test_a_label_from_a_moving_state_drives_on_at_its_speed():
     assert abs(np.hypot(*moving.waypoints[0, :2]) - own) < 0.05 and own > 0.2 * 1.5 * 0.9
     assert np.hypot(*rest.waypoints[0, :2]) < 0.02  # from rest: still standing 0.2 s on
     assert moving.valid.all() and (moving.motion[:5] == 1).all()
+    with pytest.raises(ValueError, match="start pose"):  # a start state elsewhere than the scene's start
+        run_episode(scene, prof, 100, start=VehicleState(st[0] + 1.0, st[1], st[2], v=st[3], gear=gear))
     # a car at rest is labelled from rest, as before the option; a moving one carries its motion
     assert label_motion(VehicleState(0.0, 0.0, 0.0, v=0.01)) is None
     assert label_motion(VehicleState(0.0, 0.0, 0.0, v=-1.2, steer=0.1, gear=gear)) == (-1.2, 0.1, gear)

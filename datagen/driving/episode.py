@@ -178,6 +178,9 @@ def run_episode(task: Task | Scene, driver: DriverProfile | str, seed: int, cfg:
     scene = task if isinstance(task, Scene) else make_scene(task, cfg or SimConfig())
     require_valid(scene)
     cfg = scene.config
+    if start is not None and (start.x, start.y, start.yaw) != (scene.start.x, scene.start.y, scene.start.yaw):
+        raise ValueError(f"run_episode: start state at ({start.x:.3f}, {start.y:.3f}, {start.yaw:.3f}), not at "
+                         f"the scene's start pose ({scene.start.x:.3f}, {scene.start.y:.3f}, {scene.start.yaw:.3f})")
     ep = ep or EpisodeConfig()
     base = get_profile(driver) if isinstance(driver, str) else driver
     rng = np.random.default_rng([int(seed), scene.slot.index, scene.task.spawn, _driver_index(base.name)])

@@ -24,8 +24,8 @@ Round ``r`` (0-based) of a run directory ``RUN``:
 unfinished round, task (finished episodes are kept) or training (``train``'s own resume: the same
 weights as an uninterrupted run). ``--rounds`` alone may differ on resume, upwards: a finished run of 3
 rounds resumed with ``--rounds 5`` runs rounds 3 and 4 -- the same run as one of 5 rounds, since round
-``r`` depends on nothing but the seed, ``r`` and round ``r - 1``'s weights. Everything is a function of the seed and the inputs: the same seed
-gives the same episode bytes and, on the CPU, the same weights. ``RUN/checkpoint_final.pt`` is the last
+``r`` depends on nothing but the seed, ``r`` and round ``r - 1``'s weights. Everything is a function of
+the seed and the inputs: the same seed gives the same episode bytes and, on the CPU, the same weights. ``RUN/checkpoint_final.pt`` is the last
 round's checkpoint.
 """
 
