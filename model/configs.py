@@ -14,7 +14,9 @@ A named configuration is ``PRESET`` or ``PRESET/VARIANT``:
   noise below the success tolerance everywhere (:data:`EXACT_TARGET_NOISE`), not only near the goal, so
   the planner learns to reach the target it is given; ``closed_loop_mirror`` / ``closed_loop_reflect``: that
   mirrored half the time / every left target planned as its reflection, and ``closed_loop_goal``: the
-  reflect variant with the trajectory tokens in the target's frame (``ModelConfig.output_frame``). Every
+  reflect variant with the trajectory tokens in the target's frame (``ModelConfig.output_frame``), and
+  ``closed_loop_speeddrop``: the reflect variant with moving samples shown at speed 0
+  (``DataConfig.speed_dropout``). Every
   option is off by default, which is the
   paper-faithful configuration every other variant keeps.
 
@@ -70,6 +72,12 @@ class DataConfig:
       reflected, in training, in evaluation and at inference (:meth:`model.predict.Planner.predict_frames`
       reflects the frame, plans, and reflects the plan back), so the network only ever plans into a slot on
       its right. Needs a mirror-symmetric rig, as ``mirror_prob``.
+    * ``speed_dropout`` p (with ``ego_inputs``): a training sample of a moving car (speed magnitude above
+      :data:`parksim.vehicle.MOTION_THRESHOLD`) is shown speed 0 with probability p, its gear and label
+      kept. In the expert's episodes a car stands only at a cusp or in the goal -- 98 % of its standing
+      frames away from the goal turn around next -- so a planner fed its speed learns "stopped, so turn
+      back", and rocks wherever the follower stops it short (docs/results.md, session 19); this shows it
+      standing states that drive on. Inputs only; the cache is shared.
     """
 
     image_width: int = 128
@@ -91,6 +99,7 @@ class DataConfig:
     drop_pauses: bool = False
     mirror_prob: float = 0.0
     reflect_left: bool = False
+    speed_dropout: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "cameras", tuple(self.cameras))
@@ -100,6 +109,8 @@ class DataConfig:
         _check(isinstance(self.drop_pauses, bool), "drop_pauses must be a bool")
         _check(0.0 <= self.mirror_prob <= 1.0, "mirror_prob must be in [0, 1]")
         _check(isinstance(self.reflect_left, bool), "reflect_left must be a bool")
+        _check(0.0 <= self.speed_dropout <= 1.0, "speed_dropout must be in [0, 1]")
+        _check(self.speed_dropout == 0.0 or self.ego_inputs, "speed_dropout needs ego_inputs (the speed input)")
         _check(not (self.reflect_left and self.mirror_prob > 0),
                "reflect_left and mirror_prob exclude each other (reflect_left decides every reflection)")
         _check(self.goal_noise_radius >= 0 and self.goal_noise_xy >= 0 and self.goal_noise_yaw >= 0,
@@ -429,12 +440,18 @@ MIRROR_PROB = 0.5
 # the planner's plans end 0.2-0.3 m and ~2 deg off the target it is given (docs/results.md, session 14)
 # closed_loop_blend: closed_loop_reflect with waypoint i's tokens in a frame (i + 1) / Q of the way from the car
 # to the target: the target frame's end without its coarse near waypoints (docs/results.md, session 15)
+# closed_loop_speeddrop: closed_loop_reflect with moving samples shown standing (DataConfig.speed_dropout): in the
+# expert's episodes a car standing away from the goal turns around next (docs/results.md, session 19)
+SPEED_DROPOUT = 0.3
 VARIANTS = MODELS + tuple(ABLATION_SETS) + ("closed_loop", "closed_loop_nopause", "closed_loop_exact",
                                             "closed_loop_mirror", "closed_loop_reflect", "closed_loop_goal",
-                                            "closed_loop_blend")
+                                            "closed_loop_blend", "closed_loop_speeddrop")
 
 
 def _variant(cfg: ExperimentConfig, variant: str) -> ExperimentConfig:
+    if variant == "closed_loop_speeddrop":  # closed_loop_reflect, moving samples shown standing
+        cfg = _variant(cfg, "closed_loop_reflect")
+        return replace(cfg, variant=variant, data=replace(cfg.data, speed_dropout=SPEED_DROPOUT))
     if variant in ("closed_loop_goal", "closed_loop_blend"):  # closed_loop_reflect, tokens in another frame
         cfg = _variant(cfg, "closed_loop_reflect")
         frame = "target" if variant == "closed_loop_goal" else "blend"

@@ -24,7 +24,8 @@ Each item is a dict of numpy arrays (``model.data.features`` inputs plus ground 
 reflection, by ``mirror_prob`` or ``reflect_left``); ``ego`` (3,) with ``DataConfig.ego_inputs``
 (from the timeline's ``speed`` and ``gear``, which the cache stores). An index may be ``(epoch, i)`` (what
 :class:`EpochSampler` yields) so the training target noise differs per epoch yet is reproducible. A training
-item may be the sample's left-right reflection (``DataConfig.mirror_prob``, :mod:`model.data.mirror`).
+item may be the sample's left-right reflection (``DataConfig.mirror_prob``, :mod:`model.data.mirror`), and a moving
+car's item may show speed 0 (``DataConfig.speed_dropout``).
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ from model.data.samples import (
     without_pauses,
 )
 from parksim.errors import UserError
+from parksim.vehicle import MOTION_THRESHOLD
 
 PREPROC_VERSION = 1
 SPLITS = ("train", "val", "test")
@@ -316,7 +318,10 @@ class EpisodeDataset(torch.utils.data.Dataset):
             images, depth = mirror_views(images, m["mirror"]), mirror_views(depth, m["mirror"])
             target = mirror_pose(target)
             fut = FutureTargets(mirror_pose(fut.waypoints), fut.motion, fut.valid)
-        ego = ego_features(m["speed"][j], m["gear"][j]) if d.ego_inputs else None
+        speed = float(m["speed"][j])
+        if self.train and d.speed_dropout > 0 and abs(speed) > MOTION_THRESHOLD and rng.random() < d.speed_dropout:
+            speed = 0.0  # a moving state shown standing (DataConfig.speed_dropout); its label kept
+        ego = ego_features(speed, m["gear"][j]) if d.ego_inputs else None
         item = assemble_inputs(images, target, np.array(m["geometry"]), ego)
         item.update(depth_labels=depth, waypoints=fut.waypoints, motion=fut.motion,
                     valid=fut.valid, shots=int(self.episodes[e].shots), episode=e, frame=j, reflected=bool(reflect))
