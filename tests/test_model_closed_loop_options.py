@@ -36,7 +36,7 @@ TINY = get_config("tiny")
 TINY_CL = replace(TINY, data=replace(TINY.data, **CLOSED_LOOP_OPTIONS["data"]),
                   loss=replace(TINY.loss, **CLOSED_LOOP_OPTIONS["loss"]))
 NEW_FIELDS = {"data": ("standstill_samples", "ego_inputs", "goal_noise_radius", "goal_noise_xy", "goal_noise_yaw",
-                       "drop_pauses", "mirror_prob"),
+                       "drop_pauses", "mirror_prob", "speed_dropout"),
               "loss": ("near_halflife",)}
 
 
@@ -192,6 +192,47 @@ def test_the_ego_input_is_in_the_items_and_changes_the_model_output(tmp_path):
         assert not torch.equal(a[key], z[key])
 
 
+
+
+def test_speed_dropout_shows_moving_training_samples_standing_and_keeps_everything_else(tmp_path):
+    from parksim.vehicle import MOTION_THRESHOLD
+
+    write_synthetic_episode(tmp_path / "ep0.npz", 1, shots=2, split="train")
+    ego = replace(TINY, data=replace(TINY.data, ego_inputs=True))
+    (ep,) = EpisodeCache(tmp_path / "cache", ego, NpzEpisodeReader).episodes([tmp_path / "ep0.npz"])
+    tl = NpzEpisodeReader(tmp_path / "ep0.npz").timeline()
+    base = EpisodeDataset([ep], ego, train=True, seed=3)
+    for p in (0.0, 0.5, 1.0):
+        cfg = replace(ego, data=replace(ego.data, speed_dropout=p))
+        ds, ev = EpisodeDataset([ep], cfg, train=True, seed=3), EpisodeDataset([ep], cfg)
+        dropped = moving = 0
+        for i in range(len(ds)):
+            item, ref = ds[(1, i)], base[(1, i)]
+            f = item["frame"]
+            for k in ("waypoints", "motion", "valid", "target", "images"):  # the label and the rest kept
+                np.testing.assert_array_equal(item[k], ref[k])
+            want = ego_features(tl.speed[f], tl.gear[f])
+            np.testing.assert_array_equal(item["ego"][1:], want[1:])  # the gear kept
+            np.testing.assert_array_equal(ev[i]["ego"], want)  # evaluation never drops
+            if abs(tl.speed[f]) > MOTION_THRESHOLD:
+                moving += 1
+                dropped += item["ego"][0] == 0.0
+            else:
+                assert item["ego"][0] == want[0]
+        assert moving > 20
+        if p == 0.0:
+            assert dropped == 0
+        elif p == 1.0:
+            assert dropped == moving
+        else:
+            assert 0.25 * moving < dropped < 0.75 * moving
+    with pytest.raises(ValueError, match="speed_dropout"):
+        DataConfig(speed_dropout=0.3)  # without the speed input there is nothing to drop
+    with pytest.raises(ValueError, match="speed_dropout"):
+        DataConfig(ego_inputs=True, speed_dropout=1.5)
+    sd, refl = get_config("cpu/closed_loop_speeddrop"), get_config("cpu/closed_loop_reflect")
+    assert sd.data == replace(refl.data, speed_dropout=0.3) and sd.model == refl.model and sd.loss == refl.loss
+    assert sd.data.cache_dict() == refl.data.cache_dict()  # inputs only: the same preprocessed cache
 
 
 def test_a_tiny_closed_loop_planner_drives_one_task_with_the_cars_speed_and_gear(tmp_path, monkeypatch,
