@@ -42,9 +42,9 @@ import numpy as np
 import torch
 
 from model.closed_loop.runner import ClosedLoopConfig, ModelPolicy, drive
-from model.configs import get_config
 from model.nets.factory import build_model
 from model.predict import Planner
+from model.presets import get_config
 from parksim.tasks import Task, make_scene
 
 

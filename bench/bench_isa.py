@@ -27,7 +27,7 @@ CHILD = r"""
 import json, sys, time
 import numpy as np, torch
 torch.set_num_threads(1)
-from model.configs import get_config
+from model.presets import get_config
 from model.data.synthetic import synthetic_batch
 from model.nets.factory import build_model
 from model.training.losses import compute_losses

@@ -21,10 +21,10 @@ import time
 import numpy as np
 import torch
 
-from model.configs import get_config
 from model.data.synthetic import e2e_rig, synthetic_batch
 from model.nets.factory import build_model
 from model.predict import Planner
+from model.presets import get_config
 from model.training.losses import compute_losses
 
 

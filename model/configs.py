@@ -2,7 +2,7 @@
 :class:`BEVConfig`, :class:`TokenConfig`, :class:`ModelConfig`, :class:`LossConfig`, :class:`TrainConfig` and
 :class:`ExperimentConfig` (checked in ``__post_init__``; ``to_dict`` / ``from_dict`` round-trip through JSON,
 and checkpoints store the dict). Lengths are metres and angles radians. The named configurations (presets
-and variants, ``get_config``) live in :mod:`model.presets` and are importable from here as before.
+and variants, ``get_config``) live in :mod:`model.presets`.
 """
 
 from __future__ import annotations
@@ -348,17 +348,3 @@ class ExperimentConfig:
                 v = subs[f.name](**v)
             kwargs[f.name] = v
         return cls(**kwargs)
-
-
-_PRESET_NAMES = ("ABLATION_SETS", "CLOSED_LOOP_OPTIONS", "EXACT_TARGET_NOISE", "MIRROR_PROB", "SPEED_DROPOUT",
-                 "VARIANTS", "VARIANT_ALIASES", "config_names", "get_config", "with_overrides")
-
-
-def __getattr__(name: str):
-    """The named configurations of :mod:`model.presets`, importable from here (PEP 562; lazily, as
-    :mod:`model.presets` imports this module)."""
-    if name in _PRESET_NAMES:
-        from model import presets
-
-        return getattr(presets, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -74,8 +74,8 @@ def needs_renderer():
 
 @pytest.fixture(scope="session")
 def tiny_checkpoint(tmp_path_factory):
-    from model.configs import get_config
     from model.data.synthetic import NpzEpisodeReader, write_synthetic_episode
+    from model.presets import get_config
     from model.training.train import train
 
     d = tmp_path_factory.mktemp("tiny_ckpt")

@@ -7,10 +7,10 @@ import pytest
 
 from model.closed_loop.batch import evaluate_tasks
 from model.closed_loop.runner import ClosedLoopConfig, chunk_size, run_closed_loop
-from model.configs import get_config
 from model.data.features import CameraModel
 from model.nets.factory import build_model
 from model.predict import Planner
+from model.presets import get_config
 from parksim.config import SimConfig
 from parksim.errors import UserError
 from parksim.render import e2e_parking_rig

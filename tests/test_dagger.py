@@ -331,9 +331,9 @@ def test_collection_feeds_an_ego_input_planner_its_speed_and_gear(tiny, tmp_path
     """A planner trained with ``DataConfig.ego_inputs`` (the ``closed_loop`` variant) gets the closed loop's own
     frame -- the car's speed and gear included -- during collection, the same as ``ModelPolicy`` gives it."""
     from model.closed_loop.runner import ClosedLoopConfig
-    from model.configs import get_config
     from model.dagger.collect import collect_episode
     from model.predict import Planner
+    from model.presets import get_config
     from model.training.train import TrainOptions, train
     from parksim.tasks import Task, make_scene
 

@@ -15,7 +15,6 @@ import pytest
 import torch
 from test_metrics_reference import assert_matches_reference
 
-from model.configs import get_config
 from model.data.synthetic import NpzEpisodeReader, e2e_rig, write_synthetic_episode
 from model.evaluation.evaluate import (
     EvalOptions,
@@ -27,6 +26,7 @@ from model.evaluation.evaluate import (
 )
 from model.nets.factory import build_model
 from model.predict import Planner
+from model.presets import get_config
 from parksim.errors import UserError
 
 SPLITS = [("test", 1), ("test", 2), ("train", 3), ("test", 3), ("val", 2), ("test", 4)]

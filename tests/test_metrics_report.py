@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from model.configs import get_config
 from model.evaluation import metrics as M
 from model.evaluation.evaluate import dump_predictions, model_info
 from model.evaluation.report import ablation_set, ablation_table, comparison_table, save_run, select_cases, write_report
+from model.presets import get_config
 
 
 @pytest.mark.parametrize("name, expected", [("cpu", 7), ("cpu/sunnyparking", 7), ("cpu/parking_e2e", 1),

@@ -11,7 +11,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from model.configs import CLOSED_LOOP_OPTIONS, DataConfig, ExperimentConfig, LossConfig, get_config
+from model.configs import DataConfig, ExperimentConfig, LossConfig
 from model.data.dataset import EpisodeCache, EpisodeDataset
 from model.data.features import ego_features, inputs_from_frame
 from model.data.samples import (
@@ -25,6 +25,7 @@ from model.data.samples import (
 )
 from model.data.synthetic import NpzEpisodeReader, e2e_rig, synthetic_batch, write_synthetic_episode
 from model.nets.factory import build_model
+from model.presets import CLOSED_LOOP_OPTIONS, get_config
 from model.training.losses import compute_losses, near_weights
 from parksim.config import SimConfig
 from parksim.geometry import pose_to_frame

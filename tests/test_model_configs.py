@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from model.configs import ABLATION_SETS, ExperimentConfig, config_names, get_config
+from model.configs import ExperimentConfig
+from model.presets import ABLATION_SETS, config_names, get_config
 
 
 def test_every_name_resolves_and_round_trips_through_json():

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from model.configs import get_config
 from model.data.dataset import EpisodeCache, EpisodeDataset, EpochSampler, load_split
 from model.data.features import prepare_images
 from model.data.samples import future_targets, sample_frames, target_in_ego
 from model.data.synthetic import NpzEpisodeReader, write_synthetic_episode, write_synthetic_mcap
+from model.presets import get_config
 
 CFG = get_config("tiny")
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from model.configs import BEVConfig, DataConfig, get_config
+from model.configs import BEVConfig, DataConfig
 from model.data.features import (
     DEPTH_IGNORE,
     bev_cell_centres,
@@ -21,6 +21,7 @@ from model.data.features import (
 from model.data.synthetic import e2e_rig, ground_depth
 from model.nets.bev import LiftSplat
 from model.nets.fusion import fourier_dim, fourier_encode
+from model.presets import get_config
 
 D = DataConfig(image_width=128, image_height=96, feature_stride=8)
 RIG = e2e_rig()

@@ -5,9 +5,9 @@ import math
 import pytest
 import torch
 
-from model.configs import get_config
 from model.data.features import DEPTH_IGNORE
 from model.nets.tokens import serialize_waypoints
+from model.presets import get_config
 from model.training.losses import depth_loss, motion_losses, near_shift, token_losses
 
 

@@ -10,11 +10,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from model.configs import CAMERAS, get_config
+from model.configs import CAMERAS
 from model.data.dataset import EpisodeCache, EpisodeDataset
 from model.data.features import depth_labels
 from model.data.mirror import mirror_permutation, mirror_pose, mirror_views
 from model.data.synthetic import NpzEpisodeReader, write_synthetic_episode
+from model.presets import get_config
 from parksim.errors import UserError
 from parksim.render.gl import Renderer, RendererUnavailable
 from parksim.render.rig import Camera, e2e_parking_rig

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from model.configs import get_config
 from model.data.synthetic import synthetic_batch as _synthetic_batch
 from model.nets.factory import build_model
 from model.nets.layers import Decoder
+from model.presets import get_config
 from model.training.losses import compute_losses
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

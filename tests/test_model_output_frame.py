@@ -13,11 +13,12 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from model.configs import ModelConfig, get_config
+from model.configs import ModelConfig
 from model.data.synthetic import synthetic_batch
 from model.nets.factory import build_model
 from model.nets.tokens import value_to_token
 from model.nets.yukui import from_frame, to_frame, token_frames
+from model.presets import get_config
 from model.training.losses import compute_losses
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

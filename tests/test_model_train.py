@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import torch
 
-from model.configs import get_config, with_overrides
 from model.data.synthetic import NpzEpisodeReader, e2e_rig, write_synthetic_episode, write_synthetic_mcap
 from model.predict import Planner, load_checkpoint
+from model.presets import get_config, with_overrides
 from model.training.train import lr_factor, teacher_prob, train
 from parksim.errors import UserError
 
@@ -165,7 +165,7 @@ def test_train_command_on_real_episode_files(tmp_path, run_command):
 DDP_SCRIPT = """
 import sys, torch
 torch.set_num_threads(1)
-from model.configs import get_config
+from model.presets import get_config
 from model.data.synthetic import NpzEpisodeReader
 from model.training.train import train
 s = train(get_config("tiny"), sys.argv[1], sys.argv[2], max_steps=4, opener=NpzEpisodeReader, pattern="*.npz",

@@ -279,8 +279,9 @@ def finetune(checkpoint: str, union: Path, out: Path, r: int, cfg: DaggerConfig,
              log) -> dict:
     """Fine-tune ``checkpoint``'s network on ``union`` into ``out`` (resuming a stopped fine-tuning);
     returns its summary dict."""
-    from model.configs import ExperimentConfig, with_overrides
+    from model.configs import ExperimentConfig
     from model.predict import load_checkpoint
+    from model.presets import with_overrides
     from model.training.train import TrainOptions, train, train_processes
 
     ck = load_checkpoint(checkpoint)

@@ -60,7 +60,8 @@ def check_lr(lr: float | None) -> None:
 
 def resolve_config(name: str):
     """A named config, or one read from a JSON file."""
-    from model.configs import ExperimentConfig, get_config
+    from model.configs import ExperimentConfig
+    from model.presets import get_config
 
     if name.endswith(".json"):
         path = Path(name)
@@ -79,7 +80,7 @@ def resolve_config(name: str):
 def run(args) -> int:
     import torch
 
-    from model.configs import with_overrides
+    from model.presets import with_overrides
     from model.training.train import train, train_processes
 
     for flag in ("epochs", "max_steps", "batch_size", "threads", "procs"):
