@@ -26,7 +26,11 @@ Perturbations (:class:`OracleSpec`, the ``--checkpoint`` text ``oracle:key=value
 ``offset=D`` shifts every waypoint D metres sideways (+ left) in ``base_link``; ``noise=S`` adds
 independent N(0, S^2) metres to x and y of every waypoint (yaw untouched), redrawn each tick from a
 generator seeded by the task; ``horizon=K`` keeps only the first K waypoints, as a planner that
-predicts K waypoints (still moving at the K-th, its plan is open there, not a stop).
+predicts K waypoints (still moving at the K-th, its plan is open there, not a stop); ``memoryless=1``
+drives a new expert episode from the car's state at every tick (at rest, or in its motion:
+:func:`label_motion`) and hands out its future from the start -- exactly the label DAgger gives that
+state, so the policy a planner that imitated DAgger's labels perfectly would be (it keeps nothing from
+one tick to the next, as a planner does; the default oracle keeps its episode while the car stays on it).
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ from parksim.errors import UserError
 from parksim.geometry import pose_to_frame, wrap_angle_f
 from parksim.rollout import Observation
 from parksim.tasks import Pose, Scene, success_errors, success_from_errors
-from parksim.vehicle import Gear, VehicleState
+from parksim.vehicle import MOTION_THRESHOLD, Gear, VehicleState
 
 ORACLE = "oracle"
 HORIZON = 30  # waypoints of the model's output (the training targets)
@@ -60,11 +64,13 @@ RECORD_HZ = 5.0
 class OracleSpec:
     """Perturbations of the oracle: ``offset`` [m, + left in base_link] on every waypoint, ``noise`` [m]
     standard deviation of independent normal noise on x and y per waypoint and tick, ``horizon``: the
-    number of leading waypoints marked valid (1 .. 30)."""
+    number of leading waypoints marked valid (1 .. 30), ``memoryless``: a new expert episode from the
+    car's state at every tick (DAgger's label of that state) instead of one kept while the car is on it."""
 
     offset: float = 0.0
     noise: float = 0.0
     horizon: int = HORIZON
+    memoryless: bool = False
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.offset):
@@ -76,23 +82,29 @@ class OracleSpec:
 
     @classmethod
     def parse(cls, text: str) -> OracleSpec:
-        """``oracle`` or ``oracle:offset=0.15,noise=0.1,horizon=10`` -> the spec (UserError otherwise)."""
+        """``oracle`` or ``oracle:offset=0.15,noise=0.1,horizon=10,memoryless=1`` -> the spec (UserError
+        otherwise)."""
         text = str(text).strip()
         head, sep, opts = text.partition(":")
         if head != ORACLE:
-            raise UserError(f"{text!r} is not an oracle spec (oracle or oracle:offset=D,noise=S,horizon=K)")
+            raise UserError(f"{text!r} is not an oracle spec (oracle or oracle:offset=D,noise=S,horizon=K,memoryless=1)")
         if not sep:
             return cls()
         kw: dict = {}
         for part in opts.split(","):
             m = re.fullmatch(r"\s*(\w+)\s*=\s*(\S+)\s*", part)
             if not m:
-                raise UserError(f"oracle option {part.strip()!r}: write key=value (offset, noise, horizon)")
+                raise UserError(f"oracle option {part.strip()!r}: write key=value (offset, noise, horizon, memoryless)")
             key, val = m.group(1), m.group(2)
-            if key not in ("offset", "noise", "horizon"):
-                raise UserError(f"unknown oracle option {key!r}: use offset, noise or horizon")
+            if key not in ("offset", "noise", "horizon", "memoryless"):
+                raise UserError(f"unknown oracle option {key!r}: use offset, noise, horizon or memoryless")
             if key in kw:
                 raise UserError(f"oracle option {key!r} given twice")
+            if key == "memoryless":
+                if val not in ("0", "1"):
+                    raise UserError(f"oracle option memoryless={val!r}: write memoryless=1 (or 0)")
+                kw[key] = val == "1"
+                continue
             try:
                 kw[key] = int(val) if key == "horizon" else float(val)
             except ValueError:
@@ -105,6 +117,7 @@ class OracleSpec:
         parts = [f"offset={self.offset:g}"] if self.offset else []
         parts += [f"noise={self.noise:g}"] if self.noise else []
         parts += [f"horizon={self.horizon}"] if self.horizon != HORIZON else []
+        parts += ["memoryless=1"] if self.memoryless else []
         return ORACLE + (":" + ",".join(parts) if parts else "")
 
 
@@ -114,6 +127,14 @@ def is_oracle(checkpoint: str) -> bool:
 
 
 # ---------------------------------------------------------------------------------------------- labels
+def label_motion(vs) -> tuple | None:
+    """The motion a label starts in: ``(v, steer, gear)`` of a car that moves (``|v|`` above the motion
+    threshold), None at rest (the expert then starts at rest in P, as every dataset episode does). A label
+    from rest for a moving car begins with the expert's standing start -- its first waypoint ~1 cm ahead
+    at any speed, against ``v * 0.2 s`` in the dataset -- and teaches the planner to slow down and stand."""
+    return (float(vs.v), float(vs.steer), int(vs.gear)) if abs(vs.v) > MOTION_THRESHOLD else None
+
+
 def expert_episode_from(scene: Scene, pose, profile: DriverProfile, seed: int,
                         ep: EpisodeConfig | None = None, motion: tuple | None = None) -> EpisodeResult:
     """The expert (datagen driver + planner, :func:`datagen.driving.episode.run_episode`) driving
@@ -212,8 +233,8 @@ class OraclePolicy:
         self.episodes = 0
         self._rollout(scene.start.as_array() if start is None else np.asarray(start, dtype=np.float64))
 
-    def _rollout(self, pose) -> None:
-        res = expert_episode_from(self.scene, pose, self.profile, self.seed)
+    def _rollout(self, pose, motion: tuple | None = None) -> None:
+        res = expert_episode_from(self.scene, pose, self.profile, self.seed, motion=motion)
         self.episodes += 1
         if res.outcome == "planner_failure":
             raise ExpertPlanningFailed(f"oracle episode {self.episodes}: {res.reason}")
@@ -241,6 +262,11 @@ class OraclePolicy:
         future from the car's rear-axle pose (map) through ``plan_from_prediction``."""
         vs = obs.state.vehicle
         pose, speed = np.asarray(vs.pose, dtype=np.float64), float(vs.v)
+        if self.spec.memoryless:  # DAgger's label of this state, nothing kept from the last tick
+            self._rollout(pose, label_motion(vs))
+            wp, motion, valid = self.predict(pose)
+            k = self.spec.horizon
+            return plan_from_prediction(wp[:k], motion[:k], valid[:k])
         j, dev, dyaw = self._match(pose, speed)
         stand_off_goal = False
         if j >= self.end and abs(speed) < 0.02:

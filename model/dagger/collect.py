@@ -36,14 +36,13 @@ from datagen.dataset import schema as S
 from datagen.driving.drivers import DriverProfile
 from model.closed_loop.control import LocalPlan, TrackerState, plan_from_prediction, tracking_profile
 from model.closed_loop.expert import ExpertPlanningFailed
-from model.closed_loop.oracle import HORIZON, driving_motion, expert_targets
+from model.closed_loop.oracle import HORIZON, driving_motion, expert_targets, label_motion
 from model.closed_loop.runner import ClosedLoopConfig, PlannerDriver, Tracker, end_outcome
 from model.data.samples import FutureTargets
 from parksim.errors import InvalidSpawn
 from parksim.rollout import Ending, EndRules, Observation, Rollout, run
 from parksim.sim import Simulator
 from parksim.tasks import Scene
-from parksim.vehicle import MOTION_THRESHOLD
 
 NEAR_1S = 5  # waypoints of the first second at 5 Hz (l2_1s_m, as model.evaluation.metrics)
 
@@ -137,14 +136,6 @@ def _held(xy: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
 def no_label() -> FutureTargets:
     """A label with no valid waypoint: the frame makes no sample."""
     return FutureTargets(np.zeros((HORIZON, 3), np.float32), np.zeros(HORIZON, np.int8), np.zeros(HORIZON, bool))
-
-
-def label_motion(vs) -> tuple | None:
-    """The motion a label starts in: ``(v, steer, gear)`` of a car that moves (``|v|`` above the motion
-    threshold), None at rest (the expert then starts at rest in P, as every dataset episode does). A label
-    from rest for a moving car begins with the expert's standing start -- its first waypoint ~1 cm ahead
-    at any speed, against ``v * 0.2 s`` in the dataset -- and teaches the planner to slow down and stand."""
-    return (float(vs.v), float(vs.steer), int(vs.gear)) if abs(vs.v) > MOTION_THRESHOLD else None
 
 
 def safe_expert_targets(scene: Scene, pose, profile: DriverProfile, seed: int, motion: tuple | None = None
@@ -313,7 +304,7 @@ def write_on_policy_episode(path, scene: Scene, rec: Recording, info: OnPolicyIn
               "driver_profile": asdict(tracking_profile(info.driver)), "checkpoint": info.checkpoint,
               "labelled_frames": int(len(labelled)), "expert_ticks": int(sum(tk.expert_acted for tk in rec.ticks)),
               "label": "model.closed_loop.oracle.expert_targets(scene, pose, tracking_profile(driver), label_seed"
-                       + (", motion=model.dagger.collect.label_motion(vehicle))" if info.moving_labels else ")"),
+                       + (", motion=model.closed_loop.oracle.label_motion(vehicle))" if info.moving_labels else ")"),
               "label_start": "motion" if info.moving_labels else "rest"}
     meta = {"episode_id": info.episode_id, "task": tid, "slot": task.slot, "spawn": task.spawn, "seed": task.seed,
             "reverse_in": task.reverse_in, "driver": info.driver, "shots": stats.shots,

@@ -85,7 +85,7 @@ class DaggerConfig:
     as a dataset episode does; the collections are a few dozen episodes beside the dataset's hundreds, so
     K > 1 weights the states the planner's own driving reaches K times as high); ``moving_labels`` (on by
     default): a moving car's label is the expert driving on from its speed, steer and gear
-    (:func:`model.dagger.collect.label_motion`); off: every label from rest, as every run before
+    (:func:`model.closed_loop.oracle.label_motion`); off: every label from rest, as every run before
     2026-12-24 -- whose labels' first waypoint lay ~1 cm ahead at any speed, which taught standing;
     ``procs``: fine-tuning processes -- DDP over local CPU processes of one torch thread each, as
     ``parksim train --procs`` (1: in this process; a fine-tuning on P processes averages P batches' gradients a
