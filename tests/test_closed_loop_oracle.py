@@ -21,9 +21,13 @@ def test_parse_oracle_spec():
     s = OracleSpec.parse("oracle:offset=0.15,noise=0.1")
     assert (s.offset, s.noise, s.horizon) == (0.15, 0.1, 30) and s.name == "oracle:offset=0.15,noise=0.1"
     assert OracleSpec.parse("oracle:horizon=5").horizon == 5
+    m = OracleSpec.parse("oracle:memoryless=1,noise=0.1")
+    assert m.memoryless and m.noise == 0.1 and m.name == "oracle:noise=0.1,memoryless=1"
+    assert OracleSpec.parse(m.name) == m and not OracleSpec.parse("oracle:memoryless=0").memoryless
     assert is_oracle("oracle:noise=1") and is_oracle("oracle") and not is_oracle("runs/oracle.pt")
     for bad in ("oracle:", "oracle:offset", "oracle:speed=1", "oracle:noise=-1", "oracle:horizon=0",
-                "oracle:horizon=31", "oracle:horizon=2.5", "oracle:offset=x", "oracle:noise=1,noise=2", "oracles"):
+                "oracle:horizon=31", "oracle:horizon=2.5", "oracle:offset=x", "oracle:noise=1,noise=2", "oracles",
+                "oracle:memoryless=yes", "oracle:memoryless=2"):
         with pytest.raises(UserError):
             OracleSpec.parse(bad)
 
@@ -58,8 +62,7 @@ def test_a_label_from_a_moving_state_drives_on_at_its_speed():
     speed: from a state of the expert's own episode, its first waypoints lie where the episode went next (the
     car covers ~v * 0.2 s per waypoint), where the label from rest stands for the first waypoints (the
     standing start: shift, reaction, accelerating from 0). At rest, ``motion=None`` is the label of before."""
-    from model.closed_loop.oracle import expert_episode_from, expert_targets
-    from model.dagger.collect import label_motion
+    from model.closed_loop.oracle import expert_episode_from, expert_targets, label_motion
     from parksim.vehicle import VehicleState
 
     scene = make_scene(Task("3", 16, 100))
@@ -136,3 +139,34 @@ def test_the_oracle_parks_at_half_the_policy_rate():
     half = evaluate_task("oracle", ("10", 16, 100), ClosedLoopConfig(compare_expert=False, policy_hz=2.5)).to_dict()
     assert half["outcome"] == "success", half
     assert abs(half["policy_calls"] - full["policy_calls"] / 2) <= 0.2 * full["policy_calls"], (half, full)
+
+
+def test_the_labeller_keeps_its_episode_while_the_car_is_on_it():
+    """:meth:`OraclePolicy.advance` / :meth:`~OraclePolicy.future` as DAgger's committed labeller: a car on
+    the kept episode is matched on it (no new episode, the label is that episode's future from there); a
+    car 0.4 m off it gets a new episode, driven on in the car's motion (``moving_replans``); the memoryless
+    spec drives a new one at every call, whose future is exactly DAgger's label of the state
+    (:func:`expert_targets` with :func:`label_motion`)."""
+    from model.closed_loop.oracle import OraclePolicy, expert_targets, label_motion
+    from parksim.vehicle import VehicleState
+
+    scene = make_scene(Task("3", 16, 100))
+    prof = tracking_profile()
+    lab = OraclePolicy(scene, OracleSpec(), prof, 100, max_replans=10**6, moving_replans=True)
+    res = lab.res
+    k = int(np.argmax(np.abs(res.state[:, 3]) > 1.0)) + 40
+    st, gear = res.state[k], int(res.gear[k])
+    car = VehicleState(*st[:3], v=st[3], steer=st[4], gear=gear)
+    lab.advance(car)
+    assert lab.episodes == 1 and abs(lab.i - k) <= 5
+    np.testing.assert_allclose(lab.future(st[:3]).waypoints, future_from_episode(res, lab.i, st[:3]).waypoints)
+    off = VehicleState(st[0] - 0.4 * np.sin(st[2]), st[1] + 0.4 * np.cos(st[2]), st[2], v=st[3], steer=st[4], gear=gear)
+    lab.advance(off)
+    assert lab.episodes == 2 and lab.i == 0 and abs(lab.res.state[0, 3] - st[3]) < 1e-9  # in the car's motion
+    mem = OraclePolicy(scene, OracleSpec(memoryless=True), prof, 100)
+    mem.advance(car)
+    mem.advance(car)
+    assert mem.episodes == 3
+    want = expert_targets(scene, st[:3], prof, 100, motion=label_motion(car))
+    np.testing.assert_array_equal(mem.future(st[:3]).waypoints, want.waypoints)
+    np.testing.assert_array_equal(mem.future(st[:3]).motion, want.motion)

@@ -152,7 +152,7 @@ def test_one_round_episodes_labels_checkpoint_table(tiny, one_round):
     from model.closed_loop.control import tracking_profile
     from model.closed_loop.oracle import expert_targets
     from model.configs import ExperimentConfig
-    from model.dagger.collect import label_motion
+    from model.closed_loop.oracle import label_motion
     from model.data.dataset import EpisodeDataset, load_split
     from model.predict import Planner, load_checkpoint
     from parksim.tasks import Task, make_scene
@@ -352,6 +352,12 @@ def test_collection_feeds_an_ego_input_planner_its_speed_and_gear(tiny, tmp_path
     assert gcfg.guard and not gcfg.compare_expert
     rec = collect_episode(make_scene(Task("0", 0, 1 << 30), gcfg.sim), planner, gcfg, 0.0, [0, 0, 0, 1], 1 << 30)
     assert len(rec.ticks) >= 4
+    # committed labels with the expert acting at every tick (beta 1): the kept episode, followed, parks
+    ecfg = ClosedLoopConfig(max_time=40.0, compare_expert=False)
+    rec = collect_episode(make_scene(Task("10", 16, 100), ecfg.sim), planner, ecfg, 1.0, [0, 0, 0, 1], 100,
+                          committed_labels=True)
+    assert rec.outcome == "success", (rec.outcome, rec.reason)
+    assert all(tk.expert_acted and tk.label.valid[0] for tk in rec.ticks[:-1])
 
 
 def test_on_policy_false_stands_count_the_labels_that_move_where_the_planner_stands():

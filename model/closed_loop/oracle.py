@@ -219,12 +219,15 @@ def perturbed(fut: FutureTargets, spec: OracleSpec, rng: np.random.Generator, cu
 class OraclePolicy:
     """See the module docstring. ``profile``: the expert's driver profile (the loop's tracking profile);
     ``seed``: the task's seed (episodes and noise); ``start``: the rear-axle pose (map) of the first
-    episode, the car at rest there (default: the task's spawn)."""
+    episode, the car at rest there (default: the task's spawn); ``moving_replans``: a new episode for a
+    moving car starts in its motion (:func:`label_motion`; off: at rest, as the oracle always has).
+    :meth:`advance` and :meth:`future` are the same episode as a labeller (DAgger's committed labels)."""
 
     def __init__(self, scene: Scene, spec: OracleSpec, profile: DriverProfile, seed: int,
                  replan_pos_dev: float = 0.25, replan_yaw_dev: float = math.radians(5.0), max_replans: int = 40,
-                 window_s: float = 3.0, start=None):
+                 window_s: float = 3.0, start=None, moving_replans: bool = False):
         self.scene, self.spec, self.profile, self.seed = scene, spec, profile, int(seed)
+        self.moving_replans = bool(moving_replans)
         self.name = spec.name
         self.replan_pos_dev, self.replan_yaw_dev, self.max_replans = replan_pos_dev, replan_yaw_dev, max_replans
         self.window = int(round(window_s / scene.config.physics_dt))
@@ -257,16 +260,16 @@ class OraclePolicy:
         dyaw = abs(wrap_angle_f(float(pose[2] - st[j, 2])))
         return j, float(d[j - self.i]), float(dyaw)
 
-    def plan(self, obs: Observation) -> LocalPlan:
-        """The loop's policy call (:class:`parksim.rollout.Observation`: the state alone, no cameras): the
-        future from the car's rear-axle pose (map) through ``plan_from_prediction``."""
-        vs = obs.state.vehicle
+    def advance(self, vs: VehicleState) -> None:
+        """Bring the episode up to the car in state ``vs``: find the car on it, or drive a new one from the car
+        (at most ``max_replans`` times) when it is off the episode or stands at its end outside the success
+        tolerance (a ``memoryless`` spec: a new one at every call). A new episode starts at rest, or in the
+        car's motion with ``moving_replans`` (:func:`label_motion`)."""
         pose, speed = np.asarray(vs.pose, dtype=np.float64), float(vs.v)
-        if self.spec.memoryless:  # DAgger's label of this state, nothing kept from the last tick
+        motion = label_motion(vs) if self.moving_replans else None
+        if self.spec.memoryless:  # DAgger's label of this state, nothing kept from the last call
             self._rollout(pose, label_motion(vs))
-            wp, motion, valid = self.predict(pose)
-            k = self.spec.horizon
-            return plan_from_prediction(wp[:k], motion[:k], valid[:k])
+            return
         j, dev, dyaw = self._match(pose, speed)
         stand_off_goal = False
         if j >= self.end and abs(speed) < 0.02:
@@ -275,12 +278,23 @@ class OraclePolicy:
         if (dev > self.replan_pos_dev or dyaw > self.replan_yaw_dev or stand_off_goal) \
                 and self.replans < self.max_replans:
             self.replans += 1
-            self._rollout(pose)
+            self._rollout(pose, motion)
             j = 0
         self.i = j
-        wp, motion, valid = self.predict(pose)
+
+    def plan(self, obs: Observation) -> LocalPlan:
+        """The loop's policy call (:class:`parksim.rollout.Observation`: the state alone, no cameras): the
+        future from the car's rear-axle pose (map) through ``plan_from_prediction``."""
+        vs = obs.state.vehicle
+        self.advance(vs)
+        wp, motion, valid = self.predict(np.asarray(vs.pose, dtype=np.float64))
         k = self.spec.horizon  # a planner with a K-waypoint horizon: its plan is open at K when still moving
         return plan_from_prediction(wp[:k], motion[:k], valid[:k])
+
+    def future(self, pose) -> FutureTargets:
+        """The episode's future at the current match in ``base_link`` of the car at ``pose`` (map), as a
+        training target (:func:`future_from_episode`; the committed label of DAgger's ``--committed-labels``)."""
+        return future_from_episode(self.res, self.i, pose, HORIZON)
 
     def predict(self, pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The prediction arrays at the current match for the car at ``pose`` (map): see :func:`perturbed`."""

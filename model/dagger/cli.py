@@ -2,7 +2,7 @@
 
     parksim dagger --checkpoint CKPT --data DIR --out RUN [--rounds R] [--tasks-per-round N]
                    [--beta B0[,DECAY]] [--epochs-per-round E] [--lr LR] [--max-steps N] [--max-time S]
-                   [--probe 0,5,H3:16] [--workers W] [--procs P] [--onpolicy-repeat K] [--rest-labels]
+                   [--probe 0,5,H3:16] [--workers W] [--procs P] [--onpolicy-repeat K] [--rest-labels] [--committed-labels]
                    [--cache DIR] [--seed S] [--resume] [--quiet]
 
 See :mod:`model.dagger.loop`. Prints the per-round table (also in ``RUN/rounds.json``). Registered
@@ -84,6 +84,10 @@ def register(subparsers) -> None:
     p.add_argument("--rest-labels", action="store_true",
                    help="label every state with the expert starting at rest (the runs before 2026-12-24); by "
                         "default a moving car's label is the expert driving on from its speed, steer and gear")
+    p.add_argument("--committed-labels", action="store_true",
+                   help="label with one expert episode kept while the car stays on it (a new one once it is 0.25 m "
+                        "/ 5 deg off or stands at its end off the goal, as the oracle), not a new one from every "
+                        "state: the expert replanned at every tick rocks in front of the slot (oracle:memoryless=1)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out (the same settings; --rounds may be raised to add rounds to a "
                         "finished run)")
@@ -105,7 +109,7 @@ def run(args) -> int:
                        plan_speed=args.plan_speed, anneal=args.anneal, slots=parse_slots(args.slots),
                        procs=args.procs, direction_hold=args.direction_hold, lr=args.lr,
                        rest_average=args.rest_average, onpolicy_repeat=args.onpolicy_repeat,
-                       moving_labels=not args.rest_labels)
+                       moving_labels=not args.rest_labels, committed_labels=args.committed_labels)
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,
                          progress=not args.quiet, ray=args.ray)

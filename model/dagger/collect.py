@@ -36,7 +36,7 @@ from datagen.dataset import schema as S
 from datagen.driving.drivers import DriverProfile
 from model.closed_loop.control import LocalPlan, TrackerState, plan_from_prediction, tracking_profile
 from model.closed_loop.expert import ExpertPlanningFailed
-from model.closed_loop.oracle import HORIZON, driving_motion, expert_targets, label_motion
+from model.closed_loop.oracle import HORIZON, OraclePolicy, OracleSpec, driving_motion, expert_targets, label_motion
 from model.closed_loop.runner import ClosedLoopConfig, PlannerDriver, Tracker, end_outcome
 from model.data.samples import FutureTargets
 from parksim.errors import InvalidSpawn
@@ -154,12 +154,17 @@ class MixedPolicy:
     (``plan(obs) -> LocalPlan``, ``cameras = True``, ``render(pose)``) for :class:`PlannerDriver`.
     ``rng``: the mixing draws; ``label_seed``: the expert's driver seed for every label; ``moving_labels``: :func:`label_motion`
     starts a moving car's label in its motion; ``label_stride``:
-    label tick k when k % label_stride == 0 or the expert acts there (the others get an empty label)."""
+    label tick k when k % label_stride == 0 or the expert acts there (the others get an empty label);
+    ``committed_labels``: label with one expert episode kept while the car stays on it (a new one, in the
+    car's motion, once it is 0.25 m / 5 deg off it or stands at its end off the goal: the default
+    oracle's rule, :meth:`model.closed_loop.oracle.OraclePolicy.advance`) instead of a new one from every
+    state -- the memoryless expert (``oracle:memoryless=1``) rocks in front of the slot as the planners do."""
 
     cameras = True
 
     def __init__(self, planner, scene: Scene, beta: float, rng: np.random.Generator, label_seed: int,
-                 profile: DriverProfile, rec: Recording, label_stride: int = 1, moving_labels: bool = True):
+                 profile: DriverProfile, rec: Recording, label_stride: int = 1, moving_labels: bool = True,
+                 committed_labels: bool = False):
         from model.closed_loop.runner import ModelPolicy
 
         self.model = ModelPolicy(planner, scene)
@@ -167,6 +172,8 @@ class MixedPolicy:
             scene, float(beta), rng, int(label_seed), profile, rec
         self.label_stride = max(1, int(label_stride))
         self.moving_labels = bool(moving_labels)
+        self.committed_labels = bool(committed_labels)
+        self._labeler: OraclePolicy | None = None
         self.name = f"dagger[{planner.name}]"
         self.render_s = self.model.render_s
         self.calibration = self.model.calibration  # the cameras' (the follower's guard senses with them)
@@ -174,16 +181,32 @@ class MixedPolicy:
     def render(self, pose) -> dict:
         return self.model.render(pose)
 
+    def committed_label(self, vs) -> FutureTargets:
+        """The committed label of the car in state ``vs`` (see the class docstring); a state the expert
+        cannot start from or plan from gets no label (the episode kept is tried again next tick)."""
+        pose = np.asarray(vs.pose, dtype=np.float64)
+        try:
+            if self._labeler is None:
+                self._labeler = OraclePolicy(self.scene, OracleSpec(), self.profile, self.label_seed,
+                                             max_replans=10**6, start=pose, moving_replans=self.moving_labels)
+            else:
+                self._labeler.advance(vs)
+        except (InvalidSpawn, ExpertPlanningFailed):
+            return no_label()
+        return self._labeler.future(pose)
+
     def plan(self, obs: Observation) -> LocalPlan:
         vs = obs.state.vehicle
         pose = np.asarray(vs.pose, dtype=np.float64)
+        if self.committed_labels:  # the kept episode follows the car at every tick, labelled or not
+            committed = self.committed_label(vs)
         # the closed loop's own frame (images, target, calibration, and the ego speed and gear that a planner
         # trained with DataConfig.ego_inputs takes)
         pred = self.model.predict(self.model.frame(obs))  # a standing car's repeated frame: the last prediction
         u = self.rng.random()  # drawn every tick, so the draws do not depend on the labels
         if u < self.beta or len(self.rec.ticks) % self.label_stride == 0:
-            label = safe_expert_targets(self.scene, pose, self.profile, self.label_seed,
-                                        label_motion(vs) if self.moving_labels else None)
+            label = committed if self.committed_labels else safe_expert_targets(
+                self.scene, pose, self.profile, self.label_seed, label_motion(vs) if self.moving_labels else None)
         else:  # a tick that makes no sample and where the planner acts: no expert solve
             label = no_label()
         expert = bool(u < self.beta and label.valid[0])
@@ -203,11 +226,12 @@ class MixedPolicy:
 
 
 def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, mix_seed, label_seed: int,
-                    moving_labels: bool = True) -> Recording:
+                    moving_labels: bool = True, committed_labels: bool = False) -> Recording:
     """Drive ``scene`` with the planner and the expert mixed at ``beta`` (see the module docstring), on the
     loop of :func:`model.closed_loop.runner.drive` (same tracker seed rule, ending rules and outcomes);
     ``mix_seed``: the mixing generator's seed (a sequence of ints); ``moving_labels``: a moving car's label
-    starts in its motion (:func:`label_motion`; False: every label from rest, the runs before 2026-12-24).
+    starts in its motion (:func:`label_motion`; False: every label from rest, the runs before 2026-12-24);
+    ``committed_labels``: :class:`MixedPolicy`'s.
     Returns the :class:`Recording`."""
     sim = Simulator(scene)
     scfg = scene.config
@@ -224,7 +248,8 @@ def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, m
     rec.throttle.append(0.0)
     rec.gear.append(int(vs0.gear))
     policy = MixedPolicy(planner, scene, beta, np.random.default_rng(list(mix_seed)), label_seed, prof, rec,
-                         label_stride=planner.cfg.data.frame_stride, moving_labels=moving_labels)
+                         label_stride=planner.cfg.data.frame_stride, moving_labels=moving_labels,
+                         committed_labels=committed_labels)
     tracker = Tracker(TrackerState(gear=vs0.gear), prof, vcfg, dt, rng, cfg.shift_pause)
     driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg)
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
@@ -265,6 +290,7 @@ class OnPolicyInfo:
     sim_preset: str = "default"
     record_hz: float = 5.0
     moving_labels: bool = True
+    committed_labels: bool = False
 
 
 def write_on_policy_episode(path, scene: Scene, rec: Recording, info: OnPolicyInfo) -> int:
@@ -305,7 +331,8 @@ def write_on_policy_episode(path, scene: Scene, rec: Recording, info: OnPolicyIn
               "labelled_frames": int(len(labelled)), "expert_ticks": int(sum(tk.expert_acted for tk in rec.ticks)),
               "label": "model.closed_loop.oracle.expert_targets(scene, pose, tracking_profile(driver), label_seed"
                        + (", motion=model.closed_loop.oracle.label_motion(vehicle))" if info.moving_labels else ")"),
-              "label_start": "motion" if info.moving_labels else "rest"}
+              "label_start": "motion" if info.moving_labels else "rest",
+              "label_episodes": "committed" if info.committed_labels else "every state"}
     meta = {"episode_id": info.episode_id, "task": tid, "slot": task.slot, "spawn": task.spawn, "seed": task.seed,
             "reverse_in": task.reverse_in, "driver": info.driver, "shots": stats.shots,
             "gear_shifts": stats.gear_shifts, "config": config, "schema_version": S.SCHEMA_VERSION,

@@ -87,6 +87,8 @@ class DaggerConfig:
     default): a moving car's label is the expert driving on from its speed, steer and gear
     (:func:`model.closed_loop.oracle.label_motion`); off: every label from rest, as every run before
     2026-12-24 -- whose labels' first waypoint lay ~1 cm ahead at any speed, which taught standing;
+    ``committed_labels`` (off by default): label with one expert episode kept while the car stays on it
+    (:class:`model.dagger.collect.MixedPolicy`), not a new one from every state;
     ``procs``: fine-tuning processes -- DDP over local CPU processes of one torch thread each, as
     ``parksim train --procs`` (1: in this process; a fine-tuning on P processes averages P batches' gradients a
     step, so it is another training than the one-process one, chosen as part of the run's settings)."""
@@ -114,6 +116,7 @@ class DaggerConfig:
     lr: float | None = None
     onpolicy_repeat: int = 1
     moving_labels: bool = True
+    committed_labels: bool = False
 
     def __post_init__(self) -> None:
         if (self.rounds < 1 or self.tasks_per_round < 1 or self.epochs_per_round < 1 or self.workers < 1
@@ -240,11 +243,13 @@ def collect_task(checkpoint: str, planner_name: str, task: tuple, i: int, r: int
     t = Task(*task)
     scene = make_scene(t, ccfg.sim)
     planner = _planner(checkpoint, "cpu")
-    rec = collect_episode(scene, planner, ccfg, beta, [cfg.seed, r, i, 1], t.seed, cfg.moving_labels)
+    rec = collect_episode(scene, planner, ccfg, beta, [cfg.seed, r, i, 1], t.seed, cfg.moving_labels,
+                          cfg.committed_labels)
     name = episode_file(i, t)
     frames = write_on_policy_episode(Path(episodes_dir) / name, scene, rec,
                                      OnPolicyInfo(name[:-5], r, beta, t.seed, planner_name, cfg.driver,
-                                                  moving_labels=cfg.moving_labels))
+                                                  moving_labels=cfg.moving_labels,
+                                                  committed_labels=cfg.committed_labels))
     l2 = rec.l2_1s()
     moving, stands = rec.false_stands()
     row = {"moving": moving, "false_stands": stands, "episode": name, "slot": t.slot, "spawn": t.spawn, "seed": t.seed, "outcome": rec.outcome,
@@ -369,7 +374,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         # runs from before the follower options were settings drove the plain follower
         stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed", "anneal")},
                             "slots": list(TRAIN_SLOTS), "procs": 1, "direction_hold": 0, "rest_average": 0, "lr": None,
-                            "onpolicy_repeat": 1, "moving_labels": False,
+                            "onpolicy_repeat": 1, "moving_labels": False, "committed_labels": False,
                             **stored["dagger"]}
         # --rounds may grow: a finished run goes on with more rounds (round r is a function of the seed, r
         # and round r-1's weights alone, so 3 rounds then 2 more are the 5 rounds of one run)
