@@ -26,7 +26,7 @@ from pathlib import Path
 
 ROWS = ("oracle", "oracle:offset=0.15", "oracle:offset=0.3", "oracle:offset=0.5",
         "oracle:noise=0.1", "oracle:noise=0.2", "oracle:noise=0.5",
-        "oracle:horizon=10", "oracle:horizon=5", "oracle:offset=0.15,noise=0.1")
+        "oracle:horizon=10", "oracle:horizon=5", "oracle:offset=0.15,noise=0.1", "oracle:memoryless=1")
 TIMEOUTS = ("timeout", "target_fail", "non_target_success")
 
 

@@ -150,9 +150,8 @@ def _weights(path: Path) -> dict:
 @pytest.mark.slow
 def test_one_round_episodes_labels_checkpoint_table(tiny, one_round):
     from model.closed_loop.control import tracking_profile
-    from model.closed_loop.oracle import expert_targets
+    from model.closed_loop.oracle import expert_targets, label_motion
     from model.configs import ExperimentConfig
-    from model.closed_loop.oracle import label_motion
     from model.data.dataset import EpisodeDataset, load_split
     from model.predict import Planner, load_checkpoint
     from parksim.tasks import Task, make_scene

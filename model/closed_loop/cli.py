@@ -68,7 +68,9 @@ def register(subparsers) -> None:
                         "the same controller as a model; no cameras are rendered. Perturbations: "
                         "`oracle:offset=D` (every waypoint D m sideways, + left, in base_link), `oracle:noise=S` "
                         "(independent N(0, S) m on x and y of every waypoint, redrawn each tick from the task's "
-                        "seed), `oracle:horizon=K` (only the first K waypoints valid), combinable: "
+                        "seed), `oracle:horizon=K` (only the first K waypoints valid), `oracle:memoryless=1` (a new "
+                        "expert episode from the car's state at every tick -- DAgger's label of that state -- "
+                        "instead of one kept while the car stays on it), combinable: "
                         "`oracle:offset=0.15,noise=0.1`")
     p.add_argument("--slots", nargs="+", action=SlotsAction, default="train", metavar="SLOTS",
                    help="train (target slots 0-15), heldout (H0-H15), all, or slot labels and ranges, e.g. "
