@@ -24,6 +24,31 @@ def test_standing_frames_are_classified_by_what_follows():
     assert dict(standing_frames.classify(m, valid))[9] == "stays"
 
 
+def test_first_move_counts_the_standing_waypoints_before_the_target_moves():
+    xy = np.array([[0.0, 0.0], [0.01, 0.0], [0.03, 0.03], [0.2, 0.0], [0.6, 0.1]])
+    assert standing_frames.first_move(xy, (0.0, 0.0)) == 3  # 4 cm off is still standing
+    assert standing_frames.first_move(xy + 5.0, (5.0, 5.0)) == 3  # any frame, the car's position given in it
+    assert standing_frames.first_move(xy[:3], (0.0, 0.0)) is None
+
+
+def test_waits_read_an_expert_episode_s_own_future_and_an_on_policy_label():
+    from types import SimpleNamespace
+
+    # a car stands at frames 3-5 after a forward run, 10 m from the goal, then reverses at 0.5 m a frame
+    x = np.array([0.0, 0.5, 1.0, 1.5, 1.5, 1.5, 1.0, 0.5, 0.0])
+    tl = SimpleNamespace(motion=np.array([0, 1, 1, 0, 0, 0, -1, -1, -1], np.int8), valid=np.ones(9, bool),
+                         pose=np.column_stack([x, np.zeros(9), np.zeros(9)]))
+    goal = np.array([10.0, 0.0])
+    assert standing_frames.waits(tl, None, goal, 0.3) == [2, 1, 0]  # the wait shortens as the car stands
+    wp = np.zeros((9, 30, 3), np.float32)
+    wp[:, 4:, 0] = -0.5  # every label waits 4 waypoints, however long the car has stood
+    valid = np.ones((9, 30), bool)
+    valid[4] = False  # an unlabelled frame makes no sample
+    future = SimpleNamespace(waypoints=wp, valid=valid)
+    assert standing_frames.waits(tl, future, goal, 0.3) == [4, 4]
+    assert standing_frames.waits(tl, None, np.array([1.5, 0.0]), 0.3) == []  # standing in the goal: not counted
+
+
 def test_a_folder_without_episodes_is_a_one_line_error(tmp_path, capsys):
     assert standing_frames.main([str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
