@@ -42,8 +42,8 @@ def main() -> None:
     ap.add_argument("extra", nargs="*", help="further `parksim closed-loop` flags, after --")
     a = ap.parse_args()
     out = a.json or os.path.join(tempfile.mkdtemp(prefix="bench_grid_"), "grid.json")
-    cmd = [sys.executable, "-c", "import sys; from parksim.cli import main; sys.exit(main())", "closed-loop", "--checkpoint", a.checkpoint, "--slots", a.slots,
-           "--spawns", a.spawns, "--seeds", a.seeds, "--workers", str(a.workers), "--batch", str(a.batch),
+    cmd = [sys.executable, "-c", "import sys; from parksim.cli import main; sys.exit(main())", "closed-loop",
+           "--checkpoint", a.checkpoint, "--slots", a.slots, "--spawns", a.spawns, "--seeds", a.seeds, "--workers", str(a.workers), "--batch", str(a.batch),
            "--no-expert", "--json", "--quiet", *a.extra]
     y0 = yardstick()
     t0 = time.perf_counter()
@@ -53,7 +53,8 @@ def main() -> None:
     y1 = yardstick()
     if rc != 0:
         sys.exit(f"bench_full_grid: the closed-loop run failed (exit {rc}): {' '.join(cmd)}")
-    run = json.load(open(out))
+    with open(out) as f:
+        run = json.load(f)
     tasks = run["tasks"]
     ticks = [t["policy_calls"] for t in tasks if t.get("policy_calls")]
     minutes = wall / 60
