@@ -340,3 +340,19 @@ def test_a_stub_of_a_few_centimetres_is_driven_not_stood_at():
         ts, c = track_step(ts, seg, vs, prof, V, dt, rng)
         vs = step_vehicle(vs, c, V, dt)
     assert 0.02 < vs.x < 0.1 and vs.v == 0.0  # it moved up to the stub's end and stands there
+
+
+def test_the_cusp_rule_reads_the_headings_by_default_and_can_be_turned_off():
+    """Since session 22 the follower's default cusp rule reads the planner's headings (``cusp_geometry``);
+    ``--no-cusp-geometry`` gives the follower of the figures before, in `closed-loop` and `dagger` alike."""
+    from model.closed_loop.runner import ClosedLoopConfig
+    from model.dagger.loop import DaggerConfig
+    from parksim.cli import build_parser
+
+    assert ClosedLoopConfig().cusp_geometry and DaggerConfig().loop_config().cusp_geometry
+    p = build_parser()
+    assert p.parse_args(["closed-loop", "--checkpoint", "oracle"]).cusp_geometry is True
+    assert p.parse_args(["closed-loop", "--checkpoint", "oracle", "--no-cusp-geometry"]).cusp_geometry is False
+    dag = ["dagger", "--checkpoint", "c.pt", "--data", "d", "--out", "o"]
+    assert p.parse_args(dag).cusp_geometry is True
+    assert p.parse_args(dag + ["--no-cusp-geometry"]).cusp_geometry is False

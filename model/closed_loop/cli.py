@@ -100,10 +100,10 @@ def register(subparsers) -> None:
                         "(within 0.5 m and 15 deg) at the last N policy ticks, and its last run is bent to end there "
                         "-- a planner whose end pose jitters from tick to tick parks at the mean, not at its last "
                         "guess (default 0 = off; report it as its own row)")
-    p.add_argument("--cusp-geometry", action="store_true",
-                   help="follower option: a direction run also ends where its waypoints step back against it "
-                        "along the planner's headings (a motion label lagging the geometry at a cusp); off by "
-                        "default, its own row")
+    p.add_argument("--cusp-geometry", action=argparse.BooleanOptionalAction, default=True,
+                   help="the follower also ends a direction run where its waypoints step back against it along "
+                        "the planner's headings (a motion label lagging the geometry at a cusp); on by default "
+                        "(--no-cusp-geometry: the follower of every figure before session 22)")
     p.add_argument("--plan-speed", action=argparse.BooleanOptionalAction, default=True,
                    help="the follower reads the plan's timing: a standstill's jittering waypoints end the plan in a "
                         "stop, and on the last run the car drives no faster than the plan moves, so it brakes where "

@@ -43,7 +43,7 @@ Rules where the planner's output is ambiguous (documented choices):
 * the shift's hysteresis: a leading run against the car's gear that reaches no more than ``SHIFT_REACH``
   (10 cm) ahead is passed over for the next run (a few centimetres of predicted creep are not worth two
   gear changes; otherwise the car shifted to and fro at a standstill);
-* option ``cusp_geometry`` (``ClosedLoopConfig.cusp_geometry``, off by default): a run also ends where its
+* ``cusp_geometry`` (``ClosedLoopConfig.cusp_geometry``, on by default since session 22): a run also ends where its
   waypoints step back against its direction along the planner's own headings -- a motion label that lags
   the geometry at a cusp (one waypoint of the next run still labelled with this one) otherwise folds
   the run back on itself, and the car, projected onto the fold, stands at what it takes for the end;

@@ -127,7 +127,7 @@ class PlannerDriver:
     call [s] (a planner that renders adds its last ``render_s``)."""
 
     def __init__(self, planner, tracker: Tracker, period: int, vcfg, reach_tol: float, path_fit: str,
-                 stop_commit: bool = False, cusp_geometry: bool = False, guard: bool = False,
+                 stop_commit: bool = False, cusp_geometry: bool = True, guard: bool = False,
                  finisher: Finisher | None = None, plan_speed: bool = False, direction_hold: int = 0,
                  rest_average: int = 0):
         self.planner, self.tracker, self.period = planner, tracker, period

@@ -85,7 +85,8 @@ class ClosedLoopConfig:
     :func:`model.closed_loop.control.fit_path`); ``stop_commit``: the follower keeps a planned stop point
     until the car has stood still (:func:`model.closed_loop.commitment.commit_stop`; off by default, a
     follower option reported in its own row); ``cusp_geometry``: runs also end where the waypoints turn back
-    along the planner's headings (:func:`model.closed_loop.control.segment_path`; off by default, likewise);
+    along the planner's headings (:func:`model.closed_loop.control.segment_path`; on by default since
+    2026-12-24, session 22 -- off = the follower of every figure before);
     ``guard``: the follower stops short of obstacles its depth cameras see in the followed path
     (:mod:`model.closed_loop.guard`; off by default, likewise; the oracle then renders the cameras too);
     ``plan_speed`` (on by default; off = the follower of every figure before 2026-12-22, session 11): the
@@ -119,7 +120,7 @@ class ClosedLoopConfig:
     reach_tol: float = 0.05
     path_fit: str = "savgol"
     stop_commit: bool = False
-    cusp_geometry: bool = False
+    cusp_geometry: bool = True
     guard: bool = False
     plan_speed: bool = True
     direction_hold: int = 0

@@ -57,8 +57,9 @@ def register(subparsers) -> None:
     p.add_argument("--guard", action="store_true", help="follower option of `parksim closed-loop --guard` "
                                                         "in the rollouts and probes (stop short of what the depth "
                                                         "cameras see; the planner then learns the states it leads to)")
-    p.add_argument("--cusp-geometry", action="store_true", help="follower option of `parksim closed-loop "
-                                                                "--cusp-geometry` in the rollouts and probes")
+    p.add_argument("--cusp-geometry", action=argparse.BooleanOptionalAction, default=True,
+                   help="the follower's cusp rule of `parksim closed-loop --cusp-geometry` in the rollouts and "
+                        "probes (on by default; --no-cusp-geometry: the follower of every run before session 22)")
     p.add_argument("--stop-commit", action="store_true", help="follower option of `parksim closed-loop "
                                                               "--stop-commit` in the rollouts and probes")
     p.add_argument("--direction-hold", type=int, default=0, metavar="N",

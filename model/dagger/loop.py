@@ -105,7 +105,7 @@ class DaggerConfig:
     driver: str = "steady"
     workers: int = 1
     stop_commit: bool = False
-    cusp_geometry: bool = False
+    cusp_geometry: bool = True
     guard: bool = False
     plan_speed: bool = True
     direction_hold: int = 0
