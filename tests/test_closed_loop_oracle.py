@@ -8,7 +8,7 @@ import pytest
 from datagen.dataset import recording as R
 from datagen.driving.episode import run_episode
 from model.closed_loop.control import LocalPlan, make_segment, segment_path, tracking_profile
-from model.closed_loop.oracle import OracleSpec, driving_motion, future_from_episode, is_oracle
+from model.closed_loop.oracle import OraclePolicy, OracleSpec, driving_motion, future_from_episode, is_oracle
 from model.closed_loop.runner import ClosedLoopConfig, evaluate_task
 from model.data.samples import future_targets
 from parksim.config import SimConfig
@@ -170,3 +170,36 @@ def test_the_labeller_keeps_its_episode_while_the_car_is_on_it():
     want = expert_targets(scene, st[:3], prof, 100, motion=label_motion(car))
     np.testing.assert_array_equal(mem.future(st[:3]).waypoints, want.waypoints)
     np.testing.assert_array_equal(mem.future(st[:3]).motion, want.motion)
+
+
+def test_the_follower_tracks_a_plan_with_its_tracker_and_the_expert_drives_as_its_driver():
+    """``ClosedLoopConfig.tracker`` is the follower's tracking of a planner's plans (the oracle's here); the
+    expert drives as ``driver`` whatever the tracker. The gentle tracker (2.0 / 1.6 m/s) keeps the oracle's
+    car under 2 m/s, and the oracle still parks; the expert's drive is the same with either tracker."""
+    from model.closed_loop.drive import Trace, drive
+    from model.closed_loop.runner import _expert, task_scene
+
+    speeds = {}
+    for tracker in ("steady", "gentle"):
+        cfg = ClosedLoopConfig(compare_expert=False, tracker=tracker)
+        scene, _ = task_scene(("10", 16, 100), cfg)
+        trace = Trace()
+        d = drive(scene, OraclePolicy(scene, OracleSpec(), tracking_profile(cfg.driver), 100), cfg, 100, trace)
+        assert d.outcome == "success", (tracker, d)
+        speeds[tracker] = max(abs(v) for v in trace.v)
+        e = drive(scene, _expert(scene, cfg), cfg, 100)
+        speeds[tracker, "expert"] = (e.outcome, e.time_s, e.final_pose)
+    assert speeds["gentle"] <= 2.0 + 0.05 < 2.6 < speeds["steady"], speeds
+    assert speeds["gentle", "expert"] == speeds["steady", "expert"]
+
+
+def test_tracker_presets_and_unknown_names():
+    from model.closed_loop.control import TRACKERS
+
+    g, p = tracking_profile("gentle"), tracking_profile("precise")
+    assert (g.forward_speed, g.reverse_speed) == (2.0, 1.6) and g.tracking_gain == p.tracking_gain == 1.3
+    assert g.steer_noise == g.stop_noise == g.jitter == g.stop_early == 0.0 and "gentle" in TRACKERS
+    with pytest.raises(UserError, match="unknown tracker or driver 'nope'.*gentle.*steady"):
+        tracking_profile("nope")
+    with pytest.raises(UserError, match="nope"):
+        ClosedLoopConfig(tracker="nope")

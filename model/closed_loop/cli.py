@@ -120,7 +120,11 @@ def register(subparsers) -> None:
     p.add_argument("--settle-time", type=float, default=6.0,
                    help="end a task once the car has stood still this long, s (default 6)")
     p.add_argument("--driver", default="steady",
-                   help="datagen driver profile for the tracking controller and the expert's routes (default steady)")
+                   help="datagen driver profile of the expert: its routes and its tracking (default steady)")
+    p.add_argument("--tracker", default="steady",
+                   help="the follower's tracking profile for a planner's plans (the oracle's too): a follower preset "
+                        "(gentle: tight tracking at 2.0 / 1.6 m/s) or a datagen driver's name, its human "
+                        "imprecision off (default steady)")
     p.add_argument("--no-expert", action="store_true", help="do not drive the expert on each task for the "
                                                             "gear-shift comparison")
     p.add_argument("--batch", type=int, default=16, metavar="N",
@@ -165,6 +169,7 @@ def handler(args: argparse.Namespace) -> int:
     if args.report:
         check_out_file(args.report, "--report", make_parent=True)
     cfg = ClosedLoopConfig(max_time=args.max_time, settle_time=args.settle_time, driver=args.driver,
+                           tracker=args.tracker,
                            compare_expert=not args.no_expert and args.checkpoint != EXPERT,
                            video_dir=args.video, device=_device(args), batch=args.batch,
                            stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry,

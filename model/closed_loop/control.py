@@ -67,8 +67,9 @@ from datagen.driving.controller import (
     speed_reference,
     steer_target,
 )
-from datagen.driving.drivers import DriverProfile, get_profile
+from datagen.driving.drivers import PROFILES, DriverProfile, get_profile
 from parksim.config import VehicleConfig
+from parksim.errors import UserError
 from parksim.geometry import pose_from_frame
 from parksim.vehicle import Controls, Gear, VehicleState
 
@@ -81,11 +82,32 @@ REACH_TOL = 0.05  # m, a leading run reaching no farther ahead of the car than t
 SHIFT_REACH = 0.10  # m, a leading run against the gear reaching no farther than this counts as driven
 
 
+# The follower's own tracking presets (``ClosedLoopConfig.tracker``), beside the datagen drivers' profiles:
+# name -> (the datagen driver it starts from, the settings it changes).
+TRACKERS: dict[str, tuple[str, dict]] = {
+    # the precise driver's tight tracking (gain 1.3, steering while stopped, 0.6 s preview) at the speeds of
+    # the slow drivers (2.0 / 1.6 m/s; accel 1.4, decel 2.0 m/s^2): a planner's cusp that recedes as the car
+    # comes near is overshot by less (docs/results.md, session 22)
+    "gentle": ("precise", dict(forward_speed=2.0, reverse_speed=1.6, accel=1.4, decel=2.0,
+                               description="the follower's gentle tracker: the precise driver's tracking at "
+                                           "2.0 / 1.6 m/s")),
+}
+
+
 def tracking_profile(base: str = "steady") -> DriverProfile:
-    """The expert's driver profile ``base`` with every human imprecision off (no jitter, hand noise,
-    stop noise, early stops): the tracking controller's settings."""
-    return replace(get_profile(base), name=f"{base}_tracker", jitter=0.0, steer_noise=0.0, stop_noise=0.0,
-                   stop_early=0.0)
+    """The tracking controller's settings: the datagen driver profile ``base``, or the follower preset
+    ``base`` of :data:`TRACKERS`, with every human imprecision off (no jitter, hand noise, stop noise, early
+    stops). An unknown name is a :class:`UserError` naming the choices."""
+    if base in TRACKERS:
+        src, upd = TRACKERS[base]
+        prof = replace(get_profile(src), **upd)
+    else:
+        try:
+            prof = get_profile(base)
+        except UserError:
+            raise UserError(f"unknown tracker or driver {base!r}; choose one of "
+                            f"{', '.join([*TRACKERS, *PROFILES])}") from None
+    return replace(prof, name=f"{base}_tracker", jitter=0.0, steer_noise=0.0, stop_noise=0.0, stop_early=0.0)
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from model.closed_loop.control import (
     track_step,
     tracking_profile,
 )
-from model.closed_loop.expert import ExpertPlanningFailed
+from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
 from model.closed_loop.finish import Finisher
 from model.closed_loop.guard import SensedMap, guard_segment, obstacle_points, to_map
 from model.closed_loop.results import DriveResult
@@ -236,9 +236,11 @@ def _setup(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int, trace: Trace 
     n_sub = int(round(scfg.physics_hz / cfg.policy_hz))
     rng = np.random.default_rng([seed, scene.slot.index, scene.task.spawn, 77])
     st = sim.initial_state()
-    profile = tracking_profile(cfg.driver)
+    expert = tracking_profile(cfg.driver)
+    # the expert drives as itself; a planner's plans (the oracle's too) are followed by the follower's tracker
+    profile = expert if isinstance(policy, ExpertPolicy) else tracking_profile(cfg.tracker)
     tracker = Tracker(TrackerState(gear=st.vehicle.gear), profile, vcfg, dt, rng, cfg.shift_pause)
-    finisher = Finisher(scene, cfg.finish, profile, seed) if cfg.finish > 0 else None
+    finisher = Finisher(scene, cfg.finish, expert, seed) if cfg.finish > 0 else None
     driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg, finisher)
     speeds = [0.0]
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,

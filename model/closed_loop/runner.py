@@ -103,7 +103,10 @@ class ClosedLoopConfig:
     ``finish``: once the car stands within this many metres of the goal outside the success tolerance, the
     expert finishes the task (:mod:`model.closed_loop.finish`; 0 = off, the default; outside help, its own row);
     ``driver``: the datagen driver
-    profile whose tracking settings (and, for the expert, route preferences) are used;
+    profile of the expert: its route preferences and its tracking (the expert's rows and comparison runs, the
+    oracle's and the ``finish`` option's expert episodes, DAgger's labels); ``tracker``: the follower's
+    tracking profile for a planner's plans (learned planners and the oracle): a datagen driver's name or a
+    follower preset of :data:`model.closed_loop.control.TRACKERS` (:func:`~model.closed_loop.control.tracking_profile`);
     ``compare_expert``: also drive the expert on each model task; ``video_dir``: write a replay of
     each failed task there; ``device``: torch device of the planner; ``expert_max_replans``: the expert's
     correction limit (default: the one re-plan rule's, :data:`datagen.driving.replan.DEFAULT_REPLAN`, as
@@ -127,6 +130,7 @@ class ClosedLoopConfig:
     rest_average: int = 0
     finish: float = 0.0
     driver: str = "steady"
+    tracker: str = "steady"
     sim_preset: str = "default"
     compare_expert: bool = True
     expert_plan_timeout: float = 120.0  # a safety net: the expert's solves are bounded by expansions
@@ -153,6 +157,7 @@ class ClosedLoopConfig:
         check_hold_ticks(self.direction_hold)
         check_hold_ticks(self.rest_average, "rest_average")
         tracking_profile(self.driver)  # an unknown driver is a UserError
+        tracking_profile(self.tracker)
         if self.path_fit not in FITS:
             raise UserError(f"path_fit must be one of {', '.join(FITS)}, got {self.path_fit!r}")
 

@@ -60,6 +60,9 @@ def register(subparsers) -> None:
     p.add_argument("--cusp-geometry", action=argparse.BooleanOptionalAction, default=True,
                    help="the follower's cusp rule of `parksim closed-loop --cusp-geometry` in the rollouts and "
                         "probes (on by default; --no-cusp-geometry: the follower of every run before session 22)")
+    p.add_argument("--tracker", default="steady",
+                   help="the follower's tracking profile of `parksim closed-loop --tracker` in the rollouts and "
+                        "probes (default steady)")
     p.add_argument("--stop-commit", action="store_true", help="follower option of `parksim closed-loop "
                                                               "--stop-commit` in the rollouts and probes")
     p.add_argument("--direction-hold", type=int, default=0, metavar="N",
@@ -107,6 +110,7 @@ def run(args) -> int:
                        epochs_per_round=args.epochs_per_round, max_steps=args.max_steps, seed=args.seed,
                        max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers),
                        stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry, guard=args.guard,
+                       tracker=args.tracker,
                        plan_speed=args.plan_speed, anneal=args.anneal, slots=parse_slots(args.slots),
                        procs=args.procs, direction_hold=args.direction_hold, lr=args.lr,
                        rest_average=args.rest_average, onpolicy_repeat=args.onpolicy_repeat,

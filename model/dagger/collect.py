@@ -250,7 +250,8 @@ def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, m
     policy = MixedPolicy(planner, scene, beta, np.random.default_rng(list(mix_seed)), label_seed, prof, rec,
                          label_stride=planner.cfg.data.frame_stride, moving_labels=moving_labels,
                          committed_labels=committed_labels)
-    tracker = Tracker(TrackerState(gear=vs0.gear), prof, vcfg, dt, rng, cfg.shift_pause)
+    # the expert's labels (and its acting plans) drive as ``cfg.driver``; the follower tracks as ``cfg.tracker``
+    tracker = Tracker(TrackerState(gear=vs0.gear), tracking_profile(cfg.tracker), vcfg, dt, rng, cfg.shift_pause)
     driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg)
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
                      outbound_radius=cfg.outbound_radius)
@@ -279,7 +280,7 @@ def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, m
 class OnPolicyInfo:
     """Who an on-policy episode is: ``episode_id``, DAgger ``round`` and ``beta``, the ``label_seed`` (the
     expert's driver seed of every label), the planner ``checkpoint`` text and the ``driver`` (tracking
-    profile name)."""
+    profile name of the expert's labels), the follower's ``tracker`` profile name."""
 
     episode_id: str
     round: int
@@ -291,6 +292,7 @@ class OnPolicyInfo:
     record_hz: float = 5.0
     moving_labels: bool = True
     committed_labels: bool = False
+    tracker: str = "steady"
 
 
 def write_on_policy_episode(path, scene: Scene, rec: Recording, info: OnPolicyInfo) -> int:
@@ -327,7 +329,8 @@ def write_on_policy_episode(path, scene: Scene, rec: Recording, info: OnPolicyIn
                      valid_start=stats.frame_start, valid_end=stats.frame_end, split="train")
     bev_spec, grid = _bev_layout()
     config = {"sim": scene.config.to_dict(), "sim_preset": info.sim_preset, "record_hz": info.record_hz,
-              "driver_profile": asdict(tracking_profile(info.driver)), "checkpoint": info.checkpoint,
+              "driver_profile": asdict(tracking_profile(info.driver)),
+              "tracker_profile": asdict(tracking_profile(info.tracker)), "checkpoint": info.checkpoint,
               "labelled_frames": int(len(labelled)), "expert_ticks": int(sum(tk.expert_acted for tk in rec.ticks)),
               "label": "model.closed_loop.oracle.expert_targets(scene, pose, tracking_profile(driver), label_seed"
                        + (", motion=model.closed_loop.oracle.label_motion(vehicle))" if info.moving_labels else ")"),

@@ -74,7 +74,8 @@ class DaggerConfig:
     ``max_steps`` ends annealed (off: the schedule spans every epoch and such a round stops part-way; one
     round with it, 2026-12-22, left a planner that stands far more often: docs/results.md, session 11);
     ``max_time`` [s]: the time limit of a collection rollout and of a probe; ``probe``: (slot, spawn)
-    tasks at seed 100; ``driver``: the tracking profile (the expert's labels use it too); ``workers``:
+    tasks at seed 100; ``driver``: the expert's profile (its labels; ``ClosedLoopConfig.driver``); ``tracker``: the follower's
+    tracking profile in the rollouts and probes (``ClosedLoopConfig.tracker``); ``workers``:
     collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``, ``plan_speed`` (on by default),
     ``direction_hold``, ``rest_average`` (0 = off): the
     follower options of :class:`model.closed_loop.runner.ClosedLoopConfig`, used by the collection rollouts
@@ -103,6 +104,7 @@ class DaggerConfig:
     max_time: float = 60.0
     probe: tuple = (("0", 0), ("5", 0), ("H3", 16))
     driver: str = "steady"
+    tracker: str = "steady"
     workers: int = 1
     stop_commit: bool = False
     cusp_geometry: bool = True
@@ -152,7 +154,7 @@ class DaggerConfig:
         """The :class:`model.closed_loop.runner.ClosedLoopConfig` of the collection rollouts and the probes."""
         from model.closed_loop.runner import ClosedLoopConfig
 
-        return ClosedLoopConfig(max_time=self.max_time, driver=self.driver, compare_expert=False,
+        return ClosedLoopConfig(max_time=self.max_time, driver=self.driver, tracker=self.tracker, compare_expert=False,
                                 stop_commit=self.stop_commit, cusp_geometry=self.cusp_geometry, guard=self.guard,
                                 plan_speed=self.plan_speed, direction_hold=self.direction_hold,
                                 rest_average=self.rest_average)
@@ -249,7 +251,7 @@ def collect_task(checkpoint: str, planner_name: str, task: tuple, i: int, r: int
     frames = write_on_policy_episode(Path(episodes_dir) / name, scene, rec,
                                      OnPolicyInfo(name[:-5], r, beta, t.seed, planner_name, cfg.driver,
                                                   moving_labels=cfg.moving_labels,
-                                                  committed_labels=cfg.committed_labels))
+                                                  committed_labels=cfg.committed_labels, tracker=cfg.tracker))
     l2 = rec.l2_1s()
     moving, stands = rec.false_stands()
     row = {"moving": moving, "false_stands": stands, "episode": name, "slot": t.slot, "spawn": t.spawn, "seed": t.seed, "outcome": rec.outcome,
@@ -373,7 +375,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         stored = json.loads(spath.read_text())
         # runs from before the follower options were settings drove the plain follower
         stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed", "anneal")},
-                            "slots": list(TRAIN_SLOTS), "procs": 1, "direction_hold": 0, "rest_average": 0, "lr": None,
+                            "slots": list(TRAIN_SLOTS), "procs": 1, "tracker": "steady", "direction_hold": 0, "rest_average": 0, "lr": None,
                             "onpolicy_repeat": 1, "moving_labels": False, "committed_labels": False,
                             **stored["dagger"]}
         # --rounds may grow: a finished run goes on with more rounds (round r is a function of the seed, r
