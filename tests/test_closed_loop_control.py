@@ -356,3 +356,6 @@ def test_the_cusp_rule_reads_the_headings_by_default_and_can_be_turned_off():
     dag = ["dagger", "--checkpoint", "c.pt", "--data", "d", "--out", "o"]
     assert p.parse_args(dag).cusp_geometry is True
     assert p.parse_args(dag + ["--no-cusp-geometry"]).cusp_geometry is False
+    # the commands' tracker default is the configs' (the command lines hold it as text)
+    assert p.parse_args(["closed-loop", "--checkpoint", "oracle"]).tracker == ClosedLoopConfig().tracker
+    assert p.parse_args(dag).tracker == DaggerConfig().tracker == ClosedLoopConfig().tracker
