@@ -100,6 +100,10 @@ def register(subparsers) -> None:
                         "(within 0.5 m and 15 deg) at the last N policy ticks, and its last run is bent to end there "
                         "-- a planner whose end pose jitters from tick to tick parks at the mean, not at its last "
                         "guess (default 0 = off; report it as its own row)")
+    p.add_argument("--goal-rest", type=float, default=0.0, metavar="M",
+                   help="follower option: a planned rest within M metres (and 10 deg) of the goal is moved onto "
+                        "the goal the planner was given, its last run bent to end there -- a planner that brings "
+                        "the car to the slot a few degrees askew parks (default 0 = off; report it as its own row)")
     p.add_argument("--cusp-geometry", action=argparse.BooleanOptionalAction, default=True,
                    help="the follower also ends a direction run where its waypoints step back against it along "
                         "the planner's headings (a motion label lagging the geometry at a cusp); on by default "
@@ -175,7 +179,7 @@ def handler(args: argparse.Namespace) -> int:
                            stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry,
                            guard=args.guard, finish=args.finish, plan_speed=args.plan_speed,
                            policy_hz=args.policy_hz, direction_hold=args.direction_hold,
-                           rest_average=args.rest_average)
+                           rest_average=args.rest_average, goal_rest=args.goal_rest)
     tasks = tasks_for(slots, spawns, seeds)
     from parksim.config import SimConfig
 

@@ -161,7 +161,17 @@ def average_rest(plan: LocalPlan, pose_map, rests: tuple, ticks: int, tick: int,
     dyaw = float(np.mean(wrap_angle(group[:, 2] - raw[2])))
     mean = np.array([group[:, 0].mean(), group[:, 1].mean(), raw[2] + dyaw])
     target = pose_to_frame(mean, np.asarray(pose_map, dtype=np.float64))  # the mean rest in base_link
-    delta = np.array([target[0] - poses[-1, 0], target[1] - poses[-1, 1], dyaw])
+    return bend_last_run(plan, target[:2], dyaw), kept
+
+
+def bend_last_run(plan: LocalPlan, end_xy, dyaw: float) -> LocalPlan:
+    """``plan`` (in ``base_link``) with its last direction run bent to end at ``end_xy`` (2,) [m, ``base_link``]
+    with its final heading turned by ``dyaw`` [rad]: waypoint k of the run moves by ``a_k`` times the end's
+    correction, ``a_k`` its arc-length fraction along the run (from the car when the run is the one the car
+    is on; the cusp that starts a later run stays), so the run's start stays where the planner put it."""
+    poses = np.asarray(plan.poses, dtype=np.float64)
+    a, _ = _runs(_smooth_motion(plan.motion))[-1]
+    delta = np.array([end_xy[0] - poses[-1, 0], end_xy[1] - poses[-1, 1], dyaw])
     run = poses[a:, :2]
     start = np.zeros(2) if a == 0 else poses[a, :2]  # the car's own run is bent from the car
     steps = np.hypot(*np.diff(np.vstack([start, run]), axis=0).T)
@@ -171,4 +181,4 @@ def average_rest(plan: LocalPlan, pose_map, rests: tuple, ticks: int, tick: int,
         frac[0] = 0.0  # the cusp that starts the run stays
     out = poses.copy()
     out[a:] += frac[:, None] * delta[None, :]
-    return replace(plan, poses=out), kept
+    return replace(plan, poses=out)

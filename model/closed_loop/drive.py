@@ -21,6 +21,7 @@ import numpy as np
 
 from datagen.driving.episode import motion_shots
 from model.closed_loop.commitment import average_rest, commit_stop, hold_direction
+from model.closed_loop.goal_rest import rest_at_goal
 from model.closed_loop.control import (
     MIN_PATH,
     LocalPlan,
@@ -129,8 +130,12 @@ class PlannerDriver:
     def __init__(self, planner, tracker: Tracker, period: int, vcfg, reach_tol: float, path_fit: str,
                  stop_commit: bool = False, cusp_geometry: bool = True, guard: bool = False,
                  finisher: Finisher | None = None, plan_speed: bool = False, direction_hold: int = 0,
-                 rest_average: int = 0):
+                 rest_average: int = 0, goal_rest: float = 0.0, goal=None):
         self.planner, self.tracker, self.period = planner, tracker, period
+        if goal_rest > 0 and goal is None:
+            raise ValueError("the goal_rest option moves a rest onto the goal: the driver needs the goal pose")
+        self.goal_rest = float(goal_rest)
+        self.goal = None if goal is None else np.asarray(goal, dtype=np.float64)
         self.direction_hold, self.held = int(direction_hold), None
         self.rest_average, self.rests, self.ticks = int(rest_average), (), 0
         self.finisher = finisher
@@ -148,11 +153,12 @@ class PlannerDriver:
 
     @classmethod
     def for_config(cls, planner, tracker: Tracker, period: int, vcfg, cfg: ClosedLoopConfig,
-                   finisher: Finisher | None = None) -> PlannerDriver:
+                   finisher: Finisher | None = None, goal=None) -> PlannerDriver:
         """The driver with the follower settings of ``cfg`` (cusp rule, path fit, follower options; the
-        ``finish`` option's :class:`~model.closed_loop.finish.Finisher`, made by the caller, who knows the task)."""
+        ``finish`` option's :class:`~model.closed_loop.finish.Finisher`, made by the caller, who knows the task,
+        as it knows the ``goal`` (3,) [map], the pose the planner is given, which ``goal_rest`` needs)."""
         return cls(planner, tracker, period, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry,
-                   cfg.guard, finisher, cfg.plan_speed, cfg.direction_hold, cfg.rest_average)
+                   cfg.guard, finisher, cfg.plan_speed, cfg.direction_hold, cfg.rest_average, cfg.goal_rest, goal)
 
     def act(self, obs: Observation) -> Follow | PolicyEnd:
         t0 = time.perf_counter()
@@ -180,6 +186,8 @@ class PlannerDriver:
         if self.rest_average > 1:
             plan, self.rests = average_rest(plan, vs.pose, self.rests, self.rest_average, self.ticks,
                                             self.plan_speed)
+        if self.goal_rest > 0:
+            plan = rest_at_goal(plan, vs.pose, self.goal, self.goal_rest, self.plan_speed)
         seg = make_segment(plan, vs.pose, self.vcfg, self.reach_tol, self.path_fit,
                            cusp_geometry=self.cusp_geometry, plan_speed=self.plan_speed, gear=vs.gear.direction)
         if self.direction_hold > 1:
@@ -241,7 +249,7 @@ def _setup(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int, trace: Trace 
     profile = expert if isinstance(policy, ExpertPolicy) else tracking_profile(cfg.tracker)
     tracker = Tracker(TrackerState(gear=st.vehicle.gear), profile, vcfg, dt, rng, cfg.shift_pause)
     finisher = Finisher(scene, cfg.finish, expert, seed) if cfg.finish > 0 else None
-    driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg, finisher)
+    driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg, finisher, scene.goal.as_array())
     speeds = [0.0]
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
                      outbound_radius=cfg.outbound_radius)

@@ -100,6 +100,9 @@ class ClosedLoopConfig:
     ``rest_average``: the plan's final rest is the mean of the rests planned in the same place at the last
     this many ticks, and its last run is bent to end there (:func:`model.closed_loop.commitment.average_rest`;
     0 = off, the default; a follower option that uses the planner's own plans only, its own row);
+    ``goal_rest``: a planned rest within this many metres (and 10°) of the goal is moved onto the goal
+    the planner was given, its last run bent to end there (:mod:`model.closed_loop.goal_rest`; 0 = off, the default;
+    a follower option, its own row);
     ``finish``: once the car stands within this many metres of the goal outside the success tolerance, the
     expert finishes the task (:mod:`model.closed_loop.finish`; 0 = off, the default; outside help, its own row);
     ``driver``: the datagen driver
@@ -128,6 +131,7 @@ class ClosedLoopConfig:
     plan_speed: bool = True
     direction_hold: int = 0
     rest_average: int = 0
+    goal_rest: float = 0.0
     finish: float = 0.0
     driver: str = "steady"
     tracker: str = "steady"
@@ -152,6 +156,9 @@ class ClosedLoopConfig:
             raise UserError("max_time, settle_time and outbound_radius must be positive")
         if self.shift_pause < 0 or self.min_segment < 0 or self.reach_tol < 0:
             raise UserError("shift_pause, min_segment and reach_tol must be non-negative")
+        if isinstance(self.goal_rest, bool) or not (isinstance(self.goal_rest, (int, float))
+                                                    and math.isfinite(self.goal_rest) and self.goal_rest >= 0):
+            raise UserError(f"goal_rest must be a distance >= 0 m (0 = off), got {self.goal_rest!r}")
         if not (isinstance(self.finish, (int, float)) and math.isfinite(self.finish) and self.finish >= 0):
             raise UserError(f"finish must be a distance >= 0 m (0 = off), got {self.finish!r}")
         check_hold_ticks(self.direction_hold)

@@ -252,7 +252,7 @@ def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, m
                          committed_labels=committed_labels)
     # the expert's labels (and its acting plans) drive as ``cfg.driver``; the follower tracks as ``cfg.tracker``
     tracker = Tracker(TrackerState(gear=vs0.gear), tracking_profile(cfg.tracker), vcfg, dt, rng, cfg.shift_pause)
-    driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg)
+    driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg, goal=scene.goal.as_array())
     rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
                      outbound_radius=cfg.outbound_radius)
     try:
