@@ -21,7 +21,6 @@ import numpy as np
 
 from datagen.driving.episode import motion_shots
 from model.closed_loop.commitment import average_rest, commit_stop, hold_direction
-from model.closed_loop.goal_rest import rest_at_goal
 from model.closed_loop.control import (
     MIN_PATH,
     LocalPlan,
@@ -32,6 +31,7 @@ from model.closed_loop.control import (
 )
 from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
 from model.closed_loop.finish import Finisher
+from model.closed_loop.goal_rest import rest_at_goal
 from model.closed_loop.guard import SensedMap, guard_segment, obstacle_points, to_map
 from model.closed_loop.results import DriveResult
 from parksim.footprint import body_centre
