@@ -176,7 +176,7 @@ class _Coarse:
 
 @pytest.mark.parametrize("heading", [True, False])
 def test_planner_shaped_output_of_the_expert_parks_in_the_loop(heading):
-    cfg = ClosedLoopConfig(compare_expert=False)
+    cfg = ClosedLoopConfig(compare_expert=False, guard=False)  # renders nothing
     scene = make_scene(Task("5", 0, 100), cfg.sim)
     r = drive(scene, _Coarse(scene, heading), cfg, seed=100)
     assert r.outcome == "success", r
@@ -185,7 +185,7 @@ def test_planner_shaped_output_of_the_expert_parks_in_the_loop(heading):
 
 @pytest.mark.parametrize("slot, spawn", [("H12", 10), ("11", 19)])  # 11/19: the path opens with a 0.3 m shot
 def test_expert_policy_parks_through_the_loop(slot, spawn):
-    cfg = ClosedLoopConfig(compare_expert=False)
+    cfg = ClosedLoopConfig(compare_expert=False, guard=False)  # renders nothing
     scene = make_scene(Task(slot, spawn, 100), cfg.sim)
     pol = ExpertPolicy(scene, tracking_profile())
     r = drive(scene, pol, cfg, seed=100)

@@ -39,7 +39,7 @@ def _near_goal_scene(ahead: float = 0.6, side: float = 0.08, dyaw_deg: float = 3
     return dataclasses.replace(scene, start=start)
 
 
-CFG = ClosedLoopConfig(max_time=30.0, settle_time=2.0, compare_expert=False)
+CFG = ClosedLoopConfig(max_time=30.0, settle_time=2.0, compare_expert=False, guard=False)  # camera-less policies
 
 
 def test_a_planner_that_stands_near_the_goal_fails_alone_and_parks_with_the_finish():

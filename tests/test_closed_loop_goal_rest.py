@@ -96,9 +96,33 @@ def test_goal_rest_must_be_a_distance(bad):
         ClosedLoopConfig(goal_rest=bad)
 
 
-def test_goal_rest_is_off_by_default_in_the_config_and_the_command():
+def test_the_follower_guards_and_rests_on_the_goal_by_default_and_dagger_collects_without():
+    """Since session 23 the closed-loop follower has the guard and the goal rest (0.5 m) on by default;
+    ``--no-guard --goal-rest 0`` gives the follower of the figures before. DAgger's rollouts keep both off
+    unless asked (``--guard --goal-rest 0.5`` gives them the closed-loop default)."""
+    from model.dagger.loop import DaggerConfig
     from parksim.cli import build_parser
 
-    assert ClosedLoopConfig().goal_rest == 0.0
-    args = build_parser().parse_args(["closed-loop", "--checkpoint", "oracle"])
-    assert args.goal_rest == ClosedLoopConfig().goal_rest
+    cfg = ClosedLoopConfig()
+    assert cfg.guard is True and cfg.goal_rest == 0.5
+    p = build_parser()
+    cl = ["closed-loop", "--checkpoint", "oracle"]
+    a = p.parse_args(cl)
+    assert (a.guard, a.goal_rest) == (cfg.guard, cfg.goal_rest)
+    a = p.parse_args(cl + ["--no-guard", "--goal-rest", "0"])
+    assert (a.guard, a.goal_rest) == (False, 0.0)
+    dag = ["dagger", "--checkpoint", "c.pt", "--data", "d", "--out", "o"]
+    a = p.parse_args(dag)
+    lc = DaggerConfig().loop_config()
+    assert (a.guard, a.goal_rest) == (lc.guard, lc.goal_rest) == (False, 0.0)
+    lc = DaggerConfig(guard=True, goal_rest=0.5).loop_config()
+    assert (lc.guard, lc.goal_rest) == (True, 0.5)
+    with pytest.raises(UserError, match="--goal-rest must be a distance"):
+        DaggerConfig(goal_rest=-1.0)
+
+
+def test_the_expert_drives_without_the_guard_and_the_goal_rest():
+    from model.closed_loop.drive import expert_follower
+
+    cfg = expert_follower(ClosedLoopConfig(tracker="gentle"))
+    assert (cfg.guard, cfg.goal_rest, cfg.tracker) == (False, 0.0, "gentle")

@@ -181,7 +181,7 @@ def test_the_follower_tracks_a_plan_with_its_tracker_and_the_expert_drives_as_it
 
     speeds = {}
     for tracker in ("steady", "gentle"):
-        cfg = ClosedLoopConfig(compare_expert=False, tracker=tracker)
+        cfg = ClosedLoopConfig(compare_expert=False, tracker=tracker, guard=False)  # the oracle renders nothing
         scene, _ = task_scene(("10", 16, 100), cfg)
         trace = Trace()
         d = drive(scene, OraclePolicy(scene, OracleSpec(), tracking_profile(cfg.driver), 100), cfg, 100, trace)

@@ -100,10 +100,11 @@ def register(subparsers) -> None:
                         "(within 0.5 m and 15 deg) at the last N policy ticks, and its last run is bent to end there "
                         "-- a planner whose end pose jitters from tick to tick parks at the mean, not at its last "
                         "guess (default 0 = off; report it as its own row)")
-    p.add_argument("--goal-rest", type=float, default=0.0, metavar="M",
-                   help="follower option: a planned rest within M metres (and 10 deg) of the goal is moved onto "
-                        "the goal the planner was given, its last run bent to end there -- a planner that brings "
-                        "the car to the slot a few degrees askew parks (default 0 = off; report it as its own row)")
+    p.add_argument("--goal-rest", type=float, default=0.5, metavar="M",
+                   help="the follower moves a planned rest within M metres (and 10 deg) of the goal onto the goal "
+                        "the planner was given, its last run bent to end there -- a planner that brings the car to "
+                        "the slot a few degrees askew parks (default 0.5; 0 = off, the follower of every figure "
+                        "before session 23)")
     p.add_argument("--cusp-geometry", action=argparse.BooleanOptionalAction, default=True,
                    help="the follower also ends a direction run where its waypoints step back against it along "
                         "the planner's headings (a motion label lagging the geometry at a cusp); on by default "
@@ -113,10 +114,10 @@ def register(subparsers) -> None:
                         "stop, and on the last run the car drives no faster than the plan moves, so it brakes where "
                         "the model predicts slowing into the goal (on by default; --no-plan-speed: the follower "
                         "before it, session 10's figures)")
-    p.add_argument("--guard", action="store_true",
-                   help="follower option: stop short of obstacles the depth cameras see in the followed path "
-                        "(parking sensors / emergency braking beneath the planner; model.closed_loop.guard); off "
-                        "by default, its own row")
+    p.add_argument("--guard", action=argparse.BooleanOptionalAction, default=True,
+                   help="the follower stops short of obstacles the depth cameras see in the followed path "
+                        "(parking sensors / emergency braking beneath the planner; model.closed_loop.guard); on "
+                        "by default (--no-guard: the follower of every figure before session 23)")
     p.add_argument("--finish", type=float, default=0.0, metavar="R",
                    help="outside help: once the car stands still within R metres of the goal outside the success "
                         "tolerance, the Hybrid A* expert finishes the task (model.closed_loop.finish; default 0 = "

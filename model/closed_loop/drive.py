@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -237,7 +237,15 @@ class Drive:
         return _drive_result(self.scene, self.cfg, end, self.driver, self._speeds)
 
 
+def expert_follower(cfg: ClosedLoopConfig) -> ClosedLoopConfig:
+    """``cfg`` as the expert drives it: its own paths, without the follower's guard and goal rest (which
+    are for a planner's plans; the expert plans around the lot's cars and to the goal itself)."""
+    return replace(cfg, guard=False, goal_rest=0.0)
+
+
 def _setup(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int, trace: Trace | None):
+    if isinstance(policy, ExpertPolicy):
+        cfg = expert_follower(cfg)
     sim = Simulator(scene)
     scfg = scene.config
     vcfg, dt = scfg.vehicle, scfg.physics_dt

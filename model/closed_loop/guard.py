@@ -31,6 +31,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from model.closed_loop.control import OPEN_END_EXTRA, RESAMPLE_DS, Segment
 from parksim.config import VehicleConfig
@@ -158,6 +159,13 @@ def guard_segment(seg: Segment | None, points_map: np.ndarray, vcfg: VehicleConf
     # only points a reach of the path can touch: a cheap bound before the (P, N) test
     reach = math.hypot(front + margin, hw + margin) + float(ss[-1] - ss[0]) + 0.5
     close = np.hypot(*(pts - poses[0, :2]).T) <= reach
+    if close.any():
+        # and of those only the ones within a footprint's reach of some pose of the path (a point farther
+        # from every rear axle than the inflated footprint's farthest corner lies in no footprint): the same
+        # hits, from a (P, N) test over a fraction of the points
+        corner = math.hypot(max(front, -rear) + margin, hw + margin)
+        d, _ = cKDTree(poses[:, :2]).query(pts[close], distance_upper_bound=corner + 1e-9)
+        close[np.flatnonzero(close)[~np.isfinite(d)]] = False
     if not close.any():
         return seg
     loc = _local(pts[close], poses)

@@ -88,7 +88,8 @@ class ClosedLoopConfig:
     along the planner's headings (:func:`model.closed_loop.control.segment_path`; on by default since
     2026-12-24, session 22 -- off = the follower of every figure before);
     ``guard``: the follower stops short of obstacles its depth cameras see in the followed path
-    (:mod:`model.closed_loop.guard`; off by default, likewise; the oracle then renders the cameras too);
+    (:mod:`model.closed_loop.guard`; on by default since 2026-12-24, session 23 -- off = the follower of
+    every figure before; the oracle then renders the cameras too; the expert drives without it);
     ``plan_speed`` (on by default; off = the follower of every figure before 2026-12-22, session 11): the
     follower reads a timed plan's timing -- its end is a stop unless its tail moves
     (:func:`model.closed_loop.control.moving_at_end`), and on the manoeuvre's last run the car drives no
@@ -101,8 +102,8 @@ class ClosedLoopConfig:
     this many ticks, and its last run is bent to end there (:func:`model.closed_loop.commitment.average_rest`;
     0 = off, the default; a follower option that uses the planner's own plans only, its own row);
     ``goal_rest``: a planned rest within this many metres (and 10°) of the goal is moved onto the goal
-    the planner was given, its last run bent to end there (:mod:`model.closed_loop.goal_rest`; 0 = off, the default;
-    a follower option, its own row);
+    the planner was given, its last run bent to end there (:mod:`model.closed_loop.goal_rest`; 0.5 m by default
+    since session 23, 0 = off, the follower of every figure before; the expert drives without it);
     ``finish``: once the car stands within this many metres of the goal outside the success tolerance, the
     expert finishes the task (:mod:`model.closed_loop.finish`; 0 = off, the default; outside help, its own row);
     ``driver``: the datagen driver
@@ -127,11 +128,11 @@ class ClosedLoopConfig:
     path_fit: str = "savgol"
     stop_commit: bool = False
     cusp_geometry: bool = True
-    guard: bool = False
+    guard: bool = True
     plan_speed: bool = True
     direction_hold: int = 0
     rest_average: int = 0
-    goal_rest: float = 0.0
+    goal_rest: float = 0.5
     finish: float = 0.0
     driver: str = "steady"
     tracker: str = "steady"
@@ -217,7 +218,7 @@ def _expert(scene: Scene, cfg: ClosedLoopConfig) -> ExpertPolicy:
 def _expert_run(scene: Scene, cfg: ClosedLoopConfig, seed: int) -> ExpertRun:
     """The expert on the same task: the comparison row of a model's (or the oracle's) result."""
     try:
-        e = drive(scene, _expert(scene, cfg), replace(cfg, guard=False), seed)  # the expert's own follower
+        e = drive(scene, _expert(scene, cfg), cfg, seed)  # the expert drives as itself (drive.expert_follower)
         return ExpertRun(e.outcome, e.gear_shifts, e.time_s, e.reason)
     except ExpertPlanningFailed as err:
         return ExpertRun("planner_failure", None, 0.0, str(err))

@@ -57,6 +57,9 @@ def register(subparsers) -> None:
     p.add_argument("--guard", action="store_true", help="follower option of `parksim closed-loop --guard` "
                                                         "in the rollouts and probes (stop short of what the depth "
                                                         "cameras see; the planner then learns the states it leads to)")
+    p.add_argument("--goal-rest", type=float, default=0.0, metavar="M",
+                   help="follower option of `parksim closed-loop --goal-rest M` in the rollouts and probes "
+                        "(default 0 = off; the closed-loop default is 0.5)")
     p.add_argument("--cusp-geometry", action=argparse.BooleanOptionalAction, default=True,
                    help="the follower's cusp rule of `parksim closed-loop --cusp-geometry` in the rollouts and "
                         "probes (on by default; --no-cusp-geometry: the follower of every run before session 22)")
@@ -113,7 +116,7 @@ def run(args) -> int:
                        tracker=args.tracker,
                        plan_speed=args.plan_speed, anneal=args.anneal, slots=parse_slots(args.slots),
                        procs=args.procs, direction_hold=args.direction_hold, lr=args.lr,
-                       rest_average=args.rest_average, onpolicy_repeat=args.onpolicy_repeat,
+                       rest_average=args.rest_average, goal_rest=args.goal_rest, onpolicy_repeat=args.onpolicy_repeat,
                        moving_labels=not args.rest_labels, committed_labels=args.committed_labels)
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,

@@ -77,9 +77,13 @@ class DaggerConfig:
     tasks at seed 100; ``driver``: the expert's profile (its labels; ``ClosedLoopConfig.driver``); ``tracker``: the follower's
     tracking profile in the rollouts and probes (``ClosedLoopConfig.tracker``); ``workers``:
     collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``, ``plan_speed`` (on by default),
-    ``direction_hold``, ``rest_average`` (0 = off): the
+    ``direction_hold``, ``rest_average``, ``goal_rest`` (0 = off): the
     follower options of :class:`model.closed_loop.runner.ClosedLoopConfig`, used by the collection rollouts
-    and the probes alike (so the planner learns the states the follower it will be run with leads to);
+    and the probes alike (so the planner learns the states the follower it will be run with leads to).
+    ``guard`` and ``goal_rest`` stay off here though the closed-loop follower has them on since session 23:
+    a collection without the guard labels the states the planner alone collides from (session 19 measured
+    it no worse), and the goal rest changes nothing the planner is taught; ``--guard --goal-rest 0.5``
+    gives the rollouts and probes the closed-loop default;
     ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only);
     ``lr``: the fine-tunings' peak learning rate (None: the checkpoint's training config's);
     ``onpolicy_repeat``: each on-policy episode counts this many times in a fine-tuning's union (1: once,
@@ -112,6 +116,7 @@ class DaggerConfig:
     plan_speed: bool = True
     direction_hold: int = 0
     rest_average: int = 0
+    goal_rest: float = 0.0
     anneal: bool = False
     slots: tuple = TRAIN_SLOTS
     procs: int = 1
@@ -143,6 +148,9 @@ class DaggerConfig:
 
         check_hold_ticks(self.direction_hold, "--direction-hold")
         check_hold_ticks(self.rest_average, "--rest-average")
+        if isinstance(self.goal_rest, bool) or not (isinstance(self.goal_rest, (int, float))
+                                                    and math.isfinite(self.goal_rest) and self.goal_rest >= 0):
+            raise UserError(f"--goal-rest must be a distance >= 0 m (0 = off), got {self.goal_rest!r}")
         object.__setattr__(self, "probe", tuple((str(s), int(j)) for s, j in self.probe))
         object.__setattr__(self, "slots", tuple(str(s) for s in self.slots))
         bad = [s for s in self.slots if s not in TRAIN_SLOTS]
@@ -157,7 +165,7 @@ class DaggerConfig:
         return ClosedLoopConfig(max_time=self.max_time, driver=self.driver, tracker=self.tracker, compare_expert=False,
                                 stop_commit=self.stop_commit, cusp_geometry=self.cusp_geometry, guard=self.guard,
                                 plan_speed=self.plan_speed, direction_hold=self.direction_hold,
-                                rest_average=self.rest_average)
+                                rest_average=self.rest_average, goal_rest=self.goal_rest)
 
     def beta(self, r: int) -> float:
         return float(self.beta0 * self.beta_decay ** r)
@@ -375,7 +383,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         stored = json.loads(spath.read_text())
         # runs from before the follower options were settings drove the plain follower
         stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed", "anneal")},
-                            "slots": list(TRAIN_SLOTS), "procs": 1, "tracker": "steady", "direction_hold": 0, "rest_average": 0, "lr": None,
+                            "slots": list(TRAIN_SLOTS), "procs": 1, "tracker": "steady", "direction_hold": 0, "rest_average": 0, "goal_rest": 0.0, "lr": None,
                             "onpolicy_repeat": 1, "moving_labels": False, "committed_labels": False,
                             **stored["dagger"]}
         # --rounds may grow: a finished run goes on with more rounds (round r is a function of the seed, r
