@@ -164,10 +164,13 @@ def bench_grid(args) -> None:
     batches = [int(x) for x in args.batches.split(",")]
     # the last batch once more with every frame made anew (CameraRig.repeat_frames off): the baseline of the
     # standing car's repeated frames (views and prediction reused)
-    for key in [*batches, f"{batches[-1]} anew"]:
+    # and once with the plain follower (no guard, no goal rest: the default before session 23), the baseline
+    # of what the guard's depth images and tests cost
+    for key in [*batches, f"{batches[-1]} anew", f"{batches[-1]} plain"]:
         b = int(str(key).split()[0])
         CameraRig.repeat_frames = not str(key).endswith("anew")
-        cfg = ClosedLoopConfig(max_time=args.max_time, compare_expert=False, batch=b)
+        plain = dict(guard=False, goal_rest=0.0) if str(key).endswith("plain") else {}
+        cfg = ClosedLoopConfig(max_time=args.max_time, compare_expert=False, batch=b, **plain)
         import parksim.render.scene_mesh as sm
 
         sm._MESH_CACHE.clear()  # every task of this run builds its scene: the bench's slots differ
@@ -217,16 +220,21 @@ def bench_grid(args) -> None:
         print(f"{str(b):>8} {r['task']:>7.2f} {1000 * r['tick']:>8.1f} {r['tick'] / base['tick']:>6.2f} "
               f"{1000 * r['infer']:>14.1f} {r['infer'] / base['infer']:>6.2f} {1000 * r['render']:>10.1f} "
               f"{1000 * rest:>8.1f} {grid:>9.1f} {grid_e if expert_s else float('nan'):>8.1f} "
-              f"{'yes' if grid <= GOAL_MIN else 'NO':>9} {'yes' if outcomes[b] == outcomes[first] else 'NO':>13} "
+              f"{'yes' if grid <= GOAL_MIN else 'NO':>9} "
+              f"{'-' if str(b).endswith('plain') else 'yes' if outcomes[b] == outcomes[first] else 'NO':>13} "
               f"{100 * r['repeats']:>8.1f}%", flush=True)
     print("(ms/tick: a 5 Hz tick's own wall time, set-up excluded; model: the planner calls per tick incl. their "
           "input building; rest: the 10 physics steps, the follower and the rollout loop; repeated: the ticks whose "
           "frame repeated the last one's -- a standing car -- and reused its views and prediction; 'anew': every "
-          "frame rendered and planned, the baseline)")
+          "frame rendered and planned, the baseline; 'plain': the follower without the guard and the goal rest)")
     anew = f"{batches[-1]} anew"
     print(f"repeated frames reused against made anew, batch {batches[-1]}: tick x "
           f"{rows[batches[-1]]['tick'] / rows[anew]['tick']:.3f}, the same results: "
           f"{'yes' if outcomes[batches[-1]] == outcomes[anew] else 'NO'}")
+    plain = f"{batches[-1]} plain"
+    print(f"the default follower (guard and goal rest) against the plain one (--no-guard --goal-rest 0), batch "
+          f"{batches[-1]}: tick x {rows[batches[-1]]['tick'] / rows[plain]['tick']:.3f}, render x "
+          f"{rows[batches[-1]]['render'] / max(rows[plain]['render'], 1e-9):.3f}")
     if expert_s:
         print(f"expert comparison run: {expert_s:.2f} s per task, mean of the {len(tasks)} tasks after a warm-up one "
               f"({GRID_TASKS * expert_s / GRID_CORES / 60:.1f} min for the grid on {GRID_CORES} cores)")
