@@ -19,9 +19,17 @@ import numpy as np
 
 from model.closed_loop.commitment import bend_last_run, plan_rest
 from model.closed_loop.control import LocalPlan
+from parksim.errors import UserError
 from parksim.geometry import pose_from_frame, pose_to_frame, wrap_angle
 
 GOAL_REST_YAW = math.radians(10.0)  # rad, a rest turned farther than this from the goal is not moved onto it
+
+
+def check_goal_rest(value, name: str = "goal_rest") -> None:
+    """Refuse a ``goal_rest`` radius that is not a finite distance >= 0 m (a UserError naming ``name``, the
+    option as the caller's user spells it); the one check behind ``ClosedLoopConfig`` and ``DaggerConfig``."""
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        raise UserError(f"{name} must be a distance >= 0 m (0 = off), got {value!r}")
 
 
 def rest_at_goal(plan: LocalPlan, pose_map, goal, radius: float, plan_speed: bool = True) -> LocalPlan:

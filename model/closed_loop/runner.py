@@ -59,6 +59,7 @@ from model.closed_loop.drive import (  # noqa: F401 (re-exported: the loop's nam
     in_slot,
 )
 from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
+from model.closed_loop.goal_rest import check_goal_rest
 from model.closed_loop.oracle import OraclePolicy, OracleSpec, is_oracle
 from model.closed_loop.policies import CameraRig, ModelPolicy, SensingPolicy, calibration_mismatch  # noqa: F401 (re-exported)
 from model.closed_loop.results import OUTCOMES, DriveResult, ExpertRun, TaskResult  # noqa: F401 (OUTCOMES re-exported)
@@ -157,9 +158,7 @@ class ClosedLoopConfig:
             raise UserError("max_time, settle_time and outbound_radius must be positive")
         if self.shift_pause < 0 or self.min_segment < 0 or self.reach_tol < 0:
             raise UserError("shift_pause, min_segment and reach_tol must be non-negative")
-        if isinstance(self.goal_rest, bool) or not (isinstance(self.goal_rest, (int, float))
-                                                    and math.isfinite(self.goal_rest) and self.goal_rest >= 0):
-            raise UserError(f"goal_rest must be a distance >= 0 m (0 = off), got {self.goal_rest!r}")
+        check_goal_rest(self.goal_rest)
         if not (isinstance(self.finish, (int, float)) and math.isfinite(self.finish) and self.finish >= 0):
             raise UserError(f"finish must be a distance >= 0 m (0 = off), got {self.finish!r}")
         check_hold_ticks(self.direction_hold)

@@ -82,7 +82,7 @@ class DaggerConfig:
     and the probes alike (so the planner learns the states the follower it will be run with leads to).
     ``guard`` and ``goal_rest`` stay off here though the closed-loop follower has them on since session 23:
     a collection without the guard labels the states the planner alone collides from (session 19 measured
-    it no worse), and the goal rest changes nothing the planner is taught; ``--guard --goal-rest 0.5``
+    it no worse), and the goal rest was not measured in a collection; ``--guard --goal-rest 0.5``
     gives the rollouts and probes the closed-loop default;
     ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only);
     ``lr``: the fine-tunings' peak learning rate (None: the checkpoint's training config's);
@@ -148,9 +148,9 @@ class DaggerConfig:
 
         check_hold_ticks(self.direction_hold, "--direction-hold")
         check_hold_ticks(self.rest_average, "--rest-average")
-        if isinstance(self.goal_rest, bool) or not (isinstance(self.goal_rest, (int, float))
-                                                    and math.isfinite(self.goal_rest) and self.goal_rest >= 0):
-            raise UserError(f"--goal-rest must be a distance >= 0 m (0 = off), got {self.goal_rest!r}")
+        from model.closed_loop.goal_rest import check_goal_rest
+
+        check_goal_rest(self.goal_rest, "--goal-rest")
         object.__setattr__(self, "probe", tuple((str(s), int(j)) for s, j in self.probe))
         object.__setattr__(self, "slots", tuple(str(s) for s in self.slots))
         bad = [s for s in self.slots if s not in TRAIN_SLOTS]
