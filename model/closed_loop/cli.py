@@ -105,6 +105,11 @@ def register(subparsers) -> None:
                         "the planner was given, its last run bent to end there -- a planner that brings the car to "
                         "the slot a few degrees askew parks (default 0.5; 0 = off, the follower of every figure "
                         "before session 23)")
+    p.add_argument("--goal-hold", action=argparse.BooleanOptionalAction, default=False,
+                   help="the follower holds a plan that runs from the car to its rest on the goal (bent there by "
+                        "--goal-rest) until the car stands at its end, whatever the planner plans meanwhile -- a "
+                        "planner that changes its mind a few metres from the slot cannot rock the car in front of "
+                        "it (default off)")
     p.add_argument("--cusp-geometry", action=argparse.BooleanOptionalAction, default=True,
                    help="the follower also ends a direction run where its waypoints step back against it along "
                         "the planner's headings (a motion label lagging the geometry at a cusp); on by default "
@@ -180,7 +185,8 @@ def handler(args: argparse.Namespace) -> int:
                            stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry,
                            guard=args.guard, finish=args.finish, plan_speed=args.plan_speed,
                            policy_hz=args.policy_hz, direction_hold=args.direction_hold,
-                           rest_average=args.rest_average, goal_rest=args.goal_rest)
+                           rest_average=args.rest_average, goal_rest=args.goal_rest,
+                           goal_hold=args.goal_hold)
     tasks = tasks_for(slots, spawns, seeds)
     from parksim.config import SimConfig
 

@@ -25,6 +25,8 @@ from model.closed_loop.control import (
     MIN_PATH,
     LocalPlan,
     TrackerState,
+    _runs,
+    _smooth_motion,
     make_segment,
     track_step,
     tracking_profile,
@@ -44,6 +46,7 @@ from parksim.vehicle import Controls
 if TYPE_CHECKING:
     from model.closed_loop.runner import ClosedLoopConfig
 
+GOAL_HOLD_END = 0.3  # m, a held goal run is let go once the car stands this close to its end
 PARKED_YAW_TOL = math.radians(10.0)  # heading tolerance of a car parked in another slot (either way)
 
 
@@ -110,10 +113,13 @@ class Tracker:
 
     def __init__(self, ts: TrackerState, prof, vcfg, dt: float, rng: np.random.Generator, shift_pause: float):
         self.ts, self.prof, self.vcfg, self.dt, self.rng, self.shift_pause = ts, prof, vcfg, dt, rng, shift_pause
+        self._last = None
 
     def follow(self, seg, plan: LocalPlan) -> Follow:
         ts = self.ts
-        self.ts = TrackerState(ts.hands, ts.gear, ts.stand_t, 0)  # a new segment: projection from its start
+        if seg is None or seg is not self._last:
+            self.ts = TrackerState(ts.hands, ts.gear, ts.stand_t, 0)  # a new segment: projection from its start
+        self._last = seg  # the same segment again (a held goal run): the projection goes on from where it was
         return Follow(self, seg, plan)
 
     def step(self, seg, vs) -> Controls:
@@ -130,8 +136,11 @@ class PlannerDriver:
     def __init__(self, planner, tracker: Tracker, period: int, vcfg, reach_tol: float, path_fit: str,
                  stop_commit: bool = False, cusp_geometry: bool = True, guard: bool = False,
                  finisher: Finisher | None = None, plan_speed: bool = False, direction_hold: int = 0,
-                 rest_average: int = 0, goal_rest: float = 0.0, goal=None):
+                 rest_average: int = 0, goal_rest: float = 0.0, goal=None, goal_hold: bool = False):
         self.planner, self.tracker, self.period = planner, tracker, period
+        if goal_hold and goal_rest <= 0:
+            raise ValueError("the goal_hold option holds the run goal_rest bent onto the goal: it needs goal_rest > 0")
+        self.goal_hold, self.goal_run = bool(goal_hold), None
         if goal_rest > 0 and goal is None:
             raise ValueError("the goal_rest option moves a rest onto the goal: the driver needs the goal pose")
         self.goal_rest = float(goal_rest)
@@ -158,7 +167,8 @@ class PlannerDriver:
         ``finish`` option's :class:`~model.closed_loop.finish.Finisher`, made by the caller, who knows the task,
         as it knows the ``goal`` (3,) [map], the pose the planner is given, which ``goal_rest`` needs)."""
         return cls(planner, tracker, period, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry,
-                   cfg.guard, finisher, cfg.plan_speed, cfg.direction_hold, cfg.rest_average, cfg.goal_rest, goal)
+                   cfg.guard, finisher, cfg.plan_speed, cfg.direction_hold, cfg.rest_average, cfg.goal_rest, goal,
+                   cfg.goal_hold)
 
     def act(self, obs: Observation) -> Follow | PolicyEnd:
         t0 = time.perf_counter()
@@ -186,10 +196,14 @@ class PlannerDriver:
         if self.rest_average > 1:
             plan, self.rests = average_rest(plan, vs.pose, self.rests, self.rest_average, self.ticks,
                                             self.plan_speed)
+        on_goal = False
         if self.goal_rest > 0:
-            plan = rest_at_goal(plan, vs.pose, self.goal, self.goal_rest, self.plan_speed)
+            bent = rest_at_goal(plan, vs.pose, self.goal, self.goal_rest, self.plan_speed)
+            on_goal, plan = bent is not plan, bent
         seg = make_segment(plan, vs.pose, self.vcfg, self.reach_tol, self.path_fit,
                            cusp_geometry=self.cusp_geometry, plan_speed=self.plan_speed, gear=vs.gear.direction)
+        if self.goal_hold:
+            seg = self._hold_goal(seg, on_goal and len(_runs(_smooth_motion(plan.motion))) == 1, vs)
         if self.direction_hold > 1:
             seg, self.held = hold_direction(seg, self.held, self.direction_hold)
         if self.stop_commit:
@@ -197,6 +211,22 @@ class PlannerDriver:
         if self.guard and seg is not None:
             seg = self._guarded(obs, plan, seg)
         return self.tracker.follow(seg, plan)
+
+    def _hold_goal(self, seg, fresh: bool, vs):
+        """The ``goal_hold`` option: a plan that goes from the car straight to its rest on the goal (one run,
+        bent there by ``goal_rest``) is held -- followed on, whatever the planner plans next -- until the car
+        stands within :data:`GOAL_HOLD_END` of its end, or a newer such plan replaces it."""
+        if fresh and seg is not None:
+            self.goal_run = seg
+            return seg
+        held = self.goal_run
+        if held is None:
+            return seg
+        s, _, _, _ = held.ref.project(vs.x, vs.y, self.tracker.ts.row)
+        if vs.v == 0.0 and held.stop_s - s < GOAL_HOLD_END:
+            self.goal_run = None  # arrived: the planner's own plan again
+            return seg
+        return held
 
     def _guarded(self, obs: Observation, plan: LocalPlan, seg):
         """The guard's segment (:mod:`model.closed_loop.guard`): ``seg`` stopped short of what the cameras

@@ -134,6 +134,7 @@ class ClosedLoopConfig:
     direction_hold: int = 0
     rest_average: int = 0
     goal_rest: float = 0.5
+    goal_hold: bool = False
     finish: float = 0.0
     driver: str = "steady"
     tracker: str = "steady"
