@@ -192,29 +192,36 @@ def _ahead(xy: np.ndarray, d: int) -> tuple[float, int]:
     return rem, j + 1
 
 
-def _split_by_geometry(runs: list[tuple[int, int]], m: np.ndarray, poses: np.ndarray) -> list[tuple[int, int]]:
+def _split_by_geometry(runs: list[tuple[int, int]], m: np.ndarray, poses: np.ndarray,
+                       relabel: bool = False) -> tuple[list[tuple[int, int]], np.ndarray]:
     """Each run cut before its first waypoint that steps against the run's direction by more than
     ``CUSP_STEP`` along the planner's heading there (the waypoint then begins a run of its own): a motion
-    label that lags the geometry at a cusp otherwise makes the run fold back on itself."""
-    out = []
+    label that lags the geometry at a cusp otherwise makes the run fold back on itself. Returns the runs
+    and their motion states (N,): with ``relabel`` the piece cut off goes the way its waypoints step (the
+    other direction), as a cusp's far side does; else it keeps the label it had."""
+    out, m = [], np.array(m, copy=True)
     for a, b in runs:
+        d = int(m[a])
         while b > a:
             st = np.diff(poses[a:b + 1, :2], axis=0)
             yaw = poses[a + 1:b + 1, 2]
-            back = np.flatnonzero(int(m[a]) * (st[:, 0] * np.cos(yaw) + st[:, 1] * np.sin(yaw)) < -CUSP_STEP)
+            back = np.flatnonzero(d * (st[:, 0] * np.cos(yaw) + st[:, 1] * np.sin(yaw)) < -CUSP_STEP)
             if not len(back):
                 break
             out.append((a, a + int(back[0])))
             a = a + int(back[0]) + 1
+            if relabel:
+                d = -d
+                m[a:b + 1] = d
         out.append((a, b))
-    return out
+    return out, m
 
 
 CUSP_STEP = 0.02  # m, a step this far against the run's direction ends the run (cusp_geometry)
 
 
 def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: bool = False, skip: int = 0,
-                 gear: int = 0) -> tuple[int, np.ndarray, np.ndarray, bool] | None:
+                 gear: int = 0, relabel: bool = False) -> tuple[int, np.ndarray, np.ndarray, bool] | None:
     """The direction run of ``plan`` to drive now, in ``base_link``: ``(direction, xy (K, 2), t (K,),
     ends_in_stop)`` -- the car's position (row 0, ``t = 0``) and the run's waypoints still ahead of it,
     with ``t`` their waypoint index (the prediction's time axis) -- or None when the plan says stand.
@@ -236,7 +243,7 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: b
     runs = _runs(m)
     poses = np.asarray(plan.poses, dtype=np.float64)
     if cusp_geometry and np.isfinite(poses[:, 2]).all():
-        runs = _split_by_geometry(runs, m, poses)
+        runs, m = _split_by_geometry(runs, m, poses, relabel)
     xy_all = poses[:, :2]
     for i, (a, b) in enumerate(runs):
         d = int(m[a])
@@ -393,7 +400,7 @@ def moving_at_end(poses: np.ndarray, moving_step: float = 0.05) -> bool:
 
 def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: float = REACH_TOL, fit: str = "polyline",
                  use_yaw: bool = True, cusp_geometry: bool = False, skip: int = 0,
-                 plan_speed: bool = False, gear: int = 0) -> Segment | None:
+                 plan_speed: bool = False, gear: int = 0, relabel: bool = False) -> Segment | None:
     """:func:`segment_path` fitted (:func:`fit_path`) and turned into a followable :class:`Segment` in
     ``map`` (``pose_map``: the rear-axle pose at which the plan was made), or None to stand (``skip``: see
     :func:`segment_path`, as ``gear``). ``plan_speed`` (a timed plan only, ``plan.dt > 0``): the plan's end counts as
@@ -402,7 +409,7 @@ def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: floa
     the car brakes where the planner predicts it slowing into the goal."""
     if plan_speed and plan.dt > 0 and plan.open_end and not moving_at_end(plan.poses):
         plan = replace(plan, open_end=False)  # its tail stands, jittering: the end is a stop
-    sp = segment_path(plan, reach_tol, cusp_geometry, skip, gear)
+    sp = segment_path(plan, reach_tol, cusp_geometry, skip, gear, relabel)
     if sp is None:
         return None
     d, xy, t, stops = sp

@@ -33,9 +33,10 @@ from model.closed_loop.control import (
 )
 from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
 from model.closed_loop.finish import Finisher
-from model.closed_loop.goal_rest import rest_at_goal
+from model.closed_loop.goal_rest import GoalHold, rest_at_goal
 from model.closed_loop.guard import SensedMap, guard_segment, obstacle_points, to_map
 from model.closed_loop.results import DriveResult
+from model.closed_loop.retrace import Retrace
 from parksim.footprint import body_centre
 from parksim.geometry import pose_from_frame, wrap_angle
 from parksim.rollout import Ending, EndRules, Observation, PolicyEnd, Rollout, RolloutState, run
@@ -46,7 +47,6 @@ from parksim.vehicle import Controls
 if TYPE_CHECKING:
     from model.closed_loop.runner import ClosedLoopConfig
 
-GOAL_HOLD_END = 0.3  # m, a held goal run is let go once the car stands this close to its end
 PARKED_YAW_TOL = math.radians(10.0)  # heading tolerance of a car parked in another slot (either way)
 
 
@@ -117,9 +117,9 @@ class Tracker:
 
     def follow(self, seg, plan: LocalPlan) -> Follow:
         ts = self.ts
-        if seg is None or seg is not self._last:
-            self.ts = TrackerState(ts.hands, ts.gear, ts.stand_t, 0)  # a new segment: projection from its start
-        self._last = seg  # the same segment again (a held goal run): the projection goes on from where it was
+        if seg is None or self._last is None or seg.ref is not self._last.ref:
+            self.ts = TrackerState(ts.hands, ts.gear, ts.stand_t, 0)  # a new path: projection from its start
+        self._last = seg  # the same path again (a held goal run): the projection goes on from where it was
         return Follow(self, seg, plan)
 
     def step(self, seg, vs) -> Controls:
@@ -136,11 +136,14 @@ class PlannerDriver:
     def __init__(self, planner, tracker: Tracker, period: int, vcfg, reach_tol: float, path_fit: str,
                  stop_commit: bool = False, cusp_geometry: bool = True, guard: bool = False,
                  finisher: Finisher | None = None, plan_speed: bool = False, direction_hold: int = 0,
-                 rest_average: int = 0, goal_rest: float = 0.0, goal=None, goal_hold: bool = False):
+                 rest_average: int = 0, goal_rest: float = 0.0, goal=None, goal_hold: int = 0,
+                 unstick: bool = False, retrace: bool = False):
         self.planner, self.tracker, self.period = planner, tracker, period
         if goal_hold and goal_rest <= 0:
             raise ValueError("the goal_hold option holds the run goal_rest bent onto the goal: it needs goal_rest > 0")
-        self.goal_hold, self.goal_run = bool(goal_hold), None
+        self.goal_hold = GoalHold(goal_hold) if goal_hold else None
+        self.unstick = bool(unstick)
+        self.retrace = Retrace() if retrace else None
         if goal_rest > 0 and goal is None:
             raise ValueError("the goal_rest option moves a rest onto the goal: the driver needs the goal pose")
         self.goal_rest = float(goal_rest)
@@ -168,7 +171,7 @@ class PlannerDriver:
         as it knows the ``goal`` (3,) [map], the pose the planner is given, which ``goal_rest`` needs)."""
         return cls(planner, tracker, period, vcfg, cfg.reach_tol, cfg.path_fit, cfg.stop_commit, cfg.cusp_geometry,
                    cfg.guard, finisher, cfg.plan_speed, cfg.direction_hold, cfg.rest_average, cfg.goal_rest, goal,
-                   cfg.goal_hold)
+                   cfg.goal_hold, cfg.unstick, cfg.retrace)
 
     def act(self, obs: Observation) -> Follow | PolicyEnd:
         t0 = time.perf_counter()
@@ -193,6 +196,8 @@ class PlannerDriver:
         self.call_s.append(call_s + (self.planner.render_s[-1] if self.cameras else 0.0))
         vs = obs.state.vehicle
         self.ticks += 1
+        if self.retrace is not None:
+            self.retrace.record(vs)
         if self.rest_average > 1:
             plan, self.rests = average_rest(plan, vs.pose, self.rests, self.rest_average, self.ticks,
                                             self.plan_speed)
@@ -202,31 +207,23 @@ class PlannerDriver:
             on_goal, plan = bent is not plan, bent
         seg = make_segment(plan, vs.pose, self.vcfg, self.reach_tol, self.path_fit,
                            cusp_geometry=self.cusp_geometry, plan_speed=self.plan_speed, gear=vs.gear.direction)
-        if self.goal_hold:
-            seg = self._hold_goal(seg, on_goal and len(_runs(_smooth_motion(plan.motion))) == 1, vs)
+        if seg is None and vs.v == 0.0 and self.cusp_geometry and self.unstick:
+            # a standing car whose plan has nothing to drive stands for good (the planner sees the same scene
+            # next tick): the part of a run its geometry cuts off goes the way its waypoints step
+            seg = make_segment(plan, vs.pose, self.vcfg, self.reach_tol, self.path_fit, cusp_geometry=True,
+                               plan_speed=self.plan_speed, gear=vs.gear.direction, relabel=True)
+        if self.goal_hold is not None:
+            one_run = len(_runs(_smooth_motion(plan.motion))) == 1
+            seg = self.goal_hold.step(seg, on_goal and one_run, vs, self.tracker.ts.row)
         if self.direction_hold > 1:
             seg, self.held = hold_direction(seg, self.held, self.direction_hold)
         if self.stop_commit:
             seg, self.committed = commit_stop(seg, self.committed, obs.state.vehicle.v == 0.0)
+        if self.retrace is not None:
+            seg = self.retrace.follow(seg, vs, self.tracker.ts)
         if self.guard and seg is not None:
             seg = self._guarded(obs, plan, seg)
         return self.tracker.follow(seg, plan)
-
-    def _hold_goal(self, seg, fresh: bool, vs):
-        """The ``goal_hold`` option: a plan that goes from the car straight to its rest on the goal (one run,
-        bent there by ``goal_rest``) is held -- followed on, whatever the planner plans next -- until the car
-        stands within :data:`GOAL_HOLD_END` of its end, or a newer such plan replaces it."""
-        if fresh and seg is not None:
-            self.goal_run = seg
-            return seg
-        held = self.goal_run
-        if held is None:
-            return seg
-        s, _, _, _ = held.ref.project(vs.x, vs.y, self.tracker.ts.row)
-        if vs.v == 0.0 and held.stop_s - s < GOAL_HOLD_END:
-            self.goal_run = None  # arrived: the planner's own plan again
-            return seg
-        return held
 
     def _guarded(self, obs: Observation, plan: LocalPlan, seg):
         """The guard's segment (:mod:`model.closed_loop.guard`): ``seg`` stopped short of what the cameras
@@ -242,8 +239,21 @@ class PlannerDriver:
                                gear=vs.gear.direction)
             nxt = guard_segment(nxt, pts, self.vcfg)
             if nxt is not None and nxt.stop_s >= MIN_PATH:
+                if self.retrace is not None:
+                    self.retrace.moving()
                 return nxt
+            if self.retrace is not None:
+                back = self.retrace.blocked(vs, lambda sg: guard_segment(sg, pts, self.vcfg), self._trail_segment)
+                if back is not None:
+                    return back
+        elif self.retrace is not None and vs.v != 0.0:
+            self.retrace.moving()
         return guarded
+
+    def _trail_segment(self, plan: LocalPlan, vs):
+        """The retrace option's plan (in ``base_link``) as a followable segment."""
+        return make_segment(plan, vs.pose, self.vcfg, self.reach_tol, self.path_fit, cusp_geometry=False,
+                            plan_speed=False, gear=vs.gear.direction)
 
 
 def drive(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int = 0, trace: Trace | None = None) -> DriveResult:

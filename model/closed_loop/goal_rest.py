@@ -47,3 +47,52 @@ def rest_at_goal(plan: LocalPlan, pose_map, goal, radius: float, plan_speed: boo
     if math.hypot(goal[0] - raw[0], goal[1] - raw[1]) > radius or abs(dyaw) > GOAL_REST_YAW:
         return plan
     return bend_last_run(plan, pose_to_frame(goal, pose_map)[:2], dyaw)
+
+
+GOAL_HOLD_RELEASE = 1.5  # m, a held goal run is let go this far from its end: the planner plans the last stretch
+
+
+def check_goal_hold(value, name: str = "goal_hold") -> None:
+    """Refuse a ``goal_hold`` count that is not a whole number >= 0 (0 = off): a UserError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise UserError(f"{name} must be a whole number of direction changes >= 0 (0 = off), got {value!r}")
+
+
+class GoalHold:
+    """The follower option ``goal_hold`` N (needs ``goal_rest``): a car that rocks in front of the slot is
+    held to its way in.
+
+    A learned planner a few metres from the slot, the car a little askew, changes its mind from tick to
+    tick -- the reverse into the slot, then a pull forward to straighten up, then the reverse again -- and
+    the car rocks until the time runs out (docs/results.md, session 24: slot H0). Once the car has changed
+    its direction of travel ``after`` times (the expert needs 2.7 on average), a plan that runs from the car
+    to its rest on the goal in one run (bent there by ``goal_rest``) is held: followed on, whatever the
+    planner plans next, until the car is within :data:`GOAL_HOLD_RELEASE` of the run's end (the planner
+    plans the last stretch again, a correction included) or a newer such plan replaces it. The guard still
+    guards the held run. Before that count, and with ``after`` 0, plans pass unchanged."""
+
+    def __init__(self, after: int):
+        check_goal_hold(after)
+        self.after, self.changes, self._dir, self.run = int(after), 0, 0, None
+
+    def step(self, seg, to_goal: bool, vs, row: int):
+        """The segment to follow this tick: ``seg`` (a :class:`~model.closed_loop.control.Segment` or None),
+        made from the tick's plan, which ``to_goal`` says is one run from the car to a rest on the goal; ``vs``
+        the car's :class:`~parksim.vehicle.VehicleState`; ``row`` the tracker's projection hint on the held
+        run (it is that run's, when it was followed last tick)."""
+        d = vs.gear.direction
+        if d and d != self._dir:
+            self.changes += self._dir != 0
+            self._dir = d
+        if not self.after or self.changes < self.after:
+            return seg
+        if to_goal and seg is not None:
+            self.run = seg
+            return seg
+        if self.run is None:
+            return seg
+        s = self.run.ref.project(vs.x, vs.y, row)[0]
+        if self.run.stop_s - s < GOAL_HOLD_RELEASE:
+            self.run = None  # near its end: the planner's own plan again
+            return seg
+        return self.run

@@ -59,7 +59,7 @@ from model.closed_loop.drive import (  # noqa: F401 (re-exported: the loop's nam
     in_slot,
 )
 from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
-from model.closed_loop.goal_rest import check_goal_rest
+from model.closed_loop.goal_rest import check_goal_hold, check_goal_rest
 from model.closed_loop.oracle import OraclePolicy, OracleSpec, is_oracle
 from model.closed_loop.policies import CameraRig, ModelPolicy, SensingPolicy, calibration_mismatch  # noqa: F401 (re-exported)
 from model.closed_loop.results import OUTCOMES, DriveResult, ExpertRun, TaskResult  # noqa: F401 (OUTCOMES re-exported)
@@ -105,6 +105,12 @@ class ClosedLoopConfig:
     ``goal_rest``: a planned rest within this many metres (and 10°) of the goal is moved onto the goal
     the planner was given, its last run bent to end there (:mod:`model.closed_loop.goal_rest`; 0.5 m by default
     since session 23, 0 = off, the follower of every figure before; the expert drives without it);
+    ``goal_hold`` N: once the car's gear has changed between D and R N times, a plan running from the car to
+    its rest on the goal in one run is held until the car is 1.5 m from its end
+    (:class:`model.closed_loop.goal_rest.GoalHold`; 0 = off; needs ``goal_rest``); ``unstick``: a standing car
+    whose plan leaves nothing to drive has the part of a run that steps against its motion label driven the
+    way it steps (:func:`model.closed_loop.control.segment_path`'s ``relabel``; needs ``cusp_geometry``);
+    ``retrace``: a car the guard holds both ways backs out along its own trail (:mod:`model.closed_loop.retrace`);
     ``finish``: once the car stands within this many metres of the goal outside the success tolerance, the
     expert finishes the task (:mod:`model.closed_loop.finish`; 0 = off, the default; outside help, its own row);
     ``driver``: the datagen driver
@@ -134,7 +140,9 @@ class ClosedLoopConfig:
     direction_hold: int = 0
     rest_average: int = 0
     goal_rest: float = 0.5
-    goal_hold: bool = False
+    goal_hold: int = 0
+    unstick: bool = False
+    retrace: bool = False
     finish: float = 0.0
     driver: str = "steady"
     tracker: str = "steady"
@@ -160,6 +168,11 @@ class ClosedLoopConfig:
         if self.shift_pause < 0 or self.min_segment < 0 or self.reach_tol < 0:
             raise UserError("shift_pause, min_segment and reach_tol must be non-negative")
         check_goal_rest(self.goal_rest)
+        check_goal_hold(self.goal_hold)
+        if self.goal_hold and self.goal_rest <= 0:
+            raise UserError("goal_hold holds the run goal_rest bends onto the goal: it needs goal_rest > 0")
+        if not isinstance(self.unstick, bool) or not isinstance(self.retrace, bool):
+            raise UserError(f"unstick and retrace are on / off (True / False), got {self.unstick!r}, {self.retrace!r}")
         if not (isinstance(self.finish, (int, float)) and math.isfinite(self.finish) and self.finish >= 0):
             raise UserError(f"finish must be a distance >= 0 m (0 = off), got {self.finish!r}")
         check_hold_ticks(self.direction_hold)
