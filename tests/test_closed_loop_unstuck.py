@@ -64,8 +64,7 @@ def test_goal_hold_zero_is_off_and_the_config_checks_it():
     for bad in (-1, 1.5, True, "2"):
         with pytest.raises(UserError, match="goal_hold"):
             ClosedLoopConfig(goal_hold=bad)
-    with pytest.raises(UserError, match="goal_rest"):
-        ClosedLoopConfig(goal_hold=3, goal_rest=0.0)
+    assert ClosedLoopConfig(goal_hold=3, goal_rest=0.0).goal_hold == 3  # allowed: it holds no run then
     with pytest.raises(UserError, match="unstick"):
         ClosedLoopConfig(unstick=1)
     assert ClosedLoopConfig(goal_hold=4, unstick=True, retrace=True).goal_hold == 4
@@ -162,7 +161,7 @@ def test_cli_refuses_a_bad_goal_hold(capsys, tmp_path, monkeypatch):
     from parksim.cli import main
 
     monkeypatch.chdir(tmp_path)
-    for argv, match in ((["--goal-hold", "-2"], "goal_hold"), (["--goal-hold", "3", "--goal-rest", "0"], "goal_rest")):
+    for argv, match in ((["--goal-hold", "-2"], "--goal-hold must be a whole number"),):
         rc = main(["closed-loop", "--checkpoint", "expert", "--slots", "0", "--spawns", "0", *argv])
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and len(err) == 1 and match in err[0], err

@@ -184,6 +184,9 @@ def handler(args: argparse.Namespace) -> int:
         check_out_dir(args.video, "--video")
     if args.report:
         check_out_file(args.report, "--report", make_parent=True)
+    from model.closed_loop.goal_rest import check_goal_hold
+
+    check_goal_hold(args.goal_hold, "--goal-hold")
     cfg = ClosedLoopConfig(max_time=args.max_time, settle_time=args.settle_time, driver=args.driver,
                            tracker=args.tracker,
                            compare_expert=not args.no_expert and args.checkpoint != EXPERT,

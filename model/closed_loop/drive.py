@@ -139,9 +139,7 @@ class PlannerDriver:
                  rest_average: int = 0, goal_rest: float = 0.0, goal=None, goal_hold: int = 0,
                  unstick: bool = False, retrace: bool = False):
         self.planner, self.tracker, self.period = planner, tracker, period
-        if goal_hold and goal_rest <= 0:
-            raise ValueError("the goal_hold option holds the run goal_rest bent onto the goal: it needs goal_rest > 0")
-        self.goal_hold = GoalHold(goal_hold) if goal_hold else None
+        self.goal_hold = GoalHold(goal_hold) if goal_hold and goal_rest > 0 else None  # it holds goal_rest's runs
         self.unstick = bool(unstick)
         self.retrace = Retrace() if retrace else None
         if goal_rest > 0 and goal is None:
@@ -278,9 +276,10 @@ class Drive:
 
 
 def expert_follower(cfg: ClosedLoopConfig) -> ClosedLoopConfig:
-    """``cfg`` as the expert drives it: its own paths, without the follower's guard and goal rest (which
-    are for a planner's plans; the expert plans around the lot's cars and to the goal itself)."""
-    return replace(cfg, guard=False, goal_rest=0.0)
+    """``cfg`` as the expert drives it: its own paths, without the follower's guard, goal rest, goal hold,
+    unstick and retrace (which are for a planner's plans; the expert plans around the lot's cars and to the
+    goal itself)."""
+    return replace(cfg, guard=False, goal_rest=0.0, goal_hold=0, unstick=False, retrace=False)
 
 
 def _setup(scene: Scene, policy, cfg: ClosedLoopConfig, seed: int, trace: Trace | None):

@@ -107,7 +107,8 @@ class ClosedLoopConfig:
     since session 23, 0 = off, the follower of every figure before; the expert drives without it);
     ``goal_hold`` N: once the car's gear has changed between D and R N times, a plan running from the car to
     its rest on the goal in one run is held until the car is 1.5 m from its end
-    (:class:`model.closed_loop.goal_rest.GoalHold`; 0 = off; needs ``goal_rest``); ``unstick``: a standing car
+    (:class:`model.closed_loop.goal_rest.GoalHold`; 0 = off; it holds only runs ``goal_rest`` bent, so
+    with ``goal_rest`` 0 it does nothing); ``unstick``: a standing car
     whose plan leaves nothing to drive has the part of a run that steps against its motion label driven the
     way it steps (:func:`model.closed_loop.control.segment_path`'s ``relabel``; needs ``cusp_geometry``);
     ``retrace``: a car the guard holds both ways backs out along its own trail (:mod:`model.closed_loop.retrace`);
@@ -169,8 +170,6 @@ class ClosedLoopConfig:
             raise UserError("shift_pause, min_segment and reach_tol must be non-negative")
         check_goal_rest(self.goal_rest)
         check_goal_hold(self.goal_hold)
-        if self.goal_hold and self.goal_rest <= 0:
-            raise UserError("goal_hold holds the run goal_rest bends onto the goal: it needs goal_rest > 0")
         if not isinstance(self.unstick, bool) or not isinstance(self.retrace, bool):
             raise UserError(f"unstick and retrace are on / off (True / False), got {self.unstick!r}, {self.retrace!r}")
         if not (isinstance(self.finish, (int, float)) and math.isfinite(self.finish) and self.finish >= 0):
