@@ -164,12 +164,12 @@ def bench_grid(args) -> None:
     batches = [int(x) for x in args.batches.split(",")]
     # the last batch once more with every frame made anew (CameraRig.repeat_frames off): the baseline of the
     # standing car's repeated frames (views and prediction reused)
-    # and once with the plain follower (no guard, no goal rest: the default before session 23), the baseline
-    # of what the guard's depth images and tests cost
+    # and once with the plain follower (no guard, goal rest, goal hold, unstick or retrace: the default before
+    # session 23), the baseline of what the guard's depth images and tests cost
     for key in [*batches, f"{batches[-1]} anew", f"{batches[-1]} plain"]:
         b = int(str(key).split()[0])
         CameraRig.repeat_frames = not str(key).endswith("anew")
-        plain = dict(guard=False, goal_rest=0.0) if str(key).endswith("plain") else {}
+        plain = dict(guard=False, goal_rest=0.0, goal_hold=0, unstick=False, retrace=False) if str(key).endswith("plain") else {}
         cfg = ClosedLoopConfig(max_time=args.max_time, compare_expert=False, batch=b, **plain)
         import parksim.render.scene_mesh as sm
 
@@ -226,13 +226,14 @@ def bench_grid(args) -> None:
     print("(ms/tick: a 5 Hz tick's own wall time, set-up excluded; model: the planner calls per tick incl. their "
           "input building; rest: the 10 physics steps, the follower and the rollout loop; repeated: the ticks whose "
           "frame repeated the last one's -- a standing car -- and reused its views and prediction; 'anew': every "
-          "frame rendered and planned, the baseline; 'plain': the follower without the guard and the goal rest)")
+          "frame rendered and planned, the baseline; 'plain': the follower without the guard, the goal rest, goal hold, unstick and retrace)")
     anew = f"{batches[-1]} anew"
     print(f"repeated frames reused against made anew, batch {batches[-1]}: tick x "
           f"{rows[batches[-1]]['tick'] / rows[anew]['tick']:.3f}, the same results: "
           f"{'yes' if outcomes[batches[-1]] == outcomes[anew] else 'NO'}")
     plain = f"{batches[-1]} plain"
-    print(f"the default follower (guard and goal rest) against the plain one (--no-guard --goal-rest 0), batch "
+    print(f"the default follower (guard, goal rest, goal hold, unstick, retrace) against the plain one (--no-guard "
+          f"--goal-rest 0 --goal-hold 0 --no-unstick --no-retrace), batch "
           f"{batches[-1]}: tick x {rows[batches[-1]]['tick'] / rows[plain]['tick']:.3f}, render x "
           f"{rows[batches[-1]]['render'] / max(rows[plain]['render'], 1e-9):.3f}")
     if expert_s:

@@ -97,26 +97,29 @@ def test_goal_rest_must_be_a_distance(bad):
 
 
 def test_the_follower_guards_and_rests_on_the_goal_by_default_and_dagger_collects_without():
-    """Since session 23 the closed-loop follower has the guard and the goal rest (0.5 m) on by default;
-    ``--no-guard --goal-rest 0`` gives the follower of the figures before. DAgger's rollouts keep both off
-    unless asked (``--guard --goal-rest 0.5`` gives them the closed-loop default)."""
+    """Since session 23 the closed-loop follower has the guard and the goal rest (0.5 m) on by default,
+    since session 25 also goal hold 6, unstick and retrace; ``--no-guard --goal-rest 0 --goal-hold 0
+    --no-unstick --no-retrace`` gives the follower of the figures before. DAgger's rollouts keep them all off
+    unless asked (``--guard --goal-rest 0.5`` gives them session 23's closed-loop default)."""
     from model.dagger.loop import DaggerConfig
     from parksim.cli import build_parser
 
     cfg = ClosedLoopConfig()
     assert cfg.guard is True and cfg.goal_rest == 0.5
+    assert (cfg.goal_hold, cfg.unstick, cfg.retrace) == (6, True, True)
     p = build_parser()
     cl = ["closed-loop", "--checkpoint", "oracle"]
     a = p.parse_args(cl)
-    assert (a.guard, a.goal_rest) == (cfg.guard, cfg.goal_rest)
-    a = p.parse_args(cl + ["--no-guard", "--goal-rest", "0"])
-    assert (a.guard, a.goal_rest) == (False, 0.0)
+    assert (a.guard, a.goal_rest, a.goal_hold, a.unstick, a.retrace) == (
+        cfg.guard, cfg.goal_rest, cfg.goal_hold, cfg.unstick, cfg.retrace)
+    a = p.parse_args(cl + ["--no-guard", "--goal-rest", "0", "--goal-hold", "0", "--no-unstick", "--no-retrace"])
+    assert (a.guard, a.goal_rest, a.goal_hold, a.unstick, a.retrace) == (False, 0.0, 0, False, False)
     dag = ["dagger", "--checkpoint", "c.pt", "--data", "d", "--out", "o"]
     a = p.parse_args(dag)
     lc = DaggerConfig().loop_config()
     assert (a.guard, a.goal_rest) == (lc.guard, lc.goal_rest) == (False, 0.0)
     lc = DaggerConfig(guard=True, goal_rest=0.5).loop_config()
-    assert (lc.guard, lc.goal_rest) == (True, 0.5)
+    assert (lc.guard, lc.goal_rest, lc.goal_hold, lc.unstick, lc.retrace) == (True, 0.5, 0, False, False)
     with pytest.raises(UserError, match="--goal-rest must be a distance"):
         DaggerConfig(goal_rest=-1.0)
 
@@ -126,3 +129,4 @@ def test_the_expert_drives_without_the_guard_and_the_goal_rest():
 
     cfg = expert_follower(ClosedLoopConfig(tracker="gentle"))
     assert (cfg.guard, cfg.goal_rest, cfg.tracker) == (False, 0.0, "gentle")
+    assert (cfg.goal_hold, cfg.unstick, cfg.retrace) == (0, False, False)

@@ -105,17 +105,19 @@ def register(subparsers) -> None:
                         "the planner was given, its last run bent to end there -- a planner that brings the car to "
                         "the slot a few degrees askew parks (default 0.5; 0 = off, the follower of every figure "
                         "before session 23)")
-    p.add_argument("--goal-hold", type=int, default=0, metavar="N",
+    p.add_argument("--goal-hold", type=int, default=6, metavar="N",
                    help="once the car's gear has changed between D and R N times, the follower holds a plan that "
                         "runs from the car to its rest on the goal (bent there by --goal-rest) until the car is "
                         "1.5 m from its end, whatever the planner plans meanwhile -- a planner that changes its "
-                        "mind in front of the slot cannot rock the car there (default 0 = off)")
-    p.add_argument("--unstick", action=argparse.BooleanOptionalAction, default=False,
+                        "mind in front of the slot cannot rock the car there (default 6; 0 = off, the follower of every "
+                        "figure before session 25)")
+    p.add_argument("--unstick", action=argparse.BooleanOptionalAction, default=True,
                    help="a standing car whose plan leaves it nothing to drive (a motion label lagging the "
-                        "waypoints, which step the other way) drives the way the waypoints step (default off)")
-    p.add_argument("--retrace", action=argparse.BooleanOptionalAction, default=False,
+                        "waypoints, which step the other way) drives the way the waypoints step (default on; --no-unstick: the "
+                        "follower before session 25)")
+    p.add_argument("--retrace", action=argparse.BooleanOptionalAction, default=True,
                    help="a car the guard holds both ways for 0.6 s backs out up to 1.5 m along its own trail, "
-                        "then the planner plans afresh (default off)")
+                        "then the planner plans afresh (default on; --no-retrace: the follower before session 25)")
     p.add_argument("--cusp-geometry", action=argparse.BooleanOptionalAction, default=True,
                    help="the follower also ends a direction run where its waypoints step back against it along "
                         "the planner's headings (a motion label lagging the geometry at a cusp); on by default "

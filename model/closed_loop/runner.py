@@ -107,11 +107,13 @@ class ClosedLoopConfig:
     since session 23, 0 = off, the follower of every figure before; the expert drives without it);
     ``goal_hold`` N: once the car's gear has changed between D and R N times, a plan running from the car to
     its rest on the goal in one run is held until the car is 1.5 m from its end
-    (:class:`model.closed_loop.goal_rest.GoalHold`; 0 = off; it holds only runs ``goal_rest`` bent, so
-    with ``goal_rest`` 0 it does nothing); ``unstick``: a standing car
+    (:class:`model.closed_loop.goal_rest.GoalHold`; 6 by default since session 25, 0 = off; it holds only runs
+    ``goal_rest`` bent, so with ``goal_rest`` 0 it does nothing); ``unstick``: a standing car
     whose plan leaves nothing to drive has the part of a run that steps against its motion label driven the
-    way it steps (:func:`model.closed_loop.control.segment_path`'s ``relabel``; needs ``cusp_geometry``);
-    ``retrace``: a car the guard holds both ways backs out along its own trail (:mod:`model.closed_loop.retrace`);
+    way it steps (:func:`model.closed_loop.control.segment_path`'s ``relabel``; needs ``cusp_geometry``; on by
+    default since session 25); ``retrace``: a car the guard holds both ways backs out along its own trail
+    (:mod:`model.closed_loop.retrace`; needs ``guard``; on by default since session 25) -- ``goal_hold=0,
+    unstick=False, retrace=False`` give session 23's follower, and the expert drives without all three;
     ``finish``: once the car stands within this many metres of the goal outside the success tolerance, the
     expert finishes the task (:mod:`model.closed_loop.finish`; 0 = off, the default; outside help, its own row);
     ``driver``: the datagen driver
@@ -141,9 +143,9 @@ class ClosedLoopConfig:
     direction_hold: int = 0
     rest_average: int = 0
     goal_rest: float = 0.5
-    goal_hold: int = 0
-    unstick: bool = False
-    retrace: bool = False
+    goal_hold: int = 6
+    unstick: bool = True
+    retrace: bool = True
     finish: float = 0.0
     driver: str = "steady"
     tracker: str = "steady"

@@ -83,7 +83,8 @@ class DaggerConfig:
     ``guard`` and ``goal_rest`` stay off here though the closed-loop follower has them on since session 23:
     a collection without the guard labels the states the planner alone collides from (session 19 measured
     it no worse), and the goal rest was not measured in a collection; ``--guard --goal-rest 0.5``
-    gives the rollouts and probes the closed-loop default;
+    gives the rollouts and probes session 23's closed-loop default; the follower's goal hold, unstick and
+    retrace (on in closed loop since session 25) stay off in a collection (not measured there);
     ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only);
     ``lr``: the fine-tunings' peak learning rate (None: the checkpoint's training config's);
     ``onpolicy_repeat``: each on-policy episode counts this many times in a fine-tuning's union (1: once,
@@ -165,7 +166,8 @@ class DaggerConfig:
         return ClosedLoopConfig(max_time=self.max_time, driver=self.driver, tracker=self.tracker, compare_expert=False,
                                 stop_commit=self.stop_commit, cusp_geometry=self.cusp_geometry, guard=self.guard,
                                 plan_speed=self.plan_speed, direction_hold=self.direction_hold,
-                                rest_average=self.rest_average, goal_rest=self.goal_rest)
+                                rest_average=self.rest_average, goal_rest=self.goal_rest,
+                                goal_hold=0, unstick=False, retrace=False)
 
     def beta(self, r: int) -> float:
         return float(self.beta0 * self.beta_decay ** r)
