@@ -85,7 +85,7 @@ def markdown(card: dict) -> str:
              f"{card['summary']}", "",
              f"* config: `{card['config']}` ({card['parameters']:,} parameters, {card['file_mb']:.1f} MB file)",
              f"* code version: `{card['code_version']}`",
-             f"* follower: `{' '.join(card.get('follower') or []) or 'the plain follower (no options)'}`", "",
+             f"* follower: `{' '.join(card.get('follower') or []) or 'the default follower (no flags)'}`", "",
              "## How it was made", ""]
     for k, v in card["commands"].items():
         if k != "code_version":
