@@ -67,7 +67,7 @@ def evaluate_tasks(checkpoint: str, tasks: tuple, cfg: ClosedLoopConfig) -> list
                 results[k] = TaskResult(**who, policy=None, skipped=scene.spawn_issue)
                 continue
             trace = Trace() if cfg.video_dir else None
-            policy = ModelPolicy(planner, scene, depth=cfg.guard)
+            policy = ModelPolicy(planner, scene, depth=cfg.follower.guard.enabled)
             d = Drive(scene, policy, cfg, who["seed"], trace)
             live[k] = (scene, who, policy, d, trace)
             wall[k] += time.perf_counter() - t0

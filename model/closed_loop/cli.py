@@ -20,7 +20,7 @@ from parksim.cli_args import (
     parse_int_list,
     resolve_workers,
 )
-from parksim.errors import UserError, check_out_dir, check_out_file
+from parksim.errors import UserError, check_out_dir
 
 SLOT_SET_NAMES = ("train", "heldout", "all")
 
@@ -81,82 +81,16 @@ def register(subparsers) -> None:
     add_workers_arg(p, "rollout worker processes (not used with --ray)")
     add_ray_arg(p, "--video must then be storage every node sees; the checkpoint travels through Ray's object "
                    "store")
-    p.add_argument("--max-time", type=float, default=60.0, help="time limit per task, simulated s (default 60)")
-    p.add_argument("--policy-hz", type=float, default=5.0, metavar="HZ",
-                   help="planner calls per simulated second (default 5, the rate the planners' episodes were "
-                        "recorded at); the follower keeps following a plan until the next call; must divide the "
-                        "50 Hz physics rate (e.g. 2.5: every 20 physics steps)")
-    p.add_argument("--stop-commit", action="store_true",
-                   help="follower option: a planned stop point holds until the car has stood still, so a stop "
-                        "point that recedes as the car approaches it cannot keep the car rolling (off by default; "
-                        "report it as its own row)")
-    p.add_argument("--direction-hold", type=int, default=0, metavar="N",
-                   help="follower option: the car turns to the other direction of travel only once the plan has "
-                        "asked for it at N consecutive policy ticks, following the newest plan that went the held "
-                        "way until then -- a planner switching between two modes tick by tick cannot rock the car "
-                        "(default 0 = off; report it as its own row)")
-    p.add_argument("--rest-average", type=int, default=0, metavar="N",
-                   help="follower option: the plan's final rest is the mean of the rests planned in the same place "
-                        "(within 0.5 m and 15 deg) at the last N policy ticks, and its last run is bent to end there "
-                        "-- a planner whose end pose jitters from tick to tick parks at the mean, not at its last "
-                        "guess (default 0 = off; report it as its own row)")
-    p.add_argument("--goal-rest", type=float, default=0.5, metavar="M",
-                   help="the follower moves a planned rest within M metres (and 10 deg) of the goal onto the goal "
-                        "the planner was given, its last run bent to end there -- a planner that brings the car to "
-                        "the slot a few degrees askew parks (default 0.5; 0 = off, the follower of every figure "
-                        "before session 23)")
-    p.add_argument("--goal-hold", type=int, default=6, metavar="N",
-                   help="once the car's gear has changed between D and R N times, the follower holds a plan that "
-                        "runs from the car to its rest on the goal (bent there by --goal-rest) until the car is "
-                        "1.5 m from its end, whatever the planner plans meanwhile -- a planner that changes its "
-                        "mind in front of the slot cannot rock the car there (default 6; 0 = off, the follower of every "
-                        "figure before session 25)")
-    p.add_argument("--unstick", action=argparse.BooleanOptionalAction, default=True,
-                   help="a standing car whose plan leaves it nothing to drive (a motion label lagging the "
-                        "waypoints, which step the other way) drives the way the waypoints step (default on; --no-unstick: the "
-                        "follower before session 25)")
-    p.add_argument("--retrace", action=argparse.BooleanOptionalAction, default=True,
-                   help="a car the guard holds both ways for 0.6 s backs out up to 1.5 m along its own trail, "
-                        "then the planner plans afresh (default on; --no-retrace: the follower before session 25)")
-    p.add_argument("--cusp-geometry", action=argparse.BooleanOptionalAction, default=True,
-                   help="the follower also ends a direction run where its waypoints step back against it along "
-                        "the planner's headings (a motion label lagging the geometry at a cusp); on by default "
-                        "(--no-cusp-geometry: the follower of every figure before session 22)")
-    p.add_argument("--plan-speed", action=argparse.BooleanOptionalAction, default=True,
-                   help="the follower reads the plan's timing: a standstill's jittering waypoints end the plan in a "
-                        "stop, and on the last run the car drives no faster than the plan moves, so it brakes where "
-                        "the model predicts slowing into the goal (on by default; --no-plan-speed: the follower "
-                        "before it, session 10's figures)")
-    p.add_argument("--guard", action=argparse.BooleanOptionalAction, default=True,
-                   help="the follower stops short of obstacles the depth cameras see in the followed path "
-                        "(parking sensors / emergency braking beneath the planner; model.closed_loop.guard); on "
-                        "by default (--no-guard: the follower of every figure before session 23)")
-    p.add_argument("--finish", type=float, default=0.0, metavar="R",
-                   help="outside help: once the car stands still within R metres of the goal outside the success "
-                        "tolerance, the Hybrid A* expert finishes the task (model.closed_loop.finish; default 0 = "
-                        "off; report it as its own row, never as the planner's)")
-    p.add_argument("--settle-time", type=float, default=6.0,
-                   help="end a task once the car has stood still this long, s (default 6)")
-    p.add_argument("--driver", default="steady",
-                   help="datagen driver profile of the expert: its routes and its tracking (default steady)")
-    p.add_argument("--tracker", default="steady",
-                   help="the follower's tracking profile for a planner's plans (the oracle's too): a follower preset "
-                        "(gentle: tight tracking at 2.0 / 1.6 m/s) or a datagen driver's name, its human "
-                        "imprecision off (default steady)")
+    add_follower_args(p)
     p.add_argument("--no-expert", action="store_true", help="do not drive the expert on each task for the "
                                                             "gear-shift comparison")
     p.add_argument("--batch", type=int, default=16, metavar="N",
                    help="a trained planner's tasks one process drives at once, in lockstep, with one batched "
-                        "planner call per policy tick, the next task starting as one ends (default 16; 1: one "
-                        "task at a time). The results do not depend on it: a batched forward pass is used only where "
-                        "it gives bit for bit the one-frame pass (SunnyParking and ParkingE2E-style: always), "
-                        "else the frames run one by one. The expert and the oracle drive one task at a time")
+                        "planner call per policy tick (default 16; 1: one task at a time). The results do not "
+                        "depend on it. The expert and the oracle drive one task at a time")
     add_device_arg(p)
     p.add_argument("--json", action="store_true", help="print JSON (summary per slot set and every task's result)")
     p.add_argument("--video", metavar="DIR", help="write an mp4 replay of every failed task here")
-    p.add_argument("--report", metavar="FILE.md",
-                   help="add this run's rows to a Markdown table (rows kept in FILE.md.json beside it)")
-    p.add_argument("--name", help="the planner's name in the table (default: the checkpoint's variant)")
     add_quiet_arg(p)
     p.set_defaults(func=handler)
 
@@ -175,7 +109,7 @@ def _device(args: argparse.Namespace) -> str:
 
 
 def handler(args: argparse.Namespace) -> int:
-    from model.closed_loop.metrics import markdown_table, summarize_by_set, update_report
+    from model.closed_loop.metrics import markdown_table, summarize_by_set
     from model.closed_loop.runner import EXPERT, ClosedLoopConfig, config_dict, run_closed_loop, tasks_for
 
     slots, spawns, seeds = args.slots, args.spawns, args.seeds
@@ -184,20 +118,8 @@ def handler(args: argparse.Namespace) -> int:
         raise UserError("--workers must be at least 1")
     if args.video:
         check_out_dir(args.video, "--video")
-    if args.report:
-        check_out_file(args.report, "--report", make_parent=True)
-    from model.closed_loop.goal_rest import check_goal_hold
-
-    check_goal_hold(args.goal_hold, "--goal-hold")
-    cfg = ClosedLoopConfig(max_time=args.max_time, settle_time=args.settle_time, driver=args.driver,
-                           tracker=args.tracker,
-                           compare_expert=not args.no_expert and args.checkpoint != EXPERT,
-                           video_dir=args.video, device=_device(args), batch=args.batch,
-                           stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry,
-                           guard=args.guard, finish=args.finish, plan_speed=args.plan_speed,
-                           policy_hz=args.policy_hz, direction_hold=args.direction_hold,
-                           rest_average=args.rest_average, goal_rest=args.goal_rest,
-                           goal_hold=args.goal_hold, unstick=args.unstick, retrace=args.retrace)
+    cfg = ClosedLoopConfig(follower=resolve_follower(args), compare_expert=not args.no_expert and args.checkpoint != EXPERT,
+                           video_dir=args.video, device=_device(args), batch=args.batch)
     tasks = tasks_for(slots, spawns, seeds)
     from parksim.config import SimConfig
 
@@ -218,14 +140,13 @@ def handler(args: argparse.Namespace) -> int:
 
             shutdown()
     summaries = summarize_by_set(results)
-    name = args.name or next((r["policy"] for r in results if r.get("policy")), args.checkpoint)
-    if args.report:
-        update_report(args.report, name, summaries)
+    name = next((r["policy"] for r in results if r.get("policy")), args.checkpoint)
     if args.json:
         print(json.dumps({"planner": name, "checkpoint": args.checkpoint, "config": config_dict(cfg),
                           "summary": summaries, "tasks": results}, indent=1, allow_nan=False, default=float))
     else:
         print(markdown_table([(name, k, v) for k, v in summaries.items()]))
+        print(f"\nfollower: {cfg.follower.describe()}", file=sys.stderr)
         skipped = sum(bool(r.get("skipped")) for r in results)
         if skipped:
             print(f"\n{skipped} task(s) skipped: invalid spawn", file=sys.stderr)
@@ -233,3 +154,27 @@ def handler(args: argparse.Namespace) -> int:
             n = sum(bool(r.get("video")) for r in results)
             print(f"\nwrote {n} replay(s) to {args.video}", file=sys.stderr)
     return 0
+
+
+FOLLOWER_PRESETS = ("default", "basic", "expert", "dagger")  # model.closed_loop.follower_config.PRESETS (kept light)
+
+
+def add_follower_args(p: argparse.ArgumentParser, default: str = "default") -> None:
+    """``--follower NAME|FILE`` and ``--follower-set KEY=VALUE ...`` (shared by ``closed-loop`` and ``dagger``;
+    resolved by :func:`resolve_follower`)."""
+    p.add_argument("--follower", default=default, metavar="NAME|FILE",
+                   help=f"the follower between the planner and the car: a preset ({', '.join(FOLLOWER_PRESETS)}; "
+                        f"default {default}: " + ("every layer on" if default == "default" else "every rule off")
+                        + "; basic: the planner -> path -> tracker alone) or a .json / .toml file of settings "
+                          "(docs/model.md#the-follower)")
+    p.add_argument("--follower-set", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="follower overrides, applied in order: a layer on / off (guard=off, goal_rest, unstick, "
+                        "goal_hold, retrace), one setting (guard.margin=0.15, tracker.profile=precise, "
+                        "path.reach_tol=0.05) or policy_hz=2.5 (planner calls per simulated second)")
+
+
+def resolve_follower(args: argparse.Namespace):
+    """The :class:`~model.closed_loop.follower_config.FollowerConfig` the command line asks for."""
+    from model.closed_loop.follower_config import FollowerConfig
+
+    return FollowerConfig.resolve(args.follower, args.follower_set)

@@ -26,11 +26,10 @@ Rules where the planner's output is ambiguous (documented choices):
   behind the car): a run whose motion label lags its geometry folds back on itself, the car projects onto
   the fold, and standing there for good was another deadlock seen in closed loop -- the next run is driven;
 * the run is fitted over the waypoint index (the prediction's time axis) so jitter between waypoints
-  does not steer: by default (``ClosedLoopConfig.path_fit``) a Savitzky-Golay fit (``savgol``, cubic
-  over 9 waypoints), or a smoothing spline (``spline``), or the waypoints themselves (``polyline``);
+  does not steer: a Savitzky-Golay fit (cubic over ``PathParams.savgol_window`` waypoints);
 * the path is re-anchored at the car without a kink (:func:`fit_path`): the fitted run is extended
   back to the point nearest the car and the car's offset from it is faded out along the path over at
-  least ``FADE_MIN`` (1.5 m), also past the end of a shorter run -- squeezing the fade into the last
+  least ``PathParams.fade_min`` (1.5 m), also past the end of a shorter run -- squeezing the fade into the last
   centimetres of a run turns a centimetre of offset into degrees of heading error at the final stop;
 * headings are the planner's own yaw where it predicts one (the extension behind the first waypoint
   continues its curvature), else the fitted path's tangent, turned by pi when reversing, plus the
@@ -38,17 +37,20 @@ Rules where the planner's output is ambiguous (documented choices):
   and clipped to the car's lock;
 * a path shorter than 5 cm means "stand": the car holds on the brake; so does a plan whose every run
   has been reached (the predicted end);
-* the speed profile aims ``STOP_LEAD`` (5 cm) before the stop point, what the brake lag adds back -- at
+* the speed profile aims ``TrackerParams.stop_lead`` (5 cm) before the stop point, what the brake lag adds back -- at
   most half the way to it, so a stub of a few centimetres is still driven;
-* the shift's hysteresis: a leading run against the car's gear that reaches no more than ``SHIFT_REACH``
-  (10 cm) ahead is passed over for the next run (a few centimetres of predicted creep are not worth two
+* the shift's hysteresis: a leading run against the car's gear that reaches no more than
+  ``PathParams.shift_reach`` (10 cm) ahead is passed over for the next run (a few centimetres of predicted creep are not worth two
   gear changes; otherwise the car shifted to and fro at a standstill);
-* ``cusp_geometry`` (``ClosedLoopConfig.cusp_geometry``, on by default since session 22): a run also ends where its
-  waypoints step back against its direction along the planner's own headings -- a motion label that lags
-  the geometry at a cusp (one waypoint of the next run still labelled with this one) otherwise folds
-  the run back on itself, and the car, projected onto the fold, stands at what it takes for the end;
-* the follower options that keep an earlier tick's decision (``stop_commit``, ``direction_hold``) are
-  :mod:`model.closed_loop.commitment`.
+* the cusp geometry: where the planner gives headings, a run also ends where its waypoints step back
+  against its direction along them -- a motion label that lags the geometry at a cusp (one waypoint of
+  the next run still labelled with this one) otherwise folds the run back on itself, and the car,
+  projected onto the fold, stands at what it takes for the end;
+* the plan's timing (a timed plan, a learned planner's): its end is a stop unless its tail moves, and on
+  the manoeuvre's last run the car drives no faster than the plan moves (:func:`plan_speed_cap`).
+
+Every tuning value is a field of :class:`PathParams` (the path) or :class:`TrackerParams` (the tracker),
+parts of :class:`model.closed_loop.follower_config.FollowerConfig`.
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.interpolate import make_smoothing_spline
+from scipy.signal import savgol_filter
 
 from datagen.driving.controller import (
     Hands,
@@ -73,40 +75,63 @@ from parksim.errors import UserError
 from parksim.geometry import pose_from_frame
 from parksim.vehicle import Controls, Gear, VehicleState
 
-RESAMPLE_DS = 0.1  # m, spacing of the followed path
-MIN_PATH = 0.05  # m, shorter segments mean "stand"
-OPEN_END_EXTRA = 3.0  # m added to an open segment's stop point (the horizon is no stop)
-STOP_LEAD = 0.05  # m, the speed profile aims this much before the stop point (brake lag)
-FITS = ("polyline", "spline", "savgol")  # how the followed run is drawn through the waypoints (fit_path)
-REACH_TOL = 0.05  # m, a leading run reaching no farther ahead of the car than this counts as driven
-SHIFT_REACH = 0.10  # m, a leading run against the gear reaching no farther than this counts as driven
+
+@dataclass(frozen=True)
+class PathParams:
+    """The path layer's settings: how a plan becomes the path the tracker follows (lengths in metres).
+
+    ``reach_tol``: a leading run reaching no farther ahead of the car than this counts as driven;
+    ``shift_reach``: a leading run against the gear reaching no farther than this counts as driven when a
+    later run follows (the shift's hysteresis); ``min_path``: shorter segments mean "stand";
+    ``cusp_step``: a waypoint this far against its run's direction (along the planner's heading) ends the
+    run; ``resample_ds``: the followed path's vertex spacing; ``open_end_extra``: added to an open
+    segment's stop point (the horizon is no stop); ``fade_min``: the shortest distance over which the car's
+    offset from the plan is faded out; ``fade_curv`` [1/m]: the largest curvature the fade may add;
+    ``savgol_window``: waypoints of the Savitzky-Golay fit; ``rest_steps``, ``moving_step``: a timed
+    plan's tail still moves when its last ``rest_steps`` steps carry the car more than ``moving_step`` a
+    step on average (:func:`moving_at_end`)."""
+
+    reach_tol: float = 0.05
+    shift_reach: float = 0.10
+    min_path: float = 0.05
+    cusp_step: float = 0.02
+    resample_ds: float = 0.1
+    open_end_extra: float = 3.0
+    fade_min: float = 1.5
+    fade_curv: float = 0.05
+    savgol_window: int = 9
+    rest_steps: int = 3
+    moving_step: float = 0.05
 
 
-# The follower's own tracking presets (``ClosedLoopConfig.tracker``), beside the datagen drivers' profiles:
-# name -> (the datagen driver it starts from, the settings it changes).
-TRACKERS: dict[str, tuple[str, dict]] = {
-    # the precise driver's tight tracking (gain 1.3, steering while stopped, 0.6 s preview) at the speeds of
-    # the slow drivers (2.0 / 1.6 m/s; accel 1.4, decel 2.0 m/s^2): a planner's cusp that recedes as the car
-    # comes near is overshot by less (docs/results.md, session 22)
-    "gentle": ("precise", dict(forward_speed=2.0, reverse_speed=1.6, accel=1.4, decel=2.0,
-                               description="the follower's gentle tracker: the precise driver's tracking at "
-                                           "2.0 / 1.6 m/s")),
-}
+@dataclass(frozen=True)
+class TrackerParams:
+    """The tracking controller's settings. ``profile``: the datagen driver profile whose tracking it uses,
+    every human imprecision off (:func:`tracking_profile`); ``shift_pause`` [s]: standing time before a gear
+    change; ``stop_lead`` [m]: the speed profile aims this much before the stop point (the brake lag adds
+    it back); ``plan_speed_lookahead`` [s]: a timed plan's speed cap is read this far ahead of the car (at
+    its speed); ``plan_speed_floor`` [m/s]: the cap never falls below this while the stop point lies
+    ahead."""
+
+    profile: str = "steady"
+    shift_pause: float = 0.4
+    stop_lead: float = 0.05
+    plan_speed_lookahead: float = 0.4
+    plan_speed_floor: float = 0.25
+
+
+DEFAULT_PATH = PathParams()
+DEFAULT_TRACKER = TrackerParams()
 
 
 def tracking_profile(base: str = "steady") -> DriverProfile:
-    """The tracking controller's settings: the datagen driver profile ``base``, or the follower preset
-    ``base`` of :data:`TRACKERS`, with every human imprecision off (no jitter, hand noise, stop noise, early
-    stops). An unknown name is a :class:`UserError` naming the choices."""
-    if base in TRACKERS:
-        src, upd = TRACKERS[base]
-        prof = replace(get_profile(src), **upd)
-    else:
-        try:
-            prof = get_profile(base)
-        except UserError:
-            raise UserError(f"unknown tracker or driver {base!r}; choose one of "
-                            f"{', '.join([*TRACKERS, *PROFILES])}") from None
+    """The tracking controller's settings: the datagen driver profile ``base`` with every human
+    imprecision off (no jitter, hand noise, stop noise, early stops). An unknown name is a
+    :class:`UserError` naming the choices."""
+    try:
+        prof = get_profile(base)
+    except UserError:
+        raise UserError(f"unknown driver profile {base!r}; choose one of {', '.join(PROFILES)}") from None
     return replace(prof, name=f"{base}_tracker", jitter=0.0, steer_noise=0.0, stop_noise=0.0, stop_early=0.0)
 
 
@@ -148,8 +173,8 @@ def plan_from_prediction(waypoints: np.ndarray, motion: np.ndarray, valid: np.nd
 class Segment:
     """The path to follow until the next policy tick: ``ref`` in ``map`` (see
     :class:`datagen.driving.controller.SegmentRef`), ``stop_s`` [m] where the car must stand (arc length),
-    ``v_cap`` (n,) [m/s] or None: the plan's own speed at each of ``ref``'s vertices (the ``plan_speed``
-    option, :func:`plan_speed_cap`), which the speed profile does not exceed."""
+    ``v_cap`` (n,) [m/s] or None: a timed plan's own speed at each of ``ref``'s vertices on its last run
+    (:func:`plan_speed_cap`), which the speed profile does not exceed."""
 
     ref: SegmentRef
     stop_s: float
@@ -192,10 +217,10 @@ def _ahead(xy: np.ndarray, d: int) -> tuple[float, int]:
     return rem, j + 1
 
 
-def _split_by_geometry(runs: list[tuple[int, int]], m: np.ndarray, poses: np.ndarray,
+def _split_by_geometry(runs: list[tuple[int, int]], m: np.ndarray, poses: np.ndarray, cusp_step: float,
                        relabel: bool = False) -> tuple[list[tuple[int, int]], np.ndarray]:
     """Each run cut before its first waypoint that steps against the run's direction by more than
-    ``CUSP_STEP`` along the planner's heading there (the waypoint then begins a run of its own): a motion
+    ``cusp_step`` [m] along the planner's heading there (the waypoint then begins a run of its own): a motion
     label that lags the geometry at a cusp otherwise makes the run fold back on itself. Returns the runs
     and their motion states (N,): with ``relabel`` the piece cut off goes the way its waypoints step (the
     other direction), as a cusp's far side does; else it keeps the label it had."""
@@ -205,7 +230,7 @@ def _split_by_geometry(runs: list[tuple[int, int]], m: np.ndarray, poses: np.nda
         while b > a:
             st = np.diff(poses[a:b + 1, :2], axis=0)
             yaw = poses[a + 1:b + 1, 2]
-            back = np.flatnonzero(d * (st[:, 0] * np.cos(yaw) + st[:, 1] * np.sin(yaw)) < -CUSP_STEP)
+            back = np.flatnonzero(d * (st[:, 0] * np.cos(yaw) + st[:, 1] * np.sin(yaw)) < -cusp_step)
             if not len(back):
                 break
             out.append((a, a + int(back[0])))
@@ -217,40 +242,38 @@ def _split_by_geometry(runs: list[tuple[int, int]], m: np.ndarray, poses: np.nda
     return out, m
 
 
-CUSP_STEP = 0.02  # m, a step this far against the run's direction ends the run (cusp_geometry)
-
-
-def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: bool = False, skip: int = 0,
-                 gear: int = 0, relabel: bool = False) -> tuple[int, np.ndarray, np.ndarray, bool] | None:
+def segment_path(plan: LocalPlan, p: PathParams = DEFAULT_PATH, skip: int = 0, gear: int = 0,
+                 relabel: bool = False, geometry: bool = True) -> tuple[int, np.ndarray, np.ndarray, bool] | None:
     """The direction run of ``plan`` to drive now, in ``base_link``: ``(direction, xy (K, 2), t (K,),
     ends_in_stop)`` -- the car's position (row 0, ``t = 0``) and the run's waypoints still ahead of it,
     with ``t`` their waypoint index (the prediction's time axis) -- or None when the plan says stand.
-    A leading run is skipped only when it reaches no more than ``reach_tol`` ahead of the car: by its arc
+    A leading run is skipped only when it reaches no more than ``p.reach_tol`` ahead of the car: by its arc
     length left, and by its farthest waypoint along the car's axis in the run's direction (a predicted
     pause -- waypoints jittering a few centimetres about the car, whose polyline is long only by the
     jitter -- or a run wholly behind the car has nothing to drive, and the next run is taken; so is a run
-    that leaves under ``MIN_PATH`` to drive, or none of it ahead, once the car is projected onto it). With
-    ``cusp_geometry`` (and the planner's headings) runs also end where the waypoints turn back
-    (:func:`_split_by_geometry`). ``skip``: that many runs still ahead are passed over as if driven (the
-    guard's rule for a run the car cannot drive: :mod:`model.closed_loop.guard`). ``gear``: the direction
-    the car's gear drives (+1 D, -1 R, 0 P / N); a leading run against it that reaches no more than
-    ``SHIFT_REACH`` ahead is passed over too when a later run follows (the shift's hysteresis: a planner
-    that predicts a few centimetres of creep before its cusp, now and then, otherwise has the car shift to
-    and fro at a standstill, never moving -- a deadlock seen in closed loop)."""
+    that leaves under ``p.min_path`` to drive, or none of it ahead, once the car is projected onto it). With
+    the planner's headings (and ``geometry``) runs also end where the waypoints turn back
+    (:func:`_split_by_geometry`; ``relabel``: its cut-off pieces go the way they step). ``skip``: that many runs still ahead are passed
+    over as if driven (the guard's rule for a run the car cannot drive: :mod:`model.closed_loop.guard`).
+    ``gear``: the direction the car's gear drives (+1 D, -1 R, 0 P / N); a leading run against it that
+    reaches no more than ``p.shift_reach`` ahead is passed over too when a later run follows (the shift's
+    hysteresis: a planner that predicts a few centimetres of creep before its cusp, now and then,
+    otherwise has the car shift to and fro at a standstill, never moving -- a deadlock seen in closed
+    loop)."""
     if len(plan.poses) == 0:
         return None
     m = _smooth_motion(plan.motion)
     runs = _runs(m)
     poses = np.asarray(plan.poses, dtype=np.float64)
-    if cusp_geometry and np.isfinite(poses[:, 2]).all():
-        runs, m = _split_by_geometry(runs, m, poses, relabel)
+    if geometry and np.isfinite(poses[:, 2]).all():
+        runs, m = _split_by_geometry(runs, m, poses, p.cusp_step, relabel)
     xy_all = poses[:, :2]
     for i, (a, b) in enumerate(runs):
         d = int(m[a])
         rem, first = _ahead(xy_all[a:b + 1], d)
-        if rem <= reach_tol or float((d * xy_all[a:b + 1, 0]).max()) <= reach_tol:
+        if rem <= p.reach_tol or float((d * xy_all[a:b + 1, 0]).max()) <= p.reach_tol:
             continue  # reached or passed
-        if gear and d != gear and rem <= SHIFT_REACH and i + 1 < len(runs):
+        if gear and d != gear and rem <= p.shift_reach and i + 1 < len(runs):
             continue  # a creep against the gear before the next run: not worth two shifts
         body = xy_all[a + first:b + 1]
         idx = np.arange(a + first, b + 1, dtype=np.float64) + 1.0
@@ -259,7 +282,7 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: b
         keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-3])
         xy, t = xy[keep], t[keep]
         length = float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
-        if length < MIN_PATH or not (d * body[:, 0] > 0.0).any():
+        if length < p.min_path or not (d * body[:, 0] > 0.0).any():
             continue  # nothing of it left to drive (too short, or all of it behind the car): as if reached
         if skip > 0:
             skip -= 1
@@ -268,27 +291,14 @@ def segment_path(plan: LocalPlan, reach_tol: float = REACH_TOL, cusp_geometry: b
     return None  # every run reached: the end of the plan
 
 
-FADE_MIN = 1.5  # m, the shortest distance over which the car's offset from the plan is faded out
-FADE_CURV = 0.05  # 1/m, the largest curvature the fade may add (sets a longer fade for a larger offset)
-SAVGOL_WINDOW = 9  # waypoints of the Savitzky-Golay fit (fit="savgol")
-
-
-def _smooth_run(body: np.ndarray, fit: str) -> np.ndarray:
-    """The run's waypoints ``body`` (K, 2) as drawn by ``fit``: as they are (``polyline``), or smoothed
-    over the waypoint index (the prediction's time axis): ``spline`` a smoothing spline per coordinate
-    (:func:`scipy.interpolate.make_smoothing_spline`, smoothing by generalised cross-validation),
-    ``savgol`` a Savitzky-Golay fit (:func:`scipy.signal.savgol_filter`: cubic, ``SAVGOL_WINDOW``
-    waypoints, polynomial ends, so an arc keeps its curvature up to the ends). Runs of fewer than 5
-    waypoints stay as they are."""
+def _smooth_run(body: np.ndarray, window: int) -> np.ndarray:
+    """The run's waypoints ``body`` (K, 2) smoothed over the waypoint index (the prediction's time axis):
+    a Savitzky-Golay fit (:func:`scipy.signal.savgol_filter`: cubic, ``window`` waypoints, polynomial ends,
+    so an arc keeps its curvature up to the ends). Runs of fewer than 5 waypoints stay as they are."""
     k = len(body)
-    if fit == "polyline" or k < 5:
+    if k < 5:
         return body
-    idx = np.arange(k, dtype=np.float64)
-    if fit == "spline":
-        return np.column_stack([make_smoothing_spline(idx, body[:, c])(idx) for c in (0, 1)])
-    from scipy.signal import savgol_filter
-
-    w = min(SAVGOL_WINDOW, k if k % 2 else k - 1)
+    w = min(window, k if k % 2 else k - 1)
     return savgol_filter(body, w, min(3, w - 1), axis=0, mode="interp")
 
 
@@ -301,25 +311,25 @@ def _tangent_yaw(pts: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.unwrap(np.arctan2(g[:, 1], g[:, 0]))
 
 
-def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE_DS, fit: str = "polyline",
+def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, p: PathParams = DEFAULT_PATH,
              yaw: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The path from the car through the run ``xy`` (K, 2) in ``base_link``, row 0 the car, with
-    parameter ``t`` (K,) increasing (the waypoint index). The waypoints (rows 1..) are drawn by ``fit``
-    (:func:`_smooth_run`) and the path is **re-anchored** at the car without a kink: the drawn run is
+    parameter ``t`` (K,) increasing (the waypoint index). The waypoints (rows 1..) are smoothed
+    (:func:`_smooth_run`) and the path is **re-anchored** at the car without a kink: the smoothed run is
     extended back (a parabola through its first three points) to ``q0``, the point nearest the car, and
     the car's offset ``car - q0`` is faded out along the path by a smoothstep (zero slope at both ends)
-    over ``max(FADE_MIN, sqrt(6 |offset| / FADE_CURV))`` metres -- also past the end of a shorter run,
+    over ``max(p.fade_min, sqrt(6 |offset| / p.fade_curv))`` metres -- also past the end of a shorter run,
     whose end then keeps the rest of the offset: squeezing the fade into the last few centimetres of
-    a run would turn a centimetre of offset into degrees of heading error at the final stop. The path's heading is the drawn run's tangent plus the fade's, so the
-    plan's curvature reaches the car unchanged, not distorted by a chord from the car to the first
-    waypoint. Resampled every ``ds`` metres of arc. Returns ``(poses (n, 3) x, y, yaw [unwrapped, rad,
-    the tangent, turned by pi when reversing], s (n,) arc length [m])``. With the planner's headings
-    ``yaw`` (K - 1,) [rad] of rows 1.. (all finite), the drawn run's heading is the planner's, not the
-    tangent of its waypoints (the extension behind the first waypoint continues its curvature)."""
-    if fit not in FITS:
-        raise ValueError(f"unknown path fit {fit!r}: use one of {FITS}")
+    a run would turn a centimetre of offset into degrees of heading error at the final stop. The path's
+    heading is the smoothed run's tangent plus the fade's, so the plan's curvature reaches the car
+    unchanged, not distorted by a chord from the car to the first waypoint. Resampled every
+    ``p.resample_ds`` metres of arc. Returns ``(poses (n, 3) x, y, yaw [unwrapped, rad, the tangent, turned
+    by pi when reversing], s (n,) arc length [m])``. With the planner's headings ``yaw`` (K - 1,) [rad] of
+    rows 1.. (all finite), the run's heading is the planner's, not the tangent of its waypoints (the
+    extension behind the first waypoint continues its curvature)."""
+    ds = p.resample_ds
     car = np.asarray(xy[0], dtype=np.float64)
-    body = _smooth_run(np.asarray(xy[1:], dtype=np.float64), fit)
+    body = _smooth_run(np.asarray(xy[1:], dtype=np.float64), p.savgol_window)
     keep = np.concatenate([[True], np.hypot(*np.diff(body, axis=0).T) > 1e-6]) if len(body) else np.zeros(0, bool)
     body = body[keep]
     yb = None
@@ -346,7 +356,7 @@ def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE
         slope = (yb[1] - yb[0]) / (sb[ne + 1] - sb[ne]) if nb >= 2 and sb[ne + 1] > sb[ne] else 0.0
         plan_yaw = np.concatenate([yb[0] + slope * (sb[:ne] - sb[ne]), yb])  # the extension keeps the curvature
         yaw_b = plan_yaw + 2 * math.pi * np.round((yaw_b - plan_yaw) / (2 * math.pi))
-    # dense along the drawn run, then the offset faded in
+    # dense along the smoothed run, then the offset faded in
     nd = max(2, int(math.ceil(sb[-1] / (0.25 * ds))) + 1)
     u = np.linspace(0.0, sb[-1], nd)
     pts = np.column_stack([np.interp(u, sb, base[:, c]) for c in (0, 1)])
@@ -354,7 +364,7 @@ def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE
     tan = np.column_stack([np.cos(yaw_u), np.sin(yaw_u)])
     e0 = car - base[0]
     if np.hypot(*e0) > 1e-9 and sb[-1] > 0:
-        fade = max(FADE_MIN, math.sqrt(6.0 * float(np.hypot(*e0)) / FADE_CURV))
+        fade = max(p.fade_min, math.sqrt(6.0 * float(np.hypot(*e0)) / p.fade_curv))
         r = np.clip(u / fade, 0.0, 1.0)
         pts = pts + np.outer(1.0 - 3.0 * r ** 2 + 2.0 * r ** 3, e0)
         tan = tan + np.outer(-6.0 * r * (1.0 - r) / fade, e0)
@@ -371,11 +381,11 @@ def fit_path(xy: np.ndarray, t: np.ndarray, direction: int, ds: float = RESAMPLE
 
 
 def plan_speed_cap(xy: np.ndarray, t: np.ndarray, dt: float, s_dense: np.ndarray) -> np.ndarray:
-    """The ``plan_speed`` option's cap: the speed [m/s] a timed plan itself moves at, at the followed path's
-    arc lengths ``s_dense`` (n,). ``xy`` (K, 2), ``t`` (K,): the run from the car (row 0, ``t = 0``) as
-    :func:`segment_path` gives it, ``t`` in waypoint steps of ``dt`` seconds. The speed of each step (its
-    length over its time) stands at the step's middle, linear between, the first and last held to the
-    ends; the followed path's arc (re-anchored, smoothed) is matched to the waypoints' by proportion."""
+    """The speed [m/s] a timed plan itself moves at, at the followed path's arc lengths ``s_dense`` (n,).
+    ``xy`` (K, 2), ``t`` (K,): the run from the car (row 0, ``t = 0``) as :func:`segment_path` gives it,
+    ``t`` in waypoint steps of ``dt`` seconds. The speed of each step (its length over its time) stands at
+    the step's middle, linear between, the first and last held to the ends; the followed path's arc
+    (re-anchored, smoothed) is matched to the waypoints' by proportion."""
     step = np.hypot(*np.diff(xy, axis=0).T)
     if len(step) == 0:
         return np.zeros(len(s_dense))
@@ -386,35 +396,33 @@ def plan_speed_cap(xy: np.ndarray, t: np.ndarray, dt: float, s_dense: np.ndarray
     return np.interp(np.asarray(s_dense) * scale, mid, v)
 
 
-REST_STEPS = 3  # the waypoint steps over which moving_at_end measures the tail's displacement
-
-
-def moving_at_end(poses: np.ndarray, moving_step: float = 0.05) -> bool:
-    """Whether a timed plan's tail still moves: its last ``REST_STEPS`` steps carry the car more than
-    ``moving_step`` [m] a step on average, by net displacement (so a standstill's jitter, waypoints
+def moving_at_end(poses: np.ndarray, p: PathParams = DEFAULT_PATH) -> bool:
+    """Whether a timed plan's tail still moves: its last ``p.rest_steps`` steps carry the car more than
+    ``p.moving_step`` [m] a step on average, by net displacement (so a standstill's jitter, waypoints
     hopping a few centimetres to and fro, is rest)."""
     xy = np.asarray(poses, dtype=np.float64)[:, :2]
-    k = min(REST_STEPS, len(xy) - 1)
-    return k > 0 and float(np.hypot(*(xy[-1] - xy[-1 - k]))) > k * moving_step
+    k = min(p.rest_steps, len(xy) - 1)
+    return k > 0 and float(np.hypot(*(xy[-1] - xy[-1 - k]))) > k * p.moving_step
 
 
-def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: float = REACH_TOL, fit: str = "polyline",
-                 use_yaw: bool = True, cusp_geometry: bool = False, skip: int = 0,
-                 plan_speed: bool = False, gear: int = 0, relabel: bool = False) -> Segment | None:
+def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, p: PathParams = DEFAULT_PATH, skip: int = 0,
+                 gear: int = 0, relabel: bool = False, geometry: bool = True) -> Segment | None:
     """:func:`segment_path` fitted (:func:`fit_path`) and turned into a followable :class:`Segment` in
-    ``map`` (``pose_map``: the rear-axle pose at which the plan was made), or None to stand (``skip``: see
-    :func:`segment_path`, as ``gear``). ``plan_speed`` (a timed plan only, ``plan.dt > 0``): the plan's end counts as
-    open only when its tail moves (:func:`moving_at_end`), and on the manoeuvre's last run, the one that
-    ends in the final rest, the segment carries the plan's own speed as a cap (:func:`plan_speed_cap`):
-    the car brakes where the planner predicts it slowing into the goal."""
-    if plan_speed and plan.dt > 0 and plan.open_end and not moving_at_end(plan.poses):
+    ``map`` (``pose_map``: the rear-axle pose at which the plan was made), or None to stand (``skip``,
+    ``gear``, ``relabel``, ``geometry``: see :func:`segment_path`). The plan's timing (a timed plan only,
+    ``plan.dt > 0``): the plan's end counts as open only when its tail moves (:func:`moving_at_end`), and on
+    the manoeuvre's last run, the one that ends in the final rest, the segment carries the plan's own
+    speed as a cap (:func:`plan_speed_cap`): the car brakes where the planner predicts it slowing into the
+    goal."""
+    timed = plan.dt > 0
+    if timed and plan.open_end and not moving_at_end(plan.poses, p):
         plan = replace(plan, open_end=False)  # its tail stands, jittering: the end is a stop
-    sp = segment_path(plan, reach_tol, cusp_geometry, skip, gear, relabel)
+    sp = segment_path(plan, p, skip, gear, relabel, geometry)
     if sp is None:
         return None
     d, xy, t, stops = sp
-    yaw = np.asarray(plan.poses, dtype=np.float64)[t[1:].astype(int) - 1, 2] if use_yaw else None
-    dense, s = fit_path(xy, t, d, fit=fit, yaw=yaw)
+    yaw = np.asarray(plan.poses, dtype=np.float64)[t[1:].astype(int) - 1, 2]
+    dense, s = fit_path(xy, t, d, p, yaw=yaw)
     k = d * np.gradient(dense[:, 2], s) if len(s) > 1 else np.zeros(len(s))
     w = min(5, len(k))
     k = np.convolve(np.pad(k, (w // 2, w - 1 - w // 2), mode="edge"), np.ones(w) / w, mode="valid")
@@ -423,17 +431,14 @@ def make_segment(plan: LocalPlan, pose_map, vcfg: VehicleConfig, reach_tol: floa
     poses = pose_from_frame(dense, np.asarray(pose_map, dtype=np.float64))
     poses[:, 2] = np.unwrap(poses[:, 2])
     ref = SegmentRef(poses, s, k, np.arctan(vcfg.wheelbase * k), d)
-    stop_s = ref.length if stops else ref.length + OPEN_END_EXTRA
+    stop_s = ref.length if stops else ref.length + p.open_end_extra
     # the manoeuvre's last run, to rest -- as its kept waypoints reach the plan's last one: a plan ending in
     # exact repeats of its final pose (the oracle's: the expert's own timing, its stop point steady) has those
     # repeats dropped as duplicates and is not capped; a learned planner's jittering standstill is
     final = stops and int(t[-1]) == len(plan.poses) and not plan.open_end
-    cap = plan_speed_cap(xy, t, plan.dt, s) if plan_speed and plan.dt > 0 and final else None
+    cap = plan_speed_cap(xy, t, plan.dt, s) if timed and final else None
     return Segment(ref, float(stop_s), cap)
 
-
-PLAN_SPEED_LOOKAHEAD = 0.4  # s, the plan_speed cap is read this far ahead of the car (at its speed)
-PLAN_SPEED_FLOOR = 0.25  # m/s, the cap never falls below this while the stop point lies ahead
 
 @dataclass(frozen=True)
 class TrackerState:
@@ -447,8 +452,10 @@ class TrackerState:
 
 
 def track_step(ts: TrackerState, seg: Segment | None, vs: VehicleState, prof: DriverProfile, vcfg: VehicleConfig,
-               dt: float, rng: np.random.Generator, shift_pause: float = 0.4) -> tuple[TrackerState, Controls]:
-    """One physics step of the tracking controller: the new state and the :class:`Controls` to apply."""
+               dt: float, rng: np.random.Generator, tp: TrackerParams = DEFAULT_TRACKER
+               ) -> tuple[TrackerState, Controls]:
+    """One physics step of the tracking controller (``prof``: its profile, ``tp``: its settings): the new
+    state and the :class:`Controls` to apply."""
     h = ts.hands
     stand_t = ts.stand_t + dt if vs.v == 0.0 else 0.0
     gear, row = ts.gear, ts.row
@@ -460,17 +467,17 @@ def track_step(ts: TrackerState, seg: Segment | None, vs: VehicleState, prof: Dr
         if vs.gear != want:  # stop and shift
             target = prof.dry_steer * delta if abs(vs.v) < 0.02 else h.steer
             h = hands_step(h, target, 0.0, vs, prof, vcfg, dt, rng, hold=True)
-            if ts.stand_t >= shift_pause - 1e-9 and vs.v == 0.0:  # stood still that long before this step
+            if ts.stand_t >= tp.shift_pause - 1e-9 and vs.v == 0.0:  # stood still that long before this step
                 gear = want
         else:
             gear = want
-            # aim STOP_LEAD short of the stop point, but never short of half of it: a stub of a few
+            # aim stop_lead short of the stop point, but never short of half of it: a stub of a few
             # centimetres is driven, not stood at (a 5-10 cm run otherwise aimed at its start: a deadlock)
-            v_ref = speed_reference(seg.ref, s, seg.stop_s - min(STOP_LEAD, 0.5 * seg.stop_s), h.steer, prof,
+            v_ref = speed_reference(seg.ref, s, seg.stop_s - min(tp.stop_lead, 0.5 * seg.stop_s), h.steer, prof,
                                     abs(vs.v))
-            if seg.v_cap is not None and v_ref > 0.0:  # the plan_speed option: no faster than the plan moves
-                ahead = s + abs(vs.v) * PLAN_SPEED_LOOKAHEAD
-                v_ref = min(v_ref, max(PLAN_SPEED_FLOOR, float(np.interp(ahead, seg.ref.s, seg.v_cap))))
+            if seg.v_cap is not None and v_ref > 0.0:  # a timed plan's last run: no faster than the plan moves
+                ahead = s + abs(vs.v) * tp.plan_speed_lookahead
+                v_ref = min(v_ref, max(tp.plan_speed_floor, float(np.interp(ahead, seg.ref.s, seg.v_cap))))
             h = hands_step(h, delta, v_ref, vs, prof, vcfg, dt, rng)
     c = Controls(h.throttle, h.brake, float(np.clip(h.steer / vcfg.max_steer, -1.0, 1.0)), gear)
     return TrackerState(h, gear, stand_t, row), c

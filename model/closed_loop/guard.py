@@ -1,19 +1,18 @@
-"""The follower's sensing guard (follower option ``guard``): stop short of what the depth cameras see in
-the car's way.
+"""The follower's safety layer: stop short of what the depth cameras see in the car's way.
 
 A learned planner's error in the first metre of its path is what ends most closed-loop tasks in a
-collision (docs/results.md): a first forward shot that runs on into the row across the aisle, a reverse
-that clips the neighbour of the slot. A real car has parking sensors and automatic emergency braking
-beneath its planner; the guard is that layer, built only from what the car itself senses -- the depth
-images of its four cameras, never the map:
+collision: a first forward shot that runs on into the row across the aisle, a reverse that clips the
+neighbour of the slot. A real car has parking sensors and automatic emergency braking beneath its
+planner; the guard is that layer, built only from what the car itself senses -- the depth images of its
+four cameras, never the map:
 
 * :func:`obstacle_points`: every ``stride``-th pixel of each depth image back-projected through the
   camera's calibration into ``base_link``, kept where it stands ``z_min``..``z_max`` above the ground (the
   lot is flat: a curb, 0.15 m, is an obstacle, a painted line is not) and within ``max_range``; the
   car's own body, which the cameras see, is removed by its static self-mask (the renderer's ego class,
   what a real rig knows from calibration), then thinned to one point per ``cell`` metres.
-* :class:`SensedMap`: those points kept in ``map`` for the last ``GUARD_MEMORY`` ticks -- the cameras
-  cannot see beside the car's corners, where a reverse turn swings the front into the next car.
+* :class:`SensedMap`: those points kept in ``map`` for the last ``memory`` ticks -- the cameras cannot
+  see beside the car's corners, where a reverse turn swings the front into the next car.
 * :func:`guard_segment`: the followed segment's swept footprint, inflated by ``margin``, checked against
   those points along the path up to its stop point (an open end: the path plus the stretch the follower
   drives beyond it, straight on); the stop point moves back to ``backoff`` before the first pose that
@@ -21,45 +20,62 @@ images of its four cameras, never the map:
   the bare body instead (the car may still move away from it). The tracker's own braking curve then
   comes to rest there, as at any planned stop; the planner plans afresh from where the car stands.
 
-The guard is off by default (``ClosedLoopConfig.guard``) and reported as its own row, beside the plain
-follower: it changes what the planner's errors cost, not the planner.
+Every setting is a field of :class:`GuardParams` (``FollowerConfig.guard``); the ``default`` follower
+has the guard on, ``basic`` has it off. It changes what the planner's errors cost, not the planner.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from model.closed_loop.control import OPEN_END_EXTRA, RESAMPLE_DS, Segment
+from model.closed_loop.control import DEFAULT_PATH, PathParams, Segment
 from parksim.config import VehicleConfig
 
-GUARD_MARGIN = 0.10  # m, the footprint's inflation (below the expert's clearance, so its paths pass)
-GUARD_BACKOFF = 0.05  # m, the stop point lies this far before the first pose that touches a point
-GUARD_STRIDE = 4  # px, every stride-th row and column of each depth image
-GUARD_CELL = 0.05  # m, the sensed points are thinned to one per cell of this size
-Z_MIN, Z_MAX = 0.05, 2.5  # m above the ground: obstacle points
-MAX_RANGE = 10.0  # m, depth beyond this is ignored
-GUARD_MEMORY = 25  # policy ticks (5 s at 5 Hz) of sensed points the guard remembers (SensedMap)
 EGO_CLASS = 6  # parksim.render.scene_mesh.EGO: the car's own body in its cameras (the static self-mask)
 
 
-def obstacle_points(cameras: dict, calibration: dict, stride: int = GUARD_STRIDE, cell: float = GUARD_CELL,
-                    z_min: float = Z_MIN, z_max: float = Z_MAX, max_range: float = MAX_RANGE) -> np.ndarray:
-    """Obstacle points (N, 2) x, y [m] in ``base_link`` from the cameras' depth images.
+@dataclass(frozen=True)
+class GuardParams:
+    """The guard's settings. ``enabled``; ``margin`` [m]: the footprint's inflation (below the expert's
+    clearance, so its paths pass); ``backoff`` [m]: the stop point lies this far before the first pose that
+    touches a point; ``stride`` [px]: every stride-th row and column of each depth image; ``cell`` [m]:
+    the sensed points are thinned to one per cell of this size; ``z_min``, ``z_max`` [m]: the heights above
+    the ground of obstacle points; ``max_range`` [m]: depth beyond this is ignored; ``memory``: policy
+    ticks of sensed points remembered (:class:`SensedMap`)."""
+
+    enabled: bool = True
+    margin: float = 0.10
+    backoff: float = 0.05
+    stride: int = 4
+    cell: float = 0.05
+    z_min: float = 0.05
+    z_max: float = 2.5
+    max_range: float = 10.0
+    memory: int = 25
+
+
+DEFAULT_GUARD = GuardParams()
+
+
+def obstacle_points(cameras: dict, calibration: dict, g: GuardParams = DEFAULT_GUARD) -> np.ndarray:
+    """Obstacle points (N, 2) x, y [m] in ``base_link`` from the cameras' depth images (``g``: the
+    sampling stride, heights, range and thinning cell).
 
     ``cameras``: name -> a view with ``depth`` (H, W) float32 optical-frame z [m] (``inf``: sky) and
     ``semantic`` (H, W) uint8 (used only for the ego self-mask); ``calibration``: name -> an object with
     ``K`` (3, 3) and ``T_base_cam`` (4, 4, optical -> ``base_link``) for images of that size."""
+    stride = g.stride
     out = []
     for name, view in cameras.items():
         cal = calibration[name]
         z = np.asarray(view.depth)[::stride, ::stride].astype(np.float64)
         h, w = np.asarray(view.depth).shape
         v, u = np.mgrid[0:h:stride, 0:w:stride].astype(np.float64)
-        keep = np.isfinite(z) & (z > 0) & (z < max_range)
+        keep = np.isfinite(z) & (z > 0) & (z < g.max_range)
         sem = getattr(view, "semantic", None)
         if sem is not None:
             keep &= np.asarray(sem)[::stride, ::stride] != EGO_CLASS
@@ -68,8 +84,8 @@ def obstacle_points(cameras: dict, calibration: dict, stride: int = GUARD_STRIDE
         pc = np.stack([(uk - K[0, 2]) / K[0, 0] * zk, (vk - K[1, 2]) / K[1, 1] * zk, zk])  # (3, n) optical
         T = np.asarray(cal.T_base_cam, dtype=np.float64)
         pb = T[:3, :3] @ pc + T[:3, 3:4]
-        out.append(pb[:2, (pb[2] >= z_min) & (pb[2] <= z_max)].T)
-    return thin(np.concatenate(out) if out else np.zeros((0, 2)), cell)
+        out.append(pb[:2, (pb[2] >= g.z_min) & (pb[2] <= g.z_max)].T)
+    return thin(np.concatenate(out) if out else np.zeros((0, 2)), g.cell)
 
 
 def _inside(points_local: np.ndarray, front: float, rear: float, half_w: float) -> np.ndarray:
@@ -109,11 +125,11 @@ def to_map(points_base: np.ndarray, pose_map) -> np.ndarray:
 
 class SensedMap:
     """The guard's short memory of what the cameras saw: the obstacle points of the last ``ticks`` policy
-    ticks in ``map`` (the lot is static, and the car knows its own motion), thinned to one per ``cell``.
-    The cameras cannot see beside the front and rear corners; a car the cameras saw a moment ago, now
+    ticks in ``map`` (the lot is static, and the car knows its own motion), thinned to one per ``cell``
+    [m]. The cameras cannot see beside the front and rear corners; a car the cameras saw a moment ago, now
     in that blind spot, is still there."""
 
-    def __init__(self, ticks: int = GUARD_MEMORY, cell: float = GUARD_CELL):
+    def __init__(self, ticks: int = DEFAULT_GUARD.memory, cell: float = DEFAULT_GUARD.cell):
         self.ticks, self.cell = int(ticks), float(cell)
         self._frames: list[np.ndarray] = []
 
@@ -132,19 +148,21 @@ def thin(points: np.ndarray, cell: float) -> np.ndarray:
     return points[np.sort(first)]
 
 
-def guard_segment(seg: Segment | None, points_map: np.ndarray, vcfg: VehicleConfig,
-                  margin: float = GUARD_MARGIN, backoff: float = GUARD_BACKOFF) -> Segment | None:
+def guard_segment(seg: Segment | None, points_map: np.ndarray, vcfg: VehicleConfig, g: GuardParams = DEFAULT_GUARD,
+                  p: PathParams = DEFAULT_PATH) -> Segment | None:
     """``seg`` with its stop point moved back before the first pose of its swept footprint (inflated by
-    ``margin`` [m]) that holds one of ``points_map`` (N, 2, ``map``); ``seg`` unchanged when the way is
-    clear (or None: stand)."""
+    ``g.margin`` [m]) that holds one of ``points_map`` (N, 2, ``map``); ``seg`` unchanged when the way is
+    clear (or None: stand). ``p``: the path layer's settings (the stretch driven past an open end, the
+    path's spacing)."""
     if seg is None or not len(points_map):
         return seg
     ref = seg.ref
     pts = np.asarray(points_map, dtype=np.float64)
     poses, ss = np.asarray(ref.poses, dtype=np.float64), np.asarray(ref.s, dtype=np.float64)
-    end = min(seg.stop_s, float(ss[-1]) + OPEN_END_EXTRA)
+    margin, ds = g.margin, p.resample_ds
+    end = min(seg.stop_s, float(ss[-1]) + p.open_end_extra)
     if end > ss[-1] + 1e-9:  # an open end: the follower drives on straight beyond the path
-        extra = np.arange(RESAMPLE_DS, end - ss[-1] + 1e-9, RESAMPLE_DS)
+        extra = np.arange(ds, end - ss[-1] + 1e-9, ds)
         h = poses[-1, 2] + (math.pi if ref.direction < 0 else 0.0)  # the travel heading
         tail = np.column_stack([poses[-1, 0] + extra * math.cos(h), poses[-1, 1] + extra * math.sin(h),
                                 np.full(len(extra), poses[-1, 2])])
@@ -175,5 +193,5 @@ def guard_segment(seg: Segment | None, points_map: np.ndarray, vcfg: VehicleConf
     if not hit.any():
         return seg
     s_hit = float(ss[int(np.argmax(hit))])
-    stop = max(0.0, s_hit - backoff - RESAMPLE_DS)
+    stop = max(0.0, s_hit - g.backoff - ds)
     return replace(seg, stop_s=min(seg.stop_s, stop)) if stop < seg.stop_s else seg

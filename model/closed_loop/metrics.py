@@ -13,8 +13,7 @@
   (E2E Parking's AIT); ``avg_render_time_ms`` likewise;
 * gear shifts: ``gear_shifts_mean`` over successes; with an expert run per task, ``expert_gear_shifts_mean``
   over the tasks the expert parked, and over the tasks both parked ``gear_shift_diff_mean`` (model minus
-  expert), ``gear_shift_abs_diff_mean`` and ``gear_shift_match_rate`` (same count); ``expert_success_rate``;
-* ``expert_finish_rate``: the share of tasks the ``finish`` follower option handed to the expert (0 without it).
+  expert), ``gear_shift_abs_diff_mean`` and ``gear_shift_match_rate`` (same count); ``expert_success_rate``.
 
 Rates pool tasks (E2E Parking averages per slot first; with the same number of tasks per slot that is
 the same number, and ``by_slot`` gives the per-slot success rates). Values are None where undefined.
@@ -22,9 +21,7 @@ the same number, and ``by_slot`` gives the per-slot success rates). Values are N
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -69,7 +66,6 @@ def summarize(results: list[dict]) -> dict:
     out["max_inference_time_ms"] = max((r["infer_ms_max"] for r in ev if r.get("infer_ms_max") is not None),
                                        default=None)
     out["gear_shifts_mean"] = _mean(r["gear_shifts"] for r in ok)
-    out["expert_finish_rate"] = sum(r.get("finish_s") is not None for r in ev) / n if n else None
     with_expert = [r for r in ev if r.get("expert")]
     if with_expert:
         e_ok = [r for r in with_expert if r["expert"]["outcome"] == "success"]
@@ -128,17 +124,3 @@ def markdown_table(rows: list[tuple[str, str, dict]]) -> str:
             cells[0] += f" ({', '.join(extra)})"
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
-
-
-def update_report(path, name: str, summaries: dict) -> str:
-    """Add (or replace) this run's rows in the Markdown report ``path`` (its rows live in ``path``.json
-    beside it) and rewrite the table; returns the table."""
-    md = Path(path)
-    store = md.with_suffix(md.suffix + ".json")
-    rows = json.loads(store.read_text()) if store.exists() else []
-    rows = [r for r in rows if not (r["name"] == name and r["slots"] in summaries)]
-    rows += [{"name": name, "slots": k, "summary": v} for k, v in summaries.items()]
-    store.write_text(json.dumps(rows, indent=1) + "\n")
-    table = markdown_table([(r["name"], r["slots"], r["summary"]) for r in rows])
-    md.write_text("# Closed-loop evaluation\n\n" + table + "\n")
-    return table

@@ -31,8 +31,7 @@ class DriveResult:
     [s] at the end, the final position [m] / heading [deg] errors to the goal, gear shifts and shots of
     the driven speed, the policy calls and their wall times [s], the final rear-axle pose (x, y [m],
     yaw [rad]) and speed [m/s]; ``guard_stops``: the ticks at which the follower's guard moved the stop
-    point back (0 without the guard); ``finish_s``: sim time [s] at which the ``finish`` option's expert
-    took over (None: it did not, or the option is off)."""
+    point back (0 without the guard)."""
 
     outcome: str
     reason: str
@@ -45,7 +44,6 @@ class DriveResult:
     final_pose: tuple[float, float, float]
     final_speed: float
     guard_stops: int = 0
-    finish_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.outcome not in OUTCOMES:
@@ -65,7 +63,7 @@ class DriveResult:
                 "gear_shifts": self.gear_shifts, "n_shots": self.n_shots, "policy_calls": self.policy_calls,
                 "call_ms_mean": _ms_mean(self.call_s), "call_ms_max": _ms_max(self.call_s),
                 "final_pose": list(self.final_pose), "final_speed": self.final_speed,
-                "guard_stops": self.guard_stops, "finish_s": self.finish_s}
+                "guard_stops": self.guard_stops}
 
 
 @dataclass(frozen=True)

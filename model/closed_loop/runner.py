@@ -42,24 +42,18 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from datagen.driving.replan import DEFAULT_REPLAN, ReplanRule
-from model.closed_loop.commitment import check_hold_ticks
-from model.closed_loop.control import (
-    FITS,
-    tracking_profile,
-)
+from model.closed_loop.control import tracking_profile
 from model.closed_loop.drive import (  # noqa: F401 (re-exported: the loop's names are part of this API)
     PARKED_YAW_TOL,
     Drive,
-    Follow,
     PlannerDriver,
     Trace,
-    Tracker,
     drive,
     end_outcome,
     in_slot,
 )
 from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
-from model.closed_loop.goal_rest import check_goal_hold, check_goal_rest
+from model.closed_loop.follower_config import FollowerConfig
 from model.closed_loop.oracle import OraclePolicy, OracleSpec, is_oracle
 from model.closed_loop.policies import CameraRig, ModelPolicy, SensingPolicy, calibration_mismatch  # noqa: F401 (re-exported)
 from model.closed_loop.results import OUTCOMES, DriveResult, ExpertRun, TaskResult  # noqa: F401 (OUTCOMES re-exported)
@@ -76,116 +70,64 @@ SLOT_SETS = {"train": tuple(str(i) for i in range(N_TARGETS)), "heldout": tuple(
 class ClosedLoopConfig:
     """Settings of the loop. Times in seconds (simulated), lengths in metres.
 
-    ``policy_hz``: planner calls per second; ``max_time``: the time limit; ``settle_time``: standing
-    still this long ends the episode early; ``outbound_radius``: distance of the body centre from the
-    target slot centre that counts as leaving; ``shift_pause``: standing time before a gear change;
-    ``min_segment``: the expert's rest of a segment that counts as driven (:class:`ExpertPolicy`);
-    ``reach_tol``: the tracker's cusp rule -- a leading run whose end lies no more than this ahead of
-    the car is reached and the next run is driven (:func:`model.closed_loop.control.segment_path`);
-    ``path_fit``: how the tracker draws the run through the waypoints (``polyline`` or ``spline``,
-    :func:`model.closed_loop.control.fit_path`); ``stop_commit``: the follower keeps a planned stop point
-    until the car has stood still (:func:`model.closed_loop.commitment.commit_stop`; off by default, a
-    follower option reported in its own row); ``cusp_geometry``: runs also end where the waypoints turn back
-    along the planner's headings (:func:`model.closed_loop.control.segment_path`; on by default since
-    2026-12-24, session 22 -- off = the follower of every figure before);
-    ``guard``: the follower stops short of obstacles its depth cameras see in the followed path
-    (:mod:`model.closed_loop.guard`; on by default since 2026-12-24, session 23 -- off = the follower of
-    every figure before; the oracle then renders the cameras too; the expert drives without it);
-    ``plan_speed`` (on by default; off = the follower of every figure before 2026-12-22, session 11): the
-    follower reads a timed plan's timing -- its end is a stop unless its tail moves
-    (:func:`model.closed_loop.control.moving_at_end`), and on the manoeuvre's last run the car drives no
-    faster than the plan moves there (:func:`model.closed_loop.control.plan_speed_cap`): the model's own
-    braking into the goal, where the follower's profile would brake only for a stop point that jitters;
-    ``direction_hold``: the follower turns to the other direction of travel only once the plan has asked for
-    it at this many consecutive ticks, and follows the newest segment that went the held way until then
-    (:func:`model.closed_loop.commitment.hold_direction`; 0 = off, the default; a follower option, its own row);
-    ``rest_average``: the plan's final rest is the mean of the rests planned in the same place at the last
-    this many ticks, and its last run is bent to end there (:func:`model.closed_loop.commitment.average_rest`;
-    0 = off, the default; a follower option that uses the planner's own plans only, its own row);
-    ``goal_rest``: a planned rest within this many metres (and 10°) of the goal is moved onto the goal
-    the planner was given, its last run bent to end there (:mod:`model.closed_loop.goal_rest`; 0.5 m by default
-    since session 23, 0 = off, the follower of every figure before; the expert drives without it);
-    ``goal_hold`` N: once the car's gear has changed between D and R N times, a plan running from the car to
-    its rest on the goal in one run is held until the car is 1.5 m from its end
-    (:class:`model.closed_loop.goal_rest.GoalHold`; 6 by default since session 25, 0 = off; it holds only runs
-    ``goal_rest`` bent, so with ``goal_rest`` 0 it does nothing); ``unstick``: a standing car
-    whose plan leaves nothing to drive has the part of a run that steps against its motion label driven the
-    way it steps (:func:`model.closed_loop.control.segment_path`'s ``relabel``; needs ``cusp_geometry``; on by
-    default since session 25); ``retrace``: a car the guard holds both ways backs out along its own trail
-    (:mod:`model.closed_loop.retrace`; needs ``guard``; on by default since session 25) -- ``goal_hold=0,
-    unstick=False, retrace=False`` give session 23's follower, and the expert drives without all three;
-    ``finish``: once the car stands within this many metres of the goal outside the success tolerance, the
-    expert finishes the task (:mod:`model.closed_loop.finish`; 0 = off, the default; outside help, its own row);
-    ``driver``: the datagen driver
-    profile of the expert: its route preferences and its tracking (the expert's rows and comparison runs, the
-    oracle's and the ``finish`` option's expert episodes, DAgger's labels); ``tracker``: the follower's
-    tracking profile for a planner's plans (learned planners and the oracle): a datagen driver's name or a
-    follower preset of :data:`model.closed_loop.control.TRACKERS` (:func:`~model.closed_loop.control.tracking_profile`);
-    ``compare_expert``: also drive the expert on each model task; ``video_dir``: write a replay of
-    each failed task there; ``device``: torch device of the planner; ``expert_max_replans``: the expert's
-    correction limit (default: the one re-plan rule's, :data:`datagen.driving.replan.DEFAULT_REPLAN`, as
-    for the datagen episodes); ``batch``: a trained planner's tasks driven at once by one process, in
-    lockstep with one batched planner call per tick (:mod:`model.closed_loop.batch`; 1: one task at a
-    time; the expert and the oracle always drive one at a time) -- the results do not depend on it."""
+    * the follower: ``follower``, a :class:`~model.closed_loop.follower_config.FollowerConfig` (its presets
+      ``default``, ``basic``, ...; the expert drives with :meth:`expert_follower`);
+    * the episode: ``max_time`` the time limit; ``settle_time``: standing still this long ends the episode
+      early; ``outbound_radius``: distance of the body centre from the target slot centre that counts as
+      leaving; ``sim_preset``: the simulator's preset;
+    * the expert (its rows, the comparison runs, the oracle's and DAgger's labels): ``driver``, the datagen
+      driver profile (its route preferences and its tracking); ``min_segment``: the rest of a segment that
+      counts as driven (:class:`ExpertPolicy`); ``expert_plan_timeout``: each solve's wall-clock safety net
+      (the solves are bounded by expansions); ``expert_max_replans``: the correction limit (the one re-plan
+      rule's, :data:`datagen.driving.replan.DEFAULT_REPLAN`, as for the datagen episodes);
+      ``compare_expert``: also drive the expert on each model task;
+    * execution: ``video_dir``: write a replay of each failed task there; ``device``: torch device of the
+      planner; ``batch``: a trained planner's tasks driven at once by one process, in lockstep with one
+      batched planner call per tick (:mod:`model.closed_loop.batch`; 1: one task at a time; the expert
+      and the oracle always drive one at a time) -- the results do not depend on it."""
 
-    policy_hz: float = 5.0
+    follower: FollowerConfig = FollowerConfig()
     max_time: float = 60.0
     settle_time: float = 6.0
     outbound_radius: float = 20.0
-    shift_pause: float = 0.4
-    min_segment: float = 0.15
-    reach_tol: float = 0.05
-    path_fit: str = "savgol"
-    stop_commit: bool = False
-    cusp_geometry: bool = True
-    guard: bool = True
-    plan_speed: bool = True
-    direction_hold: int = 0
-    rest_average: int = 0
-    goal_rest: float = 0.5
-    goal_hold: int = 6
-    unstick: bool = True
-    retrace: bool = True
-    finish: float = 0.0
-    driver: str = "steady"
-    tracker: str = "steady"
     sim_preset: str = "default"
-    compare_expert: bool = True
-    expert_plan_timeout: float = 120.0  # a safety net: the expert's solves are bounded by expansions
+    driver: str = "steady"
+    min_segment: float = 0.15
+    expert_plan_timeout: float = 120.0
     expert_max_replans: int = DEFAULT_REPLAN.max_replans
+    compare_expert: bool = True
     video_dir: str | None = None
     device: str = "cpu"
     batch: int = 1
 
     def __post_init__(self) -> None:
+        if not isinstance(self.follower, FollowerConfig):
+            raise UserError(f"follower must be a FollowerConfig, got {type(self.follower).__name__}")
         if isinstance(self.batch, bool) or not isinstance(self.batch, int) or self.batch < 1:
             raise UserError(f"batch must be a whole number >= 1, got {self.batch!r}")
         sim = SimConfig.preset(self.sim_preset)
-        if not (isinstance(self.policy_hz, (int, float)) and math.isfinite(self.policy_hz) and self.policy_hz > 0):
-            raise UserError(f"policy rate must be a positive number of Hz, got {self.policy_hz!r}")
-        ratio = sim.physics_hz / self.policy_hz
+        ratio = sim.physics_hz / self.follower.policy_hz
         if abs(ratio - round(ratio)) > 1e-9:
-            raise UserError(f"policy rate {self.policy_hz} Hz must divide the physics rate {sim.physics_hz} Hz")
-        if not (self.max_time > 0 and self.settle_time > 0 and self.outbound_radius > 0):
-            raise UserError("max_time, settle_time and outbound_radius must be positive")
-        if self.shift_pause < 0 or self.min_segment < 0 or self.reach_tol < 0:
-            raise UserError("shift_pause, min_segment and reach_tol must be non-negative")
-        check_goal_rest(self.goal_rest)
-        check_goal_hold(self.goal_hold)
-        if not isinstance(self.unstick, bool) or not isinstance(self.retrace, bool):
-            raise UserError(f"unstick and retrace are on / off (True / False), got {self.unstick!r}, {self.retrace!r}")
-        if not (isinstance(self.finish, (int, float)) and math.isfinite(self.finish) and self.finish >= 0):
-            raise UserError(f"finish must be a distance >= 0 m (0 = off), got {self.finish!r}")
-        check_hold_ticks(self.direction_hold)
-        check_hold_ticks(self.rest_average, "rest_average")
+            raise UserError(f"policy rate {self.follower.policy_hz} Hz must divide the physics rate "
+                            f"{sim.physics_hz} Hz")
+        for name in ("max_time", "settle_time", "outbound_radius"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise UserError(f"{name} must be a positive number of {'m' if name == 'outbound_radius' else 's'}, "
+                                f"got {v!r}")
+        if self.min_segment < 0:
+            raise UserError("min_segment must be non-negative")
         tracking_profile(self.driver)  # an unknown driver is a UserError
-        tracking_profile(self.tracker)
-        if self.path_fit not in FITS:
-            raise UserError(f"path_fit must be one of {', '.join(FITS)}, got {self.path_fit!r}")
 
     @property
     def sim(self) -> SimConfig:
         return SimConfig.preset(self.sim_preset)
+
+    def expert_follower(self) -> FollowerConfig:
+        """The follower the expert drives with: the ``expert`` preset's rules (none: it plans around the
+        lot's cars and to the goal itself) on this follower's path, tracker and rate, tracked with its own
+        ``driver`` profile."""
+        return self.follower.for_expert(self.driver)
 
 
 def slot_set_of(label: str) -> str:
@@ -271,7 +213,7 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> TaskRe
         except ExpertPlanningFailed as e:
             return TaskResult(**who, policy=spec.name, outcome="planner_failure", reason=str(e),
                               wall_s=time.perf_counter() - t_wall)
-        sensing = SensingPolicy(policy, scene) if cfg.guard else None
+        sensing = SensingPolicy(policy, scene) if cfg.follower.guard.enabled else None
         try:
             d = drive(scene, sensing or policy, cfg, int(seed), trace)
         finally:
@@ -281,7 +223,7 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> TaskRe
                          expert=_expert_run(scene, cfg, int(seed)) if cfg.compare_expert else None)
     else:
         planner = _planner(checkpoint, cfg.device)
-        policy = ModelPolicy(planner, scene, depth=cfg.guard)
+        policy = ModelPolicy(planner, scene, depth=cfg.follower.guard.enabled)
         renderer_for_video = policy.renderer
         d = drive(scene, policy, cfg, int(seed), trace)
         res = model_result(who, scene, planner, policy, d, cfg)
@@ -413,4 +355,7 @@ def run_closed_loop(checkpoint: str, tasks: list[Task], cfg: ClosedLoopConfig, w
 
 
 def config_dict(cfg: ClosedLoopConfig) -> dict:
-    return asdict(cfg)
+    """The resolved config as JSON data (the follower's every setting, its preset name and overrides)."""
+    d = asdict(cfg)
+    d["follower"] = cfg.follower.to_dict()
+    return d

@@ -3,7 +3,7 @@
     parksim dagger --checkpoint CKPT --data DIR --out RUN [--rounds R] [--tasks-per-round N]
                    [--beta B0[,DECAY]] [--epochs-per-round E] [--lr LR] [--max-steps N] [--max-time S]
                    [--probe 0,5,H3:16] [--workers W] [--procs P] [--onpolicy-repeat K] [--rest-labels] [--committed-labels]
-                   [--cache DIR] [--seed S] [--resume] [--quiet]
+                   [--follower NAME|FILE] [--follower-set KEY=VALUE ...] [--cache DIR] [--seed S] [--resume] [--quiet]
 
 See :mod:`model.dagger.loop`. Prints the per-round table (also in ``RUN/rounds.json``). Registered
 through the ``parksim.commands`` entry point ``dagger = "model.dagger.cli:register"``.
@@ -11,8 +11,7 @@ through the ``parksim.commands`` entry point ``dagger = "model.dagger.cli:regist
 
 from __future__ import annotations
 
-import argparse
-
+from model.closed_loop.cli import add_follower_args, resolve_follower
 from parksim.cli_args import add_quiet_arg, add_ray_arg, add_workers_arg, resolve_workers
 from parksim.errors import UserError, check_out_dir
 
@@ -54,29 +53,7 @@ def register(subparsers) -> None:
                    "K, K-L or a comma list of them (default 0-15, all; e.g. 8-15 for row 2)")
     p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
     p.add_argument("--seed", type=int, default=0, help="run seed: tasks, scene seeds and mixing draws (default 0)")
-    p.add_argument("--guard", action="store_true", help="follower option of `parksim closed-loop --guard` "
-                                                        "in the rollouts and probes (stop short of what the depth "
-                                                        "cameras see; the planner then learns the states it leads to)")
-    p.add_argument("--goal-rest", type=float, default=0.0, metavar="M",
-                   help="follower option of `parksim closed-loop --goal-rest M` in the rollouts and probes "
-                        "(default 0 = off; the closed-loop default is 0.5)")
-    p.add_argument("--cusp-geometry", action=argparse.BooleanOptionalAction, default=True,
-                   help="the follower's cusp rule of `parksim closed-loop --cusp-geometry` in the rollouts and "
-                        "probes (on by default; --no-cusp-geometry: the follower of every run before session 22)")
-    p.add_argument("--tracker", default="steady",
-                   help="the follower's tracking profile of `parksim closed-loop --tracker` in the rollouts and "
-                        "probes (default steady)")
-    p.add_argument("--stop-commit", action="store_true", help="follower option of `parksim closed-loop "
-                                                              "--stop-commit` in the rollouts and probes")
-    p.add_argument("--direction-hold", type=int, default=0, metavar="N",
-                   help="follower option of `parksim closed-loop --direction-hold N` in the rollouts and probes "
-                        "(default 0 = off)")
-    p.add_argument("--rest-average", type=int, default=0, metavar="N",
-                   help="follower option of `parksim closed-loop --rest-average N` in the rollouts and probes "
-                        "(default 0 = off)")
-    p.add_argument("--plan-speed", action=argparse.BooleanOptionalAction, default=True,
-                   help="the follower's reading of the plan's timing, as `parksim closed-loop --plan-speed`, in the "
-                        "rollouts and probes (on by default; --no-plan-speed: the follower before it)")
+    add_follower_args(p, default="dagger")
     p.add_argument("--anneal", action="store_true",
                    help="each round's fine-tuning anneals its learning rate over the steps it takes (--max-steps "
                         "or every epoch); off by default: the schedule spans every epoch, and a round stopped by "
@@ -89,8 +66,8 @@ def register(subparsers) -> None:
                    help="each on-policy episode counts K times in the fine-tunings (default 1: once, as a dataset "
                         "episode); the collections are a few dozen episodes beside the dataset's hundreds")
     p.add_argument("--rest-labels", action="store_true",
-                   help="label every state with the expert starting at rest (the runs before 2026-12-24); by "
-                        "default a moving car's label is the expert driving on from its speed, steer and gear")
+                   help="label every state with the expert starting at rest; by default a moving car's label is "
+                        "the expert driving on from its speed, steer and gear")
     p.add_argument("--committed-labels", action="store_true",
                    help="label with one expert episode kept while the car stays on it (a new one once it is 0.25 m "
                         "/ 5 deg off or stands at its end off the goal, as the oracle), not a new one from every "
@@ -112,11 +89,8 @@ def run(args) -> int:
     cfg = DaggerConfig(rounds=args.rounds, tasks_per_round=args.tasks_per_round, beta0=b0, beta_decay=decay,
                        epochs_per_round=args.epochs_per_round, max_steps=args.max_steps, seed=args.seed,
                        max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers),
-                       stop_commit=args.stop_commit, cusp_geometry=args.cusp_geometry, guard=args.guard,
-                       tracker=args.tracker,
-                       plan_speed=args.plan_speed, anneal=args.anneal, slots=parse_slots(args.slots),
-                       procs=args.procs, direction_hold=args.direction_hold, lr=args.lr,
-                       rest_average=args.rest_average, goal_rest=args.goal_rest, onpolicy_repeat=args.onpolicy_repeat,
+                       follower=resolve_follower(args), anneal=args.anneal, slots=parse_slots(args.slots),
+                       procs=args.procs, lr=args.lr, onpolicy_repeat=args.onpolicy_repeat,
                        moving_labels=not args.rest_labels, committed_labels=args.committed_labels)
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,

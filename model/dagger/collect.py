@@ -34,14 +34,14 @@ import numpy as np
 from datagen.dataset import recording as R
 from datagen.dataset import schema as S
 from datagen.driving.drivers import DriverProfile
-from model.closed_loop.control import LocalPlan, TrackerState, plan_from_prediction, tracking_profile
+from model.closed_loop.control import LocalPlan, plan_from_prediction, tracking_profile
+from model.closed_loop.drive import drive_setup, end_outcome
 from model.closed_loop.expert import ExpertPlanningFailed
 from model.closed_loop.oracle import HORIZON, OraclePolicy, OracleSpec, driving_motion, expert_targets, label_motion
-from model.closed_loop.runner import ClosedLoopConfig, PlannerDriver, Tracker, end_outcome
+from model.closed_loop.runner import ClosedLoopConfig
 from model.data.samples import FutureTargets
 from parksim.errors import InvalidSpawn
-from parksim.rollout import Ending, EndRules, Observation, Rollout, run
-from parksim.sim import Simulator
+from parksim.rollout import Ending, Observation, run
 from parksim.tasks import Scene
 
 NEAR_1S = 5  # waypoints of the first second at 5 Hz (l2_1s_m, as model.evaluation.metrics)
@@ -230,33 +230,23 @@ def collect_episode(scene: Scene, planner, cfg: ClosedLoopConfig, beta: float, m
     """Drive ``scene`` with the planner and the expert mixed at ``beta`` (see the module docstring), on the
     loop of :func:`model.closed_loop.runner.drive` (same tracker seed rule, ending rules and outcomes);
     ``mix_seed``: the mixing generator's seed (a sequence of ints); ``moving_labels``: a moving car's label
-    starts in its motion (:func:`label_motion`; False: every label from rest, the runs before 2026-12-24);
+    starts in its motion (:func:`label_motion`; False: every label from rest);
     ``committed_labels``: :class:`MixedPolicy`'s.
     Returns the :class:`Recording`."""
-    sim = Simulator(scene)
-    scfg = scene.config
-    vcfg, dt = scfg.vehicle, scfg.physics_dt
-    n_sub = int(round(scfg.physics_hz / cfg.policy_hz))
-    rng = np.random.default_rng([int(label_seed), scene.slot.index, scene.task.spawn, 77])
-    st = sim.initial_state()
     prof = tracking_profile(cfg.driver)
     rec = Recording()
-    vs0 = st.vehicle
-    rec.t.append(st.t)
-    rec.xy.append((vs0.x, vs0.y))
-    rec.v.append(vs0.v)
-    rec.throttle.append(0.0)
-    rec.gear.append(int(vs0.gear))
     policy = MixedPolicy(planner, scene, beta, np.random.default_rng(list(mix_seed)), label_seed, prof, rec,
                          label_stride=planner.cfg.data.frame_stride, moving_labels=moving_labels,
                          committed_labels=committed_labels)
-    # the expert's labels (and its acting plans) drive as ``cfg.driver``; the follower tracks as ``cfg.tracker``
-    tracker = Tracker(TrackerState(gear=vs0.gear), tracking_profile(cfg.tracker), vcfg, dt, rng, cfg.shift_pause)
-    driver = PlannerDriver.for_config(policy, tracker, n_sub, vcfg, cfg, goal=scene.goal.as_array())
-    rules = EndRules(max_time=cfg.max_time, success=True, settle_time=cfg.settle_time,
-                     outbound_radius=cfg.outbound_radius)
+    # the expert's labels (and its acting plans) drive as ``cfg.driver``; the follower tracks as its own tracker
     try:
-        rollout = Rollout(sim, rules, n_sub, state=st, on_physics=[rec.on_physics], renderer=policy)
+        rollout, driver = drive_setup(scene, policy, cfg, int(label_seed), on_physics=[rec.on_physics])
+        st = rollout.state.sim
+        rec.t.append(st.t)
+        rec.xy.append((st.vehicle.x, st.vehicle.y))
+        rec.v.append(st.vehicle.v)
+        rec.throttle.append(0.0)
+        rec.gear.append(int(st.vehicle.gear))
         end = run(rollout, driver)
     finally:
         policy.close()

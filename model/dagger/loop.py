@@ -42,6 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
+from model.closed_loop.follower_config import PRESETS, FollowerConfig
+from model.closed_loop.follower_config import from_dict as follower_from_dict
 from parksim.errors import UserError
 
 EVAL_SEED = 100  # the closed-loop evaluation seed: never a DAgger scene seed
@@ -71,28 +73,21 @@ class DaggerConfig:
     ``beta_r = beta0 * beta_decay ** r``; ``epochs_per_round``: fine-tuning epochs over the union;
     ``max_steps``: stop each fine-tuning after this many optimiser steps (None: every epoch); ``anneal``
     (off by default): each fine-tuning's learning-rate schedule spans the steps it takes, so one stopped by
-    ``max_steps`` ends annealed (off: the schedule spans every epoch and such a round stops part-way; one
-    round with it, 2026-12-22, left a planner that stands far more often: docs/results.md, session 11);
+    ``max_steps`` ends annealed (off: the schedule spans every epoch and such a round stops part-way);
     ``max_time`` [s]: the time limit of a collection rollout and of a probe; ``probe``: (slot, spawn)
-    tasks at seed 100; ``driver``: the expert's profile (its labels; ``ClosedLoopConfig.driver``); ``tracker``: the follower's
-    tracking profile in the rollouts and probes (``ClosedLoopConfig.tracker``); ``workers``:
-    collection processes (1: in this process); ``stop_commit``, ``cusp_geometry``, ``guard``, ``plan_speed`` (on by default),
-    ``direction_hold``, ``rest_average``, ``goal_rest`` (0 = off): the
-    follower options of :class:`model.closed_loop.runner.ClosedLoopConfig`, used by the collection rollouts
-    and the probes alike (so the planner learns the states the follower it will be run with leads to).
-    ``guard`` and ``goal_rest`` stay off here though the closed-loop follower has them on since session 23:
-    a collection without the guard labels the states the planner alone collides from (session 19 measured
-    it no worse), and the goal rest was not measured in a collection; ``--guard --goal-rest 0.5``
-    gives the rollouts and probes session 23's closed-loop default; the follower's goal hold, unstick and
-    retrace (on in closed loop since session 25) stay off in a collection (not measured there);
+    tasks at seed 100; ``driver``: the expert's profile (its labels; ``ClosedLoopConfig.driver``);
+    ``follower``: the :class:`~model.closed_loop.follower_config.FollowerConfig` of the collection rollouts
+    and the probes (default: the ``dagger`` preset, every rule off, so the states the planner alone
+    collides from are labelled; ``parksim dagger --follower default`` collects through the closed loop's
+    default follower); ``workers``: collection processes (1: in this process);
     ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only);
     ``lr``: the fine-tunings' peak learning rate (None: the checkpoint's training config's);
     ``onpolicy_repeat``: each on-policy episode counts this many times in a fine-tuning's union (1: once,
     as a dataset episode does; the collections are a few dozen episodes beside the dataset's hundreds, so
     K > 1 weights the states the planner's own driving reaches K times as high); ``moving_labels`` (on by
     default): a moving car's label is the expert driving on from its speed, steer and gear
-    (:func:`model.closed_loop.oracle.label_motion`); off: every label from rest, as every run before
-    2026-12-24 -- whose labels' first waypoint lay ~1 cm ahead at any speed, which taught standing;
+    (:func:`model.closed_loop.oracle.label_motion`); off: every label from rest (its first waypoint lies
+    ~1 cm ahead at any speed, which teaches standing);
     ``committed_labels`` (off by default): label with one expert episode kept while the car stays on it
     (:class:`model.dagger.collect.MixedPolicy`), not a new one from every state;
     ``procs``: fine-tuning processes -- DDP over local CPU processes of one torch thread each, as
@@ -109,15 +104,8 @@ class DaggerConfig:
     max_time: float = 60.0
     probe: tuple = (("0", 0), ("5", 0), ("H3", 16))
     driver: str = "steady"
-    tracker: str = "steady"
+    follower: FollowerConfig = PRESETS["dagger"]
     workers: int = 1
-    stop_commit: bool = False
-    cusp_geometry: bool = True
-    guard: bool = False
-    plan_speed: bool = True
-    direction_hold: int = 0
-    rest_average: int = 0
-    goal_rest: float = 0.0
     anneal: bool = False
     slots: tuple = TRAIN_SLOTS
     procs: int = 1
@@ -142,16 +130,13 @@ class DaggerConfig:
         if isinstance(self.onpolicy_repeat, bool) or not isinstance(self.onpolicy_repeat, int) \
                 or self.onpolicy_repeat < 1:
             raise UserError(f"--onpolicy-repeat must be a whole number of at least 1, got {self.onpolicy_repeat!r}")
-        from model.closed_loop.commitment import check_hold_ticks
         from model.training.cli import check_lr
 
         check_lr(self.lr)
-
-        check_hold_ticks(self.direction_hold, "--direction-hold")
-        check_hold_ticks(self.rest_average, "--rest-average")
-        from model.closed_loop.goal_rest import check_goal_rest
-
-        check_goal_rest(self.goal_rest, "--goal-rest")
+        if isinstance(self.follower, dict):  # the to_dict form (a worker's copy, dagger.json)
+            object.__setattr__(self, "follower", follower_from_dict(self.follower))
+        if not isinstance(self.follower, FollowerConfig):
+            raise UserError(f"follower must be a FollowerConfig, got {type(self.follower).__name__}")
         object.__setattr__(self, "probe", tuple((str(s), int(j)) for s, j in self.probe))
         object.__setattr__(self, "slots", tuple(str(s) for s in self.slots))
         bad = [s for s in self.slots if s not in TRAIN_SLOTS]
@@ -163,11 +148,8 @@ class DaggerConfig:
         """The :class:`model.closed_loop.runner.ClosedLoopConfig` of the collection rollouts and the probes."""
         from model.closed_loop.runner import ClosedLoopConfig
 
-        return ClosedLoopConfig(max_time=self.max_time, driver=self.driver, tracker=self.tracker, compare_expert=False,
-                                stop_commit=self.stop_commit, cusp_geometry=self.cusp_geometry, guard=self.guard,
-                                plan_speed=self.plan_speed, direction_hold=self.direction_hold,
-                                rest_average=self.rest_average, goal_rest=self.goal_rest,
-                                goal_hold=0, unstick=False, retrace=False)
+        return ClosedLoopConfig(follower=self.follower, max_time=self.max_time, driver=self.driver,
+                                compare_expert=False)
 
     def beta(self, r: int) -> float:
         return float(self.beta0 * self.beta_decay ** r)
@@ -176,6 +158,7 @@ class DaggerConfig:
         d = asdict(self)
         d["probe"] = [list(p) for p in self.probe]
         d["slots"] = list(self.slots)
+        d["follower"] = self.follower.to_dict()
         return d
 
 
@@ -261,7 +244,8 @@ def collect_task(checkpoint: str, planner_name: str, task: tuple, i: int, r: int
     frames = write_on_policy_episode(Path(episodes_dir) / name, scene, rec,
                                      OnPolicyInfo(name[:-5], r, beta, t.seed, planner_name, cfg.driver,
                                                   moving_labels=cfg.moving_labels,
-                                                  committed_labels=cfg.committed_labels, tracker=cfg.tracker))
+                                                  committed_labels=cfg.committed_labels,
+                                                  tracker=cfg.follower.tracker.profile))
     l2 = rec.l2_1s()
     moving, stands = rec.false_stands()
     row = {"moving": moving, "false_stands": stands, "episode": name, "slot": t.slot, "spawn": t.spawn, "seed": t.seed, "outcome": rec.outcome,
@@ -383,11 +367,9 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         if not resume:
             raise UserError(f"{out} already holds a DAgger run; pass --resume to continue it or choose another --out")
         stored = json.loads(spath.read_text())
-        # runs from before the follower options were settings drove the plain follower
-        stored["dagger"] = {**{k: False for k in ("stop_commit", "cusp_geometry", "guard", "plan_speed", "anneal")},
-                            "slots": list(TRAIN_SLOTS), "procs": 1, "tracker": "steady", "direction_hold": 0, "rest_average": 0, "goal_rest": 0.0, "lr": None,
-                            "onpolicy_repeat": 1, "moving_labels": False, "committed_labels": False,
-                            **stored["dagger"]}
+        if "follower" not in stored.get("dagger", {}):
+            raise UserError(f"--resume: {out}/dagger.json holds no follower settings (a run of another code version: "
+                            f"resume it with the version in its episodes' code_version)")
         # --rounds may grow: a finished run goes on with more rounds (round r is a function of the seed, r
         # and round r-1's weights alone, so 3 rounds then 2 more are the 5 rounds of one run)
         same = {**stored, "dagger": {**stored["dagger"], "rounds": cfg.rounds}}
