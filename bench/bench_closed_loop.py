@@ -41,6 +41,7 @@ import time
 import numpy as np
 import torch
 
+from model.closed_loop.follower_config import FollowerConfig
 from model.closed_loop.runner import ClosedLoopConfig, ModelPolicy, drive
 from model.nets.factory import build_model
 from model.predict import Planner
@@ -129,7 +130,7 @@ def setup_seconds(planner, tasks, cfg) -> tuple[float, float]:
                 sm._MESH_CACHE.clear()
             t0 = time.perf_counter()
             scene, who = task_scene((t.slot, spawn, t.seed), cfg)
-            policy = ModelPolicy(planner, scene, depth=cfg.guard)
+            policy = ModelPolicy(planner, scene, depth=cfg.follower.guard.enabled)
             Drive(scene, policy, cfg, who["seed"])
             out.append(time.perf_counter() - t0)
             policy.close()
@@ -164,13 +165,13 @@ def bench_grid(args) -> None:
     batches = [int(x) for x in args.batches.split(",")]
     # the last batch once more with every frame made anew (CameraRig.repeat_frames off): the baseline of the
     # standing car's repeated frames (views and prediction reused)
-    # and once with the plain follower (no guard, goal rest, goal hold, unstick or retrace: the default before
-    # session 23), the baseline of what the guard's depth images and tests cost
+    # and once with the basic follower (no guard, goal rest, goal hold, unstick or retrace), the baseline of
+    # what the guard's depth images and tests cost
     for key in [*batches, f"{batches[-1]} anew", f"{batches[-1]} plain"]:
         b = int(str(key).split()[0])
         CameraRig.repeat_frames = not str(key).endswith("anew")
-        plain = dict(guard=False, goal_rest=0.0, goal_hold=0, unstick=False, retrace=False) if str(key).endswith("plain") else {}
-        cfg = ClosedLoopConfig(max_time=args.max_time, compare_expert=False, batch=b, **plain)
+        follower = FollowerConfig.preset("basic" if str(key).endswith("plain") else "default")
+        cfg = ClosedLoopConfig(follower=follower, max_time=args.max_time, compare_expert=False, batch=b)
         import parksim.render.scene_mesh as sm
 
         sm._MESH_CACHE.clear()  # every task of this run builds its scene: the bench's slots differ
@@ -190,7 +191,7 @@ def bench_grid(args) -> None:
         r["tick"] = (r["wall"] - len(tasks) * setup[0]) / r["ticks"]
     expert_s = 0.0
     if not args.no_expert:
-        from model.closed_loop.runner import _expert_run
+        from model.closed_loop.task import _expert_run
         from parksim.tasks import make_scene
 
         ecfg = ClosedLoopConfig()
@@ -226,14 +227,13 @@ def bench_grid(args) -> None:
     print("(ms/tick: a 5 Hz tick's own wall time, set-up excluded; model: the planner calls per tick incl. their "
           "input building; rest: the 10 physics steps, the follower and the rollout loop; repeated: the ticks whose "
           "frame repeated the last one's -- a standing car -- and reused its views and prediction; 'anew': every "
-          "frame rendered and planned, the baseline; 'plain': the follower without the guard, the goal rest, goal hold, unstick and retrace)")
+          "frame rendered and planned, the baseline; 'plain': the basic follower, without the guard, the goal rest, goal hold, unstick and retrace)")
     anew = f"{batches[-1]} anew"
     print(f"repeated frames reused against made anew, batch {batches[-1]}: tick x "
           f"{rows[batches[-1]]['tick'] / rows[anew]['tick']:.3f}, the same results: "
           f"{'yes' if outcomes[batches[-1]] == outcomes[anew] else 'NO'}")
     plain = f"{batches[-1]} plain"
-    print(f"the default follower (guard, goal rest, goal hold, unstick, retrace) against the plain one (--no-guard "
-          f"--goal-rest 0 --goal-hold 0 --no-unstick --no-retrace), batch "
+    print(f"the default follower (guard, goal rest, goal hold, unstick, retrace) against the basic one (--follower basic), batch "
           f"{batches[-1]}: tick x {rows[batches[-1]]['tick'] / rows[plain]['tick']:.3f}, render x "
           f"{rows[batches[-1]]['render'] / max(rows[plain]['render'], 1e-9):.3f}")
     if expert_s:

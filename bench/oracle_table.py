@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     ap.add_argument("--slots", default="0,5,10,15,H0,H5,H10,H15")
     ap.add_argument("--spawns", default="16")
     ap.add_argument("--seeds", default="100")
-    ap.add_argument("--path-fit", default=None, help="the tracker's path fit (default: the loop's default)")
+    ap.add_argument("--follower", default="default", help="the follower preset (default: default)")
     ap.add_argument("--rows", default=";".join(ROWS),
                     help="';'-separated oracle specs (default: the table of issue 12)")
     ap.add_argument("--out", help="also write the markdown here")
@@ -75,13 +75,11 @@ def main(argv=None) -> int:
 
     import torch
 
+    from model.closed_loop.follower_config import FollowerConfig
     from model.closed_loop.runner import ClosedLoopConfig, run_closed_loop, tasks_for
 
     torch.set_num_threads(1)
-    kw = dict(compare_expert=False)
-    if a.path_fit:
-        kw["path_fit"] = a.path_fit
-    cfg = ClosedLoopConfig(**kw)
+    cfg = ClosedLoopConfig(follower=FollowerConfig.preset(a.follower), compare_expert=False)
     tasks = tasks_for(a.slots.split(","), [int(v) for v in a.spawns.split(",")], [int(v) for v in a.seeds.split(",")])
     stats, walls, every = {}, {}, {}
     for spec in a.rows.split(";"):
@@ -90,7 +88,7 @@ def main(argv=None) -> int:
         walls[spec] = time.perf_counter() - t0
         stats[spec], every[spec] = row_stats(res), res
         print(f"{spec}: {100 * stats[spec]['success']:.0f} % parked ({walls[spec]:.0f} s)", file=sys.stderr, flush=True)
-    head = (f"Tasks: slots {a.slots} x spawns {a.spawns} x seeds {a.seeds}; path fit `{cfg.path_fit}`; "
+    head = (f"Tasks: slots {a.slots} x spawns {a.spawns} x seeds {a.seeds}; follower `{cfg.follower.name}`; "
             f"commit {_commit()}.\n\n")
     md = head + markdown(stats, walls)
     print(md)

@@ -1,8 +1,8 @@
-"""Tick-to-tick disagreement of a planner's plans in closed loop (a diagnostic of issue 12's "jitter").
+"""Tick-to-tick disagreement of a planner's plans in closed loop (a diagnostic of plan jitter).
 
     PYTHONPATH=. python scripts/plan_jitter.py CKPT SLOT:SPAWN [SLOT:SPAWN ...]
 
-Drives each task (seed 100, the plain follower, no expert run) and, at every tick, takes the points of the
+Drives each task (seed 100, the default follower, no expert run) and, at every tick, takes the points of the
 new plan's current direction run within 1 m (arc length) of the car and their largest distance [m] to the
 previous tick's plan (both in ``map``). Prints per task the outcome and the median / p90 / max of that
 distance, then over all ticks. Small values (the oracle's harmless ``noise=0.1`` is ~0.1 m) mean the

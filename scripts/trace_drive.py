@@ -56,7 +56,7 @@ def main(argv=None) -> int:
             raise UserError(f"spawn {a.spawn} of slot {a.slot} is not drivable: {scene.spawn_issue}")
         planner = Planner.from_checkpoint(a.checkpoint)
         trace = Trace()
-        d = drive(scene, ModelPolicy(planner, scene, depth=cfg.guard), cfg, a.seed, trace)
+        d = drive(scene, ModelPolicy(planner, scene, depth=cfg.follower.guard.enabled), cfg, a.seed, trace)
     except (UserError, ValueError, FileNotFoundError) as e:
         print(f"trace_drive: {e}", file=sys.stderr)
         return 2

@@ -1,13 +1,15 @@
 """The closed loop's tracking controller (model.closed_loop.control) and the expert driven through the loop."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from model.closed_loop.commitment import StopCommit, commit_stop
 from model.closed_loop.control import (
     LocalPlan,
+    PathParams,
+    TrackerParams,
     TrackerState,
     make_segment,
     moving_at_end,
@@ -18,6 +20,7 @@ from model.closed_loop.control import (
     tracking_profile,
 )
 from model.closed_loop.expert import ExpertPolicy
+from model.closed_loop.follower_config import FollowerConfig
 from model.closed_loop.runner import ClosedLoopConfig, drive
 from model.evaluation.metrics import motion_from_path
 from parksim.config import VehicleConfig
@@ -59,10 +62,10 @@ def test_first_direction_segment_ends_at_the_reversal_and_ignores_one_stray_stat
 def test_a_leading_run_the_car_has_reached_is_skipped_a_short_one_ahead_is_not():
     stub, ms = _line(0.01, 0.03, 2, 1)  # reaches 3 cm ahead: the car is at the cusp
     back, mb = _line(-0.2, -3.0, 12, -1)
-    d, xy, _, stops = segment_path(LocalPlan(np.vstack([stub, back]), np.concatenate([ms, mb])), reach_tol=0.05)
+    d, xy, _, stops = segment_path(LocalPlan(np.vstack([stub, back]), np.concatenate([ms, mb])), PathParams(reach_tol=0.05))
     assert d == -1 and xy[-1, 0] == pytest.approx(-3.0) and stops
     stub, ms = _line(0.03, 0.08, 2, 1)  # 8 cm still ahead: driven (the old 0.15 m rule skipped it)
-    d, xy, _, stops = segment_path(LocalPlan(np.vstack([stub, back]), np.concatenate([ms, mb])), reach_tol=0.05)
+    d, xy, _, stops = segment_path(LocalPlan(np.vstack([stub, back]), np.concatenate([ms, mb])), PathParams(reach_tol=0.05))
     assert d == 1 and stops and xy[-1, 0] == pytest.approx(0.08)
     # reversing: the tangent heading of a straight backwards line is the car's own heading (0), not pi
     wp = np.vstack([_line(0.01, 0.03, 2, 1)[0], back]).copy()
@@ -105,20 +108,20 @@ def test_stand_when_the_plan_is_empty_tiny_or_contradicts_its_motion():
     assert segment_path(LocalPlan(behind, m)) is None
 
 
-@pytest.mark.parametrize("fit", ["polyline", "spline"])
-def test_segment_of_a_reverse_arc_has_the_steering_curvature_in_map(fit):
+def test_segment_of_a_reverse_arc_has_the_steering_curvature_in_map():
     delta = math.radians(20.0)
     t = np.arange(1, 16) * 0.2
     x, y, yaw = integrate_pose(0.0, 0.0, 0.0, -1.0, delta, V.wheelbase, t)  # reversing on an arc
     local = np.column_stack([x, y, yaw])
     pose = np.array([12.0, -3.0, 0.7])
-    seg = make_segment(LocalPlan(local, np.full(len(t), -1, np.int8)), pose, V, fit=fit)
+    seg = make_segment(LocalPlan(local, np.full(len(t), -1, np.int8)), pose, V)
     assert seg.direction == -1 and seg.stop_s == pytest.approx(seg.ref.length)
     k = math.tan(delta) / V.wheelbase
     np.testing.assert_allclose(seg.ref.curvature[3:-3], k, rtol=0.03)
     np.testing.assert_allclose(seg.ref.length, 3.0, rtol=0.01)  # re-anchored: from the car on
     np.testing.assert_allclose(seg.ref.poses[0, :2], pose[:2], atol=1e-9)
-    np.testing.assert_allclose(seg.ref.poses[-1, :2], pose_from_frame(local[-1], pose)[:2], atol=1e-6)
+    # the Savitzky-Golay fit ends within microns of the last waypoint (exact on a cubic, an arc is not one)
+    np.testing.assert_allclose(seg.ref.poses[-1, :2], pose_from_frame(local[-1], pose)[:2], atol=1e-5)
 
 
 def test_stop_and_shift_brakes_to_rest_waits_then_changes_gear():
@@ -130,7 +133,7 @@ def test_stop_and_shift_brakes_to_rest_waits_then_changes_gear():
     rng = np.random.default_rng(0)
     dt, t, t_rest, gears = 0.02, 0.0, None, []
     while t < 6.0:
-        ts, c = track_step(ts, seg, vs, prof, V, dt, rng, shift_pause=0.4)
+        ts, c = track_step(ts, seg, vs, prof, V, dt, rng, TrackerParams(shift_pause=0.4))
         if vs.v > 0.01:
             assert c.throttle == 0.0 and c.gear == Gear.D  # no shift while rolling
         if vs.v == 0.0 and t_rest is None:
@@ -176,7 +179,7 @@ class _Coarse:
 
 @pytest.mark.parametrize("heading", [True, False])
 def test_planner_shaped_output_of_the_expert_parks_in_the_loop(heading):
-    cfg = ClosedLoopConfig(compare_expert=False, guard=False)  # renders nothing
+    cfg = ClosedLoopConfig(follower=FollowerConfig.preset("basic"), compare_expert=False)  # renders nothing
     scene = make_scene(Task("5", 0, 100), cfg.sim)
     r = drive(scene, _Coarse(scene, heading), cfg, seed=100)
     assert r.outcome == "success", r
@@ -185,57 +188,12 @@ def test_planner_shaped_output_of_the_expert_parks_in_the_loop(heading):
 
 @pytest.mark.parametrize("slot, spawn", [("H12", 10), ("11", 19)])  # 11/19: the path opens with a 0.3 m shot
 def test_expert_policy_parks_through_the_loop(slot, spawn):
-    cfg = ClosedLoopConfig(compare_expert=False, guard=False)  # renders nothing
+    cfg = ClosedLoopConfig(follower=FollowerConfig.preset("basic"), compare_expert=False)  # renders nothing
     scene = make_scene(Task(slot, spawn, 100), cfg.sim)
     pol = ExpertPolicy(scene, tracking_profile())
     r = drive(scene, pol, cfg, seed=100)
     assert r.outcome == "success" and r.pos_err_m < 0.1 and r.gear_shifts >= 1, r
     assert pol.replans == 0
-
-
-def _receding_stub_drive(stop_commit: bool, ticks: int = 25) -> tuple[float | None, float]:
-    """A planner that, from every pose, plans 0.8 m forward and then a reverse run: the stop point recedes as
-    the car moves. Returns (where the car first came to rest after moving off [m] or None, distance driven
-    in ``ticks`` 5 Hz ticks [m])."""
-    prof, rng, dt = tracking_profile(), np.random.default_rng(0), 0.02
-    vs, ts, committed = VehicleState(0.0, 0.0, 0.0, v=0.0, gear=Gear.D), TrackerState(gear=Gear.D), None
-    fwd, mf = _line(0.1, 0.8, 5, 1)
-    back, mb = _line(0.7, -3.0, 10, -1)
-    first_rest, moved = None, False
-    for _ in range(ticks):  # 5 Hz ticks of 10 physics steps
-        seg = make_segment(LocalPlan(np.vstack([fwd, back]), np.concatenate([mf, mb])), vs.pose, V)
-        if stop_commit:
-            seg, committed = commit_stop(seg, committed, vs.v == 0.0)
-        for _ in range(10):
-            ts, c = track_step(ts, seg, vs, prof, V, dt, rng)
-            vs = step_vehicle(vs, c, V, dt)
-            moved = moved or vs.v > 0.05
-            if moved and vs.v == 0.0 and first_rest is None:
-                first_rest = vs.x
-    return first_rest, vs.x
-
-
-def test_stop_commit_stops_where_a_receding_stub_first_ended():
-    rest_free, x_free = _receding_stub_drive(False)
-    assert rest_free is None and x_free > 3.0  # without the option the car never stops: it rolls on
-    rest, x = _receding_stub_drive(True)
-    assert rest == pytest.approx(0.8, abs=0.1)  # with it, the car stops where the first stub ended
-    assert x < x_free  # (and from rest plans afresh: this planner's stubs then move it on, stop by stop)
-
-
-def test_commit_stop_rules():
-    fwd, mf = _line(0.0, 2.0, 9, 1)
-    seg = make_segment(LocalPlan(fwd, mf), [0.0, 0.0, 0.0], V)
-    near = StopCommit(1, (1.0, 0.0))
-    cut, kept = commit_stop(seg, near, standing=False)
-    assert kept == near and cut.stop_s == pytest.approx(1.0, abs=0.06) and cut.ref is seg.ref
-    again, new = commit_stop(seg, near, standing=True)  # standing releases: the new stop point binds
-    assert again is seg and new.xy == pytest.approx((seg.ref.poses[-1, 0], seg.ref.poses[-1, 1]))
-    other, new = commit_stop(seg, StopCommit(-1, (1.0, 0.0)), standing=False)  # another direction
-    assert other is seg and new.direction == 1
-    far, new = commit_stop(seg, StopCommit(1, (1.0, 3.0)), standing=False)  # off the new path: no longer binds
-    assert far is seg and new.xy[0] == pytest.approx(seg.ref.poses[-1, 0])
-    assert commit_stop(None, near, standing=False) == (None, near)
 
 
 def test_cusp_geometry_ends_a_run_where_its_waypoints_turn_back():
@@ -245,17 +203,17 @@ def test_cusp_geometry_ends_a_run_where_its_waypoints_turn_back():
     motion = np.array([-1, -1, -1, -1, -1, 1, 1, 1], np.int8)
     # by the labels alone the run folds back past the car, which projects onto the fold: nothing of it is
     # left to drive, so the forward run that follows is driven (it once said "stand", for good: a deadlock)
-    d, xy, _, _ = segment_path(LocalPlan(poses, motion))
+    d, xy, _, _ = segment_path(LocalPlan(poses, motion), geometry=False)
     assert d == 1 and xy[-1, 0] == pytest.approx(1.3)
-    d, xy, t, stops = segment_path(LocalPlan(poses, motion), cusp_geometry=True)
+    d, xy, t, stops = segment_path(LocalPlan(poses, motion))
     assert d == -1 and stops and xy[-1, 0] == pytest.approx(-0.19) and (np.diff(xy[:, 0]) < 0).all()
     # without headings (a planner that predicts none) the labels alone decide
     no_yaw = poses.copy()
     no_yaw[:, 2] = np.nan
-    assert segment_path(LocalPlan(no_yaw, motion), cusp_geometry=True)[0] == 1
+    assert segment_path(LocalPlan(no_yaw, motion))[0] == 1
     # a run whose waypoints all go its way is not cut
     fwd, mf = _line(0.2, 3.0, 12, 1)
-    assert len(segment_path(LocalPlan(fwd, mf), cusp_geometry=True)[1]) == len(segment_path(LocalPlan(fwd, mf))[1])
+    assert len(segment_path(LocalPlan(fwd, mf))[1]) == len(segment_path(LocalPlan(fwd, mf), geometry=False)[1])
 
 
 def test_plan_speed_cap_reads_the_plans_own_speed():
@@ -275,10 +233,11 @@ def test_plan_speed_cap_reads_the_plans_own_speed():
     assert plan_speed_cap(xy, np.array([0.0, 4, 5, 6, 7]), 0.2, s)[0] == pytest.approx(0.5)
 
 
-def _braking_plan_drive(plan_speed: bool, goal: float = 3.0) -> float:
+def _braking_plan_drive(timed: bool, goal: float = 3.0) -> float:
     """A planner that, from every pose, plans its 30 timed waypoints into a stop at ``goal`` (x in map),
     slowing down over its first 2 s, with the standstill's waypoints jittering 6 cm (so the plan's end reads
-    as open, the follower's stop point 3 m beyond); the car starts at 2 m/s. Returns the farthest x reached."""
+    as open, the follower's stop point 3 m beyond); the car starts at 2 m/s. ``timed``: the plan carries its
+    timing (a learned planner's), else it is an untimed path. Returns the farthest x reached."""
     prof, rng, dt = tracking_profile(), np.random.default_rng(0), 0.02
     vs, ts, far = VehicleState(0.0, 0.0, 0.0, v=2.0, gear=Gear.D), TrackerState(gear=Gear.D), 0.0
     for _ in range(40):
@@ -286,7 +245,8 @@ def _braking_plan_drive(plan_speed: bool, goal: float = 3.0) -> float:
         x = vs.x + (goal - vs.x) * (1.0 - (1.0 - u) ** 2) + 0.06 * (np.arange(30) % 2) * (u >= 1.0)
         wp = np.column_stack([x - vs.x, np.zeros(30), np.zeros(30)])
         plan = plan_from_prediction(wp, np.ones(30, np.int8), np.ones(30, bool))
-        seg = make_segment(plan, vs.pose, V, plan_speed=plan_speed)
+        # geometry=False: the jitter alone, which the cusp rule would also cut, is the plan's timing's to read
+        seg = make_segment(plan if timed else replace(plan, dt=0.0), vs.pose, V, geometry=False)
         for _ in range(10):
             ts, c = track_step(ts, seg, vs, prof, V, dt, rng)
             vs = step_vehicle(vs, c, V, dt)
@@ -306,16 +266,17 @@ def test_plan_speed_reads_a_jittering_standstill_as_rest_and_caps_only_the_last_
     assert not moving_at_end(rest) and moving_at_end(wp)
     timed = plan_from_prediction(rest, np.ones(30, np.int8), np.ones(30, bool))
     assert timed.open_end and timed.dt == pytest.approx(0.2)  # by its last step alone it reads as moving on
-    plain = make_segment(timed, [0.0, 0.0, 0.0], V)
-    speed = make_segment(timed, [0.0, 0.0, 0.0], V, plan_speed=True)
+    # (geometry=False: the timing alone, without the cusp rule, which also cuts a jitter that steps back)
+    plain = make_segment(replace(timed, dt=0.0), [0.0, 0.0, 0.0], V, geometry=False)  # the same waypoints untimed
+    speed = make_segment(timed, [0.0, 0.0, 0.0], V, geometry=False)
     assert plain.stop_s > plain.ref.length + 1.0 and plain.v_cap is None  # the stop point 3 m beyond
     assert speed.stop_s == pytest.approx(speed.ref.length) and speed.v_cap is not None
     assert speed.v_cap.max() == pytest.approx(1.0, abs=0.05)  # 0.2 m every 0.2 s
     # an untimed path (the expert's) and a run before a cusp get no cap
-    assert make_segment(LocalPlan(rest, np.ones(30, np.int8)), [0.0, 0.0, 0.0], V, plan_speed=True).v_cap is None
+    assert make_segment(LocalPlan(rest, np.ones(30, np.int8)), [0.0, 0.0, 0.0], V, geometry=False).v_cap is None
     back, mb = _line(2.8, 0.5, 10, -1)
     cusp = plan_from_prediction(np.vstack([wp, back]), np.concatenate([m, mb]), np.ones(25, bool))
-    assert make_segment(cusp, [0.0, 0.0, 0.0], V, plan_speed=True).v_cap is None
+    assert make_segment(cusp, [0.0, 0.0, 0.0], V).v_cap is None
 
 
 def test_a_creep_against_the_gear_before_a_cusp_is_passed_over_not_shifted_for():
@@ -342,20 +303,18 @@ def test_a_stub_of_a_few_centimetres_is_driven_not_stood_at():
     assert 0.02 < vs.x < 0.1 and vs.v == 0.0  # it moved up to the stub's end and stands there
 
 
-def test_the_cusp_rule_reads_the_headings_by_default_and_can_be_turned_off():
-    """Since session 22 the follower's default cusp rule reads the planner's headings (``cusp_geometry``);
-    ``--no-cusp-geometry`` gives the follower of the figures before, in `closed-loop` and `dagger` alike."""
-    from model.closed_loop.runner import ClosedLoopConfig
+def test_the_commands_follower_defaults_are_the_presets():
+    """``closed-loop`` drives through the ``default`` follower, ``dagger`` collects through ``dagger``; the
+    configs' defaults are the same presets."""
+    from model.closed_loop.cli import FOLLOWER_PRESETS
+    from model.closed_loop.follower_config import PRESETS
     from model.dagger.loop import DaggerConfig
     from parksim.cli import build_parser
 
-    assert ClosedLoopConfig().cusp_geometry and DaggerConfig().loop_config().cusp_geometry
+    assert FOLLOWER_PRESETS == tuple(PRESETS)
+    assert ClosedLoopConfig().follower == PRESETS["default"] and DaggerConfig().loop_config().follower == PRESETS["dagger"]
     p = build_parser()
-    assert p.parse_args(["closed-loop", "--checkpoint", "oracle"]).cusp_geometry is True
-    assert p.parse_args(["closed-loop", "--checkpoint", "oracle", "--no-cusp-geometry"]).cusp_geometry is False
-    dag = ["dagger", "--checkpoint", "c.pt", "--data", "d", "--out", "o"]
-    assert p.parse_args(dag).cusp_geometry is True
-    assert p.parse_args(dag + ["--no-cusp-geometry"]).cusp_geometry is False
-    # the commands' tracker default is the configs' (the command lines hold it as text)
-    assert p.parse_args(["closed-loop", "--checkpoint", "oracle"]).tracker == ClosedLoopConfig().tracker
-    assert p.parse_args(dag).tracker == DaggerConfig().tracker == ClosedLoopConfig().tracker
+    a = p.parse_args(["closed-loop", "--checkpoint", "oracle"])
+    assert a.follower == "default" and a.follower_set == []
+    dag = p.parse_args(["dagger", "--checkpoint", "c.pt", "--data", "d", "--out", "o"])
+    assert dag.follower == "dagger"

@@ -55,15 +55,14 @@ def test_command_expert_reference_row_as_json(capsys):
     assert out["tasks"][0]["expert"] is None  # the expert is not compared with itself
 
 
-def test_command_pool_of_two_workers_keeps_task_order(capsys, tmp_path):
-    md = tmp_path / "cl.md"
+def test_command_pool_of_two_workers_keeps_task_order(capsys):
     assert _cli(["closed-loop", "--checkpoint", "expert", "--slots", "15,H12", "--spawns", "10", "--workers", "2",
-                 "--json", "--no-progress", "--report", str(md)]) == 0
+                 "--json", "--no-progress"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert [t["slot"] for t in out["tasks"]] == ["15", "H12"]
     assert set(out["summary"]) == {"train", "heldout", "all"}
     assert all(t["outcome"] == "success" for t in out["tasks"])
-    assert "| expert | heldout | 1 | 100.0 |" in md.read_text()
+    assert out["config"]["follower"]["name"] == "default" and out["config"]["follower"]["overrides"] == []
     # deterministic: the same tasks in this process end exactly where the workers' did
     again = run_closed_loop("expert", [Task("15", 10, 100), Task("H12", 10, 100)], ClosedLoopConfig(), workers=1,
                             progress=False)

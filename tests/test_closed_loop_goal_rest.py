@@ -1,4 +1,4 @@
-"""The follower option ``goal_rest`` (model.closed_loop.goal_rest): a rest near the goal moved onto it."""
+"""The follower's plan rule ``goal_rest`` (model.closed_loop.goal_rest): a rest near the goal moved onto it."""
 
 import math
 
@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from model.closed_loop.control import LocalPlan, TrackerState, make_segment, track_step, tracking_profile
-from model.closed_loop.goal_rest import GOAL_REST_YAW, rest_at_goal
-from model.closed_loop.runner import ClosedLoopConfig
+from model.closed_loop.goal_rest import GoalRestParams, rest_at_goal
 from parksim.config import VehicleConfig
-from parksim.errors import UserError
 from parksim.geometry import pose_from_frame, wrap_angle
 from parksim.vehicle import Gear, VehicleState, step_vehicle
 
 V = VehicleConfig()
+ON, OFF = GoalRestParams(radius=0.5), GoalRestParams(enabled=False)
+GOAL_REST_YAW = math.radians(ON.yaw_deg)
 
 
 def _to_rest(pose_map, rest_map, direction: int = -1, n: int = 12) -> LocalPlan:
@@ -31,7 +31,7 @@ def test_rest_at_goal_rules():
     goal = np.array([7.0, 4.2, 0.31])
     askew = goal + [0.12, -0.08, math.radians(3.0)]  # 0.14 m and 3 deg off: within 0.5 m and 10 deg
     plan = _to_rest(car, askew)
-    out = rest_at_goal(plan, car, goal, 0.5)
+    out = rest_at_goal(plan, car, goal, ON)
     end = pose_from_frame(out.poses[-1], car)
     np.testing.assert_allclose(end[:2], goal[:2], atol=1e-9)
     assert abs(float(wrap_angle(end[2] - goal[2]))) < 1e-9
@@ -41,15 +41,15 @@ def test_rest_at_goal_rules():
     assert out.motion is plan.motion and out.dt == plan.dt and out.open_end == plan.open_end
     # farther than the radius, turned farther than GOAL_REST_YAW, open-ended, or the rule off: unchanged
     far = _to_rest(car, goal + [0.6, 0.0, 0.0])
-    assert rest_at_goal(far, car, goal, 0.5) is far
+    assert rest_at_goal(far, car, goal, ON) is far
     turned = _to_rest(car, goal + [0.0, 0.0, GOAL_REST_YAW + 0.01])
-    assert rest_at_goal(turned, car, goal, 0.5) is turned
+    assert rest_at_goal(turned, car, goal, ON) is turned
     moving = LocalPlan(np.column_stack([-np.linspace(0.3, 3.0, 12), np.zeros(12), np.zeros(12)]),
                        np.full(12, -1, np.int8), True, 0.2)
-    assert rest_at_goal(moving, car, goal, 0.5) is moving
-    assert rest_at_goal(plan, car, goal, 0.0) is plan
+    assert rest_at_goal(moving, car, goal, ON) is moving
+    assert rest_at_goal(plan, car, goal, OFF) is plan
     empty = LocalPlan.hold()
-    assert rest_at_goal(empty, car, goal, 0.5) is empty
+    assert rest_at_goal(empty, car, goal, ON) is empty
 
 
 def test_rest_at_goal_keeps_an_earlier_run_and_its_cusp():
@@ -60,12 +60,12 @@ def test_rest_at_goal_keeps_an_earlier_run_and_its_cusp():
     plan = LocalPlan(np.vstack([fwd, back, back[-1:], back[-1:]]), np.r_[np.ones(5), -np.ones(10)].astype(np.int8),
                      False, 0.2)
     goal = np.array([-2.1, 0.05, math.radians(2.0)])
-    out = rest_at_goal(plan, car, goal, 0.5)
+    out = rest_at_goal(plan, car, goal, ON)
     np.testing.assert_array_equal(out.poses[:6], plan.poses[:6])  # the forward run and the cusp
     np.testing.assert_allclose(out.poses[-1], goal, atol=1e-9)
 
 
-def _askew_planner_drive(radius: float, ticks: int = 60) -> VehicleState:
+def _askew_planner_drive(rule: GoalRestParams, ticks: int = 60) -> VehicleState:
     """A planner that brings the car back 3 m into a goal at the origin but plans its rest 3.5 deg askew
     and 0.1 m aside, followed by the tracker (5 Hz ticks of 10 physics steps)."""
     prof, rng, dt = tracking_profile(), np.random.default_rng(0), 0.02
@@ -73,8 +73,8 @@ def _askew_planner_drive(radius: float, ticks: int = 60) -> VehicleState:
     rest = np.array([0.0, 0.1, math.radians(3.5)])
     vs, ts = VehicleState(3.0, 0.0, 0.0, v=0.0, gear=Gear.R), TrackerState(gear=Gear.R)
     for _ in range(ticks):
-        plan = rest_at_goal(_to_rest(vs.pose, rest), vs.pose, goal, radius)
-        seg = make_segment(plan, vs.pose, V, plan_speed=True)
+        plan = rest_at_goal(_to_rest(vs.pose, rest), vs.pose, goal, rule)
+        seg = make_segment(plan, vs.pose, V)
         for _ in range(10):
             ts, c = track_step(ts, seg, vs, prof, V, dt, rng)
             vs = step_vehicle(vs, c, V, dt)
@@ -85,48 +85,6 @@ def _askew_planner_drive(radius: float, ticks: int = 60) -> VehicleState:
 def test_goal_rest_parks_a_planner_whose_rest_is_askew():
     """Against the success test (< 0.25 m, < 2.5 deg): off, the car stands where the planner's rest is;
     on, it stands on the goal."""
-    off, on = _askew_planner_drive(0.0), _askew_planner_drive(0.5)
+    off, on = _askew_planner_drive(OFF), _askew_planner_drive(ON)
     assert abs(math.degrees(off.yaw)) > 2.5
     assert abs(math.degrees(on.yaw)) < 1.0 and math.hypot(on.x, on.y) < 0.05
-
-
-@pytest.mark.parametrize("bad", [-0.1, True, float("nan"), "0.5"])
-def test_goal_rest_must_be_a_distance(bad):
-    with pytest.raises(UserError, match="goal_rest must be a distance"):
-        ClosedLoopConfig(goal_rest=bad)
-
-
-def test_the_follower_guards_and_rests_on_the_goal_by_default_and_dagger_collects_without():
-    """Since session 23 the closed-loop follower has the guard and the goal rest (0.5 m) on by default,
-    since session 25 also goal hold 6, unstick and retrace; ``--no-guard --goal-rest 0 --goal-hold 0
-    --no-unstick --no-retrace`` gives the follower of the figures before. DAgger's rollouts keep them all off
-    unless asked (``--guard --goal-rest 0.5`` gives them session 23's closed-loop default)."""
-    from model.dagger.loop import DaggerConfig
-    from parksim.cli import build_parser
-
-    cfg = ClosedLoopConfig()
-    assert cfg.guard is True and cfg.goal_rest == 0.5
-    assert (cfg.goal_hold, cfg.unstick, cfg.retrace) == (6, True, True)
-    p = build_parser()
-    cl = ["closed-loop", "--checkpoint", "oracle"]
-    a = p.parse_args(cl)
-    assert (a.guard, a.goal_rest, a.goal_hold, a.unstick, a.retrace) == (
-        cfg.guard, cfg.goal_rest, cfg.goal_hold, cfg.unstick, cfg.retrace)
-    a = p.parse_args(cl + ["--no-guard", "--goal-rest", "0", "--goal-hold", "0", "--no-unstick", "--no-retrace"])
-    assert (a.guard, a.goal_rest, a.goal_hold, a.unstick, a.retrace) == (False, 0.0, 0, False, False)
-    dag = ["dagger", "--checkpoint", "c.pt", "--data", "d", "--out", "o"]
-    a = p.parse_args(dag)
-    lc = DaggerConfig().loop_config()
-    assert (a.guard, a.goal_rest) == (lc.guard, lc.goal_rest) == (False, 0.0)
-    lc = DaggerConfig(guard=True, goal_rest=0.5).loop_config()
-    assert (lc.guard, lc.goal_rest, lc.goal_hold, lc.unstick, lc.retrace) == (True, 0.5, 0, False, False)
-    with pytest.raises(UserError, match="--goal-rest must be a distance"):
-        DaggerConfig(goal_rest=-1.0)
-
-
-def test_the_expert_drives_without_the_guard_and_the_goal_rest():
-    from model.closed_loop.drive import expert_follower
-
-    cfg = expert_follower(ClosedLoopConfig(tracker="gentle"))
-    assert (cfg.guard, cfg.goal_rest, cfg.tracker) == (False, 0.0, "gentle")
-    assert (cfg.goal_hold, cfg.unstick, cfg.retrace) == (0, False, False)

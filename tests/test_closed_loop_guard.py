@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from model.closed_loop.control import LocalPlan, make_segment
-from model.closed_loop.guard import GUARD_MARGIN, SensedMap, guard_segment, obstacle_points, to_map
+from model.closed_loop.guard import GuardParams, SensedMap, guard_segment, obstacle_points, to_map
 from parksim.config import VehicleConfig
 
 V = VehicleConfig()
 FRONT = V.length - V.rear_overhang
+GUARD_MARGIN = GuardParams().margin
 
 
 @dataclass
@@ -48,14 +49,14 @@ def test_obstacle_points_back_project_a_wall_and_drop_the_ground_and_the_ego():
     depth[ground] = (1.5 * 100 / (v[ground] - 40)).astype(np.float32)
     sem = np.zeros((h, w), np.uint8)
     sem[:, :10] = 6  # the ego's own body in the left columns
-    pts = obstacle_points({"front": _View(depth, sem)}, {"front": cal}, stride=2, cell=0.0)
+    pts = obstacle_points({"front": _View(depth, sem)}, {"front": cal}, GuardParams(stride=2, cell=0.0))
     assert len(pts) > 0
     np.testing.assert_allclose(pts[:, 0], 8.0, atol=1e-6)  # every kept point is the wall (camera x + 6 m)
     # the ego columns (u < 10) are gone: their lateral offsets would reach y = (50 - 0) / 100 * 6 = +3 m
     assert pts[:, 1].max() <= (50 - 10) / 100 * 6.0 + 1e-6
     # the wall's points from 0.05 m above the ground up: rows of the ground never count
     depth_ground_only = np.where(ground, depth, np.inf).astype(np.float32)
-    assert len(obstacle_points({"front": _View(depth_ground_only, sem)}, {"front": cal}, stride=2)) == 0
+    assert len(obstacle_points({"front": _View(depth_ground_only, sem)}, {"front": cal}, GuardParams(stride=2))) == 0
 
 
 def _straight(n=30, step=0.3, d=1, open_end=False):
@@ -64,7 +65,7 @@ def _straight(n=30, step=0.3, d=1, open_end=False):
 
 
 def test_guard_stops_short_of_a_wall_ahead_and_leaves_a_clear_path_alone():
-    seg = make_segment(_straight(), (0.0, 0.0, 0.0), V, fit="savgol")
+    seg = make_segment(_straight(), (0.0, 0.0, 0.0), V)
     wall = np.column_stack([np.full(40, 7.0), np.linspace(-2, 2, 40)])
     g = guard_segment(seg, wall, V)
     assert g is not seg and g.ref is seg.ref
@@ -77,14 +78,14 @@ def test_guard_stops_short_of_a_wall_ahead_and_leaves_a_clear_path_alone():
 
 def test_guard_sees_beyond_an_open_end_and_works_in_map_and_in_reverse():
     # the plan ends 9 m out while still moving: the follower drives on, so a wall 2 m past its end counts
-    seg = make_segment(_straight(open_end=True), (0.0, 0.0, 0.0), V, fit="savgol")
+    seg = make_segment(_straight(open_end=True), (0.0, 0.0, 0.0), V)
     assert seg.stop_s > seg.ref.length
     wall = np.column_stack([np.full(40, 9.0 + FRONT + 1.0), np.linspace(-2, 2, 40)])
     g = guard_segment(seg, wall, V)
     assert g.stop_s + FRONT <= 9.0 + FRONT + 1.0 - GUARD_MARGIN + 1e-9
     # reversing from a pose in map towards a wall behind the car (points in base_link of that pose)
     pose = (3.0, -2.0, math.radians(30.0))
-    seg = make_segment(_straight(d=-1), pose, V, fit="savgol")
+    seg = make_segment(_straight(d=-1), pose, V)
     behind = np.column_stack([np.full(40, -5.0), np.linspace(-2, 2, 40)])
     g = guard_segment(seg, to_map(behind, pose), V)
     assert g.stop_s <= 5.0 - V.rear_overhang - GUARD_MARGIN + 1e-9
@@ -94,7 +95,7 @@ def test_a_run_that_begins_ahead_of_a_reversing_car_does_not_block_on_what_lies_
     # the planned cusp lay 0.3 m ahead: the reverse run starts there, the path hooks out forward first
     xs = 0.3 - np.arange(0, 20) * 0.3
     plan = LocalPlan(np.column_stack([xs, np.zeros(20), np.zeros(20)]), np.full(20, -1, np.int8), False)
-    seg = make_segment(plan, (0.0, 0.0, 0.0), V, fit="savgol")
+    seg = make_segment(plan, (0.0, 0.0, 0.0), V)
     car_ahead = np.column_stack([np.full(20, FRONT + 0.15), np.linspace(-1, 1, 20)])  # 0.15 m off the bumper
     assert guard_segment(seg, car_ahead, V) is seg
 
@@ -127,9 +128,11 @@ class _ArcPlanner:
 
 def _arc_drive(guard: bool):
     from model.closed_loop.drive import drive
+    from model.closed_loop.follower_config import FollowerConfig
     from model.closed_loop.runner import ClosedLoopConfig, SensingPolicy, task_scene
 
-    cfg = ClosedLoopConfig(guard=guard, compare_expert=False, max_time=20.0, settle_time=2.0)
+    follower = FollowerConfig() if guard else FollowerConfig.resolve("default", ["guard=off", "retrace=off"])
+    cfg = ClosedLoopConfig(follower=follower, compare_expert=False, max_time=20.0, settle_time=2.0)
     scene, _ = task_scene(("H0", 0, 100), cfg)
     policy = SensingPolicy(_ArcPlanner(0.12), scene)
     try:
@@ -151,6 +154,6 @@ def test_a_planner_driving_into_a_parked_car_stops_short_of_it_with_the_guard(ne
 def test_the_oracle_still_parks_with_the_guard(needs_renderer):
     from model.closed_loop.runner import ClosedLoopConfig, evaluate_task
 
-    cfg = ClosedLoopConfig(guard=True, compare_expert=False)
+    cfg = ClosedLoopConfig(compare_expert=False)  # the default follower: the guard on
     r = evaluate_task("oracle", ("H5", 16, 100), cfg).to_dict()
     assert r["outcome"] == "success", r["reason"]

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from model.closed_loop.metrics import markdown_table, summarize, summarize_by_set, update_report
+from model.closed_loop.metrics import markdown_table, summarize, summarize_by_set
 from model.closed_loop.runner import ClosedLoopConfig, end_outcome, tasks_for
 from parksim.cli_args import parse_int_list
 from parksim.errors import UserError
@@ -58,7 +58,7 @@ def test_summary_without_successes_has_no_averages_and_rejects_unknown_outcomes(
         summarize([_r("parked-ish")])
 
 
-def test_summary_by_slot_set_and_tables(tmp_path):
+def test_summary_by_slot_set_and_tables():
     rs = [_r("success", "0"), _r("collision", "H3"), _r("success", "H4")]
     by = summarize_by_set(rs)
     assert set(by) == {"train", "heldout", "all"}
@@ -67,13 +67,6 @@ def test_summary_by_slot_set_and_tables(tmp_path):
     lines = table.splitlines()
     assert lines[0].startswith("| planner | slots | tasks | TSR %") and len(lines) == 5
     assert "| sunny | heldout | 2 | 50.0 | 0.0 | 0.0 | 50.0 |" in table
-    md = tmp_path / "cl.md"
-    update_report(md, "sunny", by)
-    update_report(md, "expert", summarize_by_set([_r("success", "0")]))
-    update_report(md, "sunny", {"train": summarize([_r("timeout", "0")])})  # replaces sunny/train only
-    text = md.read_text()
-    assert text.count("| sunny |") == 3 and text.count("| expert |") == 1
-    assert "| sunny | train | 1 | 0.0 |" in text
 
 
 def _stopped_at(scene, slot, dx=0.0, dyaw=0.0, reverse_in=True):

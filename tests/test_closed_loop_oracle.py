@@ -119,7 +119,7 @@ def test_no_gear_shift_while_moving():
     from parksim.vehicle import step_vehicle
 
     for _ in range(200):
-        ts, c = track_step(ts, seg, vs, prof, vcfg, 0.02, rng, 0.4)
+        ts, c = track_step(ts, seg, vs, prof, vcfg, 0.02, rng)
         if c.gear != vs.gear:
             assert vs.v == 0.0  # the gear changes only while the car stands
         vs = step_vehicle(vs, c, vcfg, 0.02)
@@ -133,10 +133,13 @@ def test_the_oracle_parks_a_fixed_task():
 
 
 def test_the_oracle_parks_at_half_the_policy_rate():
-    """``--policy-hz 2.5``: the planner is called every 20 physics steps and each plan followed twice as
-    long; the oracle still parks, with about half the planner calls of 5 Hz."""
+    """``--follower-set policy_hz=2.5``: the planner is called every 20 physics steps and each plan followed
+    twice as long; the oracle still parks, with about half the planner calls of 5 Hz."""
+    from model.closed_loop.follower_config import FollowerConfig
+
     full = evaluate_task("oracle", ("10", 16, 100), ClosedLoopConfig(compare_expert=False)).to_dict()
-    half = evaluate_task("oracle", ("10", 16, 100), ClosedLoopConfig(compare_expert=False, policy_hz=2.5)).to_dict()
+    half_rate = FollowerConfig.resolve("default", ["policy_hz=2.5"])
+    half = evaluate_task("oracle", ("10", 16, 100), ClosedLoopConfig(follower=half_rate, compare_expert=False)).to_dict()
     assert half["outcome"] == "success", half
     assert abs(half["policy_calls"] - full["policy_calls"] / 2) <= 0.2 * full["policy_calls"], (half, full)
 
@@ -173,15 +176,17 @@ def test_the_labeller_keeps_its_episode_while_the_car_is_on_it():
 
 
 def test_the_follower_tracks_a_plan_with_its_tracker_and_the_expert_drives_as_its_driver():
-    """``ClosedLoopConfig.tracker`` is the follower's tracking of a planner's plans (the oracle's here); the
-    expert drives as ``driver`` whatever the tracker. The gentle tracker (2.0 / 1.6 m/s) keeps the oracle's
-    car under 2 m/s, and the oracle still parks; the expert's drive is the same with either tracker."""
+    """``FollowerConfig.tracker.profile`` is the follower's tracking of a planner's plans (the oracle's here);
+    the expert drives as ``driver`` whatever the tracker. The cautious driver's tracking (1.7 / 1.4 m/s) keeps
+    the oracle's car under 1.8 m/s, and the oracle still parks; the expert's drive is the same with either."""
     from model.closed_loop.drive import Trace, drive
-    from model.closed_loop.runner import _expert, task_scene
+    from model.closed_loop.follower_config import FollowerConfig
+    from model.closed_loop.task import _expert, task_scene
 
     speeds = {}
-    for tracker in ("steady", "gentle"):
-        cfg = ClosedLoopConfig(compare_expert=False, tracker=tracker, guard=False)  # the oracle renders nothing
+    for tracker in ("steady", "cautious"):
+        follower = FollowerConfig.resolve("basic", [f"tracker.profile={tracker}"])  # the oracle renders nothing
+        cfg = ClosedLoopConfig(follower=follower, compare_expert=False)
         scene, _ = task_scene(("10", 16, 100), cfg)
         trace = Trace()
         d = drive(scene, OraclePolicy(scene, OracleSpec(), tracking_profile(cfg.driver), 100), cfg, 100, trace)
@@ -189,17 +194,15 @@ def test_the_follower_tracks_a_plan_with_its_tracker_and_the_expert_drives_as_it
         speeds[tracker] = max(abs(v) for v in trace.v)
         e = drive(scene, _expert(scene, cfg), cfg, 100)
         speeds[tracker, "expert"] = (e.outcome, e.time_s, e.final_pose)
-    assert speeds["gentle"] <= 2.0 + 0.05 < 2.6 < speeds["steady"], speeds
-    assert speeds["gentle", "expert"] == speeds["steady", "expert"]
+    assert speeds["cautious"] <= 1.7 + 0.05 < 2.6 < speeds["steady"], speeds
+    assert speeds["cautious", "expert"] == speeds["steady", "expert"]
 
 
-def test_tracker_presets_and_unknown_names():
-    from model.closed_loop.control import TRACKERS
-
-    g, p = tracking_profile("gentle"), tracking_profile("precise")
-    assert (g.forward_speed, g.reverse_speed) == (2.0, 1.6) and g.tracking_gain == p.tracking_gain == 1.3
-    assert g.steer_noise == g.stop_noise == g.jitter == g.stop_early == 0.0 and "gentle" in TRACKERS
-    with pytest.raises(UserError, match="unknown tracker or driver 'nope'.*gentle.*steady"):
+def test_tracking_profiles_and_unknown_names():
+    c, p = tracking_profile("cautious"), tracking_profile("precise")
+    assert (c.forward_speed, c.reverse_speed) == (1.7, 1.4) and p.tracking_gain == 1.3
+    assert c.steer_noise == c.stop_noise == c.jitter == c.stop_early == 0.0 and c.name == "cautious_tracker"
+    with pytest.raises(UserError, match="unknown driver profile 'nope'.*steady"):
         tracking_profile("nope")
     with pytest.raises(UserError, match="nope"):
-        ClosedLoopConfig(tracker="nope")
+        ClosedLoopConfig(driver="nope")

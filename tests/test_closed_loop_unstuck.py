@@ -1,4 +1,4 @@
-"""Follower options for a car that rocks or stands: ``goal_hold`` (model.closed_loop.goal_rest.GoalHold),
+"""The follower's rules for a car that rocks or stands: ``goal_hold`` (model.closed_loop.goal_rest.GoalHold),
 ``unstick`` (segment_path's ``relabel``) and ``retrace`` (model.closed_loop.retrace)."""
 
 import math
@@ -7,15 +7,16 @@ import numpy as np
 import pytest
 
 from model.closed_loop.control import LocalPlan, Segment, make_segment, segment_path
-from model.closed_loop.goal_rest import GOAL_HOLD_RELEASE, GoalHold
-from model.closed_loop.retrace import RETRACE_AFTER, RETRACE_DIST, Retrace
-from model.closed_loop.runner import ClosedLoopConfig
+from model.closed_loop.follower_config import FollowerConfig
+from model.closed_loop.goal_rest import GoalHold, GoalHoldParams
+from model.closed_loop.retrace import Retrace, RetraceParams
 from parksim.config import VehicleConfig
-from parksim.errors import UserError
 from parksim.geometry import pose_from_frame
 from parksim.vehicle import Gear, VehicleState
 
 V = VehicleConfig()
+GOAL_HOLD_RELEASE = GoalHoldParams().release
+RETRACE_AFTER, RETRACE_DIST = RetraceParams().after, RetraceParams().dist
 
 
 def _straight(direction: int, length: float, n: int = 15) -> LocalPlan:
@@ -25,7 +26,7 @@ def _straight(direction: int, length: float, n: int = 15) -> LocalPlan:
 
 
 def _seg(direction: int, length: float, pose=(0.0, 0.0, 0.0)) -> Segment:
-    return make_segment(_straight(direction, length), np.asarray(pose, float), V, plan_speed=True)
+    return make_segment(_straight(direction, length), np.asarray(pose, float), V)
 
 
 def _car(x: float, v: float, gear: Gear) -> VehicleState:
@@ -33,7 +34,7 @@ def _car(x: float, v: float, gear: Gear) -> VehicleState:
 
 
 def test_goal_hold_counts_gear_changes_then_holds_and_lets_go_near_the_end():
-    hold = GoalHold(2)
+    hold = GoalHold(GoalHoldParams(after=2))
     goal_run = _seg(-1, 6.0)  # back 6 m from x = 0 to the goal at x = -6
     other = _seg(1, 2.0)
     # before two changes between D and R, every plan passes (P -> R is no change)
@@ -55,21 +56,6 @@ def test_goal_hold_counts_gear_changes_then_holds_and_lets_go_near_the_end():
     assert hold.step(newer, True, _car(-1.0, -1.0, Gear.R), 0) is newer and hold.run is newer
 
 
-def test_goal_hold_zero_is_off_and_the_config_checks_it():
-    hold = GoalHold(0)
-    seg = _seg(-1, 4.0)
-    for gear in (Gear.D, Gear.R, Gear.D, Gear.R):
-        assert hold.step(None, False, _car(0.0, 0.0, gear), 0) is None
-    assert hold.step(seg, True, _car(0.0, 0.0, Gear.D), 0) is seg and hold.run is None
-    for bad in (-1, 1.5, True, "2"):
-        with pytest.raises(UserError, match="goal_hold"):
-            ClosedLoopConfig(goal_hold=bad)
-    assert ClosedLoopConfig(goal_hold=3, goal_rest=0.0).goal_hold == 3  # allowed: it holds no run then
-    with pytest.raises(UserError, match="unstick"):
-        ClosedLoopConfig(unstick=1)
-    assert ClosedLoopConfig(goal_hold=4, unstick=True, retrace=True).goal_hold == 4
-
-
 def _lagging_plan() -> LocalPlan:
     """A planner's plan seen in closed loop (slot H12, spawn 24, seed 100): 5 s standing, then 0.9 m
     forward -- with the reverse label of the standstill it began from."""
@@ -81,20 +67,21 @@ def _lagging_plan() -> LocalPlan:
 
 def test_relabel_drives_the_way_the_waypoints_step():
     plan = _lagging_plan()
-    assert segment_path(plan, cusp_geometry=True, gear=-1) is None  # the car would stand for good
-    d, xy, _, _ = segment_path(plan, cusp_geometry=True, gear=-1, relabel=True)
+    assert segment_path(plan, gear=-1) is None  # the car would stand for good
+    d, xy, _, _ = segment_path(plan, gear=-1, relabel=True)
     assert d == 1 and xy[-1, 0] == pytest.approx(0.81)
     # a plan whose labels agree with its geometry is the same either way
     back = _straight(-1, 3.0)
-    a, b = segment_path(back, cusp_geometry=True), segment_path(back, cusp_geometry=True, relabel=True)
+    a, b = segment_path(back), segment_path(back, relabel=True)
     assert a[0] == b[0] == -1
     np.testing.assert_array_equal(a[1], b[1])
 
 
 def test_unstick_moves_a_standing_car_only():
     """Through the driver: the lagging plan moves a standing car forward with ``unstick``, stands it without."""
-    from model.closed_loop.control import TrackerState, tracking_profile
-    from model.closed_loop.drive import PlannerDriver, Tracker
+    from model.closed_loop.control import TrackerParams, TrackerState, tracking_profile
+    from model.closed_loop.drive import PlannerDriver
+    from model.closed_loop.follower import Follower, Tracker
     from parksim.rollout import Observation
     from parksim.sim import SimState
 
@@ -105,8 +92,9 @@ def test_unstick_moves_a_standing_car_only():
             return _lagging_plan()
 
     def first_segment(unstick: bool, v: float):
-        tr = Tracker(TrackerState(gear=Gear.R), tracking_profile(), V, 0.02, np.random.default_rng(0), 0.4)
-        drv = PlannerDriver(Fixed(), tr, 10, V, 0.05, "savgol", cusp_geometry=True, unstick=unstick)
+        tr = Tracker(TrackerState(gear=Gear.R), tracking_profile(), V, 0.02, np.random.default_rng(0), TrackerParams())
+        cfg = FollowerConfig.resolve("basic", [f"unstick={'on' if unstick else 'off'}"])
+        drv = PlannerDriver(Fixed(), Follower(cfg, tr, V, np.zeros(3), None), 10)
         obs = Observation(SimState(VehicleState(5.0, 2.0, 0.3, v=v, gear=Gear.R)), None, {})
         return drv.act(obs).seg
 
@@ -137,7 +125,7 @@ def test_retrace_backs_out_along_the_trail():
 
     def make(p, vs):
         made.append(p)
-        return make_segment(p, vs.pose, V, cusp_geometry=False)
+        return make_segment(p, vs.pose, V, geometry=False)
 
     for _ in range(RETRACE_AFTER - 1):
         assert rt.blocked(standing, lambda s: s, make) is None
@@ -155,14 +143,3 @@ def test_retrace_backs_out_along_the_trail():
     blocked = lambda s: Segment(s.ref, 0.0, s.v_cap)  # noqa: E731
     for _ in range(RETRACE_AFTER + 2):
         assert rt2.blocked(VehicleState(1.0, 0.0, 0.0, v=0.0, gear=Gear.D), blocked, make) is None
-
-
-def test_cli_refuses_a_bad_goal_hold(capsys, tmp_path, monkeypatch):
-    from parksim.cli import main
-
-    monkeypatch.chdir(tmp_path)
-    for argv, match in ((["--goal-hold", "-2"], "--goal-hold must be a whole number"),):
-        rc = main(["closed-loop", "--checkpoint", "expert", "--slots", "0", "--spawns", "0", *argv])
-        err = capsys.readouterr().err.strip().splitlines()
-        assert rc == 2 and len(err) == 1 and match in err[0], err
-    assert not list(tmp_path.iterdir())

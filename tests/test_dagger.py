@@ -40,14 +40,14 @@ def test_config_checks_and_beta_schedule():
                 dict(lr=float("inf"))):
         with pytest.raises(UserError):
             L.DaggerConfig(**bad)
-    for bad in (-1, True, 2.0):
-        with pytest.raises(UserError, match="--direction-hold"):
-            L.DaggerConfig(direction_hold=bad)
-    with pytest.raises(UserError, match="--rest-average"):
-        L.DaggerConfig(rest_average=-3)
-    lc = L.DaggerConfig(max_time=30.0, cusp_geometry=True, rest_average=4).loop_config()  # the follower options reach the loop
-    assert (lc.max_time, lc.cusp_geometry, lc.guard, lc.stop_commit, lc.compare_expert) == (30.0, True, False, False, False)
-    assert lc.rest_average == 4
+    from model.closed_loop.follower_config import PRESETS, FollowerConfig
+
+    with pytest.raises(UserError, match="follower must be a FollowerConfig"):
+        L.DaggerConfig(follower="default")
+    follower = FollowerConfig.resolve("dagger", ["guard=on", "guard.margin=0.2"])
+    lc = L.DaggerConfig(max_time=30.0, follower=follower).loop_config()  # the follower reaches the loop
+    assert (lc.max_time, lc.follower, lc.compare_expert) == (30.0, follower, False)
+    assert L.DaggerConfig().loop_config().follower == PRESETS["dagger"]
 
 
 def test_round_tasks_are_training_tasks_with_fresh_seeds():
@@ -346,9 +346,11 @@ def test_collection_feeds_an_ego_input_planner_its_speed_and_gear(tiny, tmp_path
     rec = collect_episode(make_scene(Task("0", 0, 1 << 30), ccfg.sim), planner, ccfg, 0.0, [0, 0, 0, 1], 1 << 30)
     assert len(rec.ticks) >= 4 and not any(tk.expert_acted for tk in rec.ticks)
     assert all(np.isfinite(tk.pred).all() for tk in rec.ticks)
-    # the follower's guard senses through the collection policy's cameras (DaggerConfig.guard)
-    gcfg = L.DaggerConfig(max_time=1.0, guard=True).loop_config()
-    assert gcfg.guard and not gcfg.compare_expert
+    # the follower's guard senses through the collection policy's cameras (DaggerConfig.follower)
+    from model.closed_loop.follower_config import PRESETS
+
+    gcfg = L.DaggerConfig(max_time=1.0, follower=PRESETS["default"]).loop_config()
+    assert gcfg.follower.guard.enabled and not gcfg.compare_expert
     rec = collect_episode(make_scene(Task("0", 0, 1 << 30), gcfg.sim), planner, gcfg, 0.0, [0, 0, 0, 1], 1 << 30)
     assert len(rec.ticks) >= 4
     # committed labels with the expert acting at every tick (beta 1): the kept episode, followed, parks

@@ -24,19 +24,12 @@ from __future__ import annotations
 
 import time
 
+from model.closed_loop.config import ClosedLoopConfig
 from model.closed_loop.control import plan_from_prediction
+from model.closed_loop.drive import Drive, Trace
+from model.closed_loop.policies import ModelPolicy
 from model.closed_loop.results import TaskResult
-from model.closed_loop.runner import (
-    ClosedLoopConfig,
-    Drive,
-    ModelPolicy,
-    Trace,
-    _planner,
-    evaluate_task,
-    finish_task,
-    model_result,
-    task_scene,
-)
+from model.closed_loop.task import _planner, evaluate_task, finish_task, model_result, task_scene
 from parksim.rollout import Observation, run_pool
 
 
