@@ -258,6 +258,34 @@ def test_replay_video_is_h264(episode, tmp_path):
     assert info["fps"] == pytest.approx(5.0)
 
 
+def test_replay_writes_to_the_working_directory_by_default(small, tmp_path, monkeypatch, capsys):
+    """Without --out / --png the video and the still go to the current directory, named after the
+    episode, and nothing is written beside the episode (a dataset's episodes/ holds episodes only);
+    a bad episode is still a one-line error (exit 2) that writes nothing."""
+    from importlib.metadata import EntryPoint
+
+    import parksim.cli
+
+    eps = [EntryPoint("replay", "datagen.generation.cli:register_replay", "parksim.commands")]
+    monkeypatch.setattr(parksim.cli, "entry_points", lambda group: eps if group == "parksim.commands" else [])
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    before = sorted(small.parent.iterdir())
+    assert parksim.cli.main(["replay", str(small)]) == 0
+    assert parksim.cli.main(["replay", str(small), "--frame", "3"]) == 0
+    video, still = cwd / f"{small.stem}.mp4", cwd / f"{small.stem}_frame3.png"
+    assert capsys.readouterr().out.split() == ["wrote", str(video), "wrote", str(still)]
+    assert video.stat().st_size > 0 and still.stat().st_size > 0
+    assert sorted(small.parent.iterdir()) == before
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an episode" * 10)
+    assert parksim.cli.main(["replay", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("parksim: error: bad.mcap:") and "\n" not in err
+    assert sorted(p.name for p in cwd.iterdir()) == sorted([video.name, still.name])
+
+
 def _node_lint(paths) -> list[dict] | None:
     """Run scripts/mcap_lint.js (TypeScript @mcap/core, what Foxglove uses) on ``paths``; None when
     node or its modules are missing (``npm install --prefix DIR @mcap/core fzstd protobufjs``, then

@@ -7,6 +7,10 @@ stationary grey), the gear-shift points (numbered magenta rings), the ego footpr
 frame — and a HUD (time, speed, gear, steering angle, motion label, shot, valid slice).
 Video: H.264 mp4 (:class:`parksim.video.VideoWriter`: plays in browsers) at the recording rate
 (real time). Drawn with OpenCV.
+
+Without ``--out`` (``--png``) the video (still) goes to the current working directory, named after
+the episode (:func:`default_video`, :func:`default_still`), never beside the episode: a dataset's
+``episodes/`` folder holds only episode files.
 """
 
 from __future__ import annotations
@@ -104,8 +108,21 @@ def compose(td: TopDown, tl: FrameTable, fr: Frame, n_shots: int) -> np.ndarray:
     return np.hstack([mosaic, view])
 
 
+def default_video(path: str | Path) -> Path:
+    """The video ``parksim replay`` writes without ``--out``: ``<episode stem>.mp4`` in the current
+    working directory."""
+    return Path.cwd() / f"{Path(path).stem}.mp4"
+
+
+def default_still(path: str | Path, frame: int) -> Path:
+    """The still ``parksim replay --frame K`` writes without ``--png``: ``<episode stem>_frame<K>.png``
+    in the current working directory."""
+    return Path.cwd() / f"{Path(path).stem}_frame{frame}.png"
+
+
 def replay(path: str, out: str | None = None, frame: int | None = None, png: str | None = None) -> str:
-    """Write the replay video (``out``, default ``<episode>.mp4``) or, with ``frame``, one PNG."""
+    """Write the replay video (``out``, default :func:`default_video`) or, with ``frame``, one PNG
+    (``png``, default :func:`default_still`); returns the file written."""
     with EpisodeReader(path) as ep:
         tl = ep.timeline()
         td = TopDown(ep, tl)
@@ -113,7 +130,7 @@ def replay(path: str, out: str | None = None, frame: int | None = None, png: str
         if frame is not None:
             if not 0 <= frame < ep.num_frames:
                 raise UserError(f"--frame {frame} out of range: the episode has frames 0-{ep.num_frames - 1}")
-            target = png or str(Path(path).with_suffix("")) + f"_frame{frame}.png"
+            target = png or str(default_still(path, frame))
             check_out_file(target, "--png", (".png", ".jpg", ".jpeg"))
             for fr in ep.frames(images=True, depth=False):
                 if fr.index == frame:
@@ -121,7 +138,7 @@ def replay(path: str, out: str | None = None, frame: int | None = None, png: str
                         raise UserError(f"cannot write {target}")
                     return target
             raise UserError(f"frame {frame} not found")  # pragma: no cover - num_frames was checked
-        target = out or str(Path(path).with_suffix(".mp4"))
+        target = out or str(default_video(path))
         fps = float(ep.metadata.get("record_hz", 5.0))
         check_out_file(target, "--out", VIDEO_FORMATS)
         with writing(target, "--out"), VideoWriter(target, fps, channels="bgr") as vw:

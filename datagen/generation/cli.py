@@ -82,9 +82,10 @@ def _cmd_stats(args) -> int:
 def register_replay(subparsers) -> None:
     p = subparsers.add_parser("replay", help="render an episode file as a video (camera mosaic + top-down view)")
     p.add_argument("episode", help="an episode .mcap file")
-    p.add_argument("--out", help="output video (.mp4; default: next to the episode)")
+    p.add_argument("--out", help="output video (.mp4; default: <episode stem>.mp4 in the current directory)")
     p.add_argument("--frame", type=int, help="write only frame K as a still PNG")
-    p.add_argument("--png", help="the still's file name (with --frame)")
+    p.add_argument("--png", help="the still's file name (with --frame; default: <episode stem>_frame<K>.png in the "
+                                 "current directory)")
     p.add_argument("--summary", action="store_true", help="print the episode's facts and exit")
     p.set_defaults(func=_cmd_replay)
 
