@@ -124,8 +124,10 @@ class SliceStats:
 
 def stats_frames(t_start: float, t_end: float, hz: float = STATS_HZ) -> int:
     """Ticks ``k / hz`` (k integer) of the statistics clock in ``[t_start, t_end]`` [s], both ends
-    included: the paper's slice length in frames. A slice of duration ``T`` gives ``floor(T * hz)``
-    or ``floor(T * hz) + 1`` (about ``10 T + 1`` at 10 Hz)."""
+    included: the paper's slice length in frames, ``floor(t_end * hz) - ceil(t_start * hz) + 1`` (1e-9 of
+    slack on each end). A slice of duration ``T`` [s] gives ``floor(T * hz) + 1`` when ``t_start`` lies on a
+    tick or the fractional part of ``t_end * hz`` is smaller than that of ``t_start * hz``, else
+    ``floor(T * hz)`` (about ``10 T`` at 10 Hz)."""
     if t_end < t_start:
         raise ValueError("the slice ends before it starts")
     eps = 1e-9
