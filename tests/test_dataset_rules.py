@@ -142,7 +142,7 @@ def test_split_is_stable_and_by_task():
 
 def _row(i, shots, speed, frames, length, outcome="success"):
     return {"index": i, "outcome": outcome, "shots": shots, "avg_speed_kmh": speed, "slice_frames": frames,
-            "traj_len_m": length}
+            "traj_len_m": length, "slot": str(i % 16), "spawn": i}
 
 
 def test_stats_json_golden_values():
@@ -171,7 +171,11 @@ def test_stats_json_golden_values():
     assert c4["avg_speed_kmh"] == {"p10": None, "p90": None, "paper": [2.83, 6.0]} and c4["raw"] == 0
     assert c4["slice_frames"]["paper"] == [144, 280]
     assert got["shots_raw"] == {"1": 1, "2": 11, "3": 1, "4": 0, "5+": 1}
-    assert set(got) == {"categories", "shots_raw"} and set(got["categories"]) == {"2", "3", "4"}
+    assert set(got) == {"categories", "shots_raw", "splits"} and set(got["categories"]) == {"2", "3", "4"}
+    want = {"train": 0, "val": 0, "test": 0}
+    for r in sel.chosen:
+        want[F.split_of(r["slot"], r["spawn"])] += 1
+    assert got["splits"] == want and sum(want.values()) == len(sel.chosen)
     # the same numbers as the printed table
     text = F.format_table(sel)
     assert "[2.00, 10.00]" in text and "[110, 190]" in text and "[11.0, 19.0]" in text and "[4.44, 4.44]" in text

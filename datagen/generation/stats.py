@@ -94,11 +94,14 @@ def stats_json(pool: list[dict], sel: F.Selection) -> dict:
         {"categories": {"2": {"avg_speed_kmh": {"p10": .., "p90": .., "paper": [lo, hi]},
                               "slice_frames": {...}, "traj_len_m": {...},
                               "raw": n, "kept": n, "count": n}, "3": ..., "4": ...},
-         "shots_raw": {"1": n, "2": n, "3": n, "4": n, "5+": n}}
+         "shots_raw": {"1": n, "2": n, "3": n, "4": n, "5+": n},
+         "splits": {"train": n, "val": n, "test": n}}
 
     ``p10``/``p90`` are ``null`` for a category without successful episodes; ``raw`` counts the
     category's successful raw episodes, ``kept`` those inside all three ranges, ``count`` those
-    chosen; ``shots_raw`` counts the successful raw episodes by shots (``5+``: rejected as too many).
+    chosen; ``shots_raw`` counts the successful raw episodes by shots (``5+``: rejected as too many);
+    ``splits`` counts the chosen episodes by split (:func:`datagen.dataset.filtering.split_of` of their slot and
+    spawn, the split ``parksim generate`` writes them to).
     """
     cats = {}
     for c in F.CATEGORIES[1:]:
@@ -114,7 +117,10 @@ def stats_json(pool: list[dict], sel: F.Selection) -> dict:
     ok = [int(r["shots"]) for r in pool if r.get("outcome") == "success"]
     shots = {str(c): sum(k == c for k in ok) for c in F.CATEGORIES}
     shots["5+"] = sum(k > F.CATEGORIES[-1] for k in ok)
-    return {"categories": cats, "shots_raw": shots}
+    splits = {name: 0 for name, _ in F.SPLITS}
+    for r in sel.chosen:
+        splits[F.split_of(str(r["slot"]), int(r["spawn"]))] += 1
+    return {"categories": cats, "shots_raw": shots, "splits": splits}
 
 
 def plot_distributions(pool: list[dict], sel: F.Selection, path: Path) -> None:
