@@ -136,7 +136,7 @@ def rate_ci(rate: object, n: int, where: str) -> str:
 def table(head: list[str], rows: Iterable[list[str]], left: int = 1) -> list[str]:
     """A Markdown table, the first ``left`` columns left-aligned, the others right-aligned."""
     out = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * left + ["---:"] * (len(head) - left)) + "|"]
-    out += ["| " + " | ".join(r) + " |" for r in rows]
+    out += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows]
     return out
 
 
@@ -147,9 +147,11 @@ class Notes:
         self.items: list[Result] = []
 
     def ref(self, r: Result) -> str:
-        if r not in self.items:
-            self.items.append(r)
-        return f"[{self.items.index(r) + 1}]"
+        for i, x in enumerate(self.items):
+            if x is r:
+                return f"[{i + 1}]"
+        self.items.append(r)
+        return f"[{len(self.items)}]"
 
     def lines(self) -> list[str]:
         return [footnote(i + 1, r) for i, r in enumerate(self.items)]
