@@ -4,7 +4,9 @@ committed ``results/`` give (the sync test); Wilson intervals, the follower-abla
 
 ``tests/data/closed_loop_*_h0h1.json``: real ``parksim closed-loop --checkpoint sunnyparking-cpu --slots heldout
 --spawns 0,8,16,24,32 --seeds 100 --no-expert --json`` outputs trimmed to slots H0 and H1 (10 tasks), their
-summaries recomputed with ``model.closed_loop.metrics.summarize_by_set``.
+summaries recomputed with ``model.closed_loop.metrics.summarize_by_set``: ``default`` through the default follower,
+``basic`` with ``--no-guard --goal-rest 0 --goal-hold 0 --no-unstick --no-retrace`` (both written before the
+config had a ``follower`` block); ``tests/data/closed_loop_follower_block.json``: a 2-task run whose config has it.
 """
 
 from __future__ import annotations
@@ -141,6 +143,27 @@ def test_follower_block_names_the_row_and_pairs_the_ablation(tmp_path):
     assert ab[1] == (f"| sunnyparking-cpu | default guard=off | heldout | 10 | 8 (80.0 %) | 5 (50.0 %) | -3 (-30.0 pt) "
                      f"| 4 | 1 | {p:.3g} | [1] vs [2] |")
     assert "- [1] [closed_loop/noguard.json]" in _section(text, "Follower ablation")
+
+
+def test_real_runs_name_their_follower_and_pair_as_an_ablation(tmp_path):
+    block = json.loads((DATA / "closed_loop_follower_block.json").read_text())
+    default = json.loads((DATA / "closed_loop_default_h0h1.json").read_text())
+    basic = json.loads((DATA / "closed_loop_basic_h0h1.json").read_text())
+    assert page.follower_of(block) == ("default", ())
+    assert page.follower_of(default) == page.follower_of(basic) == ("default", ())  # no block: the default
+    overrides = ["goal_hold=off", "goal_rest=off", "guard=off", "retrace=off", "unstick=off"]
+    basic["config"]["follower"] = {**block["config"]["follower"], "overrides": overrides}
+    _write(tmp_path / "results", "closed_loop/default.json", _record(default))
+    _write(tmp_path / "results", "closed_loop/rules_off.json", _record(basic))
+    text = _render(tmp_path)
+    assert "| sunnyparking-cpu | default | heldout | 10 | 70.0 (39.7-89.2) | 0.0 (0.0-27.8) | 30.0 |" in text
+    assert "| sunnyparking-cpu | default " + " ".join(overrides) + " | heldout | 10 | 50.0 (23.7-76.3) |" in text
+    c = page.compare_runs(default, basic)
+    assert (c.parks_a, c.parks_b, len(c.a_only), len(c.b_only)) == (7, 5, 3, 1)
+    row = [line for line in _section(text, "Follower ablation").splitlines() if line.startswith("| ")][1]
+    assert row == ("| sunnyparking-cpu | default " + " ".join(overrides) + " | heldout | 10 | 7 (70.0 %) | 5 (50.0 %) "
+                   f"| -2 (-20.0 pt) | 3 | 1 | {c.p_value:.3g} | [1] vs [2] |")
+    assert c.p_value == pytest.approx(0.625)
 
 
 def test_empty_results_give_a_page_of_empty_sections(tmp_path):
