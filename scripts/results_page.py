@@ -222,15 +222,22 @@ OPEN_LOOP_COLUMNS = (("L2 m", "l2_m", 1, 3), ("L2 1 s m", "l2_1s_m", 1, 3), ("L2
                      ("false stand %", "false_stand_rate", 100, 1))
 
 
+def _evaluated(r: Result) -> str:
+    """An open-loop row's planner: the title, else the checkpoint file's name (``parksim evaluate`` records the
+    resolved path: ``.../sunnyparking-cpu.pt`` for ``--checkpoint sunnyparking-cpu``)."""
+    ck = r.output.get("checkpoint")
+    return r.name(Path(str(ck)).stem if ck else None)
+
+
 def open_loop_section(results: list[Result]) -> list[str]:
     notes = Notes()
     rows = []
-    for r in sorted(results, key=lambda r: (r.name(r.output.get("checkpoint")), r.rel)):
+    for r in sorted(results, key=lambda r: (_evaluated(r), r.rel)):
         o = r.output
         if "l2_m" not in o:
             raise PageError(f"results/{r.rel}: not `parksim evaluate --json` output (no l2_m)")
         shifts = f"{o.get('shifts_true', '-')} / {o.get('shifts_missed', '-')} / {o.get('shifts_spurious', '-')}"
-        rows.append([r.name(o.get("checkpoint")), str(o.get("split", "-")), str(o.get("episodes", "-")),
+        rows.append([_evaluated(r), str(o.get("split", "-")), str(o.get("episodes", "-")),
                      str(o.get("samples", "-"))] + [num(o.get(k), nd, sc) for _, k, sc, nd in OPEN_LOOP_COLUMNS]
                     + [shifts, notes.ref(r)])
     body = table(["planner", "split", "episodes", "samples"] + [c[0] for c in OPEN_LOOP_COLUMNS]

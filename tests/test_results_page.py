@@ -181,7 +181,7 @@ def test_sections_of_one_kind_leave_the_others_empty(tmp_path):
                                   "raw": 43, "kept": 22, "count": 12}},
              "shots_raw": {"1": 3, "2": 43, "3": 36, "4": 135, "5+": 23}, "splits": {"train": 48, "val": 6, "test": 6}}
     _write(results, "dataset/d60.json", _record(stats, "parksim stats /data/d60 --json", title="D60"))
-    ev = {"checkpoint": "sunnyparking-cpu", "split": "test", "episodes": 51, "samples": 3000, "l2_m": 0.97912,
+    ev = {"checkpoint": "/work/model/pretrained/sunnyparking-cpu.pt", "split": "test", "episodes": 51, "samples": 3000, "l2_m": 0.97912,
           "l2_1s_m": 0.2534, "l2_2s_m": 0.5, "fourier_diff": 1.5, "hausdorff_m": 1.2, "ahe_deg": 3.456,
           "motion_accuracy": 0.95, "shift_error_m": 0.8, "shift_count_accuracy": 0.7, "false_stand_rate": None,
           "shifts_true": 40, "shifts_missed": 5, "shifts_spurious": 7}
