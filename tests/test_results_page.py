@@ -5,8 +5,8 @@ committed ``results/`` give (the sync test); Wilson intervals, the follower-abla
 ``tests/data/closed_loop_*_h0h1.json``: real ``parksim closed-loop --checkpoint sunnyparking-cpu --slots heldout
 --spawns 0,8,16,24,32 --seeds 100 --no-expert --json`` outputs trimmed to slots H0 and H1 (10 tasks), their
 summaries recomputed with ``model.closed_loop.metrics.summarize_by_set``: ``default`` through the default follower,
-``basic`` with ``--no-guard --goal-rest 0 --goal-hold 0 --no-unstick --no-retrace`` (both written before the
-config had a ``follower`` block); ``tests/data/closed_loop_follower_block.json``: a 2-task run whose config has it.
+``basic`` with ``--no-guard --goal-rest 0 --goal-hold 0 --no-unstick --no-retrace`` (their configs without a
+``follower`` block); ``tests/data/closed_loop_follower_block.json``: a 2-task run whose config has one.
 """
 
 from __future__ import annotations
