@@ -347,21 +347,9 @@ class DaggerResult:
     final_checkpoint: str = ""
 
 
-def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = False, cache_dir=None,
-               progress: bool = True, log: Callable[[str], object] = print, ray: str | None = None) -> DaggerResult:
-    """Run (or, with ``resume``, continue) a DAgger run into ``out_dir`` (see the module docstring). With
-    ``ray`` (an address) the collection rollouts and the probes run as Ray tasks (the checkpoint travels
-    through the object store; ``out_dir`` must be storage every node sees); the results are the same."""
-    from tqdm import tqdm
-
-    from model.predict import load_checkpoint
-    from model.pretrained import resolve_checkpoint
-
-    ckpt, data, out = resolve_checkpoint(checkpoint), Path(data_dir), Path(out_dir)
-    if not data.is_dir():
-        raise UserError(f"no such data directory: {data}")
-    load_checkpoint(ckpt)  # a missing or foreign file fails here, with a one-line message
-    settings = _settings(ckpt, data, cfg)
+def _open_run(out: Path, settings: dict, cfg: DaggerConfig, resume: bool) -> None:
+    """Check ``out`` against the run's ``settings`` (a new run, or with ``resume`` the same one, ``--rounds``
+    alone may grow) and write ``out/dagger.json``; a mismatch is a one-line UserError."""
     spath = out / "dagger.json"
     if spath.exists():
         if not resume:
@@ -386,6 +374,75 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
         raise UserError(f"--resume: no DAgger run in {out} (no dagger.json)")
     out.mkdir(parents=True, exist_ok=True)
     _write_json(spath, settings)
+
+
+def _collect_round(current: str, name: str, tasks: list, r: int, beta: float, cfg: DaggerConfig, rdir: Path,
+                   progress: bool, ray: str | None) -> list[dict]:
+    """Round ``r``'s collection: every task not yet collected driven by the planner ``current`` (named
+    ``name`` in the episodes) with the expert at ``beta``, in this process, on ``cfg.workers`` processes or on
+    Ray; returns every task's row (``collect/<name>.json``), in task order."""
+    from tqdm import tqdm
+
+    (rdir / "episodes").mkdir(parents=True, exist_ok=True)
+    (rdir / "collect").mkdir(parents=True, exist_ok=True)
+    todo = {i for i, t in enumerate(tasks) if not (rdir / "collect" / (episode_file(i, t)[:-5] + ".json")).exists()}
+    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=f"round {r} collect (beta {beta:.2f})",
+               unit="ep", disable=not progress, dynamic_ncols=True)
+    items = [(i, (current, name, (t.slot, t.spawn, t.seed), i, r, beta, cfg.to_dict(), str(rdir / "episodes"),
+                  str(rdir / "collect"))) for i, t in enumerate(tasks) if i in todo]
+    try:
+        if ray:
+            from datagen.generation.ray_backend import run_ray
+
+            run_ray(collect_task, items, lambda i, row, bar=bar: bar.update(), ray, files=[current])
+        elif cfg.workers <= 1:
+            import torch
+
+            threads = torch.get_num_threads()
+            torch.set_num_threads(1)
+            try:
+                for _, args in items:
+                    collect_task(*args)
+                    bar.update()
+            finally:
+                torch.set_num_threads(threads)
+        else:
+            from datagen.generation.workers import run_local
+
+            run_local(collect_task, items, cfg.workers, lambda i, row, bar=bar: bar.update())
+    finally:
+        bar.close()
+    return [json.loads((rdir / "collect" / (episode_file(i, t)[:-5] + ".json")).read_text())
+            for i, t in enumerate(tasks)]
+
+
+def _round_row(r: int, beta: float, rows: list[dict], pr: dict, summary: dict, current: str, out: Path) -> dict:
+    """Round ``r``'s line of ``rounds.json`` from its collection ``rows``, probe ``pr`` and fine-tuning
+    ``summary``."""
+    l2 = [v for x in rows for v in x["l2_1s_m"]]
+    return {"round": r, "beta": beta, "episodes": len(rows), "frames": sum(x["frames"] for x in rows),
+            "labelled": sum(x["labelled"] for x in rows), "expert_ticks": sum(x["expert_ticks"] for x in rows),
+            "l2_1s_m": float(np.mean(l2)) if l2 else None,
+            "false_stand_rate": _stand_rate(rows),
+            "collect_success": sum(x["outcome"] == "success" for x in rows) / len(rows),
+            "probe_success": pr["success"], "probe_tasks": pr["tasks"], "probe_outcomes": pr["outcomes"],
+            "train_steps": summary["steps"], "checkpoint": str(Path(current).relative_to(out))}
+
+
+def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = False, cache_dir=None,
+               progress: bool = True, log: Callable[[str], object] = print, ray: str | None = None) -> DaggerResult:
+    """Run (or, with ``resume``, continue) a DAgger run into ``out_dir`` (see the module docstring). With
+    ``ray`` (an address) the collection rollouts and the probes run as Ray tasks (the checkpoint travels
+    through the object store; ``out_dir`` must be storage every node sees); the results are the same."""
+    from model.predict import load_checkpoint
+    from model.pretrained import resolve_checkpoint
+
+    ckpt, data, out = resolve_checkpoint(checkpoint), Path(data_dir), Path(out_dir)
+    if not data.is_dir():
+        raise UserError(f"no such data directory: {data}")
+    load_checkpoint(ckpt)  # a missing or foreign file fails here, with a one-line message
+    settings = _settings(ckpt, data, cfg)
+    _open_run(out, settings, cfg, resume)
     cache = Path(cache_dir) if cache_dir else data / ".model_cache"
     exclude = dataset_seeds(data)
 
@@ -404,53 +461,14 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
             continue
         beta = cfg.beta(r)
         tasks = round_tasks(cfg.seed, r, cfg.tasks_per_round, exclude, slots=cfg.slots)
-        (rdir / "episodes").mkdir(parents=True, exist_ok=True)
-        (rdir / "collect").mkdir(parents=True, exist_ok=True)
-        name = ckpt.name if r == 0 else f"round_{r - 1}"
-        todo = [i for i, t in enumerate(tasks)
-                if not (rdir / "collect" / (episode_file(i, t)[:-5] + ".json")).exists()]
-        bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=f"round {r} collect (beta {beta:.2f})",
-                   unit="ep", disable=not progress, dynamic_ncols=True)
-        items = [(i, (current, name, (t.slot, t.spawn, t.seed), i, r, beta, cfg.to_dict(), str(rdir / "episodes"),
-                      str(rdir / "collect"))) for i, t in enumerate(tasks) if i in set(todo)]
-        try:
-            if ray:
-                from datagen.generation.ray_backend import run_ray
-
-                run_ray(collect_task, items, lambda i, row, bar=bar: bar.update(), ray, files=[current])
-            elif cfg.workers <= 1:
-                import torch
-
-                threads = torch.get_num_threads()
-                torch.set_num_threads(1)
-                try:
-                    for _, args in items:
-                        collect_task(*args)
-                        bar.update()
-                finally:
-                    torch.set_num_threads(threads)
-            else:
-                from datagen.generation.workers import run_local
-
-                run_local(collect_task, items, cfg.workers, lambda i, row, bar=bar: bar.update())
-        finally:
-            bar.close()
-        rows = [json.loads((rdir / "collect" / (episode_file(i, t)[:-5] + ".json")).read_text())
-                for i, t in enumerate(tasks)]
+        rows = _collect_round(current, ckpt.name if r == 0 else f"round_{r - 1}", tasks, r, beta, cfg, rdir,
+                              progress, ray)
         n_links = link_union(data, [out / f"round_{k}" for k in range(r + 1)], rdir / "data", cfg.onpolicy_repeat)
         log(f"round {r}: {len(rows)} on-policy episodes, {sum(x['frames'] for x in rows)} frames; fine-tuning on "
             f"{n_links} episodes")
         summary = finetune(current, rdir / "data", rdir / "train", r, cfg, cache, progress, log)
         current = str(nxt)
-        pr = probe(current, cfg, ray)
-        l2 = [v for x in rows for v in x["l2_1s_m"]]
-        row = {"round": r, "beta": beta, "episodes": len(rows), "frames": sum(x["frames"] for x in rows),
-               "labelled": sum(x["labelled"] for x in rows), "expert_ticks": sum(x["expert_ticks"] for x in rows),
-               "l2_1s_m": float(np.mean(l2)) if l2 else None,
-               "false_stand_rate": _stand_rate(rows),
-               "collect_success": sum(x["outcome"] == "success" for x in rows) / len(rows),
-               "probe_success": pr["success"], "probe_tasks": pr["tasks"], "probe_outcomes": pr["outcomes"],
-               "train_steps": summary["steps"], "checkpoint": str(Path(current).relative_to(out))}
+        row = _round_row(r, beta, rows, probe(current, cfg, ray), summary, current, out)
         _write_json(done, row)
         result.rows.append(row)
         _write_json(out / "rounds.json", {"settings": settings, "initial_probe": result.initial_probe,
