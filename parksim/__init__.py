@@ -4,6 +4,8 @@
 (``gymnasium.make("ParkSim/Parking-v0")``) without importing gymnasium: if gymnasium is already
 imported it registers at once, otherwise right after gymnasium's own import (a one-shot import hook).
 The entry point is the string ``"parksim.env:ParkingEnv"``, so the env module loads only at ``make``.
+Packages above the simulator add their envs through the entry-point group ``parksim.envs`` (name: the env
+id, value: its ``module:Class``), registered the same way.
 """
 
 import sys
@@ -17,6 +19,11 @@ def register_envs() -> None:
 
     if ENV_ID not in registry:
         register(id=ENV_ID, entry_point="parksim.env:ParkingEnv")
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="parksim.envs"):
+        if ep.name not in registry:
+            register(id=ep.name, entry_point=ep.value)
 
 
 class _AfterGymnasiumImport:

@@ -101,9 +101,13 @@ class ParkingEnv(gym.Env):
             "clearance": np.array([min(info.clearance, 50.0)], np.float32),
         }
         if self.cameras:
-            views = self._rollout.observe(cameras=True).cameras
+            views = self._camera_views()
             obs["cameras"] = {n: views[n].rgb for n in ("front", "left", "right", "rear")}
         return obs
+
+    def _camera_views(self) -> dict:
+        """The four views at the current tick (name -> a view with ``rgb``, and ``depth`` / ``semantic``)."""
+        return self._rollout.observe(cameras=True).cameras
 
     def _track_clearance(self, before: RolloutState, c: Controls, after: RolloutState) -> None:
         if after.info.clearance < self._period_min[0]:
@@ -157,12 +161,18 @@ class ParkingEnv(gym.Env):
                      float(np.clip(np.asarray(action["brake"]).reshape(-1)[0], 0, 1)),
                      float(np.clip(np.asarray(action["steer"]).reshape(-1)[0], -1, 1)),
                      Gear(int(action["gear"])))
+        return self._advance(c, c.gear)
+
+    def _advance(self, act, gear: Gear | None):
+        """One step of the rollout loop with ``act`` (:class:`Controls`, or an actuator asked at every physics
+        step); ``gear``: the gear the action asked for (None: no request to refuse). Returns the step's
+        ``(obs, reward, terminated, truncated, info)``."""
         self._period_min = (float("inf"), "")
-        end = self._rollout.step(c)
+        end = self._rollout.step(act)
         info = self._rollout.state.info
         info = replace(info, clearance=self._period_min[0], nearest=self._period_min[1])
         self._steps += 1
-        gear_refused = self._state.vehicle.gear != c.gear
+        gear_refused = gear is not None and self._state.vehicle.gear != gear
         terminated = bool(info.success or info.collided or info.out_of_bounds)
         truncated = bool(end is not None and not terminated)
         r_ok, r_col, cost = self.rewards

@@ -100,7 +100,9 @@ def test_task_lists_and_number_lists():
     for bad in ("3-1", "x", "-2", "", "1,,2"):
         with pytest.raises(ValueError, match="range A-B"):
             parse_int_list(bad)
+    from model.closed_loop.follower_config import FollowerConfig
+
     with pytest.raises(UserError):
-        ClosedLoopConfig(policy_hz=7.0)
+        ClosedLoopConfig(follower=FollowerConfig.resolve("default", ["policy_hz=7"]))
     with pytest.raises(UserError):
         ClosedLoopConfig(driver="nobody")
