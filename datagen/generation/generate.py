@@ -45,6 +45,7 @@ from datagen.dataset import filtering as F
 from datagen.dataset import schema as S
 from datagen.dataset.reader import EpisodeFormatError, EpisodeReader
 from datagen.generation import job as job
+from datagen.generation.raw_rows import load_rows
 from parksim.config import SimConfig
 from parksim.errors import UserError, check_out_dir
 from parksim.lot import N_TARGETS
@@ -125,22 +126,6 @@ def _write_atomic(path: Path, text: str) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
-
-
-def load_rows(path: Path) -> dict[int, dict]:
-    """Phase-1 rows by raw index; a torn last line (killed mid-write) is ignored."""
-    rows: dict[int, dict] = {}
-    if not path.exists():
-        return rows
-    with open(path) as f:
-        for line in f:
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(row, dict) and "index" in row:
-                rows[int(row["index"])] = row
-    return rows
 
 
 def _check_run(opts: GenerateOptions) -> None:

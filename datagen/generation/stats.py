@@ -26,6 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from datagen.dataset import filtering as F  # noqa: E402
+from datagen.generation.raw_rows import load_rows  # noqa: E402
 from parksim.errors import UserError  # noqa: E402
 
 CAT_COLORS = {1: "#1f77b4", 2: "#2ca02c", 3: "#ff7f0e", 4: "#d62728"}
@@ -48,8 +49,6 @@ def _read_json(path: Path, want: type = dict):
 
 def load(dir_: str | Path) -> tuple[list[dict], F.Selection, dict]:
     """The raw pool (rows of the pool prefix, raw order), its selection and ``selection.json``."""
-    from datagen.generation.generate import load_rows
-
     d = Path(dir_)
     sj = d / "selection.json"
     if not (d / "raw.jsonl").exists() or not sj.exists():
