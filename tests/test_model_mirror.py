@@ -19,7 +19,8 @@ from model.presets import get_config
 from parksim.errors import UserError
 from parksim.render.gl import Renderer, RendererUnavailable
 from parksim.render.rig import Camera, e2e_parking_rig
-from parksim.render.scene_mesh import CAR, PHASE_SOLID, SceneMesh, TriSoup, _hull, box_points
+from parksim.render.scene_mesh import PHASE_SOLID, SceneMesh, _hull, box_points
+from parksim.render.soup import CAR, TriSoup
 
 TINY = get_config("tiny")
 RIG = e2e_parking_rig()

@@ -17,20 +17,8 @@ import trimesh
 from parksim.lot import Obstacle
 from parksim.render.gl import Renderer, RendererUnavailable, pose_matrix
 from parksim.render.rig import e2e_parking_rig
-from parksim.render.scene_mesh import (
-    CAR,
-    EGO,
-    GROUND,
-    LINE,
-    PHASE_ASPHALT,
-    PHASE_SOLID,
-    SKY,
-    TARGET_SLOT,
-    SceneMesh,
-    TriSoup,
-    _hull,
-    box_points,
-)
+from parksim.render.scene_mesh import PHASE_ASPHALT, PHASE_SOLID, SceneMesh, _hull, box_points
+from parksim.render.soup import CAR, EGO, GROUND, LINE, SKY, TARGET_SLOT, TriSoup
 from parksim.tasks import Task, make_scene
 
 SCENE = make_scene(Task("3", 16, 0))

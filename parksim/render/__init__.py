@@ -16,7 +16,8 @@ _HOMES = {
     "parksim.render.bev": ("BEV_CLASS_NAMES", "BevRasterizer", "BevSpec", "bev_raster"),
     "parksim.render.gl": ("CameraImage", "Renderer", "RendererUnavailable", "create_context"),
     "parksim.render.rig": ("CAMERA_NAMES", "Camera", "CameraRig", "e2e_parking_rig"),
-    "parksim.render.scene_mesh": ("CLASS_NAMES", "SceneMesh", "build_scene_mesh"),
+    "parksim.render.scene_mesh": ("SceneMesh", "build_scene_mesh"),
+    "parksim.render.soup": ("CLASS_NAMES",),
 }
 _MODULE_OF = {name: mod for mod, names in _HOMES.items() for name in names}
 

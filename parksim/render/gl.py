@@ -42,15 +42,8 @@ import numpy as np
 
 from parksim.render.ground import background as camera_background
 from parksim.render.rig import CameraRig, e2e_parking_rig
-from parksim.render.scene_mesh import (
-    PHASE_ASPHALT,
-    SceneMesh,
-    TriSoup,
-    _polygon_fan,
-    scene_mesh,
-    shade,
-    shadow_polygon,
-)
+from parksim.render.scene_mesh import PHASE_ASPHALT, SceneMesh, _polygon_fan, scene_mesh, shadow_polygon
+from parksim.render.soup import TriSoup, shade
 
 NEAR, FAR = 0.1, 2000.0
 N_PHASES = 4

@@ -20,7 +20,7 @@ import shapely
 from shapely.geometry import Polygon, box
 from shapely.ops import unary_union
 
-from parksim.render.scene_mesh import (
+from parksim.render.soup import (
     ASPHALT,
     GROUND,
     LINE,
