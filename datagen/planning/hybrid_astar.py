@@ -201,12 +201,23 @@ def plan(scn: Scenario, cfg: PlannerConfig | None = None, timeout_s: float | Non
 _TIME_LIMIT = "time limit"
 
 
-def _search(scn: Scenario, obs: np.ndarray, cfg: PlannerConfig, t0: float, limit: float, start_dir: int,
-            start_steer: float):
-    v = scn.vehicle
-    car, bounds = v.car, scn.bounds
-    margin = 0.0  # clearance is in the grown obstacles ``obs``
-    goal = np.ascontiguousarray(scn.goal, dtype=np.float64)
+@dataclass(frozen=True)
+class _Primitives:
+    """The motion primitives of one search: ``local`` (P, S, 3) poses along each arc in the frame of its
+    start, ``pdir`` (P,) +1/-1, ``pcurv`` (P,) curvature, ``pinfl`` (P,) the swept area's inflation of
+    the body, ``psfrac`` (P,) steer as a fraction of ``delta`` (the steer limit [rad]); ``radius`` [m]
+    is the turning radius at ``delta``."""
+
+    local: np.ndarray
+    pdir: np.ndarray
+    pcurv: np.ndarray
+    pinfl: np.ndarray
+    psfrac: np.ndarray
+    delta: float
+    radius: float
+
+
+def _primitives(v, cfg: PlannerConfig, margin: float) -> _Primitives:
     delta = cfg.steer_limit_frac * v.max_steer
     radius = v.wheelbase / math.tan(delta)
     steers = np.linspace(-delta, delta, cfg.n_steer)
@@ -214,32 +225,83 @@ def _search(scn: Scenario, obs: np.ndarray, cfg: PlannerConfig, t0: float, limit
     ds_p = cfg.step / local.shape[1]
     pinfl = margin + sweep_half_arcs(ds_p, np.ascontiguousarray(pcurv, dtype=np.float64),
                                      body_reach(v.length, v.rear_overhang), v.width / 2.0)
-    psfrac = psteer / delta
-    w = cfg.window
+    return _Primitives(local, pdir, pcurv, pinfl, psteer / delta, delta, radius)
+
+
+def _goal_map(scn: Scenario, obs: np.ndarray, cfg: PlannerConfig, goal: np.ndarray):
+    """The holonomic distance map to the goal over the search window (``window`` around the goal,
+    widened to hold the start, inside the bounds)."""
+    v, bounds, w = scn.vehicle, scn.bounds, cfg.window
     win = (max(bounds[0], min(goal[0] - w, scn.start[0] - 4)), max(bounds[1], min(goal[1] - w, scn.start[1] - 4)),
            min(bounds[2], max(goal[0] + w, scn.start[0] + 4)), min(bounds[3], max(goal[1] + w, scn.start[1] + 4)))
-    hm = holonomic_map(obs, bounds, goal[:2], win, cfg.grid_resolution, min(v.width / 2, v.rear_overhang))
+    return holonomic_map(obs, bounds, goal[:2], win, cfg.grid_resolution, min(v.width / 2, v.rear_overhang))
+
+
+class _Tree:
+    """The search tree as parallel python lists, one entry per pushed node (node 0 is the start):
+    pose, parent node, primitive that reached it, its direction and steer fraction."""
+
+    def __init__(self, start: np.ndarray, start_dir: int, sfrac0: float):
+        self.poses = [start]
+        self.parent, self.prim, self.dir_of, self.sf_of = [-1], [-1], [float(start_dir)], [sfrac0]
+
+    def add(self, pose: np.ndarray, parent: int, prim: int, d: float, sf: float) -> int:
+        self.poses.append(pose)
+        self.parent.append(parent)
+        self.prim.append(prim)
+        self.dir_of.append(d)
+        self.sf_of.append(sf)
+        return len(self.poses) - 1
+
+
+def _push_children(heap: list, tree: _Tree, best_g: dict[int, float], closed: set[int], n: int, g: float,
+                   children: tuple, pr: _Primitives, cfg: PlannerConfig) -> None:
+    """Push every collision-free child of node ``n`` (cost so far ``g``) that reaches its cell more
+    cheaply than any node before; ``children`` is :func:`expand`'s ``(ends, ok, h, keys)``."""
+    ends, ok, h, keys = children
+    pdir, psfrac = pr.pdir, pr.psfrac
+    d0, s0 = tree.dir_of[n], tree.sf_of[n]
+    for p in np.nonzero(ok)[0]:
+        k = int(keys[p])
+        if k in closed:
+            continue
+        d = pdir[p]
+        gc = g + cfg.step * (cfg.reverse_cost if d < 0 else 1.0) + cfg.steer_cost * abs(psfrac[p]) * cfg.step \
+            + cfg.steer_change_cost * abs(psfrac[p] - s0) + (cfg.switch_cost if (d0 != 0 and d != d0) else 0.0)
+        if gc >= best_g.get(k, math.inf):
+            continue
+        best_g[k] = gc
+        node = tree.add(ends[p], n, int(p), float(d), float(psfrac[p]))
+        heapq.heappush(heap, (gc + cfg.heuristic_weight * h[p], gc, node))
+
+
+def _search(scn: Scenario, obs: np.ndarray, cfg: PlannerConfig, t0: float, limit: float, start_dir: int,
+            start_steer: float):
+    v = scn.vehicle
+    car, bounds = v.car, scn.bounds
+    margin = 0.0  # clearance is in the grown obstacles ``obs``
+    goal = np.ascontiguousarray(scn.goal, dtype=np.float64)
+    pr = _primitives(v, cfg, margin)
+    hm = _goal_map(scn, obs, cfg, goal)
     hdist, (hox, hoy), hres = hm.dist, hm.origin, hm.res
     if not math.isfinite(hm.lookup(scn.start[0], scn.start[1])):
         return None, 0, "goal unreachable from the start (holonomic map)"
     costs = np.array([cfg.reverse_cost, cfg.switch_cost, cfg.steer_cost, cfg.steer_change_cost])
     dims = np.array(v.dims)
     n_yaw = int(round(2 * math.pi / cfg.yaw_resolution))
-    sfrac0 = float(np.clip(start_steer / delta, -1, 1))
+    sfrac0 = float(np.clip(start_steer / pr.delta, -1, 1))
 
-    # node arrays (python lists: appended once per pushed node)
-    poses = [np.ascontiguousarray(scn.start, dtype=np.float64)]
-    parent, prim, dir_of, sf_of = [-1], [-1], [float(start_dir)], [sfrac0]
-    h0 = max(hm.lookup(*scn.start[:2]), rs_length(poses[0], goal, radius))
+    tree = _Tree(np.ascontiguousarray(scn.start, dtype=np.float64), start_dir, sfrac0)
+    h0 = max(hm.lookup(*scn.start[:2]), rs_length(tree.poses[0], goal, pr.radius))
     heap = [(cfg.heuristic_weight * h0, 0.0, 0)]
     best_g: dict[int, float] = {}
     closed: set[int] = set()
     expansions = 0
     while heap:
         f, g, n = heapq.heappop(heap)
-        pose = poses[n]
+        pose = tree.poses[n]
         if n > 0:
-            key = state_key(pose[0], pose[1], pose[2], dir_of[n], cfg.xy_resolution, cfg.yaw_resolution, n_yaw)
+            key = state_key(pose[0], pose[1], pose[2], tree.dir_of[n], cfg.xy_resolution, cfg.yaw_resolution, n_yaw)
             if key in closed:
                 continue
             closed.add(key)
@@ -250,30 +312,15 @@ def _search(scn: Scenario, obs: np.ndarray, cfg: PlannerConfig, t0: float, limit
             return None, expansions, _TIME_LIMIT
         h_rs = (f - g) / cfg.heuristic_weight
         if h_rs <= cfg.shot_distance or expansions % cfg.shot_every == 1:
-            smp, c = best_shot(pose, dir_of[n], sf_of[n], goal, radius, costs, car, obs, bounds, margin,
+            smp, c = best_shot(pose, tree.dir_of[n], tree.sf_of[n], goal, pr.radius, costs, car, obs, bounds, margin,
                                cfg.sample_ds, dims, cfg.shot_checks)
             if smp.shape[0]:  # the first collision-free shot is accepted (greedy, like classic Hybrid A*)
-                path = _assemble(smp, n, poses, parent, prim, local, pdir, pcurv, goal, start_dir)
+                path = _assemble(smp, n, tree.poses, tree.parent, tree.prim, pr.local, pr.pdir, pr.pcurv, goal,
+                                 start_dir)
                 return path, expansions, ""
-        ends, ok, h, keys = expand(pose, local, pdir, pinfl, car, obs, bounds, goal, radius, hdist, hox, hoy, hres,
-                                   cfg.xy_resolution, cfg.yaw_resolution, n_yaw)
-        d0, s0 = dir_of[n], sf_of[n]
-        for p in np.nonzero(ok)[0]:
-            k = int(keys[p])
-            if k in closed:
-                continue
-            d = pdir[p]
-            gc = g + cfg.step * (cfg.reverse_cost if d < 0 else 1.0) + cfg.steer_cost * abs(psfrac[p]) * cfg.step \
-                + cfg.steer_change_cost * abs(psfrac[p] - s0) + (cfg.switch_cost if (d0 != 0 and d != d0) else 0.0)
-            if gc >= best_g.get(k, math.inf):
-                continue
-            best_g[k] = gc
-            poses.append(ends[p])
-            parent.append(n)
-            prim.append(int(p))
-            dir_of.append(float(d))
-            sf_of.append(float(psfrac[p]))
-            heapq.heappush(heap, (gc + cfg.heuristic_weight * h[p], gc, len(poses) - 1))
+        children = expand(pose, pr.local, pr.pdir, pr.pinfl, car, obs, bounds, goal, pr.radius, hdist, hox, hoy, hres,
+                          cfg.xy_resolution, cfg.yaw_resolution, n_yaw)
+        _push_children(heap, tree, best_g, closed, n, g, children, pr, cfg)
     return None, expansions, "search space exhausted"
 
 
