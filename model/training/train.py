@@ -293,8 +293,8 @@ class _Run:
         return self.rank == 0
 
 
-def _setup(cfg: ExperimentConfig, data_dir, opts: TrainOptions, out: Path) -> _Run:
-    """Process group, run directory, data, model, optimiser, schedule and (when resuming) their stored state."""
+def _start_process(opts: TrainOptions) -> tuple[int, int, torch.device]:
+    """This process's rank, the world size and its device; joins the process group when there are several."""
     rank, world, local_rank = _dist_env()
     device = opts.device
     if device is None:
@@ -304,72 +304,116 @@ def _setup(cfg: ExperimentConfig, data_dir, opts: TrainOptions, out: Path) -> _R
         if device.type == "cuda":
             torch.cuda.set_device(device)
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
-    main = rank == 0
-    cfg, ck = run_config(cfg, out, opts.resume)
-    if main:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(cfg.to_json() + "\n")
-    tc = cfg.train
+    return rank, world, device
 
-    # data: rank 0 preprocesses, the others then read the finished cache
-    t_data = time.time()
+
+def _datasets(cfg: ExperimentConfig, data_dir, opts: TrainOptions, main: bool,
+              world: int) -> tuple[EpisodeDataset, EpisodeDataset | None]:
+    """The train and val datasets: rank 0 preprocesses, the others then read the finished cache."""
     if main:
         train_eps, val_eps = load_data(cfg, data_dir, opts.cache_dir, opts.opener, opts.progress, opts.pattern)
     if world > 1:
         dist.barrier()
     if not main:
         train_eps, val_eps = load_data(cfg, data_dir, opts.cache_dir, opts.opener, False, opts.pattern)
-    train_ds = EpisodeDataset(train_eps, cfg, train=True, seed=tc.seed)
+    train_ds = EpisodeDataset(train_eps, cfg, train=True, seed=cfg.train.seed)
     val_ds = EpisodeDataset(val_eps, cfg, train=False) if val_eps else None
+    return train_ds, val_ds
+
+
+def _loader(train_ds: EpisodeDataset, cfg: ExperimentConfig, rank: int, world: int,
+            device: torch.device) -> tuple[EpochSampler, torch.utils.data.DataLoader, int]:
+    """This rank's sampler and loader of the train set, and its share of the batch."""
+    tc = cfg.train
     sampler = EpochSampler(len(train_ds), tc.seed, True, rank, world)
     per_rank_batch = max(tc.batch_size // world, 1)
     loader = torch.utils.data.DataLoader(
         train_ds, batch_size=per_rank_batch, sampler=sampler, num_workers=tc.num_workers,
         drop_last=len(sampler) >= per_rank_batch, pin_memory=device.type == "cuda",
         persistent_workers=tc.num_workers > 0)
+    return sampler, loader, per_rank_batch
+
+
+def _schedule_length(cfg: ExperimentConfig, opts: TrainOptions, sampler: EpochSampler,
+                     per_rank_batch: int) -> tuple[int, int, int]:
+    """``(steps per epoch, steps the schedule spans, step the run stops at)``."""
     steps_per_epoch = max(len(sampler) // per_rank_batch, 1)
-    total = tc.epochs * steps_per_epoch  # the schedule spans every epoch; max_steps only stops early ...
+    total = cfg.train.epochs * steps_per_epoch  # the schedule spans every epoch; max_steps only stops early ...
     stop = total if opts.max_steps is None else min(total, opts.max_steps)
     if opts.anneal_to_stop:
         total = stop  # ... unless the run is to end annealed
+    return steps_per_epoch, total, stop
 
-    torch.manual_seed(tc.seed)
-    net = build_model(cfg).to(device)
-    model = torch.nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None
-                                                      ) if world > 1 else net
+
+def _optimisation(cfg: ExperimentConfig, net: torch.nn.Module, total: int, device: torch.device):
+    """``(optimiser, schedule, gradient scaler, mixed precision on)`` for ``net`` over ``total`` steps."""
+    tc = cfg.train
     opt = torch.optim.Adam(net.parameters(), lr=tc.lr)
     warmup = int(tc.warmup_frac * total)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, total, warmup, tc.lr, tc.min_lr))
     use_amp = tc.amp and device.type == "cuda"
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
-    calib = {k: torch.from_numpy(v)
-             for k, v in calibration_to_arrays(train_ds.calibration(0), cfg.data.cameras).items()}
-    run = _Run(cfg, out, device, rank, world, train_ds, val_ds, sampler, loader, per_rank_batch, steps_per_epoch,
-               total, stop, net, model, opt, sched, scaler, use_amp, torch.Generator(), calib)
+    return opt, sched, scaler, use_amp
+
+
+def _restore(run: _Run, ck: dict | None, opts: TrainOptions) -> None:
+    """Load a resumed run's stored state (weights, optimiser, schedule, scaler, position, best, history), or
+    the initial weights of ``opts.init_weights``."""
     if ck is not None:
-        net.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["optimizer"])
-        sched.load_state_dict(ck["scheduler"])
-        scaler.load_state_dict(ck["scaler"])
+        run.net.load_state_dict(ck["model"])
+        run.opt.load_state_dict(ck["optimizer"])
+        run.sched.load_state_dict(ck["scheduler"])
+        run.scaler.load_state_dict(ck["scaler"])
         run.step, run.epoch, run.epoch_step = ck["step"], ck["epoch"], ck["epoch_step"]
         run.best, run.history, run.elapsed0 = ck["best"], list(ck["history"]), ck["elapsed_s"]
-        if run.epoch_step >= steps_per_epoch:
+        if run.epoch_step >= run.steps_per_epoch:
             run.epoch, run.epoch_step = run.epoch + 1, 0
     elif opts.init_weights is not None:
         init = load_checkpoint(opts.init_weights)
         try:
-            net.load_state_dict(init["model"])
+            run.net.load_state_dict(init["model"])
         except RuntimeError as e:
-            raise UserError(f"{opts.init_weights}: its weights do not fit config {cfg.name!r} "
+            raise UserError(f"{opts.init_weights}: its weights do not fit config {run.cfg.name!r} "
                             f"({str(e).splitlines()[0]})") from None
+
+
+def _log_start(run: _Run, opts: TrainOptions, t_data: float) -> None:
+    world, val_ds = run.world, run.val_ds
+    opts.log(f"train: {run.cfg.name} ({sum(p.numel() for p in run.net.parameters()) / 1e6:.2f}M parameters) on "
+             f"{run.device}{f' x{world}' if world > 1 else ''}; {len(run.train_ds)} train / "
+             f"{len(val_ds) if val_ds else 0} val samples; {run.steps_per_epoch} steps/epoch, {run.total} steps"
+             + (f" (stopping at {run.stop})" if run.stop < run.total else "")
+             + f"; data ready in {time.time() - t_data:.0f} s")
+
+
+def _setup(cfg: ExperimentConfig, data_dir, opts: TrainOptions, out: Path) -> _Run:
+    """Process group, run directory, data, model, optimiser, schedule and (when resuming) their stored state."""
+    rank, world, device = _start_process(opts)
+    main = rank == 0
+    cfg, ck = run_config(cfg, out, opts.resume)
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(cfg.to_json() + "\n")
+    t_data = time.time()
+    train_ds, val_ds = _datasets(cfg, data_dir, opts, main, world)
+    sampler, loader, per_rank_batch = _loader(train_ds, cfg, rank, world, device)
+    steps_per_epoch, total, stop = _schedule_length(cfg, opts, sampler, per_rank_batch)
+
+    torch.manual_seed(cfg.train.seed)
+    net = build_model(cfg).to(device)
+    model = torch.nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None
+                                                      ) if world > 1 else net
+    opt, sched, scaler, use_amp = _optimisation(cfg, net, total, device)
+    calib = {k: torch.from_numpy(v)
+             for k, v in calibration_to_arrays(train_ds.calibration(0), cfg.data.cameras).items()}
+    run = _Run(cfg, out, device, rank, world, train_ds, val_ds, sampler, loader, per_rank_batch, steps_per_epoch,
+               total, stop, net, model, opt, sched, scaler, use_amp, torch.Generator(), calib)
+    _restore(run, ck, opts)
     if main and not (out / "metrics.csv").exists():
         with open(out / "metrics.csv", "w", newline="") as f:
             csv.writer(f).writerow(CSV_COLUMNS)
     if main:
-        opts.log(f"train: {cfg.name} ({sum(p.numel() for p in net.parameters()) / 1e6:.2f}M parameters) on {device}"
-                 f"{f' x{world}' if world > 1 else ''}; {len(train_ds)} train / {len(val_ds) if val_ds else 0} val "
-                 f"samples; {steps_per_epoch} steps/epoch, {total} steps" + (f" (stopping at {stop})" if stop < total else "")
-                 + f"; data ready in {time.time() - t_data:.0f} s")
+        _log_start(run, opts, t_data)
     return run
 
 
