@@ -2,8 +2,8 @@
 
 Reads with ``mcap`` + ``mcap-protobuf-support``, CRC validation on. Opening a file checks its
 integrity cheaply but completely: the MCAP magic at both ends, the footer, the summary-section
-CRC, the data-section CRC (over the raw bytes, no decompression), the attachment CRC, the header
-profile and the schema version (:func:`datagen.dataset.schema.check_compatible`). A truncated, corrupt
+CRC, the data-section CRC (over the raw bytes, no decompression), the attachment CRC
+(:mod:`datagen.dataset.mcap_integrity`), the header profile and the schema version (:func:`datagen.dataset.schema.check_compatible`). A truncated, corrupt
 or foreign file raises :class:`EpisodeFormatError` with a one-line message; so does any failure
 while reading it later. Frames are read in one linear pass over the file (chunk CRCs validated
 again), grouped by frame: reading one topic would decompress every chunk anyway.
@@ -34,13 +34,11 @@ from mcap_protobuf.decoder import DecoderFactory
 from scipy.spatial.transform import Rotation
 
 from datagen.dataset import schema as S
+from datagen.dataset.mcap_integrity import attachment_crc_ok, check_structure
 from datagen.dataset.schema import CameraCalibration, EpisodeFormatError
 
 __all__ = ["EpisodeReader", "EpisodeFormatError", "FrameTable", "Frame", "CameraCalibration", "ExpertFuture"]
 
-MAGIC = b"\x89MCAP0\r\n"
-_FOOTER = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
-_DATA_END = 1 + 8 + 4  # opcode, length, data_section_crc
 _LABEL_TO_MOTION = {0: 0, 1: 1, 2: -1}  # parksim.MotionLabel -> +1 / -1 / 0
 
 
@@ -109,18 +107,6 @@ class ExpertFuture:
     valid: np.ndarray
 
 
-def _crc_range(f, start: int, stop: int) -> int:
-    f.seek(start)
-    crc, left = 0, stop - start
-    while left > 0:
-        b = f.read(min(left, 1 << 22))
-        if not b:
-            raise EOFError
-        crc = zlib.crc32(b, crc)
-        left -= len(b)
-    return crc
-
-
 def _parse_metadata(raw: dict[str, str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in raw.items():
@@ -171,35 +157,16 @@ class EpisodeReader:
 
     # -- integrity and summary ------------------------------------------------------------------
     def _open(self) -> None:
-        f = self._f
-        size = os.fstat(f.fileno()).st_size
-        head = f.read(8)
-        if head != MAGIC:
-            raise self._fail("not an MCAP file (bad magic); expected a parksim episode (.mcap)")
-        if size < 2 * 8 + _FOOTER + _DATA_END:
-            raise self._fail("truncated: too short to be a finished MCAP file")
-        f.seek(size - 8)
-        if f.read(8) != MAGIC:
-            raise self._fail("truncated or unfinished (no MCAP footer magic); regenerate this episode")
-        f.seek(size - 8 - _FOOTER)
-        foot = f.read(_FOOTER)
-        if foot[0] != 0x02 or struct.unpack("<Q", foot[1:9])[0] != _FOOTER - 9:
-            raise self._fail("corrupt MCAP footer")
-        summary_start, _, summary_crc = struct.unpack("<QQI", foot[9:])
-        if not 8 + _DATA_END <= summary_start <= size - 8 - _FOOTER:
-            raise self._fail("no summary section: truncated or not written by the parksim writer")
-        if summary_crc != 0 and _crc_range(f, summary_start, size - 8 - 4) != summary_crc:
-            raise self._fail("corrupt: summary section CRC mismatch")
-        f.seek(summary_start - _DATA_END)
-        de = f.read(_DATA_END)
-        if de[0] != 0x0F or struct.unpack("<Q", de[1:9])[0] != 4:
-            raise self._fail("corrupt: no DataEnd record before the summary")
-        data_crc = struct.unpack("<I", de[9:])[0]
-        if data_crc != 0 and _crc_range(f, 0, summary_start - _DATA_END) != data_crc:
-            raise self._fail("corrupt: data section CRC mismatch")
+        check_structure(self._f, self._name)
+        self._f.seek(0)
+        r = SeekingReader(self._f, validate_crcs=True)
+        summary = self._read_summary(r)
+        self._read_metadata(r)
+        self.scenario = self._read_scenario(r, summary)
+        self._read_topics(summary)
 
-        f.seek(0)
-        r = SeekingReader(f, validate_crcs=True)
+    def _read_summary(self, r: SeekingReader):
+        """The header's profile and the summary section (kept: its statistics bound the static topics)."""
         header = r.get_header()
         if header.profile != S.PROFILE:
             raise self._fail(f"an MCAP file but not a parksim episode (profile {header.profile!r})")
@@ -207,6 +174,10 @@ class EpisodeReader:
         if summary is None or summary.statistics is None:
             raise self._fail("no summary statistics: not written by the parksim writer")
         self._summary = summary
+        return summary
+
+    def _read_metadata(self, r: SeekingReader) -> None:
+        """The ``episode`` metadata record: schema version (checked), typed metadata, time origin."""
         md = [m for m in r.iter_metadata() if m.name == S.EPISODE_METADATA]
         if len(md) != 1:
             raise self._fail(f"expected one '{S.EPISODE_METADATA}' metadata record, found {len(md)}")
@@ -215,16 +186,19 @@ class EpisodeReader:
         S.check_compatible(self.schema_version, self._name)
         self.metadata = _parse_metadata(raw)
         self.time_origin_ns = int(self.metadata.get("time_origin_ns", 0))  # 1.x files: 0
+
+    def _read_scenario(self, r: SeekingReader, summary) -> dict[str, Any]:
+        """The scenario attachment (its CRC checked)."""
         att = [a for a in summary.attachment_indexes if a.name == S.SCENARIO_ATTACHMENT]
         if len(att) != 1:
             raise self._fail(f"expected one {S.SCENARIO_ATTACHMENT} attachment, found {len(att)}")
-        f.seek(att[0].offset)
-        rec = f.read(att[0].length)
-        (crc,) = struct.unpack("<I", rec[-4:])
-        if crc != 0 and zlib.crc32(rec[9:-4]) != crc:
+        if not attachment_crc_ok(self._f, att[0].offset, att[0].length):
             raise self._fail("corrupt: scenario attachment CRC mismatch")
         a = next(x for x in r.iter_attachments() if x.name == S.SCENARIO_ATTACHMENT)
-        self.scenario = json.loads(a.data)
+        return json.loads(a.data)
+
+    def _read_topics(self, summary) -> None:
+        """Message counts per topic, the frame count (checked against the metadata) and the cameras."""
         counts = summary.statistics.channel_message_counts
         self.topics = {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
         self.num_frames = int(self.topics.get(S.TOPIC_STATE, 0))
