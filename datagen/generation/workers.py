@@ -43,6 +43,81 @@ class _Pool:
         self.ex.shutdown(wait=not broken, cancel_futures=True)
 
 
+class _Supervisor:
+    """One :func:`run_local` call's state: the items still to start, the suspects (items that were in
+    flight when a worker died; they run alone), crash counts, the pool and the items in flight."""
+
+    def __init__(self, fn: Callable[..., Any], items: Iterable[tuple[Hashable, tuple]], workers: int,
+                 on_result: Callable[[Hashable, Any], None], crash_result: Callable[[Hashable], Any] | None,
+                 limit: int):
+        self.fn, self.workers, self.on_result, self.crash_result, self.limit = fn, workers, on_result, crash_result, limit
+        self.pending = deque(items)
+        self.suspects: deque = deque()
+        self.crashes: Counter = Counter()
+        self.stats = {"done": 0, "pool_restarts": 0, "gave_up": 0}
+        self.pool = _Pool(workers)
+        self.inflight: dict[Future, tuple[Hashable, tuple]] = {}
+
+    def busy(self) -> bool:
+        return bool(self.pending or self.suspects or self.inflight)
+
+    def drop_unstarted(self) -> None:
+        self.pending.clear()
+        self.suspects.clear()
+
+    def _start(self, key: Hashable, args: tuple) -> None:
+        self.inflight[self.pool.ex.submit(self.fn, *args)] = (key, args)
+
+    def submit(self) -> None:
+        """Start one suspect when nothing is in flight, otherwise (no suspects) fill up to ``limit``."""
+        if self.suspects:
+            if not self.inflight:
+                self._start(*self.suspects.popleft())
+        else:
+            while self.pending and len(self.inflight) < self.limit:
+                self._start(*self.pending.popleft())
+
+    def _deliver(self, key: Hashable, value: Any) -> None:
+        self.on_result(key, value)
+        self.stats["done"] += 1
+
+    def collect(self, done) -> list[tuple[Hashable, tuple]]:
+        """Hand on the results of the finished futures ``done``; returns the items a broken pool lost."""
+        broken = []
+        for fut in done:
+            key, args = self.inflight.pop(fut)
+            try:
+                value = fut.result()
+            except BrokenProcessPool:
+                broken.append((key, args))
+                continue
+            self._deliver(key, value)
+        return broken
+
+    def restart(self, broken: list[tuple[Hashable, tuple]], alone: bool) -> None:
+        """After a worker died: keep what finished, recreate the pool, count a crash against an item that
+        ran ``alone`` and make every lost item a suspect, or give it up after :data:`MAX_CRASHES`."""
+        for fut, (key, args) in list(self.inflight.items()):
+            if fut.done() and not fut.cancelled() and fut.exception() is None:
+                self._deliver(key, fut.result())
+            else:
+                broken.append((key, args))
+        self.inflight.clear()
+        self.pool.close(broken=True)
+        self.pool = _Pool(self.workers)
+        self.stats["pool_restarts"] += 1
+        for key, args in broken:
+            if alone:
+                self.crashes[key] += 1
+            if self.crashes[key] >= MAX_CRASHES:
+                self.stats["gave_up"] += 1
+                if self.crash_result is None:
+                    raise RuntimeError(f"task {key} crashed its worker {MAX_CRASHES} times")
+                self.on_result(key, self.crash_result(key))
+            else:
+                self.suspects.append((key, args))
+
+
 def run_local(fn: Callable[..., Any], items: Iterable[tuple[Hashable, tuple]], workers: int,
               on_result: Callable[[Hashable, Any], None], crash_result: Callable[[Hashable], Any] | None = None,
               max_in_flight: int | None = None, stop: Callable[[], bool] | None = None) -> dict[str, int]:
@@ -57,62 +132,19 @@ def run_local(fn: Callable[..., Any], items: Iterable[tuple[Hashable, tuple]], w
     """
     if workers < 1:
         raise ValueError("workers must be at least 1")
-    pending = deque(items)
-    suspects: deque = deque()
-    limit = max_in_flight or 2 * workers
-    crashes: Counter = Counter()
-    stats = {"done": 0, "pool_restarts": 0, "gave_up": 0}
-    pool = _Pool(workers)
-    inflight: dict[Future, tuple[Hashable, tuple]] = {}
+    sup = _Supervisor(fn, items, workers, on_result, crash_result, max_in_flight or 2 * workers)
     try:
-        while pending or suspects or inflight:
+        while sup.busy():
             if stop is not None and stop():
-                pending.clear()
-                suspects.clear()
-                if not inflight:
+                sup.drop_unstarted()
+                if not sup.inflight:
                     break
-            if suspects:
-                if not inflight:
-                    key, args = suspects.popleft()
-                    inflight[pool.ex.submit(fn, *args)] = (key, args)
-            else:
-                while pending and len(inflight) < limit:
-                    key, args = pending.popleft()
-                    inflight[pool.ex.submit(fn, *args)] = (key, args)
-            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
-            alone = len(inflight) == 1
-            broken = []
-            for fut in done:
-                key, args = inflight.pop(fut)
-                try:
-                    value = fut.result()
-                except BrokenProcessPool:
-                    broken.append((key, args))
-                    continue
-                on_result(key, value)
-                stats["done"] += 1
-            if not broken:
-                continue
-            for fut, (key, args) in list(inflight.items()):
-                if fut.done() and not fut.cancelled() and fut.exception() is None:
-                    on_result(key, fut.result())
-                    stats["done"] += 1
-                else:
-                    broken.append((key, args))
-            inflight.clear()
-            pool.close(broken=True)
-            pool = _Pool(workers)
-            stats["pool_restarts"] += 1
-            for key, args in broken:
-                if alone:
-                    crashes[key] += 1
-                if crashes[key] >= MAX_CRASHES:
-                    stats["gave_up"] += 1
-                    if crash_result is None:
-                        raise RuntimeError(f"task {key} crashed its worker {MAX_CRASHES} times")
-                    on_result(key, crash_result(key))
-                else:
-                    suspects.append((key, args))
+            sup.submit()
+            done, _ = wait(list(sup.inflight), return_when=FIRST_COMPLETED)
+            alone = len(sup.inflight) == 1
+            broken = sup.collect(done)
+            if broken:
+                sup.restart(broken, alone)
     finally:
-        pool.close(broken=bool(inflight))
-    return stats
+        sup.pool.close(broken=bool(sup.inflight))
+    return sup.stats
