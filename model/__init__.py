@@ -3,7 +3,7 @@
 Importing this package pins torch's CPU kernels to AVX2 (:func:`pin_cpu_isa`), so that a training gives
 the same weights bit for bit on every x86-64 CPU with AVX2, AVX-512 or not (measured: one epoch of
 ``cpu/transfuser`` on the 562 set gives val L2 1.2695 m with the AVX-512 kernels an AVX-512 CPU picks,
-1.2431 m with AVX2 -- the figure an AVX2-only machine gave; docs/results.md, session 17).
+1.2431 m with AVX2, the figure of an AVX2-only machine; docs/results.md).
 """
 
 from __future__ import annotations

@@ -32,7 +32,8 @@ class DataConfig:
     bins, as E2E Parking). Every ``frame_stride``-th frame of an episode's valid slice is a sample;
     ``horizon`` = Q future waypoints (5 Hz -> 6 s). Target noise is uniform, half-widths given.
 
-    Closed-loop options (off by default = the behaviour every checkpoint before them was trained with):
+    Closed-loop options (off by default, the paper's sample building; a stored config without them loads
+    with them off):
 
     * ``standstill_samples`` K: 0 — waypoints past the valid slice's end are padding (``valid`` False).
       K > 0 — they are valid copies of the final pose with motion 0 (the paper's ``min(j + b, N_i)``
@@ -57,7 +58,7 @@ class DataConfig:
       :data:`parksim.vehicle.MOTION_THRESHOLD`) is shown speed 0 with probability p, its gear and label
       kept. In the expert's episodes a car stands only at a cusp or in the goal -- 98 % of its standing
       frames away from the goal turn around next -- so a planner fed its speed learns "stopped, so turn
-      back", and rocks wherever the follower stops it short (docs/results.md, session 19); this shows it
+      back", and rocks wherever the follower stops it short (docs/results.md); this shows it
       standing states that drive on. Inputs only; the cache is shared.
     """
 
@@ -121,7 +122,7 @@ class DataConfig:
                                               "depth_max", "depth_step", "frame_stride")} | {
             "cameras": list(self.cameras)} | ({"standstill_samples": self.standstill_samples}
                                               if self.standstill_samples else {}) | (
-            {"ego_inputs": True} if self.ego_inputs else {})  # off: the key (and cache) of before the options
+            {"ego_inputs": True} if self.ego_inputs else {})  # off: not in the key (the cache is shared)
 
 
 @dataclass(frozen=True)

@@ -98,20 +98,20 @@ CLOSED_LOOP_OPTIONS = {
     "loss": {"near_halflife": 10.0},
 }
 # closed_loop_exact: the near-goal noise everywhere. With the paper's +-0.3 m / +-2 deg the planner learns to
-# reach the slot it sees, not the target it is given (docs/results.md, "the target it is given")
+# reach the slot it sees, not the target it is given (docs/results.md)
 EXACT_TARGET_NOISE = {"target_noise_xy": CLOSED_LOOP_OPTIONS["data"]["goal_noise_xy"],
                       "target_noise_yaw": CLOSED_LOOP_OPTIONS["data"]["goal_noise_yaw"]}
 # closed_loop_mirror: closed_loop_exact with half the training samples reflected left-right (model.data.mirror):
-# every planner before it parked only into the row on the car's right (docs/results.md, "row 2")
+# a planner trained without it parks only into the row on the car's right (docs/results.md)
 MIRROR_PROB = 0.5
 # closed_loop_reflect: closed_loop_exact planning every left target as its reflection (DataConfig.reflect_left):
-# planners park into the row on the car's right only, mirror augmentation or not (docs/results.md, session 10)
+# planners park into the row on the car's right only, mirror augmentation or not (docs/results.md)
 # closed_loop_goal: closed_loop_reflect with the trajectory tokens in the target's frame (ModelConfig.output_frame):
-# the planner's plans end 0.2-0.3 m and ~2 deg off the target it is given (docs/results.md, session 14)
+# the plans of a planner with base_link tokens end off the target it is given (docs/results.md)
 # closed_loop_blend: closed_loop_reflect with waypoint i's tokens in a frame (i + 1) / Q of the way from the car
-# to the target: the target frame's end without its coarse near waypoints (docs/results.md, session 15)
+# to the target: the target frame's end without its coarse near waypoints (docs/results.md)
 # closed_loop_speeddrop: closed_loop_reflect with moving samples shown standing (DataConfig.speed_dropout): in the
-# expert's episodes a car standing away from the goal turns around next (docs/results.md, session 19)
+# expert's episodes a car standing away from the goal turns around next (docs/results.md)
 SPEED_DROPOUT = 0.3
 VARIANTS = MODELS + tuple(ABLATION_SETS) + ("closed_loop", "closed_loop_nopause", "closed_loop_exact",
                                             "closed_loop_mirror", "closed_loop_reflect", "closed_loop_goal",

@@ -5,7 +5,7 @@
                   [--threads T] [--seed S] [--quiet]
 
 NAME is ``PRESET[/VARIANT]`` (``model.configs``: presets paper, cpu, tiny; variants sunnyparking,
-parking_e2e, transfuser, set1..set8) or a ``config.json`` written by an earlier run. On the CPU the command
+parking_e2e, transfuser, set1..set8) or a ``config.json`` a run wrote. On the CPU the command
 runs DDP over ``--procs`` local processes of ``--threads`` threads (default: one single-threaded process
 per core, up to 8 and at least 2 samples per process), which uses a small or shared machine best. Under
 ``torchrun --nproc_per_node=N -m parksim.cli train ...`` (GPUs, or several machines) torchrun's processes

@@ -138,7 +138,7 @@ def compute_losses(out: dict, batch: dict, cfg: ExperimentConfig) -> tuple[torch
                                                             out.get("token_waypoints", batch["waypoints"]), valid, cfg)
     else:
         nw = near_weights(valid.shape[1], w.near_halflife, valid.device)
-        if nw is None:  # the plain mean, summed exactly as before the option
+        if nw is None:  # halflife 0: the plain masked mean, no weights multiplied in
             m = valid.float()[..., None]
             l1 = ((out["xy"] - batch["waypoints"][..., :2]).abs() * m).sum() / (2 * m.sum()).clamp(min=1.0)
         else:
