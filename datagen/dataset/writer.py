@@ -218,7 +218,7 @@ class EpisodeWriter:
             self._failure.remove()
 
     def abort(self) -> None:
-        """Drop the partial file (closing the SDK's writer, whose errors no longer matter)."""
+        """Drop the partial file (closing the SDK's writer; its errors are moot, the file goes)."""
         if self._writer is not None:
             try:
                 self._writer.close()

@@ -8,8 +8,8 @@ flight (``ray.wait``). ``address``: ``"local"`` starts a private local instance 
 this machine's cores, no dashboard); anything else (``"auto"``, ``"ray://host:10001"``, ``host:6379``)
 is passed to ``ray.init``. Usage statistics are off (``RAY_USAGE_STATS_ENABLED=0``).
 
-The work unit is whatever the caller submits (``generate``'s phases, ``closed-loop``'s tasks; a future
-``dagger``'s rollouts and labelling go through the same call). Input files that workers must read
+The work unit is whatever the caller submits (``generate``'s phases, ``closed-loop``'s tasks,
+``dagger``'s collection rollouts and probes). Input files that workers must read
 but that need not live on shared storage (a model checkpoint) travel through the object store:
 ``files=[path]`` puts each file's bytes once (``ray.put``); on a worker, a positional argument equal to
 that path is replaced by a local copy named by the content's SHA-256 under the node's temporary

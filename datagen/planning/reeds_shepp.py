@@ -10,7 +10,7 @@ Why our own implementation (measured by ``bench/bench_planning.py --rs``, one co
   up to 44 candidates, the formulas of Reeds & Shepp 1990 as corrected in OMPL's
   ``ReedsSheppStateSpace.cpp``) in ~2-4 us. The planner ranks those by *its own* cost (reverse
   and gear-switch penalties, the drivers' preferences) and collision-checks several of them, so a
-  blocked shortest word no longer ends an analytic expansion. Its shortest length agrees with
+  blocked shortest word does not end an analytic expansion. Its shortest length agrees with
   OMPL's distance to 1e-9 (``tests/test_planner_reeds_shepp.py``).
 
 Conventions: poses are ``(x, y, yaw)`` [m, m, rad]; a word is 5 segment types

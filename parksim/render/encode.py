@@ -23,8 +23,8 @@ def _mm_kernel(d: np.ndarray, scale: np.float32, out: np.ndarray) -> None:  # pr
 
 def depth_to_mm(depth: np.ndarray) -> np.ndarray:
     """(H, W) float z-depth [m] -> uint16 millimetres (little-endian), ``rint(float32(depth) * 1000)``;
-    non-finite, <= 0 or > 65.535 m -> 0 (no return). One compiled pass (the numpy expression it
-    replaced is the reference in ``tests/test_render_encode_fast.py``)."""
+    non-finite, <= 0 or > 65.535 m -> 0 (no return). One compiled pass (the equivalent numpy
+    expression is the reference in ``tests/test_render_encode_fast.py``)."""
     d = np.asarray(depth, dtype=np.float32)
     if d.ndim != 2:
         raise ValueError(f"depth must be (H, W), not {d.shape}")
