@@ -15,7 +15,7 @@ weights: decoding always runs all Q steps); with checkpoints, their planners are
 
     python bench/bench_closed_loop.py --grid [--config cpu] [--tasks 8] [--max-time 10] [--batches 1,4,8]
 
-``--grid``: the throughput of ``run_closed_loop`` (issue 12) for a fresh SunnyParking of ``--config`` saved
+``--grid``: the throughput of ``run_closed_loop`` for a fresh SunnyParking of ``--config`` saved
 as a checkpoint (or the first ``--checkpoint``, a path or a shipped planner's name), on one core with one
 torch thread: ``--tasks`` tasks (slots 0, 5, 10, 15, ... at spawn 16,
 seed 100) with ``max_time = --max-time`` at each ``--batches`` value, in this one process. Printed per batch:

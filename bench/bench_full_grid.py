@@ -1,4 +1,4 @@
-"""The full closed-loop grid, timed as a user runs it (issue 12's throughput goal, measured, not projected).
+"""The full closed-loop grid, timed as a user runs it (against its 30-minute goal, measured, not projected).
 
     python bench/bench_full_grid.py [--checkpoint sunnyparking-cpu] [--slots all] [--spawns 0-32] [--seeds 100]
                                     [--workers 2] [--batch 16] [--json OUT.json] [-- EXTRA CLOSED-LOOP FLAGS]

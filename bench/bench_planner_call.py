@@ -8,8 +8,8 @@ planner's size), the perception (``encode``: image encoder, lift-splat, BEV enco
 sample by sample, as :meth:`model.nets.yukui.YukuiPlanner.predict` does), the autoregressive decoder (30 steps,
 batched row-wise) and the motion branch, and the whole ``Planner.predict_frames`` call.
 
-Baseline in the same process: the decoder with the memory's keys and values left as strided views (the layout
-before 2026-12-22, session 12) against the contiguous cache :meth:`model.nets.layers.Decoder.start` keeps now;
+Baseline in the same process: the decoder with the memory's keys and values left as strided views against the
+contiguous cache :meth:`model.nets.layers.Decoder.start` keeps;
 both give the same numbers bit for bit (checked here), the ratio is printed. Best of ``--repeats``
 interleaved runs. The machine yardstick (a fixed pure-Python loop, before and after) puts the figures on
 another machine's scale.
@@ -29,7 +29,7 @@ import model.nets.layers as layers
 from model.predict import Planner, to_device
 
 
-def _strided_start(self, memory, rowwise=False):  # the layout before: the keys / values as strided views
+def _strided_start(self, memory, rowwise=False):  # the baseline layout: the keys / values as strided views
     return [{"mem": layer.ca.keys_values(memory, rowwise)} for layer in self.layers]
 
 

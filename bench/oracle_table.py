@@ -7,7 +7,7 @@ Runs ``--checkpoint oracle`` (the expert's future in the model's output format, 
 loop; :mod:`model.closed_loop.oracle`) unperturbed and with each perturbation alone -- a sideways
 offset of the whole path (0.15 / 0.3 / 0.5 m), independent noise per waypoint redrawn every tick
 (0.1 / 0.2 / 0.5 m), a shortened horizon (10 / 5 waypoints) -- plus the combined
-``offset=0.15,noise=0.1`` of issue 12, on the same tasks (slots x spawns x seeds), in this process on
+``offset=0.15,noise=0.1``, on the same tasks (slots x spawns x seeds), in this process on
 one thread, without the expert's comparison run. Prints a markdown table: per row the target success,
 collision and timeout rates (timeout: every end by the time limit or standing still that is not a
 success, i.e. timeout + target_fail + non_target_success), other ends (outbound, planner_failure),
@@ -68,7 +68,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="100")
     ap.add_argument("--follower", default="default", help="the follower preset (default: default)")
     ap.add_argument("--rows", default=";".join(ROWS),
-                    help="';'-separated oracle specs (default: the table of issue 12)")
+                    help="';'-separated oracle specs (default: the unperturbed oracle, each perturbation alone, "
+                         "the combined one and memoryless=1)")
     ap.add_argument("--out", help="also write the markdown here")
     ap.add_argument("--json", help="write every task's result here")
     a = ap.parse_args(argv)

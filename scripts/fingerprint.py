@@ -19,7 +19,7 @@ Sections: ``gen`` (generate with and without rendering), ``train`` (train tiny +
 ``--train-repeats 2`` trains twice and checks the two runs agree bit for bit), ``closed``
 (closed loop with the expert and with the tiny checkpoint; needs ``train``'s checkpoint, which is
 trained silently when ``train`` is not requested), ``grid`` (expert-grid on a few slots).
-Only needs the `parksim` CLI, so it runs unchanged before and after the restructuring.
+Only needs the `parksim` CLI, so it runs unchanged before and after a restructuring.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Every frame of an episode's valid slice where the car stands (timeline ``motion`
 stands (within ``R`` metres of the goal's rear-axle position, or elsewhere) and by what the car does next: it
 ``turns`` (the next motion is the other way from the last one), ``continues`` (the same way), ``stays`` (no
 motion follows inside the slice) or it is the episode's ``start`` (no motion before). A planner fed its speed
-learns from these frames what standing means (docs/results.md, session 19). Reads episodes through the schema's
+learns from these frames what standing means (docs/results.md). Reads episodes through the schema's
 reader only; prints one line per class and the share of standing frames away from the goal that turn.
 
 Then the **wait** of the same frames away from the goal (between shots): how many of the frame's target

@@ -5,8 +5,8 @@ One line per policy tick (5 Hz): time [s]; the rear axle in the goal's frame (``
 ``lat`` across it [m], heading error [deg]); speed [m/s] and gear; the tick's plan: the direction of its first
 moving waypoint (+1 forward, -1 reverse; ``*`` where it differs from the last tick's), how many of its
 waypoints go forward and backward, and where its last waypoint lies in the goal's frame. The closing line is
-the drive's outcome. What earlier sessions read to find the rocking in front of the slot (docs/results.md,
-sessions 12 and 19). CHECKPOINT is a checkpoint file or a shipped planner's name (``sunnyparking-cpu``).
+the drive's outcome. It shows a planner rocking in front of the slot tick by tick (docs/results.md).
+CHECKPOINT is a checkpoint file or a shipped planner's name (``sunnyparking-cpu``).
 """
 
 from __future__ import annotations
