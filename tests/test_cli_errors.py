@@ -1,7 +1,7 @@
 """Bad input on the command line: one line ``parksim: error: ...``, exit status 2, nothing written.
 
-Every case of issue 15 (a plain file used as a folder, unwritable places, bad numbers, binary and
-truncated files) and the exit-status contract of ``parksim plan`` (1: no path, 2: bad input).
+The cases: a plain file used as a folder, unwritable places, bad numbers, binary and truncated files;
+and the exit-status contract of ``parksim plan`` (1: no path, 2: bad input).
 """
 
 from __future__ import annotations

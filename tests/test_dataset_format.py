@@ -313,7 +313,7 @@ def test_an_independent_reader_finds_no_error_and_no_warning(episode, small, sce
     for r in res:
         assert r["errors"] == [] and r["warnings"] == [], r
         assert r["messages"] > 0
-    # the lint can fail: a flipped byte in a chunk, and the old log times from 0
+    # the lint can fail: a flipped byte in a chunk, and schema 1's log times from 0
     data = bytearray(episode.read_bytes())
     data[len(data) // 3] ^= 0xFF
     (tmp_path / "flipped.mcap").write_bytes(bytes(data))

@@ -55,11 +55,9 @@ def test_episode_parks_and_records_everything(episode):
     assert np.allclose(step, np.abs(r.state[:-1, 3] + r.state[1:, 3]) / 2 * CFG.physics_dt, atol=2e-3)
 
 
-# sha256 of the arrays of run_episode(Task("5", 8, 0), "steady", 0). First computed with the code before
-# the rollout loop and the phase machine (commit e435ed2) to prove the port drives the very same episode;
-# renewed for the re-tuned drivers and braking curve of issue 13, again checked equal to that change
-# driven by the old loop (branch `drivers`, d9debc1) on four tasks. Renewed again (computed with the new code,
-# branch `drivers2`) for the faster `steady` profile and its straight roll-in (`approach`, here backwards) of issue 13.
+# sha256 of the arrays of run_episode(Task("5", 8, 0), "steady", 0): the `steady` profile's episode, its straight
+# roll-in (`approach`) here backwards (computed at commit a391939). A change to the drivers, the controller, the
+# rollout loop or the physics that moves this episode by one bit changes them.
 GOLDEN = {
     "t": "93694aaaac8feaa2add8cc185dc990ecc3887ff88943225731f3f7027c12e6da",
     "state": "36bcb74ca4fcb0d7ce77a4315c751c74c4fe37045146e2d49f756a526b181ffd",

@@ -1,5 +1,5 @@
 """The shared ego geometry (parksim.footprint), the angle wrap and the top-down view (parksim.topdown):
-property tests and the equality with the formulas they replaced."""
+property tests and the equality with the plain formulas."""
 
 import math
 
@@ -62,7 +62,7 @@ def test_arrays_give_the_scalar_values_bit_for_bit(poses):
     cx, cy = body_centre(p[:, 0], p[:, 1], p[:, 2], V.center_offset)
     for i, (x, y, yaw) in enumerate(poses):
         assert (cx[i], cy[i]) == body_centre(x, y, yaw, V.center_offset)
-        # the formula every replaced copy wrote out
+        # the plain formula: the rear axle moved by the offset along the heading
         assert cx[i] == x + V.center_offset * math.cos(yaw) and cy[i] == y + V.center_offset * math.sin(yaw)
     fa = footprint_corners(p[:, 0], p[:, 1], p[:, 2], V.length, V.width, V.center_offset)
     old = box_corners(p[:, 0] + V.center_offset * np.cos(p[:, 2]), p[:, 1] + V.center_offset * np.sin(p[:, 2]),

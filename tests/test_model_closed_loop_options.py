@@ -1,4 +1,4 @@
-"""The closed-loop options (issue 14): standstill samples, ego speed and gear inputs, the near-weighted loss
+"""The closed-loop options: standstill samples, ego speed and gear inputs, the near-weighted loss
 and the near-goal target noise — each off by default (the paper-faithful configuration), all on in the
 ``closed_loop`` variant."""
 
@@ -70,7 +70,7 @@ def test_old_config_dicts_without_the_new_fields_load_as_before():
             for k in keys:
                 del d[sec][k]
         assert ExperimentConfig.from_dict(d) == get_config(name)
-    # the preprocessing cache key of the default config is the one from before the options
+    # the default config's preprocessing cache key holds none of the options
     assert set(DataConfig().cache_dict()) == {"image_width", "image_height", "feature_stride", "depth_min",
                                               "depth_max", "depth_step", "frame_stride", "cameras"}
     assert DataConfig().cache_dict() != replace(DataConfig(), ego_inputs=True).cache_dict()
@@ -339,7 +339,7 @@ def test_noise_near_the_goal_is_the_small_one_and_far_from_it_the_paper_one(x, y
         assert math.hypot(out[0] - x, out[1] - y) < sim.success_pos_tol and dyaw < sim.success_yaw_tol
     else:
         assert noise_widths(t, *args) == (d.target_noise_xy, d.target_noise_yaw)
-    # off (radius 0): the same draw as before the option
+    # off (radius 0): the same draw as the plain target noise
     np.testing.assert_array_equal(noisy_target(t, np.random.default_rng(seed), d.target_noise_xy, d.target_noise_yaw),
                                   noisy_target(t, np.random.default_rng(seed), *args[:2], 0.0, 0.0, 0.0))
 

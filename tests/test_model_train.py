@@ -1,4 +1,4 @@
-"""Training, checkpoints, resume, the Planner and the `train` command (model.training.train, predict, cli_train)."""
+"""Training, checkpoints, resume, the Planner and the `train` command (model.training.train, predict, model.training.cli)."""
 
 import csv
 import math

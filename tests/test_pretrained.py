@@ -1,5 +1,5 @@
 """The pretrained SunnyParking that ships with the package: loadable by name, small, and its model card's
-figures are the ones `parksim evaluate` and `parksim closed-loop` give on the card's check set now."""
+figures are the ones `parksim evaluate` and `parksim closed-loop` give on the card's check set."""
 
 import json
 import math

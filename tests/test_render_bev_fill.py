@@ -14,7 +14,7 @@ from parksim.tasks import Task, make_scene
 
 
 def fill_reference(img: np.ndarray, polys_pix: np.ndarray, value: int) -> None:
-    """The numpy version the raster was first written with (cell centre inside a convex polygon)."""
+    """The reference: a plain numpy raster (cell centre inside a convex polygon)."""
     n_rows, n_cols = img.shape
     lo = np.maximum(np.floor(polys_pix.min(1)).astype(int), 0)
     hi = np.minimum(np.ceil(polys_pix.max(1)).astype(int), (n_cols - 1, n_rows - 1))

@@ -36,7 +36,7 @@ def test_depth_to_mm_equals_the_numpy_expression_bit_for_bit():
     out = depth_to_mm(x)
     assert out.dtype == np.dtype("<u2") and out.shape == x.shape
     assert np.array_equal(out, depth_to_mm_reference(x))
-    f64 = rng.uniform(0, 70, (30, 40))  # float64 input is rounded to float32 first, as before
+    f64 = rng.uniform(0, 70, (30, 40))  # float64 input is rounded to float32 first, as in the reference
     assert np.array_equal(depth_to_mm(f64), depth_to_mm_reference(f64))
     view = x[:300, 100:300]  # not contiguous
     assert np.array_equal(depth_to_mm(view), depth_to_mm_reference(view))
