@@ -1,16 +1,21 @@
 """Ship a trained planner as a pretrained one: its slim file and its model card, in ``model/pretrained/``.
 
     python scripts/model_card.py --name sunnyparking-cpu --checkpoint RUN/checkpoint_final.pt \\
-        --commands commands.json [--open-loop EVAL.json] [--closed-loop CL.json ...]
+        --commands commands.json [--summary TEXT]
+    python scripts/model_card.py --name sunnyparking-cpu --refresh      # the card again from results/
+
 
 * ``NAME.pt``: ``parksim export-planner`` of the checkpoint (the same weights, no optimiser state), with the
   commands and the code version as its provenance.
 * the **check**: a small dataset that anyone regenerates in a minute (``parksim generate --tasks 2 --seed
   CHECK_SEED``), ``parksim evaluate --split all`` of the shipped file on it, and one closed-loop task; their
   figures go in the card, and ``tests/test_pretrained.py`` runs the same commands and compares.
-* ``NAME.json`` (the figures) and ``NAME.md`` (for people), made from the commands file (``data``, ``train``,
-  ``dagger``, ... each a command line, plus ``code_version``), ``parksim evaluate --json`` of the full test
-  split (``--open-loop``) and ``parksim closed-loop --json`` outputs (``--closed-loop``, one per evaluation).
+* ``NAME.json`` (the figures) and ``NAME.md`` (for people, under a page): what the planner is, how it was made
+  (the commands file: ``data``, ``train``, ``dagger``, ... each a command line with the code version it ran
+  at, plus ``code_version``), and what it scores -- read from the result files under ``results/``
+  (``scripts/record_result.py``): ``results/closed_loop/NAME_{default,basic}_{heldout,train}.json`` and
+  ``results/open_loop/NAME_test.json``, the same files ``docs/results.md`` is made from. ``--refresh``
+  rewrites the card from the shipped ``NAME.json`` and those files, the weights untouched.
 
 The figures are never typed in: they are what the commands printed.
 """
@@ -19,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import tempfile
@@ -26,6 +32,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT_DIR = ROOT / "model" / "pretrained"
+RESULTS = ROOT / "results"
 CHECK_SEED = 20261216
 CHECK_TASK = {"slot": "H0", "spawn": 0, "seed": 100}  # a task it parks
 # the open-loop figures the card keeps (those of `parksim evaluate --json`)
@@ -48,7 +55,7 @@ def parksim(*args: str) -> str:
 
 def check_commands(name: str, data: str, task: dict | None = None, follower: tuple = ()) -> dict:
     """The check's command lines (argument lists) for the shipped planner ``name`` on the dataset ``data``:
-    the closed-loop ``task`` (default ``CHECK_TASK``) with the ``follower`` flags (e.g. ``("--guard",)``)."""
+    the closed-loop ``task`` (default ``CHECK_TASK``) with the ``follower`` flags (e.g. ``("--follower", "basic")``)."""
     t = task or CHECK_TASK
     return {"generate": ["generate", "--tasks", "2", "--seed", str(CHECK_SEED), "--out", data, "--quiet"],
             "evaluate": ["evaluate", "--checkpoint", name, "--data", data, "--split", "all", "--json", "--quiet",
@@ -79,61 +86,108 @@ def _num(x, nd=3) -> str:
     return "/" if x is None else f"{x:.{nd}f}"
 
 
+def _code(line: str) -> str:
+    """A command line of the commands file as the card shows it: the command and the code version it ran at."""
+    cmd, _, note = line.partition("  (")
+    m = re.search(r"\bcode ([0-9a-f]{7,40})", note)
+    return f"`{cmd.strip()}`" + (f" (code `{m.group(1)}`)" if m else "")
+
+
+def scores(name: str, results: Path = RESULTS) -> dict:
+    """What the card reports, from the result files: per follower (``default``, ``basic``) and slot set the
+    closed-loop summary with its command and commit, and the open-loop metrics of the test split."""
+    out: dict = {"closed_loop": [], "open_loop": None}
+    for follower in ("default", "basic"):
+        for slots in ("heldout", "train"):
+            f = results / "closed_loop" / f"{name}_{follower}_{slots}.json"
+            if f.is_file():
+                r = json.loads(f.read_text())
+                s = r["output"]["summary"][slots]
+                ok = round(s["target_success_rate"] * s["tasks"])
+                lo, hi = wilson(ok, s["tasks"])
+                out["closed_loop"].append({"follower": follower, "slots": slots, "command": r["command"],
+                                           "commit": r["commit"], "ci95": [lo, hi],
+                                           **{k: s.get(k) for k in CLOSED_LOOP_KEYS}})
+    f = results / "open_loop" / f"{name}_test.json"
+    if f.is_file():
+        r = json.loads(f.read_text())
+        out["open_loop"] = {"command": r["command"], "commit": r["commit"],
+                            **{k: r["output"].get(k) for k in OPEN_LOOP_KEYS}}
+    return out
+
+
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """The 95 % Wilson interval of ``k`` successes in ``n`` (scipy)."""
+    from scipy.stats import binomtest
+
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
 def markdown(card: dict) -> str:
-    """The human-readable card."""
-    lines = [f"# Model card: `{card['name']}`", "",
-             f"{card['summary']}", "",
-             f"* config: `{card['config']}` ({card['parameters']:,} parameters, {card['file_mb']:.1f} MB file)",
-             f"* code version: `{card['code_version']}`",
-             f"* follower: `{' '.join(card.get('follower') or []) or 'the default follower (no flags)'}`", "",
-             "## How it was made", ""]
-    for k, v in card["commands"].items():
-        if k != "code_version":
-            lines.append(f"* {k}: `{v}`")
-    ol = card.get("open_loop")
+    """The human-readable card (under a page)."""
+    sc = card.get("scores") or {}
+    lines = [f"# Model card: `{card['name']}`", "", card["summary"], "",
+             f"`{card['config']}`, {card['parameters']:,} parameters, a {card['file_mb']:.1f} MB file; code version "
+             f"`{card['code_version']}`. Loaded by name: `--checkpoint {card['name']}`.", "",
+             "## What it scores", "",
+             "Closed loop in ParkSim (E2E Parking's metrics; 95 % Wilson interval of the target success rate), the "
+             "planner through the `default` follower and alone (`basic`: planner -> path -> tracker); every figure "
+             "and the follower ablation on [docs/results.md](../../docs/results.md).", "",
+             "| follower | slots | tasks | TSR | 95 % CI | CR | TR | APE m | AOE deg | APT s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in sc.get("closed_loop", []):
+        lines.append(f"| {r['follower']} | {r['slots']} | {r['tasks']} | {_pct(r['target_success_rate'])} | "
+                     f"{100 * r['ci95'][0]:.1f}-{100 * r['ci95'][1]:.1f} % | {_pct(r['collision_rate'])} | "
+                     f"{_pct(r['timeout_rate'])} | {_num(r['avg_position_error_m'])} | "
+                     f"{_num(r['avg_orientation_error_deg'], 2)} | {_num(r['avg_parking_time_s'], 1)} |")
+    cmds = sorted({(r["command"].replace(f"--slots {r['slots']}", "--slots S").replace(" --follower basic", ""),
+                    r["commit"][:7]) for r in sc.get("closed_loop", [])})
+    lines += ["", *(f"Rows: `{c}` (S: heldout or train; `--follower basic` for the basic rows), commit `{h}`."
+                    for c, h in cmds)]
+    ol = sc.get("open_loop")
     if ol:
-        lines += ["", f"## Open loop (`{ol['command']}`)", "",
-                  "| " + " | ".join(OPEN_LOOP_KEYS) + " |", "|" + "---:|" * len(OPEN_LOOP_KEYS),
-                  "| " + " | ".join(_num(ol["metrics"].get(k)) if k != "samples" else str(ol["metrics"].get(k))
-                                    for k in OPEN_LOOP_KEYS) + " |"]
-    for cl in card.get("closed_loop", []):
-        lines += ["", f"## Closed loop (`{cl['command']}`)", "",
-                  "| slots | tasks | TSR | CR | TR | OR | APE m | AOE deg | APT s | AIT ms | shifts | expert shifts |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-        for slots, s in cl["summary"].items():
-            lines.append(f"| {slots} | {s['tasks']} | {_pct(s['target_success_rate'])} | {_pct(s['collision_rate'])} | "
-                         f"{_pct(s['timeout_rate'])} | {_pct(s['outbound_rate'])} | {_num(s['avg_position_error_m'])} | "
-                         f"{_num(s['avg_orientation_error_deg'], 2)} | {_num(s['avg_parking_time_s'], 1)} | "
-                         f"{_num(s['avg_inference_time_ms'], 1)} | {_num(s['gear_shifts_mean'], 2)} | "
-                         f"{_num(s.get('expert_gear_shifts_mean'), 2)} |")
+        lines += ["", "Open loop on the test split (`" + ol["command"] + f"`, commit `{ol['commit'][:7]}`): "
+                  + ", ".join(f"{k} {_num(ol.get(k), 3) if k != 'samples' else ol.get(k)}" for k in OPEN_LOOP_KEYS)
+                  + "."]
+    lines += ["", "## How it was made", "",
+              "Each command ran at the code version it names (`git checkout` it to rerun the line as it ran).", ""]
+    lines += [f"{i}. {k}: {_code(v)}" for i, (k, v) in enumerate(
+        ((k, v) for k, v in card["commands"].items() if k != "code_version"), 1)]
     ck = card["check"]
-    lines += ["", "## Check (run by `tests/test_pretrained.py`)", "",
+    lines += ["", "## Check (`tests/test_pretrained.py` runs it)", "",
               "```", *("parksim " + " ".join(c) for c in ck["commands"].values()), "```", "",
-              "open loop on the check set: " + ", ".join(f"{k} {_num(v, 4) if k != 'samples' else v}"
-                                                       for k, v in ck["open_loop"].items()),
-              "", "closed-loop task: " + ", ".join(f"{k} {v}" for k, v in ck["closed_loop_task"].items()), ""]
-    if card.get("notes"):
-        lines += ["## Notes", "", card["notes"], ""]
+              "Open loop on the check set: " + ", ".join(f"{k} {_num(v, 4) if k != 'samples' else v}"
+                                                       for k, v in ck["open_loop"].items()) + ".",
+              "Closed-loop task: " + ", ".join(f"{k} {v}" for k, v in ck["closed_loop_task"].items()) + ".", ""]
     return "\n".join(lines)
+
+
+def write_card(card: dict) -> None:
+    name = card["name"]
+    (OUT_DIR / f"{name}.json").write_text(json.dumps(card, indent=1) + "\n")
+    (OUT_DIR / f"{name}.md").write_text(markdown(card))
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--name", required=True)
-    ap.add_argument("--checkpoint", required=True)
-    ap.add_argument("--commands", required=True, help="JSON object: data, train, dagger, ... command lines, "
-                                                      "code_version")
-    ap.add_argument("--open-loop", help="`parksim evaluate --json` output of the test split")
-    ap.add_argument("--open-loop-command", default="")
-    ap.add_argument("--closed-loop", nargs="*", default=[], help="`parksim closed-loop --json` outputs")
-    ap.add_argument("--closed-loop-command", nargs="*", default=[])
+    ap.add_argument("--refresh", action="store_true", help="rewrite the card from the shipped NAME.json and the "
+                                                           "result files (the weights untouched)")
+    ap.add_argument("--checkpoint", help="the checkpoint to ship (not with --refresh)")
+    ap.add_argument("--commands", help="JSON object: data, train, dagger, ... command lines, code_version")
     ap.add_argument("--check-task", default="H0:0", help="the check's closed-loop task SLOT:SPAWN at seed 100 "
                                                           "(one the planner parks; default H0:0)")
-    ap.add_argument("--follower", default="", help="the follower flags the planner is meant to run with, e.g. "
-                                                   "'--guard' (used by the check and stated in the card)")
-    ap.add_argument("--summary", default="")
-    ap.add_argument("--notes", default="")
+    ap.add_argument("--summary", default="", help="what the planner is, in a sentence or two")
     args = ap.parse_args()
+    if args.refresh:
+        card = json.loads((OUT_DIR / f"{args.name}.json").read_text())
+        card["scores"] = scores(args.name)
+        write_card(card)
+        print(f"-> {args.name}.json, {args.name}.md")
+        return 0
+    if not (args.checkpoint and args.commands):
+        ap.error("--checkpoint and --commands are needed to ship a planner (or --refresh)")
 
     import torch
 
@@ -147,24 +201,12 @@ def main() -> int:
             "parameters": int(sum(v.numel() for v in ck["model"].values())),
             "file_mb": dst.stat().st_size / 1e6, "training": {k: ck.get(k) for k in ("step", "epoch", "elapsed_s")},
             "commands": commands}
-    if args.open_loop:
-        ev = json.loads(Path(args.open_loop).read_text())
-        card["open_loop"] = {"command": args.open_loop_command, "metrics": {k: ev.get(k) for k in OPEN_LOOP_KEYS}}
-    card["closed_loop"] = []
-    for i, f in enumerate(args.closed_loop):
-        cl = json.loads(Path(f).read_text())
-        cmd = args.closed_loop_command[i] if i < len(args.closed_loop_command) else ""
-        card["closed_loop"].append({"command": cmd, "summary": {
-            k: {m: v.get(m) for m in CLOSED_LOOP_KEYS} for k, v in cl["summary"].items()}})
     slot, _, spawn = args.check_task.partition(":")
     task = {"slot": slot, "spawn": int(spawn or 0), "seed": 100}
-    follower = tuple(args.follower.split())
-    card["follower"] = list(follower)
-    check = run_check(args.name, task, follower)
-    card["check"] = {"commands": check_commands(args.name, "CHECK_DIR", task, follower), **check}
-    card["notes"] = args.notes
-    (OUT_DIR / f"{args.name}.json").write_text(json.dumps(card, indent=1) + "\n")
-    (OUT_DIR / f"{args.name}.md").write_text(markdown(card))
+    check = run_check(args.name, task)
+    card["check"] = {"commands": check_commands(args.name, "CHECK_DIR", task), **check}
+    card["scores"] = scores(args.name)
+    write_card(card)
     print(f"-> {dst} ({card['file_mb']:.1f} MB), {args.name}.json, {args.name}.md")
     return 0
 

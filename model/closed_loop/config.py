@@ -29,7 +29,7 @@ class ClosedLoopConfig:
       ``compare_expert``: also drive the expert on each model task;
     * execution: ``video_dir``: write a replay of each failed task there; ``device``: torch device of the
       planner; ``batch``: a trained planner's tasks driven at once by one process, in lockstep with one
-      batched planner call per tick (:mod:`model.closed_loop.batch`; 1: one task at a time; the expert
+      batched planner call per tick (:mod:`model.closed_loop.batch`; default 16, as `--batch`; 1: one task at a time; the expert
       and the oracle always drive one at a time) -- the results do not depend on it."""
 
     follower: FollowerConfig = FollowerConfig()
@@ -44,7 +44,7 @@ class ClosedLoopConfig:
     compare_expert: bool = True
     video_dir: str | None = None
     device: str = "cpu"
-    batch: int = 1
+    batch: int = 16
 
     def __post_init__(self) -> None:
         if not isinstance(self.follower, FollowerConfig):
