@@ -56,7 +56,8 @@ def register(subparsers) -> None:
         "closed-loop",
         help="drive a trained planner (or the expert) in the simulator and report E2E Parking's closed-loop metrics",
         description="For each task, at 5 Hz: render the four cameras, run the planner through the training input "
-        "builder, follow its first direction segment with the expert's tracking controller at the physics rate; "
+        "builder, hand its plan to the follower (--follower: plan rules, the path, segment rules, the depth-camera "
+        "guard, the tracker at the physics rate); "
         "end on success (stopped, < 0.25 m, < 2.5 deg), collision, leaving the area, or the time limit. Reports "
         "target success / fail, non-target success, collision, outbound and timeout rates, position and "
         "orientation error, parking and inference time, and gear shifts against the expert on the same tasks.",
@@ -162,11 +163,11 @@ FOLLOWER_PRESETS = ("default", "basic", "expert", "dagger")  # model.closed_loop
 def add_follower_args(p: argparse.ArgumentParser, default: str = "default") -> None:
     """``--follower NAME|FILE`` and ``--follower-set KEY=VALUE ...`` (shared by ``closed-loop`` and ``dagger``;
     resolved by :func:`resolve_follower`)."""
+    what = {"default": "every layer on", "dagger": "every rule off, the path and the tracker alone"}[default]
     p.add_argument("--follower", default=default, metavar="NAME|FILE",
                    help=f"the follower between the planner and the car: a preset ({', '.join(FOLLOWER_PRESETS)}; "
-                        f"default {default}: " + ("every layer on" if default == "default" else "every rule off")
-                        + "; basic: the planner -> path -> tracker alone) or a .json / .toml file of settings "
-                          "(docs/model.md#the-follower)")
+                        f"{default} unless given: {what}; basic: the planner -> path -> tracker alone) or a .json / "
+                        ".toml file of settings (docs/model.md, section The follower)")
     p.add_argument("--follower-set", nargs="+", default=[], metavar="KEY=VALUE",
                    help="follower overrides, applied in order: a layer on / off (guard=off, goal_rest, unstick, "
                         "goal_hold, retrace), one setting (guard.margin=0.15, tracker.profile=precise, "

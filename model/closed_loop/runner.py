@@ -7,10 +7,11 @@ recording rate the planners were trained at):
    target slot pose in ``base_link`` (:func:`model.data.samples.target_in_ego`, as for training);
 2. call the planner through :meth:`model.predict.Planner.predict` -- the same input builder
    (:func:`model.data.features.inputs_from_frame`) the training samples went through;
-3. turn the predicted waypoints and motion states into a path to follow
-   (:mod:`model.closed_loop.control`: the first direction segment, stop-and-shift at a reversal);
-4. step :class:`parksim.sim.Simulator` at its physics rate (50 Hz) with the tracking controller
-   until the next policy tick.
+3. hand the plan to the follower (:mod:`model.closed_loop.follower`, its settings
+   ``ClosedLoopConfig.follower``): plan rules, the path to follow (:mod:`model.closed_loop.control`: the
+   current direction segment, stop-and-shift at a reversal), segment rules, the depth-camera guard;
+4. step :class:`parksim.sim.Simulator` at its physics rate (50 Hz) with the follower's tracker until the
+   next policy tick.
 
 The policy runs on the one rollout loop (:mod:`parksim.rollout`): :class:`PlannerDriver` is the rollout
 policy (the planner at each tick, :class:`Follow` -- the tracker -- at every physics step), the
@@ -27,9 +28,10 @@ inside it, heading within 10 deg of its axis either way), else **timeout**. The 
 (``--checkpoint expert``) can also end in **planner_failure**; a worker that crashed gives **crash**.
 Nothing is ever re-labelled.
 
-:func:`evaluate_task` is the per-task function (task -> :class:`TaskResult`; its ``to_dict()`` is the
-JSON form) that the process pool runs; each worker builds its own planner (cached) and renderer and
-uses one torch thread. The model's result also holds the expert's run of the same task (its gear
+:func:`model.closed_loop.task.evaluate_task` is the per-task function (task -> :class:`TaskResult`; its
+``to_dict()`` is the JSON form) that the process pool runs (:func:`run_closed_loop`; chunks of tasks in
+lockstep: :mod:`model.closed_loop.batch`); each worker builds its own planner (cached) and renderer and
+uses one torch thread; the settings are :class:`model.closed_loop.config.ClosedLoopConfig`. The model's result also holds the expert's run of the same task (its gear
 shifts are the comparison the report makes).
 """
 
