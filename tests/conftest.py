@@ -18,10 +18,16 @@ Long end-to-end tests carry ``@pytest.mark.slow`` (``pytest -m "not slow"`` skip
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
+import tempfile
 
 import pytest
+
+# the closed loop's caches (the expert's comparison runs) of a test session live in a fresh folder of their own,
+# inherited by the commands the tests run: no test reads a run kept by another session
+os.environ["PARKSIM_CACHE_DIR"] = tempfile.mkdtemp(prefix="parksim-test-cache-")
 
 PARKSIM = [sys.executable, "-c", "import sys; from parksim.cli import main; sys.exit(main())"]
 

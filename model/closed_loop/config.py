@@ -26,7 +26,9 @@ class ClosedLoopConfig:
       counts as driven (:class:`ExpertPolicy`); ``expert_plan_timeout``: each solve's wall-clock safety net
       (the solves are bounded by expansions); ``expert_max_replans``: the correction limit (the one re-plan
       rule's, :data:`datagen.driving.replan.DEFAULT_REPLAN`, as for the datagen episodes);
-      ``compare_expert``: also drive the expert on each model task;
+      ``compare_expert``: also drive the expert on each model task; ``expert_cache``: keep those runs on
+      disk by task, settings and code version and read them back (:mod:`model.closed_loop.expert_cache`;
+      a second planner evaluated on the same tasks does not drive the expert again);
     * execution: ``video_dir``: write a replay of each failed task there; ``device``: torch device of the
       planner; ``batch``: a trained planner's tasks driven at once by one process, in lockstep with one
       batched planner call per tick (:mod:`model.closed_loop.batch`; default 16, as `--batch`; 1: one task at a time; the expert
@@ -42,6 +44,7 @@ class ClosedLoopConfig:
     expert_plan_timeout: float = 120.0
     expert_max_replans: int = DEFAULT_REPLAN.max_replans
     compare_expert: bool = True
+    expert_cache: bool = True
     video_dir: str | None = None
     device: str = "cpu"
     batch: int = 16

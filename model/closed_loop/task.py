@@ -52,12 +52,25 @@ def _expert(scene: Scene, cfg: ClosedLoopConfig) -> ExpertPolicy:
 
 
 def _expert_run(scene: Scene, cfg: ClosedLoopConfig, seed: int) -> ExpertRun:
-    """The expert on the same task: the comparison row of a model's (or the oracle's) result."""
+    """The expert on the same task: the comparison row of a model's (or the oracle's) result; read back from
+    the cache when ``cfg.expert_cache`` has it (:mod:`model.closed_loop.expert_cache`), else driven (as
+    itself: :meth:`ClosedLoopConfig.expert_follower`) and kept."""
+    cache = key = None
+    if cfg.expert_cache:
+        from model.closed_loop.expert_cache import ExpertRunCache, run_key
+
+        cache, key = ExpertRunCache(), run_key((scene.task.slot, scene.task.spawn, seed), cfg)
+        kept = cache.get(key)
+        if kept is not None:
+            return kept
     try:
-        e = drive(scene, _expert(scene, cfg), cfg, seed)  # the expert drives as itself (drive.expert_follower)
-        return ExpertRun(e.outcome, e.gear_shifts, e.time_s, e.reason)
+        e = drive(scene, _expert(scene, cfg), cfg, seed)
+        run = ExpertRun(e.outcome, e.gear_shifts, e.time_s, e.reason)
     except ExpertPlanningFailed as err:
-        return ExpertRun("planner_failure", None, 0.0, str(err))
+        run = ExpertRun("planner_failure", None, 0.0, str(err))
+    if cache is not None:
+        cache.put(key, run)
+    return run
 
 
 def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> TaskResult:
