@@ -8,8 +8,10 @@ Runs ``parksim closed-loop --checkpoint C --slots S --spawns J --seeds SEED --wo
 included: the wall time a user waits) and prints its wall time in minutes against the 30-minute goal
 (the full grid: 32 slots x 33 spawns = 1,056 tasks on 2 cores), the tasks, the mean 5 Hz ticks a task and
 the seconds per tick and task, the outcome rates of each slot set, and a machine yardstick (a fixed
-pure-Python loop, timed before and after) with the wall time in yardsticks, so a figure from another
-machine can be put on this one's scale. The grid's wall time depends on the planner: its tasks end at a
+pure-Python loop, timed before and after) with the wall time in yardsticks and scaled to a 1.0 s yardstick,
+so a figure from another machine can be put on this one's scale; then the **floor**: the render and the
+planner call of the same ticks, as the run timed them (:func:`floor_parts`), over the workers, and the
+whole against it (the closed loop at the speed of its parts: whole / floor near 1). The grid's wall time depends on the planner: its tasks end at a
 park, a collision or 6 s standing, so a planner that parks sooner drives fewer ticks.
 
 ``bench/bench_closed_loop.py --grid`` projects the same figure from a few tasks; this runs it. The command
@@ -67,7 +69,22 @@ def main() -> None:
               f"CR {100 * s['collision_rate']:.1f} %, TR {100 * s['timeout_rate']:.1f} %, "
               f"TFR {100 * s['target_fail_rate']:.1f} %")
     print(f"wall time: {minutes:.1f} min ({'<=' if minutes <= GOAL_MIN else '>'} the {GOAL_MIN:g}-minute goal), "
-          f"{wall / y0:.0f} yardsticks; results in {out}")
+          f"{wall / y0:.0f} yardsticks, {minutes / y0:.1f} min scaled to a 1.0 s yardstick; results in {out}")
+    render_s, planner_s = floor_parts(tasks)
+    floor = (render_s + planner_s) / a.workers
+    print(f"floor (the render and the planner call of the same ticks, as timed in the run, over {a.workers} "
+          f"workers): {floor / 60:.1f} min -- render {render_s / a.workers / 60:.1f} min, planner "
+          f"{planner_s / a.workers / 60:.1f} min; whole / floor = {wall / max(floor, 1e-9):.2f} (target <= 1.3)")
+
+
+def floor_parts(tasks: list[dict]) -> tuple[float, float]:
+    """The seconds of rendering and of planner calls summed over the tasks of a ``closed-loop --json`` run:
+    each task's ticks x its mean render time, and its planner calls (a standing car's repeated frame reuses
+    the last prediction and calls nothing) x its mean share of the (batched) planner call."""
+    render = sum(t["policy_calls"] * t["render_ms_mean"] for t in tasks if t.get("render_ms_mean")) / 1000
+    planner = sum(t.get("planner_calls", t["policy_calls"]) * t["infer_ms_mean"] for t in tasks
+                  if t.get("infer_ms_mean")) / 1000
+    return render, planner
 
 
 if __name__ == "__main__":
