@@ -96,6 +96,9 @@ def _code(line: str) -> str:
 def scores(name: str, results: Path = RESULTS) -> dict:
     """What the card reports, from the result files: per follower (``default``, ``basic``) and slot set the
     closed-loop summary with its command and commit, and the open-loop metrics of the test split."""
+    sys.path.insert(0, str(ROOT))
+    from model.closed_loop.metrics import wilson
+
     out: dict = {"closed_loop": [], "open_loop": None}
     for follower in ("default", "basic"):
         for slots in ("heldout", "train"):
@@ -114,14 +117,6 @@ def scores(name: str, results: Path = RESULTS) -> dict:
         out["open_loop"] = {"command": r["command"], "commit": r["commit"],
                             **{k: r["output"].get(k) for k in OPEN_LOOP_KEYS}}
     return out
-
-
-def wilson(k: int, n: int) -> tuple[float, float]:
-    """The 95 % Wilson interval of ``k`` successes in ``n`` (scipy)."""
-    from scipy.stats import binomtest
-
-    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-    return float(ci.low), float(ci.high)
 
 
 def markdown(card: dict) -> str:

@@ -36,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 
 from datagen.generation.stats import STAT_DECIMALS  # noqa: E402
 from model.closed_loop.compare import compare_runs  # noqa: E402
+from model.closed_loop.metrics import wilson  # noqa: E402
 
 SCHEMA = "parksim.result/1"
 SECTIONS = ("dataset", "open_loop", "closed_loop", "throughput")
@@ -104,14 +105,6 @@ def num(v: object, nd: int, scale: float = 1.0) -> str:
 def pct(v: object, nd: int = 1) -> str:
     """A rate in [0, 1] as a percentage."""
     return num(v, nd, 100.0)
-
-
-def wilson(k: int, n: int) -> tuple[float, float]:
-    """The 95 % Wilson score interval of ``k`` successes in ``n`` trials (scipy's ``binomtest``)."""
-    from scipy.stats import binomtest
-
-    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-    return float(ci.low), float(ci.high)
 
 
 def count_of(rate: object, n: int, where: str) -> int | None:

@@ -124,3 +124,11 @@ def markdown_table(rows: list[tuple[str, str, dict]]) -> str:
             cells[0] += f" ({', '.join(extra)})"
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """The 95 % Wilson score interval of ``k`` successes in ``n`` trials (scipy's ``binomtest``)."""
+    from scipy.stats import binomtest
+
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return float(ci.low), float(ci.high)

@@ -1,0 +1,1 @@
+"""Frozen closed-loop benchmarks: named, versioned task suites and ``parksim benchmark``."""
