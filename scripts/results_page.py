@@ -41,7 +41,7 @@ from model.closed_loop.metrics import wilson  # noqa: E402
 SCHEMA = "parksim.result/1"
 SECTIONS = ("dataset", "open_loop", "closed_loop", "throughput")
 GENERATOR = "python scripts/results_page.py"
-NOTEBOOK_COMMIT = "8fc7421"  # holds the lab notebook that code and docs cite as docs/results.md
+NOTEBOOK_COMMIT = "8fc7421"  # the commit whose docs/results.md is the lab notebook of the measurements
 SET_ORDER = {"train": 0, "heldout": 1, "all": 2}
 CATEGORY_STATS = (("avg_speed_kmh", "speed km/h"), ("slice_frames", "slice frames"), ("traj_len_m", "length m"))
 
@@ -394,7 +394,7 @@ def render(results_dir: Path, page: Path) -> str:
              f"commands), `{GENERATOR} --check` tells whether this page matches the files. After each table, "
              "every row's command, commit and machine (its yardstick: divide a time by it to put it on another "
              "machine's scale).", "",
-             "The lab notebook that code and docs cite: "
+             "The lab notebook of the measurements and the experiments is in git: "
              f"`git show {NOTEBOOK_COMMIT}:docs/results.md`.", ""]
     for name, writer in SECTION_WRITERS:
         lines += writer(by_section[name])
