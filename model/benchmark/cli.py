@@ -20,8 +20,8 @@ import argparse
 import json
 import sys
 
-from model.closed_loop.cli import add_follower_args, resolve_follower
-from parksim.cli_args import add_device_arg, add_quiet_arg, add_ray_arg, add_workers_arg, resolve_workers
+from model.closed_loop.cli import add_follower_args, add_loop_args, resolve_follower
+from parksim.cli_args import add_quiet_arg, add_ray_arg, add_workers_arg, resolve_workers
 from parksim.errors import UserError, check_out_file
 
 SCHEMA = "parksim.benchmark/1"
@@ -44,12 +44,7 @@ def register(subparsers) -> None:
     add_follower_args(p)
     add_workers_arg(p, "rollout worker processes (not used with --ray)")
     add_ray_arg(p, "the checkpoint travels through Ray's object store")
-    p.add_argument("--batch", type=int, default=16, metavar="N", help="tasks one process drives at once, in "
-                                                                      "lockstep (default 16; the results do not "
-                                                                      "depend on it)")
-    p.add_argument("--no-expert", action="store_true", help="do not drive the expert on each task (its gear-shift "
-                                                            "comparison)")
-    add_device_arg(p)
+    add_loop_args(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--report", metavar="FILE.md", help="write the table as Markdown here")
     add_quiet_arg(p)

@@ -83,6 +83,15 @@ def register(subparsers) -> None:
     add_ray_arg(p, "--video must then be storage every node sees; the checkpoint travels through Ray's object "
                    "store")
     add_follower_args(p)
+    add_loop_args(p)
+    p.add_argument("--json", action="store_true", help="print JSON (summary per slot set and every task's result)")
+    p.add_argument("--video", metavar="DIR", help="write an mp4 replay of every failed task here")
+    add_quiet_arg(p)
+    p.set_defaults(func=handler)
+
+
+def add_loop_args(p: argparse.ArgumentParser) -> None:
+    """``--no-expert``, ``--batch N`` and ``--device`` (shared by ``closed-loop`` and ``benchmark``)."""
     p.add_argument("--no-expert", action="store_true", help="do not drive the expert on each task for the "
                                                             "gear-shift comparison")
     p.add_argument("--batch", type=int, default=16, metavar="N",
@@ -90,10 +99,6 @@ def register(subparsers) -> None:
                         "planner call per policy tick (default 16; 1: one task at a time). The results do not "
                         "depend on it. The expert and the oracle drive one task at a time")
     add_device_arg(p)
-    p.add_argument("--json", action="store_true", help="print JSON (summary per slot set and every task's result)")
-    p.add_argument("--video", metavar="DIR", help="write an mp4 replay of every failed task here")
-    add_quiet_arg(p)
-    p.set_defaults(func=handler)
 
 
 def _device(args: argparse.Namespace) -> str:
