@@ -80,7 +80,8 @@ class PlannerParkingEnv(ParkingEnv):
 
     def _observe(self, info) -> dict:
         obs = super()._observe(info)
-        obs["cameras"] = {n: np.array(im) for n, im in obs["cameras"].items()}  # the rig's views are shared
+        if "cameras" in obs:  # (not while ParkingEnv.reset draws the task)
+            obs["cameras"] = {n: np.array(im) for n, im in obs["cameras"].items()}  # the rig's views are shared
         return obs
 
     def _camera_views(self) -> dict:
