@@ -27,11 +27,11 @@ if TYPE_CHECKING:
 
 
 def scene_from_args(args, cfg: SimConfig | None = None):
-    """Build the scene named by ``--slot/--spawn/--seed/--head-in`` (UserError when invalid)."""
-    from parksim.config import SimConfig
-    from parksim.tasks import Task, make_scene
+    """Build the scene named by ``--lot/--slot/--spawn/--seed/--head-in`` (UserError when invalid)."""
+    from parksim.tasks import task_scene
 
-    return make_scene(Task(args.slot, getattr(args, "spawn", 16), args.seed, not args.head_in), cfg or SimConfig())
+    return task_scene(args.slot, getattr(args, "spawn", 16), args.seed, getattr(args, "lot", None),
+                      getattr(args, "head_in", None), cfg)
 
 
 def _cmd_lot(args) -> int:

@@ -5,6 +5,8 @@ Every sub-command (``parksim.cli``, ``parksim.render.cli`` and those registered 
 means one thing everywhere (README "Commands" lists the table):
 
 =====================  ===================================================================
+``--lot``              the lot layout: a preset name or ``random:SEED`` (``lot``, ``task``,
+                       ``render``)
 ``--slot/--spawn/      one task: target slot label, spawn-grid cell, scene seed, head-in
 --seed/--head-in``     (``lot``, ``task``, ``render``)
 ``--workers N``        simulation / rollout worker processes (default: all cores)
@@ -142,10 +144,24 @@ def add_quiet_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", dest="quiet", action="store_true", help=argparse.SUPPRESS)
 
 
+def add_lot_arg(p: argparse.ArgumentParser) -> None:
+    """``--lot NAME|random:SEED`` (``args.lot``: None = the default lot ``town04_opt``); checked by the
+    handler (``parksim.layouts.lot_config``), so that building the parser stays cheap."""
+    p.add_argument("--lot", default=None, metavar="NAME|random:SEED",
+                   help="the lot layout: town04_opt (default), narrow, wide, compact, angled60, angled45, parallel, "
+                        "garage, or random:SEED (a layout drawn from the family's ranges)")
+
+
 def add_task_args(p: argparse.ArgumentParser, spawn: bool = True, head_in_help: str | None = None) -> None:
-    """``--slot`` (required), ``--spawn``, ``--seed``, ``--head-in``: one task of the spawn grid."""
-    p.add_argument("--slot", required=True, help="target slot 0-15, or held-out slot H0-H15")
+    """``--lot``, ``--slot`` (required), ``--spawn``, ``--seed``, ``--head-in`` / ``--reverse-in``: one task of
+    the spawn grid (``args.head_in``: None = the lot's own way, head-in for angled slots, else reverse-in)."""
+    add_lot_arg(p)
+    p.add_argument("--slot", required=True, help="target slot 0-15, or held-out slot H0-H15 (other lots: 0..N-1, H0..)")
     if spawn:
         p.add_argument("--spawn", type=int, default=16, help="spawn-grid cell 0-32 (default 16: the grid centre)")
     p.add_argument("--seed", type=int, default=0, help="scene seed (parked cars and spawn jitter)")
-    p.add_argument("--head-in", action="store_true", help=head_in_help or "park head-in instead of reverse-in")
+    p.add_argument("--head-in", action="store_const", const=True, default=None,
+                   help=head_in_help or "park head-in instead of reverse-in (default: the lot's way: head-in for angled "
+                                        "slots, reverse-in otherwise)")
+    p.add_argument("--reverse-in", dest="head_in", action="store_const", const=False,
+                   help="park reverse-in (the default except in angled lots)")

@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from parksim.errors import UserError
+from parksim.errors import LotError, UserError
 
 
 def _check(cond: bool, msg: str) -> None:
@@ -121,13 +121,64 @@ DEFAULT_CATALOGUE = (
 )
 
 
+LOT_KINDS = ("perpendicular", "angled", "parallel", "garage")
+BAY_KINDS = ("perpendicular", "angled", "garage")  # slots entered through their short side
+ANGLED_RANGE = (math.radians(45.0), math.radians(75.0))  # stall-line angle to the aisle of angled slots
+# the family's ranges of (slot_width, slot_depth, aisle_width) [m] by kind; the aisle's lower end is the
+# narrowest the car can turn in (angled slots: 4.0 m at 45 deg to 5.0 m at 75 deg, see `min_aisle_width`)
+SIZE_RANGES = {
+    "perpendicular": ((2.4, 3.2), (4.8, 6.0), (5.0, 7.5)),
+    "garage": ((2.4, 3.2), (4.8, 6.0), (5.0, 7.5)),
+    "angled": ((2.4, 3.2), (4.8, 6.0), (4.0, 7.5)),
+    "parallel": ((2.0, 2.8), (5.5, 8.0), (4.0, 7.5)),
+}
+ROW_COUNTS = {"perpendicular": (2, 4), "angled": (2, 4), "garage": (2, 4), "parallel": (1, 2)}
+
+
+def min_aisle_width(kind: str, angle: float) -> float:
+    """The narrowest aisle [m] the ego can turn in for slots of ``kind`` at stall-line angle ``angle`` [rad]."""
+    if kind == "angled":
+        return 4.0 + (math.degrees(angle) - 45.0) / 30.0
+    return SIZE_RANGES[kind][2][0]
+
+
+def parked_car_extent(car: CarModel, yaw_clip: float, lateral_clip: float, depth_clip: float) -> tuple[float, float]:
+    """Half extents (along, across) [m] in the slot frame of ``car`` parked with the worst jitter."""
+    c, s = math.cos(yaw_clip), math.sin(yaw_clip)
+    return (car.length / 2 * c + car.width / 2 * s + depth_clip, car.width / 2 * c + car.length / 2 * s + lateral_clip)
+
+
+def car_fits(car: CarModel, lot) -> bool:
+    """Whether ``car`` parked in a slot of ``lot`` (a :class:`LotConfig` or anything with its slot and
+    jitter fields) is no longer than the slot and, at the worst jitter, stays within half the pitch
+    of its slot's centre (so neighbours never touch)."""
+    along, across = parked_car_extent(car, lot.yaw_jitter_clip, lot.lateral_offset_clip, lot.depth_offset_clip)
+    return car.length <= lot.slot_depth and (along if lot.kind == "parallel" else across) <= lot.slot_pitch / 2
+
+
+def _lot_check(cond: bool, field_name: str, value, msg: str) -> None:
+    if not cond:
+        shown = f"{value:g}" if isinstance(value, float) else repr(value)
+        raise LotError(f"lot {field_name} = {shown}: {msg}")
+
+
 @dataclass(frozen=True)
 class LotConfig(_Serialisable):
-    """The parking lot, modelled on E2E Parking's CARLA Town04_Opt lot.
+    """A parking lot of the layout family (``parksim.lot`` builds it; the default is E2E Parking's
+    CARLA Town04_Opt lot, preset ``town04_opt``).
 
-    Four rows of ``n_cols`` perpendicular slots. Rows 0-1 and 2-3 stand back to back across a
-    curbed median; the one access aisle runs between rows 1 and 2. Outer lanes run in front of
-    rows 0 and 3, end lanes join everything at both ends, and walls close the lot.
+    ``kind`` is ``perpendicular`` (today's lot), ``angled`` (stall lines at ``slot_angle`` to the
+    aisle, 45-75 deg, aisles one-way east), ``parallel`` (slots along a kerb, one-way lane east) or
+    ``garage`` (perpendicular slots in pairs with a pillar between pairs, walls behind the rows).
+    Bay lots have ``n_rows`` 4 (rows 0-1 and 2-3 back to back across a median, the one access
+    aisle between rows 1 and 2, outer lanes in front of rows 0 and 3) or 2 (one aisle between
+    rows 0 and 1, a median behind each row); parallel lots have 1 or 2 kerbside rows along the
+    lane. End lanes join everything at both ends, and walls close the lot. Sizes in the slot's own
+    frame: ``slot_depth`` along the parked car, ``slot_width`` across it; ``slot_pitch`` is the
+    spacing of neighbouring slots (bays: across, measured perpendicular to the stall lines;
+    parallel: along the kerb). ``median_width`` is the median curb (bays), the kerb (parallel) or
+    the wall behind the slots (garage). Targets are every other aisle-facing slot
+    (``target_offset`` shifts which), the rest of them are held out.
     """
 
     n_cols: int = 16
@@ -142,7 +193,7 @@ class LotConfig(_Serialisable):
     wall_thickness: float = 0.3
     wall_height: float = 3.0
     pillar_size: float = 0.6
-    pillar_spacing: float = 9.6
+    pillar_spacing: float = 9.6  # pillars along the long walls (0: none)
     line_width: float = 0.12
     catalogue: tuple[CarModel, ...] = DEFAULT_CATALOGUE
     head_in_probability: float = 0.5
@@ -151,30 +202,125 @@ class LotConfig(_Serialisable):
 
     @property
     def n_targets(self) -> int:
-        """Target slots of the layout: every other slot of rows 1 and 2 (``n_cols // 2`` + ``(n_cols + 1) // 2``)."""
-        return self.n_cols // 2 + (self.n_cols + 1) // 2
+        """Target slots of the layout: every other slot of the aisle-facing rows."""
+        odd, even = self.n_cols // 2, (self.n_cols + 1) // 2
+        first = even if self.target_offset else odd
+        if self.kind == "parallel" and self.n_rows == 1:
+            return first
+        return first + (odd if self.target_offset else even)
     lateral_offset_sigma: float = 0.08
     lateral_offset_clip: float = 0.2
     depth_offset_sigma: float = 0.08
     depth_offset_clip: float = 0.2
+    name: str = "town04_opt"
+    kind: str = "perpendicular"
+    slot_angle: float = math.pi / 2  # stall lines to the aisle [rad]: 45-75 deg for angled slots, else 90
+    n_rows: int = 4
+    pillar_gap: float = 0.0  # garage: the extra space between slot pairs that holds a pillar
+    target_offset: int = 0  # 0: targets at odd columns south of the aisle and even ones north; 1: the other way
 
-    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"town04_opt": {}}
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}  # filled below the class (parksim.config.LOT_PRESETS)
 
     def __post_init__(self) -> None:
         if self.catalogue and isinstance(self.catalogue[0], dict):  # from_dict
             object.__setattr__(self, "catalogue", tuple(CarModel(**c) for c in self.catalogue))  # type: ignore[arg-type]
-        _check(self.n_cols >= 2 and self.n_cols % 2 == 0, "n_cols must be even and >= 2")
-        _check(0 < self.slot_width <= self.slot_pitch, "slot_width must be in (0, slot_pitch]")
-        _check(self.slot_depth > 0 and self.aisle_width > 0, "slot depth and aisle width must be positive")
-        _check(len(self.catalogue) > 0, "the car catalogue is empty")
-        for c in self.catalogue:
-            _check(c.length <= self.slot_depth and c.width <= self.slot_pitch, f"car model {c.name} does not fit a slot")
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) or (isinstance(v, int) and not isinstance(v, bool)):
+                _lot_check(math.isfinite(v), f.name, v, "must be a finite number")
+        self._check_kind()
+        self._check_sizes()
+        _lot_check(self.outer_lane_width >= 0, "outer_lane_width", self.outer_lane_width, "must be >= 0")
+        _lot_check(self.median_width >= 0, "median_width", self.median_width, "must be >= 0: the rows would overlap")
+        _lot_check(self.end_lane_length >= 6.0, "end_lane_length", self.end_lane_length,
+                   "the car cannot turn at the row ends in less than 6 m")
+        _lot_check(self.wall_thickness > 0 and self.wall_height > 0, "wall_thickness", self.wall_thickness,
+                   "walls need a positive thickness and height")
+        _lot_check(self.curb_height > 0, "curb_height", self.curb_height, "must be positive")
+        _lot_check(self.pillar_size > 0, "pillar_size", self.pillar_size, "must be positive")
+        _lot_check(self.pillar_spacing == 0 or self.pillar_spacing >= 2 * self.pillar_size, "pillar_spacing",
+                   self.pillar_spacing, "must be 0 (no pillars) or at least two pillar sizes")
+        _lot_check(0 < self.line_width < 0.5, "line_width", self.line_width, "must lie in (0, 0.5) m")
+        _lot_check(self.target_offset in (0, 1), "target_offset", self.target_offset, "must be 0 or 1")
+        _lot_check(self.n_targets >= 2, "n_cols", self.n_cols, "the layout needs at least two target slots")
+        self._check_cars()
         _check(0 <= self.head_in_probability <= 1, "head_in_probability must be in [0, 1]")
         _check(self.yaw_jitter_clip >= 0 and self.yaw_jitter_sigma >= 0, "yaw jitter must be non-negative")
+
+    def _check_kind(self) -> None:
+        _lot_check(self.kind in LOT_KINDS, "kind", self.kind, f"choose one of {', '.join(LOT_KINDS)}")
+        if self.kind == "angled":
+            lo, hi = ANGLED_RANGE
+            _lot_check(lo - 1e-9 <= self.slot_angle <= hi + 1e-9, "slot_angle", math.degrees(self.slot_angle),
+                       "angled slots stand at 45-75 deg to the aisle (degrees shown; the field is radians)")
+        else:
+            _lot_check(abs(self.slot_angle - math.pi / 2) < 1e-9, "slot_angle", math.degrees(self.slot_angle),
+                       f"{self.kind} slots stand at 90 deg (degrees shown; the field is radians)")
+        rows = ROW_COUNTS[self.kind]
+        _lot_check(self.n_rows in rows, "n_rows", self.n_rows, f"{self.kind} lots have {' or '.join(map(str, rows))} rows")
+        _lot_check(self.n_cols >= 2 and self.n_cols % 2 == 0, "n_cols", self.n_cols, "must be even and >= 2")
+        if self.kind == "garage":
+            _lot_check(self.pillar_gap >= self.pillar_size + 0.1, "pillar_gap", self.pillar_gap,
+                       "a garage's pillar gap must hold a pillar plus 0.1 m")
+        else:
+            _lot_check(self.pillar_gap == 0, "pillar_gap", self.pillar_gap, "only garages have pillars between slots")
+
+    def _check_sizes(self) -> None:
+        (w0, w1), (d0, d1), (_, a1) = SIZE_RANGES[self.kind]
+        _lot_check(w0 - 1e-9 <= self.slot_width <= w1 + 1e-9, "slot_width", self.slot_width,
+                   f"{self.kind} slots are {w0:g}-{w1:g} m wide")
+        _lot_check(d0 - 1e-9 <= self.slot_depth <= d1 + 1e-9, "slot_depth", self.slot_depth,
+                   f"{self.kind} slots are {d0:g}-{d1:g} m deep (along the parked car)")
+        if self.kind == "parallel":
+            _lot_check(self.slot_depth <= self.slot_pitch <= self.slot_depth + 1.0, "slot_pitch", self.slot_pitch,
+                       "parallel slots do not fit: the pitch must lie in [slot_depth, slot_depth + 1]")
+        else:
+            _lot_check(self.slot_width <= self.slot_pitch <= self.slot_width + 0.5, "slot_pitch", self.slot_pitch,
+                       "slots do not fit: the pitch must lie in [slot_width, slot_width + 0.5]")
+        a0 = min_aisle_width(self.kind, self.slot_angle)
+        _lot_check(self.aisle_width >= a0 - 1e-9, "aisle_width", self.aisle_width,
+                   f"the car cannot turn in an aisle narrower than {a0:.2f} m here")
+        _lot_check(self.aisle_width <= a1 + 1e-9, "aisle_width", self.aisle_width, f"the family's aisles end at {a1:g} m")
+
+    def _check_cars(self) -> None:
+        _lot_check(len(self.catalogue) > 0, "catalogue", (), "the car catalogue is empty")
+        for c in self.catalogue:
+            _lot_check(car_fits(c, self), "catalogue", c.name, "this car does not fit a slot (with the parking "
+                                                               "jitter it could touch its neighbour)")
 
     @property
     def row_length(self) -> float:
         return self.n_cols * self.slot_pitch
+
+
+def _cars(*names: str) -> tuple[CarModel, ...]:
+    return tuple(c for c in DEFAULT_CATALOGUE if c.name in names)
+
+
+_TIGHT_JITTER = {"yaw_jitter_sigma": math.radians(2.0), "yaw_jitter_clip": math.radians(4.0),
+                 "lateral_offset_sigma": 0.05, "lateral_offset_clip": 0.1, "depth_offset_sigma": 0.05,
+                 "depth_offset_clip": 0.1}
+# the named layouts (``LotConfig.preset(name)``, ``--lot NAME``); ``town04_opt`` is the default config
+LOT_PRESETS: dict[str, dict[str, Any]] = {
+    "town04_opt": {},
+    "narrow": {"name": "narrow", "aisle_width": 5.0},
+    "wide": {"name": "wide", "aisle_width": 7.5, "slot_width": 3.2, "slot_pitch": 3.3, "slot_depth": 6.0},
+    "compact": {"name": "compact", "n_cols": 20, "slot_width": 2.5, "slot_pitch": 2.6, "slot_depth": 5.0,
+                "aisle_width": 5.5, "catalogue": _cars("compact", "hatchback", "sedan"), **_TIGHT_JITTER},
+    "angled60": {"name": "angled60", "kind": "angled", "slot_angle": math.radians(60.0), "n_cols": 14,
+                 "slot_width": 2.7, "slot_pitch": 2.8, "aisle_width": 5.2, "end_lane_length": 15.0, **_TIGHT_JITTER},
+    "angled45": {"name": "angled45", "kind": "angled", "slot_angle": math.radians(45.0), "n_cols": 12,
+                 "slot_width": 2.7, "slot_pitch": 2.8, "aisle_width": 4.8, "end_lane_length": 15.0, **_TIGHT_JITTER},
+    "parallel": {"name": "parallel", "kind": "parallel", "n_rows": 2, "n_cols": 8, "slot_width": 2.4,
+                 "slot_depth": 6.5, "slot_pitch": 6.6, "aisle_width": 5.0, "outer_lane_width": 2.0,
+                 "median_width": 0.3, "end_lane_length": 14.0, "pillar_spacing": 0.0, "head_in_probability": 0.0,
+                 "yaw_jitter_sigma": math.radians(1.0), "yaw_jitter_clip": math.radians(2.0),
+                 "lateral_offset_sigma": 0.05, "lateral_offset_clip": 0.1},
+    "garage": {"name": "garage", "kind": "garage", "median_width": 0.3, "aisle_width": 6.0, "slot_width": 2.6,
+               "slot_pitch": 2.7, "slot_depth": 5.3, "pillar_gap": 0.9, "pillar_size": 0.6,
+               "catalogue": _cars("compact", "hatchback", "sedan", "suv", "van"), **_TIGHT_JITTER},
+}
+LotConfig.PRESETS = LOT_PRESETS
 
 
 @dataclass(frozen=True)

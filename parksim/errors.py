@@ -16,6 +16,10 @@ class UserError(Exception):
     """
 
 
+class LotError(UserError, ValueError):
+    """A layout (``parksim.config.LotConfig``) outside the family: the message names the field."""
+
+
 class InvalidSpawn(UserError):
     """A spawn pose starts in collision or outside the aisle (callers skip such tasks)."""
 

@@ -1,10 +1,12 @@
 """Tasks: (target slot, spawn cell, seed) -> a full scene with parked cars, start and goal.
 
-Spawn grid (the paper's appendix): a base pose with the ego's body centre on the aisle centre line
-in front of the slot, heading east along the aisle (+x in ``map``); offsets ``x`` across the aisle
-(map +y) from ``SpawnConfig.x_offsets`` and ``y`` along it (map +x) from ``y_offsets``; uniform
-jitter in both and in yaw. Cell ``J = i_x * len(y_offsets) + i_y`` (so J 0-10 lie 1 m south of
-the centre line, west to east; 11-21 on it; 22-32 1 m north).
+Spawn grid (the paper's appendix), in the slot's own frame: a base pose (``Slot.spawn_base``) with
+the ego's body centre on the aisle centre line in front of the slot (angled slots: 3 m upstream of
+the slot mouth), heading along the lane (east, +x in ``map``, in every lot of the family); offsets
+``x`` across the aisle (map +y) from ``SpawnConfig.x_offsets`` times the lot's ``spawn_scale`` (1 in
+aisles of 5.5 m and more, smaller in narrower ones so that every cell fits) and ``y`` along it (map
++x) from ``y_offsets``; uniform jitter in both and in yaw. Cell ``J = i_x * len(y_offsets) + i_y``
+(so J 0-10 lie 1 m south of the centre line, west to east; 11-21 on it; 22-32 1 m north).
 
 Every random choice comes from one generator seeded by ``(seed, slot index, spawn)``; parked cars
 use a generator seeded by ``(seed, slot index)`` only, so all spawns of a task share a lot.
@@ -18,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from parksim.config import SimConfig
+from parksim.config import LotConfig, SimConfig
 from parksim.errors import InvalidSpawn, UserError
 from parksim.footprint import ego_footprint, rear_axle_from_centre
 from parksim.geometry import wrap_angle, wrap_angle_f
@@ -135,12 +137,35 @@ def make_scene(task: Task, cfg: SimConfig | None = None, lot: Lot | None = None)
     j = cfg.spawn.xy_jitter
     jx, jy = rng.uniform(-j, j, size=2) if j > 0 else (0.0, 0.0)
     jyaw = rng.uniform(-cfg.spawn.yaw_jitter, cfg.spawn.yaw_jitter) if cfg.spawn.yaw_jitter > 0 else 0.0
-    aisle_c = (lot.aisle[1] + lot.aisle[3]) / 2
-    cx, cy, yaw = float(slot.x + oy + jy), float(aisle_c + ox + jx), float(jyaw)
+    cx, cy, yaw = _spawn_pose(slot, ox * lot.spawn_scale, oy, (float(jx), float(jy), float(jyaw)))
     start = Pose(*rear_axle_from_centre(cx, cy, yaw, cfg.vehicle.center_offset), yaw)
     obstacles = cars + lot.static
     issue = _spawn_issue(start, cfg, lot, obstacles)
     return Scene(task, cfg, lot, slot, cars, obstacles, start, goal_pose(slot, cfg, task.reverse_in), (ox, oy), issue)
+
+
+def task_scene(slot: str, spawn: int, seed: int, lot: str | LotConfig | None = None, head_in: bool | None = None,
+               cfg: SimConfig | None = None) -> Scene:
+    """The scene of one task in the lot named by ``lot`` (``--lot``: a preset name or ``random:SEED``;
+    None: ``cfg``'s lot); ``head_in`` None parks the lot's own way (:attr:`parksim.lot.Lot.reverse_in`)."""
+    from parksim.layouts import with_lot
+
+    cfg = with_lot(cfg, lot)
+    built = build_lot(cfg.lot)
+    reverse_in = built.reverse_in if head_in is None else not head_in
+    return make_scene(Task(slot, spawn, seed, reverse_in), cfg, built)
+
+
+def _spawn_pose(slot: Slot, across: float, along: float, jitter: tuple[float, float, float]) -> tuple[float, float, float]:
+    """The body-centre pose of a spawn cell: ``along`` / ``across`` the lane from the slot's
+    ``spawn_base`` (plus ``jitter`` (across, along, yaw)), heading along the lane."""
+    bx, by, byaw = slot.spawn_base
+    jx, jy, jyaw = jitter
+    if byaw == 0.0:  # a lane heading east (+x): along is map x, across map y
+        return float(bx + along + jy), float(by + across + jx), float(jyaw)
+    c, s = math.cos(byaw), math.sin(byaw)
+    a, b = along + jy, across + jx
+    return float(bx + c * a - s * b), float(by + s * a + c * b), float(wrap_angle(byaw + jyaw))
 
 
 def _spawn_issue(start: Pose, cfg: SimConfig, lot: Lot, obstacles) -> str | None:
@@ -164,10 +189,11 @@ def require_valid(scene: Scene) -> Scene:
 
 
 def scenario_dict(scene: Scene) -> dict:
-    """The planning problem as the documented ``parksim.scenario/1`` JSON object."""
+    """The planning problem as the documented ``parksim.scenario/1`` JSON object; a lot other than
+    the default (``town04_opt``) adds its layout under ``"lot"`` (the ``LotConfig`` as a dict)."""
     v = scene.config.vehicle
     b = scene.lot.bounds
-    return {
+    out = {
         "schema": SCENARIO_SCHEMA,
         "vehicle": {"length": v.length, "width": v.width, "wheelbase": v.wheelbase,
                     "rear_overhang": v.rear_overhang, "max_steer": v.max_steer},
@@ -176,6 +202,9 @@ def scenario_dict(scene: Scene) -> dict:
         "obstacles": [ob.as_dict() for ob in scene.obstacles],
         "bounds": {"x_min": b[0], "y_min": b[1], "x_max": b[2], "y_max": b[3]},
     }
+    if scene.lot.config != LotConfig():
+        out["lot"] = scene.lot.config.to_dict()
+    return out
 
 
 def success_errors(pose, goal: Pose) -> tuple[float, float]:

@@ -43,15 +43,14 @@ def _parse_pose(text: str):
 
 
 def _cmd_render(args) -> int:
-    from parksim.config import SimConfig
     from parksim.render.bev import bev_image, bev_raster
     from parksim.render.gl import Renderer, RendererUnavailable
     from parksim.render.mosaic import mosaic, write_rgb
-    from parksim.tasks import Task, make_scene
+    from parksim.tasks import task_scene
 
     check_out_file(args.out, "output image", IMAGE_FORMATS)
     max_depth = finite_float(args.max_depth, "--max-depth", positive=True)
-    scene = make_scene(Task(args.slot, args.spawn, args.seed, not args.head_in), SimConfig())
+    scene = task_scene(args.slot, args.spawn, args.seed, args.lot, args.head_in)
     if args.pose:
         pose = _parse_pose(args.pose)
     else:
@@ -67,7 +66,8 @@ def _cmd_render(args) -> int:
     with renderer:
         views = renderer.render(pose)
     t = scene.task
-    title = (f"slot {t.slot} ({scene.slot.name})  spawn {t.spawn}  seed {t.seed}  ego rear axle "
+    lot = "" if scene.lot.name == "town04_opt" else f"lot {scene.lot.name}  "
+    title = (f"{lot}slot {t.slot} ({scene.slot.name})  spawn {t.spawn}  seed {t.seed}  ego rear axle "
              f"x={pose[0]:.2f} m  y={pose[1]:.2f} m  yaw={math.degrees(pose[2]):.1f} deg")
     bev = bev_image(bev_raster(scene, pose)) if args.bev else None
     if not write_rgb(args.out, mosaic(views, max_depth=max_depth, bev_rgb=bev, title=title)):
