@@ -30,9 +30,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from parksim.config import SimConfig
+from parksim.config import LotConfig, SimConfig
 from parksim.errors import UserError
 from parksim.geometry import pose_to_frame
+from parksim.layouts import with_lot
 from parksim.lot import build_lot
 from parksim.rollout import EndRules, Rollout, RolloutState
 from parksim.sim import SimState, Simulator
@@ -41,15 +42,18 @@ from parksim.vehicle import Controls, Gear
 
 
 class ParkingEnv(gym.Env):
-    """Park the ego in a target slot. ``slots``: slot labels to draw tasks from (default the 16
-    targets); ``reset(options={"slot", "spawn", "task_seed", "reverse_in"})`` fixes a task."""
+    """Park the ego in a target slot. ``lot``: the layout (a preset name, ``"random:SEED"`` or a
+    :class:`parksim.config.LotConfig`; default ``config``'s lot); ``slots``: slot labels to draw tasks
+    from (default the lot's targets); ``reset(options={"slot", "spawn", "task_seed", "reverse_in"})``
+    fixes a task (``reverse_in`` defaults to the lot's way: head-in for angled slots)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, config: SimConfig | None = None, slots: Sequence[str] | None = None,
                  max_steps: int = 1200, cameras: bool = False, render_mode: str | None = None,
-                 reward_success: float = 10.0, reward_collision: float = -10.0, step_cost: float = 0.01):
-        self.config = config or SimConfig()
+                 reward_success: float = 10.0, reward_collision: float = -10.0, step_cost: float = 0.01,
+                 lot: str | LotConfig | None = None):
+        self.config = with_lot(config, lot)
         self.lot = build_lot(self.config.lot)
         self.slots = tuple(slots) if slots is not None else tuple(s.label for s in self.lot.target_slots)
         if not self.slots:
@@ -128,7 +132,7 @@ class ParkingEnv(gym.Env):
             slot = str(options.get("slot", self.slots[int(self.np_random.integers(len(self.slots)))]))
             spawn = int(options.get("spawn", self.np_random.integers(self.config.spawn.n_cells)))
             tseed = int(options.get("task_seed", self.np_random.integers(2**31 - 1)))
-            scene = make_scene(Task(slot, spawn, tseed, bool(options.get("reverse_in", True))), self.config, self.lot)
+            scene = make_scene(Task(slot, spawn, tseed, bool(options.get("reverse_in", self.lot.reverse_in))), self.config, self.lot)
             if scene.spawn_issue is None:
                 break
             if {"slot", "spawn", "task_seed"} <= options.keys():

@@ -69,7 +69,10 @@ def plot_lot(scene: Scene, out: str, *, title: str | None = None, paths=()) -> N
 
     ``paths`` is an iterable of ``(poses (N, >=3), color, label)`` drawn over the lot.
     """
-    fig, ax = plt.subplots(figsize=(12, 7), dpi=130)
+    x0, y0, x1, y1 = scene.lot.bounds
+    default = scene.lot.name == "town04_opt"
+    fig, ax = plt.subplots(figsize=(12, 7) if default else (12, min(9.0, max(3.5, 11.0 * (y1 - y0 + 2) / (x1 - x0 + 2) + 1.2))),
+                           dpi=130)
     draw_scene(ax, scene)
     grid = spawn_grid_points(scene)
     ax.scatter(*body_centre(grid[:, 0], grid[:, 1], grid[:, 2], scene.config.vehicle.center_offset), s=6, c="#1f3fff",
@@ -78,7 +81,9 @@ def plot_lot(scene: Scene, out: str, *, title: str | None = None, paths=()) -> N
         poses = np.asarray(poses)
         ax.plot(poses[:, 0], poses[:, 1], color=color, lw=1.4, zorder=7, label=label)
     ax.legend(loc="upper right", fontsize=7)
-    ax.set_title(title or f"target slot {scene.task.slot} ({scene.slot.name}), spawn {scene.task.spawn}, seed {scene.task.seed}")
+    lot = "" if default else f"lot {scene.lot.name} ({scene.lot.kind}): "
+    ax.set_title(title or f"{lot}target slot {scene.task.slot} ({scene.slot.name}), spawn {scene.task.spawn}, "
+                          f"seed {scene.task.seed}")
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)

@@ -101,6 +101,11 @@ def draw_plan(scn: Scenario, res: PlanResult, out: str) -> None:
     for o in scn.raw_obstacles:
         ax.add_patch(Polygon(box_corners(o["x"], o["y"], o["yaw"], o["length"], o["width"]),
                              fc=kind_color.get(o.get("kind"), "#777"), ec="k", lw=0.4, zorder=1))
+    if scn.lot is not None:  # the painted lines of the scenario's lot
+        from parksim.lot import build_lot
+
+        for seg in build_lot(scn.lot).line_segments:
+            ax.plot(seg[:, 0], seg[:, 1], color="w", lw=0.8, zorder=0.5)
     ax.add_patch(Polygon(fp(scn.start), fc="#2ca02c", ec="k", alpha=0.6, zorder=3, label="start"))
     ax.add_patch(Polygon(fp(scn.goal), fc="none", ec="#d62728", lw=1.5, zorder=4, label="goal"))
     pts = [scn.start[:2], scn.goal[:2]]
@@ -119,6 +124,8 @@ def draw_plan(scn: Scenario, res: PlanResult, out: str) -> None:
                  f"collision-free: {res.collision_free}")
     else:
         title = f"no path: {res.reason}"
+    if scn.lot is not None:
+        title = f"lot {scn.lot.name} ({scn.lot.kind}): {title}"
     allp = np.vstack(pts)
     lo, hi = allp.min(0) - 8, allp.max(0) + 8
     ax.set_xlim(lo[0], hi[0])

@@ -6,27 +6,46 @@ The dict (written by ``parksim task --export``; see ``parksim.tasks.scenario_dic
      "vehicle": {"length", "width", "wheelbase", "rear_overhang", "max_steer"},
      "start": {"x", "y", "yaw"}, "goal": {"x", "y", "yaw"},
      "obstacles": [{"id", "kind", "x", "y", "yaw", "length", "width"}, ...],  # kind: car, curb, wall, pillar
-     "bounds": {"x_min", "y_min", "x_max", "y_max"}}
+     "bounds": {"x_min", "y_min", "x_max", "y_max"},
+     "lot": {...}}  # optional: the layout (a ``parksim.config.LotConfig`` as a dict); absent: town04_opt
 
 Metres and radians in ``map``; poses at the rear axle; boxes by centre. Every number must be
-finite. Extra keys (``task``) are kept in ``extra`` and ignored by the planner.
+finite. ``lot`` is checked and rebuilt (:attr:`Scenario.lot`; the planner itself needs only the
+obstacles and bounds). Other extra keys (``task``) are kept in ``extra`` and ignored by the planner.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
 
 from datagen.planning.collision import car_geometry, pack_obstacles
+from parksim.config import LotConfig
 from parksim.errors import UserError
 
 SCHEMA = "parksim.scenario/1"
 OBSTACLE_KINDS = ("car", "curb", "wall", "pillar")  # cars get the planner's car margin, the rest the static one
+
+
+def _lot(d) -> LotConfig | None:
+    """The scenario's ``lot`` record as a checked :class:`LotConfig` (None when absent)."""
+    if d is None:
+        return None
+    if not isinstance(d, dict):
+        raise UserError("scenario lot must be a JSON object (a LotConfig as a dict)")
+    known = {f.name for f in fields(LotConfig)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise UserError(f"scenario lot: unknown field {unknown[0]!r}")
+    try:
+        return LotConfig(**d)
+    except (TypeError, ValueError) as e:
+        raise UserError(f"scenario {str(e).splitlines()[0]}") from None
 
 
 @dataclass(frozen=True)
@@ -83,6 +102,7 @@ class Scenario:
     bounds: np.ndarray
     raw_obstacles: tuple[dict, ...] = field(repr=False, default=())
     extra: dict = field(default_factory=dict, repr=False)
+    lot: LotConfig | None = field(default=None, repr=False)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Scenario:
@@ -117,9 +137,9 @@ class Scenario:
             raise UserError("scenario bounds are empty")
         if not (np.isfinite(start).all() and np.isfinite(goal).all()):
             raise UserError("scenario start and goal must be finite")
-        extra = {k: v for k, v in d.items() if k not in ("schema", "vehicle", "start", "goal", "obstacles", "bounds")}
+        extra = {k: v for k, v in d.items() if k not in ("schema", "vehicle", "start", "goal", "obstacles", "bounds", "lot")}
         return cls(veh, start, goal, pack_obstacles(obs), tuple(str(o.get("id", i)) for i, o in enumerate(obs)),
-                   tuple(str(o.get("kind", "")) for o in obs), bounds, tuple(obs), extra)
+                   tuple(str(o.get("kind", "")) for o in obs), bounds, tuple(obs), extra, _lot(d.get("lot")))
 
     @classmethod
     def load(cls, path: str | FsPath) -> Scenario:

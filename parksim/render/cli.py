@@ -21,13 +21,17 @@ def export_mesh(scene, path: str, with_ego: bool = False) -> None:
     """Write ``scene``'s 3D scene in ``map`` (metres, z up) to ``path`` (.glb, .gltf, .obj, .ply,
     .stl, .off): the lot and the parked cars, plus the ego car at its start pose only with
     ``with_ego`` (left out by default: it would stand in the way of any depth check along the
-    route). glTF viewers assume y up: the lot lies on its side."""
+    route). glTF viewers assume y up: the lot lies on its side. A lot other than the default carries
+    its layout (the ``LotConfig`` as a dict) in the glTF scene's ``extras`` as ``parksim_lot``."""
+    from parksim.config import LotConfig
     from parksim.render.scene_mesh import build_scene_mesh
 
     check_out_file(path, "mesh file", MESH_FORMATS)
     mesh = build_scene_mesh(scene)
     s = scene.start
     tm = mesh.to_trimesh_scene(ego_pose=(s.x, s.y, s.yaw) if with_ego else None)
+    if scene.lot.config != LotConfig():  # as in the scenario file: no record means the default lot
+        tm.metadata["parksim_lot"] = scene.lot.config.to_dict()
     with writing(path, "mesh file"):
         tm.export(path)
 
