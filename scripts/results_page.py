@@ -9,11 +9,12 @@ left alone); the section is the first folder under ``results/``:
 * ``open_loop``: ``parksim evaluate --json`` -- the open-loop metrics per planner;
 * ``closed_loop``: ``parksim closed-loop --json`` -- a row per planner x follower x slot set, with 95 % Wilson
   intervals of the target success and collision rates; runs whose follower has overrides (its config's
-  ``follower.overrides``, e.g. ``["guard=off"]``) are also paired with the run of the same planner, the same
-  follower without overrides and the most tasks in common (the follower ablation: the exact McNemar test of
-  ``parksim compare``);
-* ``throughput``: a closed-loop output recorded with its wall time (``bench/bench_full_grid.py --json OUT``
-  recorded with ``record_result.py --from-file ... --wall-s S``) -- minutes, tasks, the machine yardstick and the
+  ``follower.overrides``, e.g. ``["guard=off"]``) are paired with the run of the same planner, the same
+  follower without overrides and the most tasks in common, and make the follower ablation's rows instead (the
+  exact McNemar test of ``parksim compare``, the collision rate with the overrides);
+* ``throughput``: a closed-loop output recorded with its wall time (``record_result.py -- parksim closed-loop
+  ... --json``, or ``bench/bench_full_grid.py --json OUT`` recorded with ``record_result.py --from-file ...
+  --wall-s S``) -- minutes, tasks, the machine yardstick and the
   minutes scaled to a 1.0 s yardstick.
 
 The page is a pure function of the files (sorted by path, fixed decimals). ``--check`` writes nothing and
@@ -277,8 +278,11 @@ def _planner(r: Result) -> str:
 def closed_loop_section(results: list[Result]) -> list[str]:
     notes = Notes()
     keyed = []
+    ablated = {id(r) for _, r in ablation_pairs(results)}  # their rows are the ablation table's
     for r in results:
         o = _closed_loop_output(r)
+        if id(r) in ablated:
+            continue
         for s in _sets(o["summary"]):
             keyed.append(((_planner(r), follower_label(o), SET_ORDER.get(s, len(SET_ORDER)), s, r.rel), r, s))
     rows = []
@@ -344,16 +348,20 @@ def ablation_section(results: list[Result]) -> list[str]:
         for s in sets:
             c = compare_runs(_by_set(ta, s), _by_set(tb, s))
             d = c.parks_b - c.parks_a
+            hits = sum(v for k, v in c.transitions.items() if k.endswith("-> collision"))
             rows.append([_planner(r), follower_label(r.output), s, str(c.tasks),
                          f"{c.parks_a} ({100 * c.parks_a / c.tasks:.1f} %)",
                          f"{c.parks_b} ({100 * c.parks_b / c.tasks:.1f} %)",
                          f"{d:+d} ({100 * d / c.tasks:+.1f} pt)", str(len(c.a_only)), str(len(c.b_only)),
-                         f"{c.p_value:.3g}", f"{notes.ref(r)} vs {notes.ref(ref)}"])
+                         f"{c.p_value:.3g}", rate_ci(hits / c.tasks, c.tasks, f"results/{r.rel} ({s})"),
+                         f"{notes.ref(r)} vs {notes.ref(ref)}"])
     body = table(["planner", "follower", "slots", "tasks", "parks without overrides", "parks", "difference",
-                  "parked only without", "parked only with", "McNemar p", "runs"], rows, left=3) if rows else []
+                  "parked only without", "parked only with", "McNemar p", "CR % (95 % CI)", "runs"], rows,
+                 left=3) if rows else []
     return section("Follower ablation", "A run with follower overrides against the same planner's run without "
-                   "them, on their common tasks: the parks of each, the tasks only one of them parks, and the "
-                   "exact McNemar test's two-sided p (`parksim compare`).", body, notes,
+                   "them, on their common tasks: the parks of each, the tasks only one of them parks, the "
+                   "exact McNemar test's two-sided p (`parksim compare`) and the collision rate with the "
+                   "overrides.", body, notes,
                    "no run in results/closed_loop/ with follower overrides, `config.follower.overrides`, "
                    "beside a run of the same planner and tasks without them")
 

@@ -134,14 +134,14 @@ def test_follower_block_names_the_row_and_pairs_the_ablation(tmp_path):
     text = _render(tmp_path)
     cl = _section(text, "Closed loop")
     assert "| sunnyparking-cpu | basic | heldout | 10 | 50.0 (23.7-76.3) | 30.0 (10.8-60.3) |" in cl
-    assert "| sunnyparking-cpu | default guard=off | heldout | 10 | 50.0" in cl
+    assert "guard=off" not in cl  # an ablated run is a row of the ablation table only
     ab = [line for line in _section(text, "Follower ablation").splitlines() if line.startswith("| ")]
     assert len(ab) == 2  # head, one row: basic has no overrides, the default is the reference
     from scipy.stats import binomtest
 
     p = binomtest(1, 5).pvalue
     assert ab[1] == (f"| sunnyparking-cpu | default guard=off | heldout | 10 | 8 (80.0 %) | 5 (50.0 %) | -3 (-30.0 pt) "
-                     f"| 4 | 1 | {p:.3g} | [1] vs [2] |")
+                     f"| 4 | 1 | {p:.3g} | 30.0 (10.8-60.3) | [1] vs [2] |")
     assert "- [1] [closed_loop/noguard.json]" in _section(text, "Follower ablation")
 
 
@@ -157,12 +157,13 @@ def test_real_runs_name_their_follower_and_pair_as_an_ablation(tmp_path):
     _write(tmp_path / "results", "closed_loop/rules_off.json", _record(basic))
     text = _render(tmp_path)
     assert "| sunnyparking-cpu | default | heldout | 10 | 70.0 (39.7-89.2) | 0.0 (0.0-27.8) | 30.0 |" in text
-    assert "| sunnyparking-cpu | default " + " ".join(overrides) + " | heldout | 10 | 50.0 (23.7-76.3) |" in text
+    assert "| sunnyparking-cpu | default " + " ".join(overrides) + " | heldout | 10 | 50.0 (23.7-76.3) |" not in text
     c = page.compare_runs(default, basic)
+    hits = sum(t["outcome"] == "collision" for t in basic["tasks"])
     assert (c.parks_a, c.parks_b, len(c.a_only), len(c.b_only)) == (7, 5, 3, 1)
     row = [line for line in _section(text, "Follower ablation").splitlines() if line.startswith("| ")][1]
     assert row == ("| sunnyparking-cpu | default " + " ".join(overrides) + " | heldout | 10 | 7 (70.0 %) | 5 (50.0 %) "
-                   f"| -2 (-20.0 pt) | 3 | 1 | {c.p_value:.3g} | [1] vs [2] |")
+                   f"| -2 (-20.0 pt) | 3 | 1 | {c.p_value:.3g} | {page.rate_ci(hits / 10, 10, 't')} | [1] vs [2] |")
     assert c.p_value == pytest.approx(0.625)
 
 
