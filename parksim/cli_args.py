@@ -9,9 +9,10 @@ means one thing everywhere (README "Commands" lists the table):
                        ``render``)
 ``--slot/--spawn/      one task: target slot label, spawn-grid cell, scene seed, head-in
 --seed/--head-in``     (``lot``, ``task``, ``render``)
-``--workers N``        simulation / rollout worker processes (default: all cores)
-``--ray ADDRESS``      run the tasks on Ray instead of local processes: ``local``, ``auto``,
-                       ``host:port`` or ``ray://host:10001`` (docs/cluster.md)
+``--workers N|        N local simulation / rollout worker processes (default: all cores), or
+ray:ADDRESS``          the tasks on Ray: ``ray:local``, ``ray:auto``, ``ray:host:port`` or
+                       ``ray:ray://host:10001`` (docs/cluster.md; ``generate``, ``closed-loop``,
+                       ``dagger``, ``benchmark``)
 ``--loader-workers N`` DataLoader and preprocessing worker processes (default 0: in process)
 ``--seeds``            scene seeds: a list and/or inclusive ranges, ``100 101``, ``100-103``,
                        ``0,5-7`` (also used for ``--spawns``; ``--slots`` takes the same
@@ -106,24 +107,65 @@ def non_negative_int(text: str) -> int:
     return v
 
 
-def add_workers_arg(p: argparse.ArgumentParser, what: str = "simulation worker processes") -> None:
-    """``--workers N``: processes that simulate / roll out tasks (``args.workers``: None = all cores,
-    see :func:`resolve_workers`)."""
-    p.add_argument("--workers", type=positive_int, default=None, metavar="N", help=f"{what} (default: all cores)")
+RAY_PREFIX = "ray:"
+_RAY_ADDRESS = re.compile(r"local|auto|(ray://)?[A-Za-z0-9_.\-]+:\d{1,5}")
+
+
+def parse_workers(text: str, ray: bool = True) -> tuple[int | None, str | None]:
+    """``--workers``'s value -> ``(processes, ray address)``: ``"4"`` -> ``(4, None)``; ``"ray:ADDRESS"`` ->
+    ``(None, ADDRESS)`` with ADDRESS ``local`` (a private local instance), ``auto`` (the cluster this
+    machine belongs to), ``host:port`` or ``ray://host:port``. ``ValueError`` (one line) for anything else,
+    and for ``ray:`` where ``ray`` is False."""
+    t = str(text).strip()
+    if t.startswith(RAY_PREFIX):
+        address = t[len(RAY_PREFIX):]
+        if not ray:
+            raise ValueError(f"{t!r}: this command runs on local processes only; give a whole number >= 1")
+        if not _RAY_ADDRESS.fullmatch(address):
+            raise ValueError(f"{t!r}: the Ray address must be local, auto, host:port or ray://host:port")
+        return None, address
+    if not re.fullmatch(r"\d+", t) or int(t) < 1:
+        raise ValueError(f"{t!r}: give a whole number >= 1" + (" or ray:ADDRESS" if ray else ""))
+    return int(t), None
+
+
+class WorkersAction(argparse.Action):
+    """``--workers N|ray:ADDRESS`` (:func:`parse_workers`) -> ``args.workers`` (int, None: all cores) and
+    ``args.ray`` (the Ray address, None: local processes). A bad value ends the command at once with one
+    line ``parksim: error: --workers ...`` and exit status 2."""
+
+    def __init__(self, option_strings, dest, ray: bool = True, **kwargs):
+        self.ray = ray
+        super().__init__(option_strings, dest, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        try:
+            workers, address = parse_workers(values, self.ray)
+        except ValueError as e:
+            parser.exit(2, f"parksim: error: --workers {e}\n")
+        setattr(namespace, self.dest, workers)
+        namespace.ray = address
+
+
+def add_workers_arg(p: argparse.ArgumentParser, what: str = "simulation worker processes",
+                    ray: str | None = None) -> None:
+    """``--workers N`` (``args.workers``: None = all cores, see :func:`resolve_workers`): processes that
+    simulate / roll out tasks. With ``ray`` (what must then be storage every node sees) also
+    ``--workers ray:ADDRESS`` (``args.ray``: the address; None = local processes)."""
+    if ray is None:
+        p.add_argument("--workers", action=WorkersAction, ray=False, default=None, metavar="N",
+                       help=f"{what} (default: all cores)")
+        return
+    p.set_defaults(ray=None)
+    p.add_argument("--workers", action=WorkersAction, default=None, metavar="N|ray:ADDRESS",
+                   help=f"{what} (default: all cores), or ray:ADDRESS to run on Ray instead: ray:local (a private "
+                        f"local instance), ray:auto (the cluster this machine belongs to), ray:host:port or "
+                        f"ray:ray://host:10001 ({ray}; see docs/cluster.md)")
 
 
 def resolve_workers(workers: int | None) -> int:
     """The value of ``--workers``: None -> :func:`default_workers`."""
     return default_workers() if workers is None else workers
-
-
-def add_ray_arg(p: argparse.ArgumentParser, shared: str) -> None:
-    """``--ray ADDRESS`` (``args.ray``: None = local processes): run the work as Ray tasks; ``shared`` names
-    what must be storage every node sees."""
-    p.add_argument("--ray", metavar="ADDRESS", default=None,
-                   help="run on Ray instead of local processes: 'local' for a private local instance, 'auto' "
-                        f"(the cluster this machine belongs to), host:port or ray://host:10001 ({shared}; "
-                        "see docs/cluster.md)")
 
 
 def add_loader_workers_arg(p: argparse.ArgumentParser, default: int | None = 0, default_text: str = "0") -> None:

@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from parksim.cli import build_parser
-from parksim.cli_args import IntListAction, parse_int_list, positive_int
+from parksim.cli_args import IntListAction, WorkersAction, parse_int_list, parse_workers
 
 HEAVY = ("numpy", "scipy", "torch", "trimesh", "numba", "cv2", "matplotlib", "moderngl", "shapely", "pymunk",
          "mcap", "foxglove", "tqdm")
@@ -47,11 +47,15 @@ def test_every_command_is_registered_and_has_help():
         assert p.format_help().startswith(f"usage: parksim {name}")
 
 
+RAY_COMMANDS = {"generate", "closed-loop", "benchmark", "dagger"}
+
+
 def test_shared_flags_mean_one_thing_everywhere():
     subs = _subparsers(build_parser())
     for name, p in subs.items():
         if (a := _option(p, "--workers")) is not None:  # simulation / rollout processes, default all cores
-            assert a.type is positive_int and a.default is None and "processes" in a.help, name
+            assert isinstance(a, WorkersAction) and a.default is None and "processes" in a.help, name
+            assert a.ray == (name in RAY_COMMANDS), name
             assert "DataLoader" not in a.help, name
         if (a := _option(p, "--device")) is not None:
             assert a.default == "auto", name
@@ -86,7 +90,7 @@ def test_defaults_and_old_spellings():
 
 @pytest.mark.parametrize("command, argv", [("closed-loop", ["--checkpoint", "x", "--seeds", "3-1"]),
                                            ("closed-loop", ["--checkpoint", "x", "--slots", "all", "3"]),
-                                           ("expert-grid", ["--seeds", "a"]), ("expert-grid", ["--workers", "0"]),
+                                           ("expert-grid", ["--seeds", "a"]),
                                            ("train", ["--data", "d", "--config", "c", "--out", "o", "--workers", "2"])])
 def test_bad_shared_flags_are_usage_errors(command, argv, capsys):
     with pytest.raises(SystemExit) as e:
@@ -107,3 +111,47 @@ def test_plan_help_names_every_planner_preset():
     from datagen.planning.hybrid_astar import PlannerConfig
 
     assert set(PRESET_NAMES) == set(PlannerConfig.PRESETS)
+
+
+def test_parse_workers():
+    assert parse_workers("3") == (3, None) and parse_workers(" 1 ") == (1, None)
+    for address in ("local", "auto", "10.0.0.1:6379", "head-node.lan:6379", "ray://10.0.0.1:10001"):
+        assert parse_workers(f"ray:{address}") == (None, address)
+    for bad in ("0", "-1", "x", "2.5", "", "ray:", "ray:nowhere", "ray:ray://host", "ray: auto", "rayy:auto"):
+        with pytest.raises(ValueError, match="whole number|Ray address"):
+            parse_workers(bad)
+    with pytest.raises(ValueError, match="local processes only"):
+        parse_workers("ray:auto", ray=False)
+
+
+@pytest.mark.parametrize("argv, workers, ray", [([], None, None), (["--workers", "2"], 2, None),
+                                                (["--workers", "ray:local"], None, "local"),
+                                                (["--workers", "ray:ray://h:10001"], None, "ray://h:10001"),
+                                                (["--workers", "ray:auto", "--workers", "3"], 3, None)])
+def test_workers_carries_the_ray_address(argv, workers, ray):
+    subs = _subparsers(build_parser())
+    for name in sorted(RAY_COMMANDS):
+        base = {"generate": [], "closed-loop": ["--checkpoint", "x"], "benchmark": ["--checkpoint", "x"],
+                "dagger": ["--checkpoint", "x", "--data", "d", "--out", "o"]}[name]
+        a = subs[name].parse_args(base + argv)
+        assert (a.workers, a.ray) == (workers, ray), name
+    assert not hasattr(subs["expert-grid"].parse_args([]), "ray")
+
+
+@pytest.mark.parametrize("argv, match", [(["expert-grid", "--workers", "0"], "--workers '0': give a whole number"),
+                                         (["expert-grid", "--workers", "ray:auto"], "local processes only"),
+                                         (["generate", "--workers", "ray:x"], "Ray address"),
+                                         (["closed-loop", "--checkpoint", "expert", "--workers", "two"], "or ray:ADDRESS")])
+def test_bad_workers_is_one_line(argv, match, capsys):
+    from parksim.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1 and err[0].startswith("parksim: error: --workers ") and match in err[0]
+
+
+def test_closed_loop_help_lists_at_most_15_options():
+    p = _subparsers(build_parser())["closed-loop"]
+    shown = [a for a in p._actions if a.option_strings and a.help != argparse.SUPPRESS]
+    assert len(shown) <= 15, [a.option_strings for a in shown]

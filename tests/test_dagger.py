@@ -304,7 +304,7 @@ def test_resume_without_a_run_is_a_user_error(tmp_path, run_command):
 
 @pytest.mark.slow
 def test_a_round_on_ray_equals_the_local_one(tiny, one_round, run_command):
-    """``--ray local``: the collection rollouts and the probes as Ray tasks (the checkpoint shipped through
+    """``--workers ray:local``: the collection rollouts and the probes as Ray tasks (the checkpoint shipped through
     the object store) write the same episode bytes, weights and table as the local processes."""
     pytest.importorskip("ray")
     from datagen.generation.ray_backend import shutdown
@@ -312,7 +312,7 @@ def test_a_round_on_ray_equals_the_local_one(tiny, one_round, run_command):
     data, ckpt, root = tiny
     out = root / "dagger_ray"
     try:
-        assert run_command(register, _argv(ckpt, data, out, "--ray", "local")) == 0
+        assert run_command(register, _argv(ckpt, data, out, "--workers", "ray:local")) == 0
     finally:
         shutdown()
     a_eps = sorted((one_round / "round_0" / "episodes").glob("*.mcap"))

@@ -171,7 +171,7 @@ def local_closed_loop():
 def test_generate_on_cluster_is_byte_identical(cluster, tmp_path):
     common = ["generate", "--tasks", "2", "--no-render", "--seed", "11", "--quiet"]
     _cli(common + ["--out", str(tmp_path / "local"), "--workers", "2"], _local_env())
-    _cli(common + ["--out", str(tmp_path / "ray"), "--ray", "auto"], cluster.env)
+    _cli(common + ["--out", str(tmp_path / "ray"), "--workers", "ray:auto"], cluster.env)
     local = sorted((tmp_path / "local" / "episodes").glob("*.mcap"))
     remote = sorted((tmp_path / "ray" / "episodes").glob("*.mcap"))
     assert len(local) == 2 and [p.name for p in local] == [p.name for p in remote]
@@ -180,7 +180,7 @@ def test_generate_on_cluster_is_byte_identical(cluster, tmp_path):
 
 
 def test_closed_loop_on_cluster_equals_local(cluster, local_closed_loop):
-    remote = _untimed(json.loads(_cli(CLOSED_LOOP + ["--ray", "auto"], cluster.env)))
+    remote = _untimed(json.loads(_cli(CLOSED_LOOP + ["--workers", "ray:auto"], cluster.env)))
     assert [t["outcome"] for t in remote["tasks"]] == [t["outcome"] for t in local_closed_loop["tasks"]]
     assert remote == local_closed_loop
 
@@ -203,7 +203,7 @@ def test_killed_worker_node_costs_no_results(cluster, local_closed_loop):
     """Runs last on the module's cluster (it leaves the head alone). Once the worker node is running a
     task, its raylet and everything it started are SIGKILLed, as when a machine dies."""
     raylet = cluster.worker_raylet()
-    proc = subprocess.Popen(CLI + CLOSED_LOOP + ["--ray", "auto"], env=cluster.env, cwd=REPO,
+    proc = subprocess.Popen(CLI + CLOSED_LOOP + ["--workers", "ray:auto"], env=cluster.env, cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not any(_cmdline(c).startswith("ray::evaluate_task") for c in _children(raylet)):

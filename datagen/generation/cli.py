@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from parksim.cli_args import add_quiet_arg, add_ray_arg, add_workers_arg
+from parksim.cli_args import add_quiet_arg, add_workers_arg
 from parksim.errors import UserError
 
 DEFAULT_TASKS = 8  # with no --tasks: a small set that finishes in about a minute on 2 cores
@@ -25,9 +25,8 @@ def register_generate(subparsers) -> None:
                    help=f"episodes to keep (562 = the paper's set; default {DEFAULT_TASKS}, about a minute)")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
     p.add_argument("--seed", type=int, default=0, help="master seed of the raw-task draw (default 0)")
-    add_workers_arg(p, "local simulation and recording worker processes (not used with --ray)")
+    add_workers_arg(p, "local simulation and recording worker processes", ray="--out must be storage every node sees")
     p.add_argument("--no-render", action="store_true", help="record without camera images and depth (fast)")
-    add_ray_arg(p, "--out must be storage every node sees")
     p.add_argument("--record-hz", type=float, default=5.0, help="recording rate, Hz (default 5, the paper's)")
     add_quiet_arg(p)
     p.set_defaults(func=cmd_generate)

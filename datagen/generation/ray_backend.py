@@ -37,9 +37,9 @@ def _ray():
     try:
         import ray
     except ImportError:
-        raise UserError(f"--ray needs Ray: pip install 'parksim[ray]' (ray=={RAY_VERSION})") from None
+        raise UserError(f"--workers ray:ADDRESS needs Ray: pip install 'parksim[ray]' (ray=={RAY_VERSION})") from None
     if ray.__version__ != RAY_VERSION:
-        raise UserError(f"--ray needs ray=={RAY_VERSION}, found {ray.__version__}")
+        raise UserError(f"--workers ray:ADDRESS needs ray=={RAY_VERSION}, found {ray.__version__}")
     return ray
 
 

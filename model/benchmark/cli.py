@@ -21,7 +21,7 @@ import json
 import sys
 
 from model.closed_loop.cli import add_follower_args, add_loop_args, resolve_follower
-from parksim.cli_args import add_quiet_arg, add_ray_arg, add_workers_arg, resolve_workers
+from parksim.cli_args import add_quiet_arg, add_workers_arg, resolve_workers
 from parksim.errors import UserError, check_out_file
 
 SCHEMA = "parksim.benchmark/1"
@@ -32,7 +32,7 @@ RATES = ("target_success_rate", "target_fail_rate", "non_target_success_rate", "
 def register(subparsers) -> None:
     """Add the ``benchmark`` sub-command to the ``parksim`` parser."""
     p = subparsers.add_parser("benchmark", help="a planner on a frozen task suite: alone (basic follower) and "
-                                                "through its follower, every closed-loop metric with 95 % intervals",
+                                                "through its follower, every closed-loop metric with 95 %% intervals",
                               description="Runs the closed loop on every task of a frozen suite twice: through the "
                               "basic follower (the planner alone: path and tracker) and through --follower (default: "
                               "default); reports every closed-loop metric with the 95 % Wilson interval of every "
@@ -42,8 +42,7 @@ def register(subparsers) -> None:
     p.add_argument("--suite", default="dev", metavar="NAME|FILE",
                    help="the task suite: dev (for tuning; default), test (for reporting only) or a suite .json file")
     add_follower_args(p)
-    add_workers_arg(p, "rollout worker processes (not used with --ray)")
-    add_ray_arg(p, "the checkpoint travels through Ray's object store")
+    add_workers_arg(p, "rollout worker processes", ray="the checkpoint travels through Ray's object store")
     add_loop_args(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--report", metavar="FILE.md", help="write the table as Markdown here")

@@ -14,7 +14,6 @@ from parksim.cli_args import (
     add_device_arg,
     add_int_list_arg,
     add_quiet_arg,
-    add_ray_arg,
     add_seeds_arg,
     add_workers_arg,
     parse_int_list,
@@ -79,9 +78,8 @@ def register(subparsers) -> None:
     add_int_list_arg(p, "--spawns", default=list(range(33)), help="spawn cells (default: all 33, 0-32)")
     add_seeds_arg(p, default=[100], note=": a seed `parksim generate` does not use for datasets below 52,800 raw "
                                          "tasks")
-    add_workers_arg(p, "rollout worker processes (not used with --ray)")
-    add_ray_arg(p, "--video must then be storage every node sees; the checkpoint travels through Ray's object "
-                   "store")
+    add_workers_arg(p, "rollout worker processes", ray="--video must then be storage every node sees; the "
+                                                       "checkpoint travels through Ray's object store")
     add_follower_args(p)
     add_loop_args(p)
     p.add_argument("--json", action="store_true", help="print JSON (summary per slot set and every task's result)")

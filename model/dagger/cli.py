@@ -12,7 +12,7 @@ through the ``parksim.commands`` entry point ``dagger = "model.dagger.cli:regist
 from __future__ import annotations
 
 from model.closed_loop.cli import add_follower_args, resolve_follower
-from parksim.cli_args import add_quiet_arg, add_ray_arg, add_workers_arg, resolve_workers
+from parksim.cli_args import add_quiet_arg, add_workers_arg, resolve_workers
 from parksim.errors import UserError, check_out_dir
 
 
@@ -47,8 +47,8 @@ def register(subparsers) -> None:
                                                                "(default 60)")
     p.add_argument("--probe", default="0,5,H3:16", help="probe tasks SLOT[:SPAWN],... at seed 100 (default "
                                                         "0,5,H3:16)")
-    add_workers_arg(p, "rollout (collection) worker processes (not used with --ray)")
-    add_ray_arg(p, "the collection rollouts and probes run there; --out must then be storage every node sees")
+    add_workers_arg(p, "rollout (collection) worker processes",
+                    ray="the collection rollouts and probes run there; --out must then be storage every node sees")
     p.add_argument("--slots", default="0-15", help="training slots the collection tasks are drawn from: "
                    "K, K-L or a comma list of them (default 0-15, all; e.g. 8-15 for row 2)")
     p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
