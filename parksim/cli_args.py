@@ -194,11 +194,12 @@ def add_lot_arg(p: argparse.ArgumentParser) -> None:
                         "garage, or random:SEED (a layout drawn from the family's ranges)")
 
 
-def add_task_args(p: argparse.ArgumentParser, spawn: bool = True, head_in_help: str | None = None) -> None:
-    """``--lot``, ``--slot`` (required), ``--spawn``, ``--seed``, ``--head-in`` / ``--reverse-in``: one task of
+def add_task_args(p: argparse.ArgumentParser, spawn: bool = True, head_in_help: str | None = None,
+                  slot_required: bool = True) -> None:
+    """``--lot``, ``--slot`` (required unless ``slot_required`` is False), ``--spawn``, ``--seed``, ``--head-in`` / ``--reverse-in``: one task of
     the spawn grid (``args.head_in``: None = the lot's own way, head-in for angled slots, else reverse-in)."""
     add_lot_arg(p)
-    p.add_argument("--slot", required=True, help="target slot 0-15, or held-out slot H0-H15 (other lots: 0..N-1, H0..)")
+    p.add_argument("--slot", required=slot_required, help="target slot 0-15, or held-out slot H0-H15 (other lots: 0..N-1, H0..)")
     if spawn:
         p.add_argument("--spawn", type=int, default=16, help="spawn-grid cell 0-32 (default 16: the grid centre)")
     p.add_argument("--seed", type=int, default=0, help="scene seed (parked cars and spawn jitter)")

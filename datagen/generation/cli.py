@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from parksim.cli_args import add_quiet_arg, add_workers_arg
+from parksim.cli_args import add_lot_arg, add_quiet_arg, add_workers_arg
 from parksim.errors import UserError
 
 DEFAULT_TASKS = 8  # with no --tasks: a small set that finishes in about a minute on 2 cores
@@ -27,6 +27,11 @@ def register_generate(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="master seed of the raw-task draw (default 0)")
     add_workers_arg(p, "local simulation and recording worker processes", ray="--out must be storage every node sees")
     p.add_argument("--no-render", action="store_true", help="record without camera images and depth (fast)")
+    add_lot_arg(p)
+    p.add_argument("--lots", metavar="LIST|random:A-B",
+                   help="mix layouts in one dataset: a comma list of --lot names, random:A-B standing for random:A .. "
+                        "random:B (e.g. town04_opt,angled60,random:0-99); raw task i belongs to lot i mod L, the lots "
+                        "taking turns (deterministic from --seed and the list)")
     p.add_argument("--record-hz", type=float, default=5.0, help="recording rate, Hz (default 5, the paper's)")
     add_quiet_arg(p)
     p.set_defaults(func=cmd_generate)
@@ -37,7 +42,7 @@ def cmd_generate(args) -> int:
 
     tasks = DEFAULT_TASKS if args.tasks is None else args.tasks  # --tasks 0 is an error, not the default
     opts = GenerateOptions(tasks=tasks, out=Path(args.out), seed=args.seed, workers=args.workers,
-                           render=not args.no_render, ray=args.ray, record_hz=args.record_hz,
+                           render=not args.no_render, ray=args.ray, lots=generate_lots(args), record_hz=args.record_hz,
                            progress=not args.quiet)
     from parksim.errors import writing
 
@@ -60,6 +65,22 @@ def cmd_generate(args) -> int:
           f"record {t['record']:.1f} s)")
     print(f"manifest: {opts.out / 'manifest.csv'}; stats: {opts.out / 'stats'}/")
     return 0
+
+
+def generate_lots(args) -> tuple[str, ...]:
+    """The layouts of ``--lot`` / ``--lots`` (empty: the default lot alone, ``town04_opt``)."""
+    from parksim.layouts import lot_specs
+
+    if args.lot is not None and args.lots is not None:
+        raise UserError("--lot and --lots both name the layouts: give one of them")
+    if args.lots is not None:
+        names = lot_specs(args.lots)
+        if len(set(names)) != len(names):
+            raise UserError(f"--lots {args.lots!r}: a lot is named twice")
+        return tuple(names)
+    if args.lot is None or args.lot.strip() == "town04_opt":
+        return ()  # the default lot: the same dataset as without the flag
+    return tuple(lot_specs(args.lot))
 
 
 def register_stats(subparsers) -> None:

@@ -7,7 +7,12 @@ Two phases (both run on the local process pool, :mod:`datagen.generation.workers
    ``i`` is a task of round ``r = i // 528`` (16 target slots x 33 spawn cells): position
    ``i % 528`` of a permutation of the 528 (slot, spawn) pairs drawn from ``(seed, r)``, scene
    seed ``1000 * seed + r``, driver profile ``(position + r) mod n_drivers`` (balanced) and
-   driver seed ``2**20 * seed + i``. Rows go to ``raw.jsonl``. The pool is the smallest prefix
+   driver seed ``2**20 * seed + i``. Rows go to ``raw.jsonl``. With ``lots`` (``--lot`` /
+   ``--lots``, L layouts in the order given), raw index ``i`` belongs to lot ``j = i mod L`` and is
+   task ``k = i // L`` of that lot, drawn as above with the lot's own target count in place of 16
+   (rounds of ``n_targets x 33``, permutations from ``(seed, r, 7, j)`` when L > 1) and driver
+   ``(position + r + j) mod n_drivers``: the lots take turns, so any prefix of the pool holds
+   every lot about equally often, and the draw depends on the seed and the list alone. The pool is the smallest prefix
    of whole batches whose filtering (:mod:`datagen.dataset.filtering`) meets the quota: prefixes are
    tested in order as their batches finish, no new task starts once one is complete, and rows
    computed beyond it are ignored, so the result never depends on timing or worker count.
@@ -29,6 +34,7 @@ plots, :mod:`datagen.generation.stats`).
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import math
@@ -68,6 +74,7 @@ class GenerateOptions:
     workers: int | None = None
     render: bool = True
     ray: str | None = None
+    lots: tuple[str, ...] = ()
     record_hz: float = 5.0
     sim_preset: str = "default"
     batch_size: int = 48
@@ -86,12 +93,18 @@ class GenerateOptions:
         if self.batch_size < 1:
             raise UserError("batch_size must be at least 1")
         check_record_hz(self.record_hz, self.sim_preset)
+        object.__setattr__(self, "lots", tuple(self.lots))
+        from parksim.layouts import lot_config
+
+        for name in self.lots:
+            lot_config(name)  # an unknown name is a UserError
 
     def pinned(self) -> dict[str, Any]:
         """The options a resumed run must share (worker count and backend may change)."""
         return {"tasks": self.tasks, "seed": self.seed, "render": self.render, "record_hz": self.record_hz,
                 "sim_preset": self.sim_preset, "batch_size": self.batch_size, "schema_version": S.SCHEMA_VERSION,
-                "code_version": S.code_version(), "drivers": list(job.driver_names())}
+                "code_version": S.code_version(), "drivers": list(job.driver_names()),
+                **({"lots": list(self.lots)} if self.lots else {})}
 
 
 def check_record_hz(record_hz: float, sim_preset: str = "default") -> None:
@@ -109,13 +122,30 @@ def check_record_hz(record_hz: float, sim_preset: str = "default") -> None:
                         f"(e.g. {', '.join(f'{v:g}' for v in divisors[:8])})")
 
 
-def raw_spec(i: int, seed: int, drivers: tuple[str, ...]) -> job.RawSpec:
-    """The raw task at raw index ``i`` (see the module doc)."""
-    r, pos = divmod(i, ROUND)
-    cell = int(np.random.default_rng([seed, r, 7]).permutation(ROUND)[pos])
+def raw_spec(i: int, seed: int, drivers: tuple[str, ...], lots: tuple[str, ...] = ()) -> job.RawSpec:
+    """The raw task at raw index ``i`` (see the module doc); ``lots`` empty: the default lot."""
+    if not lots:
+        r, pos = divmod(i, ROUND)
+        cell = int(np.random.default_rng([seed, r, 7]).permutation(ROUND)[pos])
+        slot, spawn = divmod(cell, N_SPAWNS)
+        return job.RawSpec(index=i, slot=str(slot), spawn=spawn, seed=1000 * seed + r,
+                           driver=drivers[(pos + r) % len(drivers)], driver_seed=(seed << 20) + i)
+    j, k = i % len(lots), i // len(lots)
+    size = lot_targets(lots[j]) * N_SPAWNS
+    r, pos = divmod(k, size)
+    key = [seed, r, 7] + ([j] if len(lots) > 1 else [])
+    cell = int(np.random.default_rng(key).permutation(size)[pos])
     slot, spawn = divmod(cell, N_SPAWNS)
     return job.RawSpec(index=i, slot=str(slot), spawn=spawn, seed=1000 * seed + r,
-                       driver=drivers[(pos + r) % len(drivers)], driver_seed=(seed << 20) + i)
+                       driver=drivers[(pos + r + j) % len(drivers)], driver_seed=(seed << 20) + i, lot=lots[j])
+
+
+@functools.lru_cache(maxsize=1024)
+def lot_targets(name: str) -> int:
+    """Target slots of the lot named ``name`` (a ``--lot`` name)."""
+    from parksim.layouts import lot_config
+
+    return lot_config(name).n_targets
 
 
 # ------------------------------------------------------------------------------------------------ files
@@ -232,14 +262,14 @@ def phase1(opts: GenerateOptions, run: Callable) -> F.Selection:
             bar.update()
 
         def crash(i) -> tuple:
-            return job.failure_row(raw_spec(i, opts.seed, drivers), "worker_crash"), None
+            return job.failure_row(raw_spec(i, opts.seed, drivers, opts.lots), "worker_crash"), None
 
         while not prefix_complete():
             n_batches = int(math.ceil(target / B))
             todo = [i for i in range(n_batches * B) if i not in rows]
             bar.set_total(n_batches * B)
             if todo:
-                run(job.simulate_raw, [(i, (raw_spec(i, opts.seed, drivers), cfg)) for i in todo], on_result, crash,
+                run(job.simulate_raw, [(i, (raw_spec(i, opts.seed, drivers, opts.lots), cfg)) for i in todo], on_result, crash,
                     stop=prefix_complete)
             if prefix_complete():
                 break
@@ -283,7 +313,8 @@ def chosen_episodes(sel: F.Selection, opts: GenerateOptions) -> list[job.Episode
     """The chosen rows as phase-2 jobs, in raw order, with their file names and splits."""
     out = []
     for k, row in enumerate(sel.chosen):
-        spec = job.RawSpec(**{f: row[f] for f in ("index", "slot", "spawn", "seed", "driver", "driver_seed")})
+        spec = job.RawSpec(**{f: row[f] for f in ("index", "slot", "spawn", "seed", "driver", "driver_seed")},
+                           lot=row.get("lot", ""))
         out.append(job.EpisodeSpec(raw=spec, episode_id=f"ep{k:04d}", split=F.split_of(spec.slot, spec.spawn),
                                    path=str(opts.out / "episodes" / S.episode_name(k, spec.slot, spec.spawn, spec.seed,
                                                                                    spec.driver)),
@@ -323,8 +354,8 @@ def phase2(opts: GenerateOptions, run: Callable, eps: list[job.EpisodeSpec]) -> 
     def crash(key) -> job.WriteResult:
         return job.WriteResult(error="crashed its worker 3 times")
 
-    # grouped by scene (slot, scene seed): a worker reuses its renderer within a group
-    todo.sort(key=lambda e: (e.raw.seed, int(e.raw.slot), e.raw.index))
+    # grouped by scene (lot, scene seed, slot): a worker reuses its renderer within a group
+    todo.sort(key=lambda e: (e.raw.lot, e.raw.seed, int(e.raw.slot), e.raw.index))
     sim_dir = opts.out / "sim"
     items = [(e.episode_id, (e, cfg, None if opts.resimulate else _load_frames(sim_dir / f"{e.raw.index:06d}.npz")))
              for e in todo]
@@ -338,11 +369,12 @@ def phase2(opts: GenerateOptions, run: Callable, eps: list[job.EpisodeSpec]) -> 
 def write_manifest(opts: GenerateOptions, sel: F.Selection, eps: list[job.EpisodeSpec]) -> Path:
     """``manifest.csv``: one row per episode (phase-1 statistics plus its file size)."""
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=MANIFEST_FIELDS, lineterminator="\n")
+    names = MANIFEST_FIELDS + (("lot",) if opts.lots else ())
+    w = csv.DictWriter(buf, fieldnames=names, lineterminator="\n")
     w.writeheader()
     for e, row in zip(eps, sel.chosen):
         p = Path(e.path)
-        rec = {k: row.get(k, "") for k in MANIFEST_FIELDS}
+        rec = {k: row.get(k, "") for k in names}
         rec.update(episode_id=e.episode_id, file=str(p.relative_to(opts.out)), split=e.split, raw_index=row["index"],
                    task=S.task_id(row["slot"], row["spawn"], row["seed"]), bytes=p.stat().st_size)
         w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in rec.items()})

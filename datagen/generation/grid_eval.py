@@ -1,7 +1,8 @@
 """The full-grid check: planner and driver success per target slot, and the shot histogram.
 
 ``python -m datagen.generation.grid_eval --seeds 0 1`` (or ``parksim expert-grid``) runs every
-valid task of the spawn grid (16 target slots x 33 spawn cells per seed; invalid spawns are
+valid task of the spawn grid (the lot's target slots, 16 in the default lot, x 33 spawn cells per
+seed; ``--lot`` picks the layout, parked its own way: head-in in angled lots; invalid spawns are
 counted and skipped), plans it with the default expert planner (solve time, collision-free
 rate) and, unless ``--planner-only``, drives it with one of the eight drivers (assigned round
 robin over the grid) and prints:
@@ -24,7 +25,14 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 
-from parksim.cli_args import add_int_list_arg, add_quiet_arg, add_seeds_arg, add_workers_arg, resolve_workers
+from parksim.cli_args import (
+    add_int_list_arg,
+    add_lot_arg,
+    add_quiet_arg,
+    add_seeds_arg,
+    add_workers_arg,
+    resolve_workers,
+)
 
 DRIVER_ORDER_SALT = 7
 
@@ -39,17 +47,19 @@ def driver_name_for(slot: int, spawn: int, seed: int) -> str:
 
 
 def _slot_job(args) -> list[dict]:
-    slot, seed, spawns, drive = args
+    slot, seed, spawns, drive, lot = args
     from datagen.driving.episode import run_episode
     from datagen.planning.hybrid_astar import plan, warm_up
     from datagen.planning.scenario import Scenario
-    from parksim.tasks import Task, make_scene, scenario_dict
+    from parksim.tasks import scenario_dict, task_scene
 
     warm_up()
     out = []
     for sp in spawns:
-        scene = make_scene(Task(str(slot), sp, seed))
+        scene = task_scene(str(slot), sp, seed, lot)
         rec = {"slot": slot, "spawn": sp, "seed": seed, "valid": scene.spawn_issue is None}
+        if lot is not None:
+            rec["lot"] = lot
         if scene.spawn_issue:
             rec["issue"] = scene.spawn_issue
             out.append(rec)
@@ -130,15 +140,15 @@ def _hist(c: Counter) -> str:
 
 
 def evaluate_grid(slots=None, seeds=(0,), spawns=None, drive: bool = True, workers: int = 1,
-                  progress: bool = False) -> GridReport:
-    """Run the grid (see the module docstring); ``slots``/``spawns`` default to every target slot and
-    spawn cell; ``workers > 1`` uses that many processes."""
+                  progress: bool = False, lot: str | None = None) -> GridReport:
+    """Run the grid (see the module docstring) in the lot named by ``lot`` (a ``--lot`` name; None: the
+    default lot); ``slots``/``spawns`` default to every target slot of the lot and every spawn cell;
+    ``workers > 1`` uses that many processes."""
     from parksim.config import SpawnConfig
-    from parksim.lot import N_TARGETS
 
-    slots = range(N_TARGETS) if slots is None else slots
+    slots = range(lot_targets(lot)) if slots is None else slots
     spawns = range(SpawnConfig().n_cells) if spawns is None else spawns
-    jobs = [(int(s), int(seed), list(spawns), drive) for seed in seeds for s in slots]
+    jobs = [(int(s), int(seed), list(spawns), drive, lot) for seed in seeds for s in slots]
     recs: list[dict] = []
     if workers <= 1:
         for j in jobs:
@@ -157,9 +167,19 @@ def evaluate_grid(slots=None, seeds=(0,), spawns=None, drive: bool = True, worke
     return GridReport(tuple(recs))
 
 
+def lot_targets(lot: str | None) -> int:
+    """How many target slots the lot named by ``lot`` has (16 in the default lot)."""
+    from parksim.layouts import lot_config
+    from parksim.lot import build_lot
+
+    return len(build_lot(lot_config(lot)).target_slots)
+
+
 def _add_args(p: argparse.ArgumentParser) -> None:
+    add_lot_arg(p)
     add_seeds_arg(p, default=[0, 1])
-    add_int_list_arg(p, "--slots", default=None, help="target slots (default all: 0-15)")
+    add_int_list_arg(p, "--slots", default=None, help="target slots (default: all of the lot's, 0-15 in the "
+                                                      "default lot)")
     p.add_argument("--planner-only", action="store_true", help="plan only, do not drive")
     add_workers_arg(p)
     p.add_argument("--out", metavar="FILE.json", help="write every per-task record to this JSON file")
@@ -168,16 +188,19 @@ def _add_args(p: argparse.ArgumentParser) -> None:
 
 def handle(args) -> int:
     from parksim.errors import UserError
-    from parksim.lot import N_TARGETS
 
-    if args.slots is not None and any(not 0 <= s < N_TARGETS for s in args.slots):
-        raise UserError(f"--slots must lie in 0-{N_TARGETS - 1}")
+    n_targets = lot_targets(args.lot)
+    if args.slots is not None and any(not 0 <= s < n_targets for s in args.slots):
+        raise UserError(f"--slots must lie in 0-{n_targets - 1} (the target slots of lot "
+                        f"{args.lot or 'town04_opt'})")
     workers = resolve_workers(args.workers)
     if workers < 1 or workers > (os.cpu_count() or 1) * 2:
         raise UserError("--workers must be between 1 and twice the CPU count")
     t0 = time.perf_counter()
     rep = evaluate_grid(args.slots, args.seeds, drive=not args.planner_only, workers=workers,
-                        progress=not args.quiet)
+                        progress=not args.quiet, lot=args.lot)
+    if args.lot is not None:
+        print(f"lot {args.lot}")
     print(rep.table())
     print(f"total wall time {time.perf_counter() - t0:.0f} s")
     if args.out:

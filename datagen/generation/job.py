@@ -35,7 +35,7 @@ from parksim.config import SimConfig
 from parksim.errors import InvalidSpawn
 from parksim.geometry import pose_to_frame
 from parksim.sensors import gnss, imu
-from parksim.tasks import Scene, Task, make_scene, scenario_dict
+from parksim.tasks import Scene, scenario_dict, task_scene
 from parksim.vehicle import Gear, VehicleState
 
 DETERMINISM_KEYS = ("outcome", "shots", "gear_shifts", "num_frames", "frame_start", "frame_end", "slice_frames",
@@ -44,8 +44,9 @@ DETERMINISM_KEYS = ("outcome", "shots", "gear_shifts", "num_frames", "frame_star
 
 @dataclass(frozen=True)
 class RawSpec:
-    """A raw task: raw-pool ``index``, target ``slot`` ("0"-"15"), ``spawn`` cell, scene ``seed``,
-    ``driver`` profile name and ``driver_seed`` (the episode runner's seed)."""
+    """A raw task: raw-pool ``index``, target ``slot`` ("0"-"15" in the default lot), ``spawn`` cell, scene
+    ``seed``, ``driver`` profile name, ``driver_seed`` (the episode runner's seed) and ``lot``, the layout's
+    ``--lot`` name (``""``: the default lot, ``town04_opt``; then left out of the row's dict)."""
 
     index: int
     slot: str
@@ -53,6 +54,17 @@ class RawSpec:
     seed: int
     driver: str
     driver_seed: int
+    lot: str = ""
+
+    def scene(self, sim_preset: str = "default") -> Scene:
+        """The task's scene in its lot, parked the lot's own way (head-in in angled lots, else reverse-in)."""
+        return task_scene(self.slot, self.spawn, self.seed, self.lot or None, cfg=SimConfig.preset(sim_preset))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        if not self.lot:
+            del d["lot"]
+        return d
 
 
 @dataclass(frozen=True)
@@ -85,7 +97,7 @@ def driver_names() -> tuple[str, ...]:
 
 
 def _simulate(spec: RawSpec, cfg: JobConfig) -> tuple[Scene, EpisodeResult | None, str]:
-    scene = make_scene(Task(spec.slot, spec.spawn, spec.seed), SimConfig.preset(cfg.sim_preset))
+    scene = spec.scene(cfg.sim_preset)
     if scene.spawn_issue:
         return scene, None, scene.spawn_issue
     try:
@@ -140,7 +152,7 @@ class RawRow:
     drive: DriveStats | None = None
 
     def to_dict(self) -> dict:
-        row = {**asdict(self.spec), "outcome": self.outcome, "reason": self.reason, "shots": self.shots}
+        row = {**self.spec.to_dict(), "outcome": self.outcome, "reason": self.reason, "shots": self.shots}
         if self.drive is not None:
             row.update({k: getattr(self.drive, k) for k in _DRIVE_KEYS})
         return row
@@ -148,7 +160,7 @@ class RawRow:
     @classmethod
     def from_dict(cls, d: dict) -> RawRow:
         drive = DriveStats(**{k: d[k] for k in _DRIVE_KEYS}) if "num_frames" in d else None
-        return cls(RawSpec(**{k: d[k] for k in _SPEC_KEYS}), d["outcome"], d.get("reason", ""), d.get("shots"), drive)
+        return cls(RawSpec(**{k: d[k] for k in _SPEC_KEYS if k in d}), d["outcome"], d.get("reason", ""), d.get("shots"), drive)
 
 
 @dataclass(frozen=True)
@@ -292,7 +304,7 @@ def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarr
 
     t0 = time.perf_counter()
     raw = espec.raw
-    scene = make_scene(Task(raw.slot, raw.spawn, raw.seed), SimConfig.preset(cfg.sim_preset))
+    scene = raw.scene(cfg.sim_preset)
     row = dict(espec.expect)
     if frames is None:
         scene, res, issue = _simulate(raw, cfg)
@@ -309,7 +321,7 @@ def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarr
     bev = BevRasterizer(scene, bev_spec)
     renderer = cal = None
     if cfg.render:
-        renderer = _renderer(scene, (raw.slot, raw.seed, cfg.sim_preset))
+        renderer = _renderer(scene, (raw.lot, raw.slot, raw.seed, cfg.sim_preset))
         cal = {c.name: S.CameraCalibration(c.width, c.height, c.K, c.T_base_cam) for c in renderer.rig}
     header = _header(espec, scene, row, cfg, cal, bev_spec, grid)
     f = frames

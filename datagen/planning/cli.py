@@ -4,7 +4,8 @@ Entry point (``pyproject.toml``, group ``parksim.commands``)::
 
     plan = "datagen.planning.cli:register"
 
-``parksim plan --scenario scenario.json --json`` prints one JSON object
+``parksim plan --scenario scenario.json --json`` (or, without a scenario file, one task of the spawn grid:
+``parksim plan --lot L --slot K [--spawn J] [--seed S]``) prints one JSON object
 ``{"success", "solve_time_s", "length_m", "gear_switches", "collision_free", "path": [[x, y, yaw,
 direction], ...], "reason", "expansions"}`` (path rows at most 0.1 m apart, the last one exactly at
 the goal). ``--png out.png`` draws the path over the lot.
@@ -22,6 +23,7 @@ import json
 import math
 from typing import TYPE_CHECKING
 
+from parksim.cli_args import add_task_args
 from parksim.errors import UserError, check_out_file, writing
 
 PNG_FORMATS = (".png", ".jpg", ".jpeg", ".pdf", ".svg")
@@ -37,7 +39,9 @@ PRESET_NAMES = ("default", "fine")
 def register(subparsers) -> None:
     """Add the ``plan`` sub-command to ``parksim``'s parser."""
     p = subparsers.add_parser("plan", help="plan a collision-free multi-shot path for a scenario JSON (Hybrid A*)")
-    p.add_argument("--scenario", required=True, help="parksim.scenario/1 JSON (from `parksim task --export`)")
+    p.add_argument("--scenario", help="parksim.scenario/1 JSON (from `parksim task --export`; it carries its lot); "
+                                      "without it, --slot (with --lot, --spawn, --seed) names the task")
+    add_task_args(p, slot_required=False)
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--png", help="draw the path over the lot into this PNG")
     p.add_argument("--timeout", type=float, default=30.0,
@@ -50,11 +54,10 @@ def register(subparsers) -> None:
 def handle(args: argparse.Namespace) -> int:
     """Run the command; returns the exit code (0 solved, 1 no path; bad input raises UserError: 2)."""
     from datagen.planning.hybrid_astar import PlannerConfig, plan, warm_up
-    from datagen.planning.scenario import Scenario
 
     if not (args.timeout > 0 and math.isfinite(args.timeout)):
         raise UserError(f"--timeout must be a positive number of seconds, got {args.timeout}")
-    scn = Scenario.load(args.scenario)
+    scn = _scenario(args)
     if args.png:
         check_out_file(args.png, "--png", PNG_FORMATS)
     warm_up()  # JIT loading is not part of the solve time
@@ -73,6 +76,24 @@ def handle(args: argparse.Namespace) -> int:
         if args.png:
             print(f"wrote {args.png}")
     return 0 if res.success else 1
+
+
+def _scenario(args: argparse.Namespace) -> Scenario:
+    """The planning problem: ``--scenario`` FILE, or the task ``--lot/--slot/--spawn/--seed/--head-in`` names."""
+    from datagen.planning.scenario import Scenario
+
+    if args.scenario is not None:
+        given = [f for f, v in (("--lot", args.lot), ("--slot", args.slot), ("--head-in/--reverse-in", args.head_in))
+                 if v is not None]
+        if given:
+            raise UserError(f"{given[0]} names a task: give it or --scenario (which carries its own lot), not both")
+        return Scenario.load(args.scenario)
+    if args.slot is None:
+        raise UserError("give --scenario FILE or --slot K (with --lot NAME|random:SEED, --spawn, --seed)")
+    from parksim.tasks import require_valid, scenario_dict, task_scene
+
+    scene = require_valid(task_scene(args.slot, args.spawn, args.seed, args.lot, args.head_in))
+    return Scenario.from_dict(scenario_dict(scene))
 
 
 def draw_plan(scn: Scenario, res: PlanResult, out: str) -> None:

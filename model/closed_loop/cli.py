@@ -13,6 +13,7 @@ import sys
 from parksim.cli_args import (
     add_device_arg,
     add_int_list_arg,
+    add_lot_arg,
     add_quiet_arg,
     add_seeds_arg,
     add_workers_arg,
@@ -73,8 +74,9 @@ def register(subparsers) -> None:
                         "instead of one kept while the car stays on it), combinable: "
                         "`oracle:offset=0.15,noise=0.1`")
     p.add_argument("--slots", nargs="+", action=SlotsAction, default="train", metavar="SLOTS",
-                   help="train (target slots 0-15), heldout (H0-H15), all, or slot labels and ranges, e.g. "
-                        "15 H12, 0-3 or 15,H12 (default: train)")
+                   help="train (the lot's target slots: 0-15 in the default lot), heldout (its held-out slots: "
+                        "H0-H15), all, or slot labels and ranges, e.g. 15 H12, 0-3 or 15,H12 (default: train)")
+    add_lot_arg(p)
     add_int_list_arg(p, "--spawns", default=list(range(33)), help="spawn cells (default: all 33, 0-32)")
     add_seeds_arg(p, default=[100], note=": a seed `parksim generate` does not use for datasets below 52,800 raw "
                                          "tasks")
@@ -123,8 +125,8 @@ def handler(args: argparse.Namespace) -> int:
     if args.video:
         check_out_dir(args.video, "--video")
     cfg = ClosedLoopConfig(follower=resolve_follower(args), compare_expert=not args.no_expert and args.checkpoint != EXPERT,
-                           video_dir=args.video, device=_device(args), batch=args.batch)
-    tasks = tasks_for(slots, spawns, seeds)
+                           video_dir=args.video, device=_device(args), batch=args.batch, lot=args.lot)
+    tasks = tasks_for(slots, spawns, seeds, args.lot)
     from parksim.config import SimConfig
 
     n_cells = SimConfig.preset(cfg.sim_preset).spawn.n_cells

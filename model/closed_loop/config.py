@@ -20,7 +20,8 @@ class ClosedLoopConfig:
       ``default``, ``basic``, ...; the expert drives with :meth:`expert_follower`);
     * the episode: ``max_time`` the time limit; ``settle_time``: standing still this long ends the episode
       early; ``outbound_radius``: distance of the body centre from the target slot centre that counts as
-      leaving; ``sim_preset``: the simulator's preset;
+      leaving; ``sim_preset``: the simulator's preset; ``lot``: the lot layout, a ``--lot`` name (a preset or
+      ``random:SEED``, :func:`parksim.layouts.lot_config`; None: the preset's own, ``town04_opt``);
     * the expert (its rows, the comparison runs, the oracle's and DAgger's labels): ``driver``, the datagen
       driver profile (its route preferences and its tracking); ``min_segment``: the rest of a segment that
       counts as driven (:class:`ExpertPolicy`); ``expert_plan_timeout``: each solve's wall-clock safety net
@@ -39,6 +40,7 @@ class ClosedLoopConfig:
     settle_time: float = 6.0
     outbound_radius: float = 20.0
     sim_preset: str = "default"
+    lot: str | None = None
     driver: str = "steady"
     min_segment: float = 0.15
     expert_plan_timeout: float = 120.0
@@ -54,7 +56,7 @@ class ClosedLoopConfig:
             raise UserError(f"follower must be a FollowerConfig, got {type(self.follower).__name__}")
         if isinstance(self.batch, bool) or not isinstance(self.batch, int) or self.batch < 1:
             raise UserError(f"batch must be a whole number >= 1, got {self.batch!r}")
-        sim = SimConfig.preset(self.sim_preset)
+        sim = self.sim  # an unknown preset or lot is a UserError
         ratio = sim.physics_hz / self.follower.policy_hz
         if abs(ratio - round(ratio)) > 1e-9:
             raise UserError(f"policy rate {self.follower.policy_hz} Hz must divide the physics rate "
@@ -70,7 +72,9 @@ class ClosedLoopConfig:
 
     @property
     def sim(self) -> SimConfig:
-        return SimConfig.preset(self.sim_preset)
+        from parksim.layouts import with_lot
+
+        return with_lot(SimConfig.preset(self.sim_preset), self.lot)
 
     def expert_follower(self) -> FollowerConfig:
         """The follower the expert drives with: the ``expert`` preset's rules (none: it plans around the

@@ -54,6 +54,8 @@ def run_key(task: tuple, cfg) -> str:
             "driver": cfg.driver, "min_segment": cfg.min_segment, "expert_plan_timeout": cfg.expert_plan_timeout,
             "expert_max_replans": cfg.expert_max_replans, "follower": cfg.expert_follower().to_dict(),
             "code": code_digest()}
+    if getattr(cfg, "lot", None) is not None:
+        what["lot"] = cfg.lot
     return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()
 
 

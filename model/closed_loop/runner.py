@@ -70,13 +70,27 @@ from parksim.tasks import Task
 SLOT_SETS = {"train": tuple(str(i) for i in range(N_TARGETS)), "heldout": tuple(f"H{i}" for i in range(N_TARGETS))}
 
 
-def tasks_for(slots: str | list[str], spawns, seeds) -> list[Task]:
-    """Tasks of a slot set (``train``, ``heldout``, ``all``) or explicit slot labels x spawns x seeds."""
+def slot_sets(lot: str | None = None) -> dict[str, tuple[str, ...]]:
+    """``train`` (the target slots' labels ``0``..) and ``heldout`` (``H0``..) of the lot named by ``lot``
+    (a ``--lot`` name; None: the default lot, :data:`SLOT_SETS`)."""
+    if lot is None:
+        return SLOT_SETS
+    from parksim.layouts import lot_config
+    from parksim.lot import build_lot
+
+    built = build_lot(lot_config(lot))
+    return {"train": tuple(s.label for s in built.target_slots), "heldout": tuple(s.label for s in built.heldout_slots)}
+
+
+def tasks_for(slots: str | list[str], spawns, seeds, lot: str | None = None) -> list[Task]:
+    """Tasks of a slot set (``train``, ``heldout``, ``all``: of the lot named by ``lot``) or explicit slot
+    labels x spawns x seeds."""
     if isinstance(slots, str):
+        sets = slot_sets(lot)
         if slots == "all":
-            labels = SLOT_SETS["train"] + SLOT_SETS["heldout"]
-        elif slots in SLOT_SETS:
-            labels = SLOT_SETS[slots]
+            labels = sets["train"] + sets["heldout"]
+        elif slots in sets:
+            labels = sets[slots]
         else:
             raise UserError(f"unknown slot set {slots!r}: use train, heldout or all")
     else:

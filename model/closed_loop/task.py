@@ -20,7 +20,8 @@ from model.closed_loop.expert import ExpertPlanningFailed, ExpertPolicy
 from model.closed_loop.oracle import OraclePolicy, OracleSpec, is_oracle
 from model.closed_loop.policies import ModelPolicy, SensingPolicy, calibration_mismatch
 from model.closed_loop.results import DriveResult, ExpertRun, TaskResult
-from parksim.tasks import Scene, Task, make_scene
+from parksim.tasks import Scene, Task
+from parksim.tasks import task_scene as lot_task_scene
 
 EXPERT = "expert"
 
@@ -124,9 +125,10 @@ def evaluate_task(checkpoint: str, task: tuple, cfg: ClosedLoopConfig) -> TaskRe
 
 
 def task_scene(task: tuple, cfg: ClosedLoopConfig) -> tuple[Scene, dict]:
-    """The scene of ``task`` ``(slot, spawn, seed)`` and the who-fields of its :class:`TaskResult`."""
+    """The scene of ``task`` ``(slot, spawn, seed)`` in ``cfg``'s lot (parked its own way: head-in in angled
+    lots, else reverse-in) and the who-fields of its :class:`TaskResult`."""
     slot, spawn, seed = task
-    scene = make_scene(Task(slot, int(spawn), int(seed)), cfg.sim)
+    scene = lot_task_scene(slot, int(spawn), int(seed), cfg=cfg.sim)
     return scene, dict(slot=scene.task.slot, spawn=int(spawn), seed=int(seed), slot_set=slot_set_of(slot))
 
 

@@ -12,7 +12,7 @@ through the ``parksim.commands`` entry point ``dagger = "model.dagger.cli:regist
 from __future__ import annotations
 
 from model.closed_loop.cli import add_follower_args, resolve_follower
-from parksim.cli_args import add_quiet_arg, add_workers_arg, resolve_workers
+from parksim.cli_args import add_lot_arg, add_quiet_arg, add_workers_arg, resolve_workers
 from parksim.errors import UserError, check_out_dir
 
 
@@ -49,8 +49,10 @@ def register(subparsers) -> None:
                                                         "0,5,H3:16)")
     add_workers_arg(p, "rollout (collection) worker processes",
                     ray="the collection rollouts and probes run there; --out must then be storage every node sees")
-    p.add_argument("--slots", default="0-15", help="training slots the collection tasks are drawn from: "
-                   "K, K-L or a comma list of them (default 0-15, all; e.g. 8-15 for row 2)")
+    add_lot_arg(p)
+    p.add_argument("--slots", default=None, help="training slots the collection tasks are drawn from: "
+                   "K, K-L or a comma list of them (default: all the lot's target slots, 0-15 in the default lot; "
+                   "e.g. 8-15 for row 2)")
     p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
     p.add_argument("--seed", type=int, default=0, help="run seed: tasks, scene seeds and mixing draws (default 0)")
     add_follower_args(p, default="dagger")
@@ -80,7 +82,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from model.dagger.loop import DaggerConfig, format_table, parse_probe, parse_slots, run_dagger
+    from model.dagger.loop import DaggerConfig, format_table, lot_train_slots, parse_probe, parse_slots, run_dagger
 
     check_out_dir(args.out, "--out")
     if args.cache:
@@ -89,7 +91,8 @@ def run(args) -> int:
     cfg = DaggerConfig(rounds=args.rounds, tasks_per_round=args.tasks_per_round, beta0=b0, beta_decay=decay,
                        epochs_per_round=args.epochs_per_round, max_steps=args.max_steps, seed=args.seed,
                        max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers),
-                       follower=resolve_follower(args), anneal=args.anneal, slots=parse_slots(args.slots),
+                       follower=resolve_follower(args), anneal=args.anneal,
+                       slots=lot_train_slots(args.lot) if args.slots is None else parse_slots(args.slots), lot=args.lot,
                        procs=args.procs, lr=args.lr, onpolicy_repeat=args.onpolicy_repeat,
                        moving_labels=not args.rest_labels, committed_labels=args.committed_labels)
     try:

@@ -80,7 +80,9 @@ class DaggerConfig:
     and the probes (default: the ``dagger`` preset, every rule off, so the states the planner alone
     collides from are labelled; ``parksim dagger --follower default`` collects through the closed loop's
     default follower); ``workers``: collection processes (1: in this process);
-    ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only);
+    ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only;
+    with ``lot`` they must be that lot's target slots); ``lot``: the layout of every rollout and probe, a
+    ``--lot`` name (None: the default lot, ``town04_opt``);
     ``lr``: the fine-tunings' peak learning rate (None: the checkpoint's training config's);
     ``onpolicy_repeat``: each on-policy episode counts this many times in a fine-tuning's union (1: once,
     as a dataset episode does; the collections are a few dozen episodes beside the dataset's hundreds, so
@@ -113,6 +115,7 @@ class DaggerConfig:
     onpolicy_repeat: int = 1
     moving_labels: bool = True
     committed_labels: bool = False
+    lot: str | None = None
 
     def __post_init__(self) -> None:
         if (self.rounds < 1 or self.tasks_per_round < 1 or self.epochs_per_round < 1 or self.workers < 1
@@ -139,17 +142,25 @@ class DaggerConfig:
             raise UserError(f"follower must be a FollowerConfig, got {type(self.follower).__name__}")
         object.__setattr__(self, "probe", tuple((str(s), int(j)) for s, j in self.probe))
         object.__setattr__(self, "slots", tuple(str(s) for s in self.slots))
-        bad = [s for s in self.slots if s not in TRAIN_SLOTS]
+        allowed = lot_train_slots(self.lot)
+        bad = [s for s in self.slots if s not in allowed]
         if not self.slots or bad or len(set(self.slots)) != len(self.slots):
-            raise UserError(f"--slots {','.join(self.slots)}: give distinct training slots 0-15"
+            raise UserError(f"--slots {','.join(self.slots)}: give distinct training slots 0-{len(allowed) - 1}"
                             + (f" ({', '.join(bad)} is not one)" if bad else ""))
+        if self.lot is not None:
+            from parksim.layouts import lot_config
+            from parksim.lot import build_lot
+
+            built = build_lot(lot_config(self.lot))
+            for slot, _ in self.probe:
+                built.slot_by_label(slot)  # a probe slot the lot lacks is a UserError
 
     def loop_config(self):
         """The :class:`model.closed_loop.runner.ClosedLoopConfig` of the collection rollouts and the probes."""
         from model.closed_loop.runner import ClosedLoopConfig
 
         return ClosedLoopConfig(follower=self.follower, max_time=self.max_time, driver=self.driver,
-                                compare_expert=False)
+                                compare_expert=False, lot=self.lot)
 
     def beta(self, r: int) -> float:
         return float(self.beta0 * self.beta_decay ** r)
@@ -159,7 +170,18 @@ class DaggerConfig:
         d["probe"] = [list(p) for p in self.probe]
         d["slots"] = list(self.slots)
         d["follower"] = self.follower.to_dict()
+        if self.lot is None:
+            del d["lot"]  # the default lot: the settings of runs without the option
         return d
+
+
+def lot_train_slots(lot: str | None) -> tuple[str, ...]:
+    """The target slots' labels of the lot named by ``lot`` (None: the default lot's, 0-15)."""
+    if lot is None:
+        return TRAIN_SLOTS
+    from model.closed_loop.runner import slot_sets
+
+    return slot_sets(lot)["train"]
 
 
 def parse_slots(text: str) -> tuple[str, ...]:
@@ -186,15 +208,18 @@ def dataset_seeds(data_dir) -> set[int]:
 
 
 def round_tasks(seed: int, r: int, n: int, exclude: set[int], sim_preset: str = "default",
-                slots: tuple = TRAIN_SLOTS) -> list:
+                slots: tuple = TRAIN_SLOTS, lot: str | None = None) -> list:
     """The ``n`` tasks (:class:`parksim.tasks.Task`) of round ``r`` on target ``slots``: see the module
     docstring (all 16 slots draw exactly the tasks of runs from before the option)."""
     from datagen.generation.generate import N_SPAWNS
     from parksim.config import SimConfig
+    from parksim.layouts import with_lot
+    from parksim.lot import build_lot
     from parksim.tasks import Task, make_scene
 
     rng = np.random.default_rng([int(seed), int(r), 0xDA66E])
-    cfg = SimConfig.preset(sim_preset)
+    cfg = with_lot(SimConfig.preset(sim_preset), lot)
+    built = build_lot(cfg.lot)
     tasks, seen = [], set()
     for _ in range(1000 * n):
         if len(tasks) == n:
@@ -203,8 +228,8 @@ def round_tasks(seed: int, r: int, n: int, exclude: set[int], sim_preset: str = 
         spawn, sseed = int(rng.integers(N_SPAWNS)), int(rng.integers(SEED_LO, SEED_HI))
         if sseed in exclude or sseed == EVAL_SEED or (slot, spawn, sseed) in seen:
             continue
-        t = Task(slot, spawn, sseed)
-        if make_scene(t, cfg).spawn_issue:
+        t = Task(slot, spawn, sseed, built.reverse_in)
+        if make_scene(t, cfg, built).spawn_issue:
             continue
         seen.add((slot, spawn, sseed))
         tasks.append(t)
@@ -231,12 +256,12 @@ def collect_task(checkpoint: str, planner_name: str, task: tuple, i: int, r: int
     episode and its ``collect/<name>.json``; returns that row."""
     from model.closed_loop.runner import _planner
     from model.dagger.collect import OnPolicyInfo, collect_episode, write_on_policy_episode
-    from parksim.tasks import Task, make_scene
+    from parksim.tasks import task_scene
 
     cfg = DaggerConfig(**{**dcfg, "probe": tuple(tuple(p) for p in dcfg["probe"])})
     ccfg = cfg.loop_config()
-    t = Task(*task)
-    scene = make_scene(t, ccfg.sim)
+    scene = task_scene(*task[:3], cfg=ccfg.sim)
+    t = scene.task
     planner = _planner(checkpoint, "cpu")
     rec = collect_episode(scene, planner, ccfg, beta, [cfg.seed, r, i, 1], t.seed, cfg.moving_labels,
                           cfg.committed_labels)
@@ -460,7 +485,7 @@ def run_dagger(checkpoint, data_dir, out_dir, cfg: DaggerConfig, resume: bool = 
             current = str(nxt)
             continue
         beta = cfg.beta(r)
-        tasks = round_tasks(cfg.seed, r, cfg.tasks_per_round, exclude, slots=cfg.slots)
+        tasks = round_tasks(cfg.seed, r, cfg.tasks_per_round, exclude, slots=cfg.slots, lot=cfg.lot)
         rows = _collect_round(current, ckpt.name if r == 0 else f"round_{r - 1}", tasks, r, beta, cfg, rdir,
                               progress, ray)
         n_links = link_union(data, [out / f"round_{k}" for k in range(r + 1)], rdir / "data", cfg.onpolicy_repeat)
