@@ -248,6 +248,29 @@ def test_schema_1_files_with_log_times_from_0_still_read(scene, tmp_path, monkey
         assert np.allclose(ep.timeline().t, 0.2 * np.arange(N))
 
 
+def test_the_layout_is_in_the_metadata_and_2_1_files_still_read(tmp_path):
+    """Schema 2.2: the metadata's ``lot`` is the episode's ``LotConfig``; a 2.1 file (the same writer, without
+    the key) reads with the layout of its ``config.sim.lot``, and one without either with the default lot."""
+    from parksim.config import LotConfig
+    from parksim.tasks import task_scene
+
+    par = task_scene("2", 16, 0, "parallel")
+    new, old, bare = tmp_path / "new.mcap", tmp_path / "old.mcap", tmp_path / "bare.mcap"
+    for path, md in ((new, {"lot": par.lot.config.to_dict()}), (old, {"schema_version": "2.1.0", "config": {"sim": par.config.to_dict()}}),
+                     (bare, {"schema_version": "2.0.0", "config": {"sim_preset": "default"}})):
+        with EpisodeWriter(path, _header(par, cameras=False, **md)) as w:
+            for r in _frames(par, cameras=False)[:3]:
+                w.write_frame(r)
+    with EpisodeReader(new) as ep:
+        assert ep.schema_version == S.SCHEMA_VERSION == "2.2.0" and "lot" in S.METADATA_KEYS
+        assert ep.metadata["lot"]["kind"] == "parallel" and ep.lot() == par.lot.config
+        assert (ep.summary()["lot"], ep.summary()["lot_kind"]) == ("parallel", "parallel")
+    with EpisodeReader(old) as ep:
+        assert ep.schema_version == "2.1.0" and "lot" not in ep.metadata and ep.lot() == par.lot.config
+    with EpisodeReader(bare) as ep:
+        assert ep.lot() == LotConfig() and ep.summary()["lot"] == "town04_opt"
+
+
 def test_replay_video_is_h264(episode, tmp_path):
     pytest.importorskip("av")
     from datagen.dataset.replay import replay

@@ -171,7 +171,11 @@ def test_stats_json_golden_values():
     assert c4["avg_speed_kmh"] == {"p10": None, "p90": None, "paper": [2.83, 6.0]} and c4["raw"] == 0
     assert c4["slice_frames"]["paper"] == [144, 280]
     assert got["shots_raw"] == {"1": 1, "2": 11, "3": 1, "4": 0, "5+": 1}
-    assert set(got) == {"categories", "shots_raw", "splits"} and set(got["categories"]) == {"2", "3", "4"}
+    assert set(got) == {"categories", "shots_raw", "splits", "layouts"} and set(got["categories"]) == {"2", "3", "4"}
+    lay = got["layouts"]  # one lot (rows without "lot": the default): by kind only
+    assert set(lay) == {"by_kind"} and set(lay["by_kind"]) == {"perpendicular"}
+    assert lay["by_kind"]["perpendicular"]["raw"] == len(pool) and lay["by_kind"]["perpendicular"]["success"] == 14
+    assert lay["by_kind"]["perpendicular"]["chosen"] == len(sel.chosen)
     want = {"train": 0, "val": 0, "test": 0}
     for r in sel.chosen:
         want[F.split_of(r["slot"], r["spawn"])] += 1
@@ -179,6 +183,29 @@ def test_stats_json_golden_values():
     # the same numbers as the printed table
     text = F.format_table(sel)
     assert "[2.00, 10.00]" in text and "[110, 190]" in text and "[11.0, 19.0]" in text and "[4.44, 4.44]" in text
+
+
+def test_stats_split_by_layout_kind_and_lot():
+    from datagen.generation.stats import format_layouts, layouts_json
+
+    lots = ("angled60", "parallel", "angled45", "town04_opt")
+    pool = [{**_row(i, 2 + i % 3, 4.0, 150, 18.0, outcome="invalid_spawn" if i % 7 == 0 else "success"),
+             "lot": lots[i % 4]} for i in range(40)]
+    for r in pool[3::4]:
+        del r["lot"]  # rows of the default lot carry no "lot"
+    sel = F.select(pool, 6)
+    got = layouts_json(pool, sel)
+    assert set(got["by_kind"]) == {"angled", "parallel", "perpendicular"}
+    assert got["by_kind"]["angled"]["raw"] == 20 and got["by_kind"]["parallel"]["raw"] == 10
+    assert sum(c["chosen"] for c in got["by_kind"].values()) == len(sel.chosen)
+    assert set(got["by_lot"]) == {"angled45", "angled60", "parallel", "town04_opt"}
+    assert got["by_lot"]["angled45"]["kind"] == "angled" and got["by_lot"]["town04_opt"]["raw"] == 10
+    a45 = [r for r in pool if r.get("lot") == "angled45"]
+    assert got["by_lot"]["angled45"]["valid"] == sum(r["outcome"] != "invalid_spawn" for r in a45)
+    assert got["by_lot"]["angled45"]["chosen_shots"] == {
+        str(c): sum(r["shots"] == c for r in sel.chosen if r.get("lot") == "angled45") for c in F.CATEGORIES}
+    text = format_layouts(got)
+    assert "all angled" in text and "angled45" in text and len(text.splitlines()) == 2 + 3 + 4
 
 
 def test_stats_command_takes_json_flag():

@@ -36,6 +36,7 @@ from scipy.spatial.transform import Rotation
 from datagen.dataset import schema as S
 from datagen.dataset.mcap_integrity import attachment_crc_ok, check_structure
 from datagen.dataset.schema import CameraCalibration, EpisodeFormatError
+from parksim.config import LotConfig
 
 __all__ = ["EpisodeReader", "EpisodeFormatError", "FrameTable", "Frame", "CameraCalibration", "ExpertFuture"]
 
@@ -454,13 +455,28 @@ class EpisodeReader:
             raise self._fail(f"frame {cur['index']}: missing camera images")
         return Frame(cur["index"], cur["ns"] * 1e-9, cur["rgb"], cur["depth"], cur["bev"] if bev else None)
 
+    def lot(self) -> LotConfig:
+        """The episode's layout: the metadata's ``lot`` (schema 2.2), else the lot of the ``SimConfig`` in
+        ``config.sim`` (2.0 and 2.1 files), else the default lot (``town04_opt``)."""
+        d = self.metadata.get("lot")
+        if d is None:
+            d = (self.metadata.get("config") or {}).get("sim", {}).get("lot")
+        if d is None:
+            return LotConfig()
+        try:
+            return LotConfig(**d)
+        except (TypeError, ValueError) as e:
+            raise self._fail(f"metadata 'lot' is not a layout ({_one_line(e)})") from None
+
     def summary(self) -> dict[str, Any]:
         """A plain dict of the episode's facts (for ``parksim replay --summary``)."""
         tl = self.timeline()
         md = self.metadata
+        lot = self.lot()
         return {"file": str(self.path), "bytes": self.path.stat().st_size, "schema_version": self.schema_version,
                 **{k: md.get(k) for k in ("episode_id", "task", "slot", "spawn", "seed", "driver", "shots", "split",
                                           "outcome", "code_version", "rendered")},
+                "lot": lot.name, "lot_kind": lot.kind,
                 "num_frames": self.num_frames, "duration_s": float(tl.t[-1] - tl.t[0]) if len(tl) else 0.0,
                 "valid_frames": int(tl.valid.sum()), "cameras": list(self.cameras),
                 "gear_shifts": int(tl.shift.sum()), "topics": dict(sorted(self.topics.items()))}

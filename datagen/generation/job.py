@@ -275,7 +275,8 @@ def _header(espec: EpisodeSpec, scene: Scene, row: dict, cfg: JobConfig, cal, be
             "valid_end": row["frame_end"], "slice_frames": row["slice_frames"], "avg_speed_kmh": row["avg_speed_kmh"],
             "traj_len_m": row["traj_len_m"], "pos_err_m": row["pos_err_m"], "yaw_err_deg": row["yaw_err_deg"],
             "bev": {"size": bev_spec.size, "resolution": bev_spec.resolution, "forward_offset": bev_spec.forward_offset,
-                    "include_ego": bev_spec.include_ego, "classes": list(grid.classes)}}
+                    "include_ego": bev_spec.include_ego, "classes": list(grid.classes)},
+            "lot": scene.lot.config.to_dict()}
     obs = [ObstacleBox(o.id, o.kind, o.model, o.x, o.y, o.yaw, o.length, o.width, o.height, tuple(o.color))
            for o in scene.obstacles]
     v = scene.config.vehicle

@@ -5,7 +5,9 @@ Reads ``raw.jsonl`` and ``selection.json`` of a generation directory and writes 
 * ``filtering_table.txt`` / ``.json``: per category the [p10, p90] thresholds of average speed,
   slice length and trajectory length (beside the paper's), the raw, kept and chosen counts,
   the quota and the rejection reasons;
-* ``stats.json``: the compact summary :func:`stats_json` (what ``--json`` prints);
+* ``stats.json``: the compact summary :func:`stats_json` (what ``--json`` prints), with the pool split by
+  layout kind (and by lot name when the dataset mixes several lots, ``generate --lots``): :func:`layouts_json`,
+  printed as a table after the filtering table;
 * ``distributions.png``: like the paper's distribution figure — one row per category, one column
   per statistic, histograms of the raw pool's successful episodes with the kept range shaded and
   the chosen episodes overlaid;
@@ -16,7 +18,9 @@ Reads ``raw.jsonl`` and ``selection.json`` of a generation directory and writes 
 
 from __future__ import annotations
 
+import functools
 import json
+from collections import Counter
 from pathlib import Path
 
 import matplotlib
@@ -119,7 +123,59 @@ def stats_json(pool: list[dict], sel: F.Selection) -> dict:
     splits = {name: 0 for name, _ in F.SPLITS}
     for r in sel.chosen:
         splits[F.split_of(str(r["slot"]), int(r["spawn"]))] += 1
-    return {"categories": cats, "shots_raw": shots, "splits": splits}
+    return {"categories": cats, "shots_raw": shots, "splits": splits, "layouts": layouts_json(pool, sel)}
+
+
+DEFAULT_LOT = "town04_opt"
+
+
+@functools.lru_cache(maxsize=4096)
+def lot_kind(name: str) -> str:
+    """The layout kind (``perpendicular``, ``angled``, ``parallel``, ``garage``) of the lot named ``name``."""
+    from parksim.layouts import lot_config
+
+    return lot_config(name).kind
+
+
+def layouts_json(pool: list[dict], sel: F.Selection) -> dict:
+    """The pool by layout: ``{"by_kind": {kind: counts}, "by_lot": {name: counts}}`` (``by_lot`` only when the
+    pool holds several lots), counts ``{"raw": raw tasks, "valid": with a valid spawn, "success": driven to
+    success, "chosen": in the dataset, "chosen_shots": {"1": .., "4": ..}}``; a row without ``lot`` is of
+    the default lot, ``town04_opt``."""
+    chosen = {r["index"] for r in sel.chosen}
+
+    def counts(rows: list[dict]) -> dict:
+        picked = [r for r in rows if r["index"] in chosen]
+        shots = Counter(int(r["shots"]) for r in picked)
+        return {"raw": len(rows), "valid": sum(r.get("outcome") != "invalid_spawn" for r in rows),
+                "success": sum(r.get("outcome") == "success" for r in rows), "chosen": len(picked),
+                "chosen_shots": {str(c): shots[c] for c in F.CATEGORIES}}
+
+    names = sorted({r.get("lot") or DEFAULT_LOT for r in pool})
+    by_kind: dict[str, list[dict]] = {}
+    for r in pool:
+        by_kind.setdefault(lot_kind(r.get("lot") or DEFAULT_LOT), []).append(r)
+    out = {"by_kind": {k: counts(by_kind[k]) for k in sorted(by_kind)}}
+    if len(names) > 1:
+        out["by_lot"] = {n: {"kind": lot_kind(n), **counts([r for r in pool if (r.get("lot") or DEFAULT_LOT) == n])}
+                         for n in names}
+    return out
+
+
+def format_layouts(layouts: dict) -> str:
+    """The :func:`layouts_json` table: one row per layout kind, then (several lots) one per lot."""
+    head = (f"{'layout':<16} {'kind':<13} {'raw':>6} {'valid':>6} {'success':>8} {'chosen':>7}  "
+            + "  ".join(f"{c}-shot" for c in F.CATEGORIES))
+
+    def line(name: str, kind: str, c: dict) -> str:
+        return (f"{name:<16} {kind:<13} {c['raw']:>6} {c['valid']:>6} {c['success']:>8} {c['chosen']:>7}  "
+                + "  ".join(f"{c['chosen_shots'][str(k)]:>6}" for k in F.CATEGORIES))
+
+    lines = ["by layout kind (raw pool; chosen episodes by shots)", head]
+    lines += [line("all " + kind, kind, c) for kind, c in layouts["by_kind"].items()]
+    for name, c in layouts.get("by_lot", {}).items():
+        lines.append(line(name, c["kind"], c))
+    return "\n".join(lines)
 
 
 def plot_distributions(pool: list[dict], sel: F.Selection, path: Path) -> None:
@@ -198,6 +254,8 @@ def cmd_stats(args) -> int:
         print(json.dumps(summary))
         return 0
     print(text)
+    print()
+    print(format_layouts(summary["layouts"]))
     print(f"wrote {Path(args.dir) / 'stats'}/ (filtering_table.txt/.json, stats.json, distributions.png, "
           "start_points.png)")
     return 0
