@@ -91,11 +91,22 @@ def test_expert_grid_plans_in_the_chosen_lot():
     assert rec["lot"] == "angled60" and rec["valid"] and rec["plan_success"] and rec["collision_free"]
 
 
+def test_expert_grid_of_several_lots_has_a_row_per_lot():
+    from datagen.generation.grid_eval import evaluate_grid
+
+    rep = evaluate_grid(slots=[1], seeds=[0], spawns=[16, 20], drive=False, lot=("random:2", "random:10", "parallel"))
+    assert [r["lot"] for r in rep.records] == ["random:2"] * 2 + ["random:10"] * 2 + ["parallel"] * 2
+    rows = [line.split()[0] for line in rep.table().splitlines()[:5]]
+    assert rows == ["lot", "parallel", "random:2", "random:10", "all"]
+
+
 def test_expert_grid_slots_are_the_lots_own(capsys):
     n = lot_config("parallel").n_targets
     _one_error(capsys, ["expert-grid", "--lot", "parallel", "--slots", str(n), "--planner-only"],
                f"--slots must lie in 0-{n - 1}")
     _one_error(capsys, ["expert-grid", "--lot", "angled99"], "unknown lot 'angled99'")
+    _one_error(capsys, ["expert-grid", "--lot", "wide", "--lots", "random:0-3"], "give one of them")
+    _one_error(capsys, ["expert-grid", "--lots", "random:0-3", "--slots", "0", "--spawns", "33"], "cells 0-32")
 
 
 # ------------------------------------------------------------------------------------------------ plan

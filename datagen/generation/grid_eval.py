@@ -87,10 +87,14 @@ class GridReport:
         import numpy as np
 
         recs = self.records
-        lines = ["slot  valid  planned  coll-free  driven-ok  collision  timeout  planner-fail"]
+        by_lot = len({r.get("lot") for r in recs}) > 1  # several lots: one row per lot, else per slot
+        key = (lambda r: r.get("lot") or "town04_opt") if by_lot else (lambda r: r["slot"])
+        w = max([4] + [len(str(key(r))) for r in recs])
+        lines = [f"{'lot' if by_lot else 'slot':>{w}}  valid  planned  coll-free  driven-ok  collision  timeout  "
+                 "planner-fail"]
         tot = Counter()
-        for slot in sorted({r["slot"] for r in recs}):
-            rs = [r for r in recs if r["slot"] == slot]
+        for group in sorted({key(r) for r in recs}, key=_natural):
+            rs = [r for r in recs if key(r) == group]
             c = Counter()
             for r in rs:
                 c["valid"] += r["valid"]
@@ -101,10 +105,10 @@ class GridReport:
                 if "outcome" in r:
                     c[r["outcome"]] += 1
             tot.update(c)
-            lines.append(f"{slot:>4}  {c['valid']:>5}  {c['planned']:>7}  {c['cf']:>9}  {c['success']:>9}  "
+            lines.append(f"{group:>{w}}  {c['valid']:>5}  {c['planned']:>7}  {c['cf']:>9}  {c['success']:>9}  "
                          f"{c['collision']:>9}  {c['timeout']:>7}  {c['planner_failure']:>12}")
         n = max(1, tot["valid"])
-        lines.append(f"{'all':>4}  {tot['valid']:>5}  {tot['planned']:>7}  {tot['cf']:>9}  {tot['success']:>9}  "
+        lines.append(f"{'all':>{w}}  {tot['valid']:>5}  {tot['planned']:>7}  {tot['cf']:>9}  {tot['success']:>9}  "
                      f"{tot['collision']:>9}  {tot['timeout']:>7}  {tot['planner_failure']:>12}")
         invalid = sum(not r["valid"] for r in recs)
         lines.append(f"tasks {len(recs)}, invalid spawns skipped {invalid}; planner collision-free "
@@ -128,10 +132,17 @@ class GridReport:
             lines.append(f"episode: mean wall time {w.mean():.2f} s, mean driven time {s.mean():.1f} s sim")
         bad = [r for r in valid if r.get("outcome", "success") != "success" or not r["plan_success"]]
         for r in bad[:20]:
-            lines.append(f"  failed: slot {r['slot']} spawn {r['spawn']} seed {r['seed']} "
+            lines.append(f"  failed: {('lot ' + r['lot'] + ' ') if 'lot' in r else ''}slot {r['slot']} spawn {r['spawn']} seed {r['seed']} "
                          f"plan={r['plan_success']} {r.get('plan_reason', '')} {r.get('driver', '')} "
                          f"{r.get('outcome', '')} {r.get('reason', '')}")
         return "\n".join(lines)
+
+
+def _natural(v) -> tuple:
+    """Sort key: ``random:10`` after ``random:9``, slot numbers as numbers."""
+    import re
+
+    return tuple((0, int(t), "") if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", str(v)) if t)
 
 
 def _hist(c: Counter) -> str:
@@ -140,15 +151,16 @@ def _hist(c: Counter) -> str:
 
 
 def evaluate_grid(slots=None, seeds=(0,), spawns=None, drive: bool = True, workers: int = 1,
-                  progress: bool = False, lot: str | None = None) -> GridReport:
+                  progress: bool = False, lot: str | None | tuple[str, ...] = None) -> GridReport:
     """Run the grid (see the module docstring) in the lot named by ``lot`` (a ``--lot`` name; None: the
-    default lot); ``slots``/``spawns`` default to every target slot of the lot and every spawn cell;
-    ``workers > 1`` uses that many processes."""
+    default lot; a tuple of names: each of them in turn); ``slots``/``spawns`` default to every target slot
+    of each lot and every spawn cell; ``workers > 1`` uses that many processes."""
     from parksim.config import SpawnConfig
 
-    slots = range(lot_targets(lot)) if slots is None else slots
+    lots = lot if isinstance(lot, tuple) else (lot,)
     spawns = range(SpawnConfig().n_cells) if spawns is None else spawns
-    jobs = [(int(s), int(seed), list(spawns), drive, lot) for seed in seeds for s in slots]
+    jobs = [(int(s), int(seed), list(spawns), drive, name) for name in lots for seed in seeds
+            for s in (range(lot_targets(name)) if slots is None else slots)]
     recs: list[dict] = []
     if workers <= 1:
         for j in jobs:
@@ -167,6 +179,18 @@ def evaluate_grid(slots=None, seeds=(0,), spawns=None, drive: bool = True, worke
     return GridReport(tuple(recs))
 
 
+def grid_lots(args) -> str | None | tuple[str, ...]:
+    """``--lot`` (a name or None) or ``--lots`` (a tuple of names); both is a UserError."""
+    from parksim.errors import UserError
+    from parksim.layouts import lot_specs
+
+    if args.lots is None:
+        return args.lot
+    if args.lot is not None:
+        raise UserError("--lot and --lots both name the layouts: give one of them")
+    return tuple(dict.fromkeys(lot_specs(args.lots)))
+
+
 def lot_targets(lot: str | None) -> int:
     """How many target slots the lot named by ``lot`` has (16 in the default lot)."""
     from parksim.layouts import lot_config
@@ -177,9 +201,13 @@ def lot_targets(lot: str | None) -> int:
 
 def _add_args(p: argparse.ArgumentParser) -> None:
     add_lot_arg(p)
+    p.add_argument("--lots", metavar="LIST|random:A-B",
+                   help="the grid of several lots, one after the other: a comma list of --lot names, random:A-B "
+                        "standing for random:A .. random:B (the table then has a row per lot)")
     add_seeds_arg(p, default=[0, 1])
     add_int_list_arg(p, "--slots", default=None, help="target slots (default: all of the lot's, 0-15 in the "
                                                       "default lot)")
+    add_int_list_arg(p, "--spawns", default=None, help="spawn cells (default: all 33, 0-32)")
     p.add_argument("--planner-only", action="store_true", help="plan only, do not drive")
     add_workers_arg(p)
     p.add_argument("--out", metavar="FILE.json", help="write every per-task record to this JSON file")
@@ -189,18 +217,21 @@ def _add_args(p: argparse.ArgumentParser) -> None:
 def handle(args) -> int:
     from parksim.errors import UserError
 
-    n_targets = lot_targets(args.lot)
-    if args.slots is not None and any(not 0 <= s < n_targets for s in args.slots):
-        raise UserError(f"--slots must lie in 0-{n_targets - 1} (the target slots of lot "
-                        f"{args.lot or 'town04_opt'})")
+    lot = grid_lots(args)
+    for name in lot if isinstance(lot, tuple) else (lot,):
+        n_targets = lot_targets(name)
+        if args.slots is not None and any(not 0 <= s < n_targets for s in args.slots):
+            raise UserError(f"--slots must lie in 0-{n_targets - 1} (the target slots of lot {name or 'town04_opt'})")
+    if args.spawns is not None and max(args.spawns) >= 33:
+        raise UserError("--spawns: the spawn grid has cells 0-32")
     workers = resolve_workers(args.workers)
     if workers < 1 or workers > (os.cpu_count() or 1) * 2:
         raise UserError("--workers must be between 1 and twice the CPU count")
     t0 = time.perf_counter()
-    rep = evaluate_grid(args.slots, args.seeds, drive=not args.planner_only, workers=workers,
-                        progress=not args.quiet, lot=args.lot)
-    if args.lot is not None:
-        print(f"lot {args.lot}")
+    rep = evaluate_grid(args.slots, args.seeds, args.spawns, drive=not args.planner_only, workers=workers,
+                        progress=not args.quiet, lot=lot)
+    if lot is not None:
+        print(f"lot {lot}" if isinstance(lot, str) else f"{len(lot)} lots: {args.lots}")
     print(rep.table())
     print(f"total wall time {time.perf_counter() - t0:.0f} s")
     if args.out:
