@@ -232,3 +232,28 @@ def test_replay_of_a_bad_file_is_a_one_line_error(reference, tmp_path, monkeypat
     err = capsys.readouterr().err.strip()
     assert err.startswith("parksim: error: bad.mcap:") and "\n" not in err and "Traceback" not in err
     assert not (tmp_path / "x.mp4").exists()
+
+
+def test_mixed_lots_generate_episodes_that_carry_their_layout(tmp_path, capsys):
+    """``--lots``: the lots take turns in the raw pool, every episode's metadata holds its own layout (the
+    lot its manifest row names), the episode lies in that lot, and ``parksim stats`` splits by kind."""
+    from datagen.generation.stats import cmd_stats
+    from parksim.layouts import lot_config
+
+    lots = ("angled60", "parallel")
+    out = tmp_path / "mixed"
+    rep = generate(GenerateOptions(tasks=2, out=out, seed=0, batch_size=BATCH, progress=False, render=False,
+                                   workers=1, lots=lots, **FAST))
+    assert rep.episodes == 2 and json.loads((out / "run.json").read_text())["lots"] == list(lots)
+    raw = load_rows(out / "raw.jsonl")
+    assert all(r["lot"] == lots[i % 2] for i, r in raw.items())
+    for row in _manifest(out):
+        with EpisodeReader(out / row["file"]) as ep:
+            lot = ep.lot()
+            assert lot == lot_config(row["lot"]) and ep.metadata["lot"]["name"] == row["lot"]
+            assert ep.metadata["config"]["sim"]["lot"] == lot.to_dict()
+            assert ep.scenario["lot"] == lot.to_dict()  # the scenario attachment carries the same layout
+    assert cmd_stats(type("A", (), {"dir": str(out), "json": True})()) == 0
+    layouts = json.loads(capsys.readouterr().out)["layouts"]
+    assert set(layouts["by_kind"]) == {"angled", "parallel"} and set(layouts["by_lot"]) == set(lots)
+    assert sum(c["raw"] for c in layouts["by_kind"].values()) == rep.selection.pool_size
