@@ -165,7 +165,7 @@ def test_one_round_episodes_labels_checkpoint_table(tiny, one_round):
         md, tl, fut = ep.metadata, ep.timeline(), ep.expert_future()
         assert ep.cameras == S.CAMERAS
         n_img = sum(1 for fr in ep.frames(images=True, depth=False) if set(fr.rgb) == set(S.CAMERAS))
-    assert md["schema_version"] == S.SCHEMA_VERSION == "2.1.0"
+    assert md["schema_version"] == S.SCHEMA_VERSION == "2.2.0"
     assert md["source"] == S.SOURCE_ON_POLICY and md["dagger_round"] == 0 and md["dagger_beta"] == 0.5
     assert md["split"] == "train" and md["record_hz"] == 5.0 and md["config"]["label_start"] == "motion"
     assert md["slot"] in L.TRAIN_SLOTS and md["seed"] >= L.SEED_LO and md["seed"] == md["label_seed"]
@@ -304,7 +304,7 @@ def test_resume_without_a_run_is_a_user_error(tmp_path, run_command):
 
 @pytest.mark.slow
 def test_a_round_on_ray_equals_the_local_one(tiny, one_round, run_command):
-    """``--ray local``: the collection rollouts and the probes as Ray tasks (the checkpoint shipped through
+    """``--workers ray:local``: the collection rollouts and the probes as Ray tasks (the checkpoint shipped through
     the object store) write the same episode bytes, weights and table as the local processes."""
     pytest.importorskip("ray")
     from datagen.generation.ray_backend import shutdown
@@ -312,7 +312,7 @@ def test_a_round_on_ray_equals_the_local_one(tiny, one_round, run_command):
     data, ckpt, root = tiny
     out = root / "dagger_ray"
     try:
-        assert run_command(register, _argv(ckpt, data, out, "--ray", "local")) == 0
+        assert run_command(register, _argv(ckpt, data, out, "--workers", "ray:local")) == 0
     finally:
         shutdown()
     a_eps = sorted((one_round / "round_0" / "episodes").glob("*.mcap"))
