@@ -16,7 +16,7 @@ import sys
 from importlib.metadata import entry_points
 from typing import TYPE_CHECKING
 
-from parksim.cli_args import add_task_args
+from parksim.cli_args import add_task_args, add_visual_arg
 from parksim.errors import UserError, check_out_file, writing
 from parksim.render.cli import add_render_command
 
@@ -27,11 +27,11 @@ if TYPE_CHECKING:
 
 
 def scene_from_args(args, cfg: SimConfig | None = None):
-    """Build the scene named by ``--lot/--slot/--spawn/--seed/--head-in`` (UserError when invalid)."""
+    """Build the scene named by ``--lot/--slot/--spawn/--seed/--head-in/--visual`` (UserError when invalid)."""
     from parksim.tasks import task_scene
 
     return task_scene(args.slot, getattr(args, "spawn", 16), args.seed, getattr(args, "lot", None),
-                      getattr(args, "head_in", None), cfg)
+                      getattr(args, "head_in", None), cfg, getattr(args, "visual", None))
 
 
 def _cmd_lot(args) -> int:
@@ -80,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_lot)
     p = sub.add_parser("task", help="export a task's planning problem (JSON) or 3D scene (glTF)")
     add_task_args(p)
+    add_visual_arg(p)
     p.add_argument("--export", help="write the parksim.scenario/1 JSON here")
     p.add_argument("--export-mesh", help="write the scene mesh (map frame) as .glb here; the ego car is left out "
                                          "unless --with-ego")

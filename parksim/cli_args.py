@@ -9,6 +9,8 @@ means one thing everywhere (README "Commands" lists the table):
                        ``render``)
 ``--slot/--spawn/      one task: target slot label, spawn-grid cell, scene seed, head-in
 --seed/--head-in``     (``lot``, ``task``, ``render``)
+``--visual NAME``      the look the cameras draw: ``plain``, ``varied``, ``dusk``,
+                       ``overcast`` (``render``, ``task``; parksim.visual)
 ``--workers N``        simulation / rollout worker processes (default: all cores)
 ``--ray ADDRESS``      run the tasks on Ray instead of local processes: ``local``, ``auto``,
                        ``host:port`` or ``ray://host:10001`` (docs/cluster.md)
@@ -150,6 +152,17 @@ def add_lot_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lot", default=None, metavar="NAME|random:SEED",
                    help="the lot layout: town04_opt (default), narrow, wide, compact, angled60, angled45, parallel, "
                         "garage, or random:SEED (a layout drawn from the family's ranges)")
+
+
+VISUAL_LOOKS = ("plain", "varied", "dusk", "overcast")  # parksim.visual.LOOKS (a test keeps them equal)
+
+
+def add_visual_arg(p: argparse.ArgumentParser) -> None:
+    """``--visual NAME`` (``args.visual``, default ``plain``); checked by the handler
+    (``parksim.visual.check_look_name``)."""
+    p.add_argument("--visual", default="plain", metavar="NAME",
+                   help="the look the cameras draw: plain (default), varied (lighting, ground, paint, body styles and "
+                        "camera effects drawn per scene from its seed), or the held-out looks dusk, overcast")
 
 
 def add_task_args(p: argparse.ArgumentParser, spawn: bool = True, head_in_help: str | None = None) -> None:

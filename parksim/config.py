@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from parksim.errors import LotError, UserError
+from parksim.visual import check_look_name
 
 
 def _check(cond: bool, msg: str) -> None:
@@ -358,6 +359,7 @@ class SimConfig(_Serialisable):
     geo_origin_lat: float = 48.1374  # WGS84 degrees of the map origin (documented in README)
     geo_origin_lon: float = 11.5755
     geo_origin_alt: float = 520.0
+    visual: str = "plain"  # the look (parksim.visual.LOOKS), drawn per scene; left out of to_dict when plain
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"default": {}, "fast": {"physics_hz": 20.0, "control_hz": 10.0}}
 
@@ -370,6 +372,14 @@ class SimConfig(_Serialisable):
         ratio = self.physics_hz / self.control_hz
         _check(abs(ratio - round(ratio)) < 1e-9 and ratio >= 1, "physics_hz must be an integer multiple of control_hz")
         _check(self.success_pos_tol > 0 and self.success_yaw_tol > 0, "success tolerances must be positive")
+        check_look_name(self.visual)
+
+    def to_dict(self) -> dict[str, Any]:
+        """As every config's, without ``visual`` when it is ``plain`` (as in files written before looks)."""
+        out = super().to_dict()
+        if self.visual == "plain":
+            del out["visual"]
+        return out
 
     @property
     def physics_dt(self) -> float:

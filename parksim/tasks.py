@@ -25,6 +25,7 @@ from parksim.errors import InvalidSpawn, UserError
 from parksim.footprint import ego_footprint, rear_axle_from_centre
 from parksim.geometry import wrap_angle, wrap_angle_f
 from parksim.lot import Lot, Obstacle, Slot, build_lot
+from parksim.visual import PLAIN, VisualConfig, scene_look
 
 SCENARIO_SCHEMA = "parksim.scenario/1"
 
@@ -71,6 +72,7 @@ class Scene:
 
     ``obstacles`` holds every collidable box (parked cars first, then curbs, walls, pillars).
     ``spawn_issue`` is ``None`` for a valid start, else why the start is unusable (callers skip it).
+    ``visual`` is the look its cameras draw it with (``config.visual`` drawn for this scene).
     """
 
     task: Task
@@ -83,6 +85,7 @@ class Scene:
     goal: Pose
     spawn_offset: tuple[float, float]
     spawn_issue: str | None
+    visual: VisualConfig = PLAIN
 
 
 def _clipped_normal(rng: np.random.Generator, sigma: float, clip: float) -> float:
@@ -141,16 +144,23 @@ def make_scene(task: Task, cfg: SimConfig | None = None, lot: Lot | None = None)
     start = Pose(*rear_axle_from_centre(cx, cy, yaw, cfg.vehicle.center_offset), yaw)
     obstacles = cars + lot.static
     issue = _spawn_issue(start, cfg, lot, obstacles)
-    return Scene(task, cfg, lot, slot, cars, obstacles, start, goal_pose(slot, cfg, task.reverse_in), (ox, oy), issue)
+    look = scene_look(cfg.visual, task.seed, slot.index)
+    return Scene(task, cfg, lot, slot, cars, obstacles, start, goal_pose(slot, cfg, task.reverse_in), (ox, oy), issue,
+                 look)
 
 
 def task_scene(slot: str, spawn: int, seed: int, lot: str | LotConfig | None = None, head_in: bool | None = None,
-               cfg: SimConfig | None = None) -> Scene:
+               cfg: SimConfig | None = None, visual: str | None = None) -> Scene:
     """The scene of one task in the lot named by ``lot`` (``--lot``: a preset name or ``random:SEED``;
-    None: ``cfg``'s lot); ``head_in`` None parks the lot's own way (:attr:`parksim.lot.Lot.reverse_in`)."""
+    None: ``cfg``'s lot); ``head_in`` None parks the lot's own way (:attr:`parksim.lot.Lot.reverse_in`);
+    ``visual`` names the look (``--visual``; None: ``cfg``'s)."""
+    from dataclasses import replace
+
     from parksim.layouts import with_lot
 
     cfg = with_lot(cfg, lot)
+    if visual is not None and visual != cfg.visual:
+        cfg = replace(cfg, visual=visual)
     built = build_lot(cfg.lot)
     reverse_in = built.reverse_in if head_in is None else not head_in
     return make_scene(Task(slot, spawn, seed, reverse_in), cfg, built)

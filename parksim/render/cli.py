@@ -10,7 +10,7 @@ import argparse
 import math
 import sys
 
-from parksim.cli_args import add_task_args
+from parksim.cli_args import add_task_args, add_visual_arg
 from parksim.errors import UserError, check_out_file, finite_float, writing
 
 MESH_FORMATS = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
@@ -54,7 +54,7 @@ def _cmd_render(args) -> int:
 
     check_out_file(args.out, "output image", IMAGE_FORMATS)
     max_depth = finite_float(args.max_depth, "--max-depth", positive=True)
-    scene = task_scene(args.slot, args.spawn, args.seed, args.lot, args.head_in)
+    scene = task_scene(args.slot, args.spawn, args.seed, args.lot, args.head_in, visual=args.visual)
     if args.pose:
         pose = _parse_pose(args.pose)
     else:
@@ -70,7 +70,8 @@ def _cmd_render(args) -> int:
     with renderer:
         views = renderer.render(pose)
     t = scene.task
-    lot = "" if scene.lot.name == "town04_opt" else f"lot {scene.lot.name}  "
+    lot = ("" if scene.lot.name == "town04_opt" else f"lot {scene.lot.name}  ") + (
+        "" if args.visual == "plain" else f"look {args.visual}  ")
     title = (f"{lot}slot {t.slot} ({scene.slot.name})  spawn {t.spawn}  seed {t.seed}  ego rear axle "
              f"x={pose[0]:.2f} m  y={pose[1]:.2f} m  yaw={math.degrees(pose[2]):.1f} deg")
     bev = bev_image(bev_raster(scene, pose)) if args.bev else None
@@ -84,6 +85,7 @@ def add_render_command(subparsers) -> argparse.ArgumentParser:
     """Add ``render`` to the ``parksim`` sub-command parsers; returns the new parser."""
     p = subparsers.add_parser("render", help="render the four camera views of a task's start (RGB + depth mosaic)")
     add_task_args(p, head_in_help="the task parks head-in (changes only the goal)")
+    add_visual_arg(p)
     p.add_argument("--out", required=True, help="output image (.png or .jpg)")
     p.add_argument("--pose", help="render from this rear-axle pose instead of the start: x,y,yaw_deg in map")
     p.add_argument("--bev", action="store_true", help="add the ground-truth BEV raster beside the mosaic")

@@ -41,6 +41,7 @@ import cv2
 import numpy as np
 
 from parksim.render.ground import background as camera_background
+from parksim.render.look_passes import VS_EGO_COLOR, LookPasses, needs_passes, set_ego_light
 from parksim.render.rig import CameraRig, e2e_parking_rig
 from parksim.render.scene_mesh import PHASE_ASPHALT, SceneMesh, _polygon_fan, scene_mesh, shadow_polygon
 from parksim.render.soup import TriSoup, shade
@@ -111,10 +112,10 @@ void main() {
 """
 _FS_SHADOW = """
 #version 330
-uniform float k;
+uniform vec3 k;
 layout(location = 0) out vec4 f_col;
 layout(location = 1) out float f_depth;
-void main() { f_col = vec4(k, k, k, 1.0); f_depth = 0.0; }  // masked out
+void main() { f_col = vec4(k, 1.0); f_depth = 0.0; }  // masked out
 """
 
 
@@ -244,7 +245,7 @@ class Renderer:
         self.fbo = self._keep(ctx.framebuffer(attachments, self._keep(ctx.depth_renderbuffer(self._size))))
         self._bg_fbo = None
         if background:
-            bg = [camera_background(c, mesh.light) for c in self.rig]
+            bg = [camera_background(c, mesh.light, mesh.look.asphalt) for c in self.rig]
             tex_c = self._keep(ctx.texture(self._size, 4, np.concatenate([b[0] for b in bg]).tobytes()))
             tex_z = self._keep(ctx.texture(self._size, 1, np.concatenate([b[1] for b in bg]).tobytes(), dtype="f4"))
             self._bg_fbo = self._keep(ctx.framebuffer([tex_c, tex_z]))
@@ -261,6 +262,7 @@ class Renderer:
         self._ego_shadow_n = 0
         self._ego_shadow_views = np.zeros(len(self.rig), bool)  # which views see the ego's shadow
         self._pool: list[_Frame] = []
+        self._look = LookPasses(self, self._keep) if needs_passes(mesh) else None  # parksim.render.look_passes
 
         ch = [c for c in mesh.chunks if not (background and c.phase == PHASE_ASPHALT)]
         self._c_first = np.array([[c.first, c.lod_first] for c in ch], np.int64).reshape(-1, 2) * 3
@@ -292,9 +294,12 @@ class Renderer:
     def _upload_ego(self, e: TriSoup) -> None:
         """The ego's triangles with normals and albedo: lit in the vertex shader, since the sun
         turns in base_link as the ego turns."""
-        self._ego_prog = self._keep(self.ctx.program(vertex_shader=_VS_EGO, fragment_shader=_FS_FLAT))
         light = self.mesh.light
+        vs = _VS_EGO if light.white else VS_EGO_COLOR
+        self._ego_prog = self._keep(self.ctx.program(vertex_shader=vs, fragment_shader=_FS_FLAT))
         self._ego_prog["light"].value = (light.sun, light.sky, light.ground)
+        if not light.white:
+            set_ego_light(self._ego_prog, light)
         data = np.empty(len(e) * 3, dtype=[("pos", "f4", 3), ("nrm", "f4", 3), ("alb", "f4", 4), ("cls", "f4")])
         data["pos"] = e.triangles.reshape(-1, 3)
         data["nrm"] = np.repeat(e.normals, 3, axis=0)
@@ -403,9 +408,13 @@ class Renderer:
                 ctx.polygon_offset = (0.0, 0.0)
             if self._ego_shadow_n and self._ego_shadow_views[i]:
                 self._draw_ego_shadow(i)
+            if self._look is not None:
+                self._look.ground(mvp)
             if "sky" in vaos:
                 self._sky["mvp"].write(mvp)
                 vaos["sky"][0].render(mgl.TRIANGLES)
+        if self._look is not None:
+            self._look.camera((x, y, yaw))
 
     def _draw_ego_shadow(self, i: int) -> None:
         """Multiply the ground under the ego's shadow by the shadow factor (the colour mask keeps

@@ -25,6 +25,7 @@ from shapely.geometry import Polygon
 from parksim.config import VehicleConfig
 from parksim.lot import Obstacle
 from parksim.render.ground import ground_layers, line_polygons
+from parksim.render.looks import GroundDetail, car_looks, ground_detail, look_light, paint_finish
 from parksim.render.soup import (  # noqa: F401 (re-exported: the soups' names stay importable from here)
     ASPHALT,
     CAR,
@@ -52,6 +53,7 @@ from parksim.render.soup import (  # noqa: F401 (re-exported: the soups' names s
     shade,
     srgb_to_linear,
 )
+from parksim.visual import PLAIN, VisualConfig
 
 # draw phases of scene chunks (see :class:`Chunk`)
 PHASE_SOLID, PHASE_LINES, PHASE_MARKS, PHASE_ASPHALT = range(4)
@@ -137,10 +139,11 @@ CAR_SHAPES = {
 }
 
 
-def car_points(length: float, width: float, height: float, model: str) -> tuple[np.ndarray, np.ndarray]:
+def car_points(length: float, width: float, height: float, model: str,
+               shape: CarShape | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Hull points (local frame: footprint centre on the ground, x forward) of the lower body and
-    of the cabin: two (N, 3) arrays."""
-    sh = CAR_SHAPES.get(model, CAR_SHAPES["sedan"])
+    of the cabin: two (N, 3) arrays. ``shape`` overrides the model's profile."""
+    sh = shape or CAR_SHAPES.get(model, CAR_SHAPES["sedan"])
     L, W, H = length, width, height
     z0, zb = 0.20, sh.belt * H
     hl, hc, tl, tc = min(0.30, 0.07 * L), 0.12, min(0.18, 0.04 * L), 0.10
@@ -155,14 +158,16 @@ def car_points(length: float, width: float, height: float, model: str) -> tuple[
 
 
 def car_soup(length: float, width: float, height: float, model: str, color, cls: int = CAR,
-             wheelbase: float | None = None, rear_overhang: float | None = None, detail: bool = True) -> TriSoup:
+             wheelbase: float | None = None, rear_overhang: float | None = None, detail: bool = True,
+             shape: CarShape | None = None) -> TriSoup:
     """A recognisable low-poly car in its local frame (footprint centre on the ground, x forward):
     lower body in ``color``, cabin with dark windows and a body-coloured roof, four tyre discs on
     the body sides and, with ``detail``, hubs, the tyres' front and back faces below the body,
-    head- and tail-lights, a grille and a rear plate (``detail=False``: the distant stand-in)."""
+    head- and tail-lights, a grille and a rear plate (``detail=False``: the distant stand-in).
+    ``shape`` overrides the model's profile."""
     L, W = length, width
-    body_pts, cabin_pts = car_points(length, width, height, model)
-    sh = CAR_SHAPES.get(model, CAR_SHAPES["sedan"])
+    body_pts, cabin_pts = car_points(length, width, height, model, shape)
+    sh = shape or CAR_SHAPES.get(model, CAR_SHAPES["sedan"])
     zb = sh.belt * height
     parts = [TriSoup.make(_hull(body_pts), color, cls)]
     cab = _hull(cabin_pts)
@@ -229,8 +234,10 @@ def box_soup(ob: Obstacle, cls: int) -> TriSoup:
     return TriSoup.make(tri, ob.color, cls).transformed(_pose_T(ob.x, ob.y, ob.yaw))
 
 
-def sky_soup(center: tuple[float, float], radius: float = 500.0, segments: int = 24) -> TriSoup:
-    """An inward-facing dome from the horizon up with an sRGB gradient to the zenith (emissive)."""
+def sky_soup(center: tuple[float, float], radius: float = 500.0, segments: int = 24, light: Light | None = None) -> TriSoup:
+    """An inward-facing dome from the horizon up with an sRGB gradient to the zenith (emissive),
+    ``light``'s (default the clear sky's)."""
+    horizon, zenith = (light.sky_horizon, light.sky_zenith) if light else (SKY_HORIZON, SKY_ZENITH)
     elev = np.radians([0.0, 6.0, 15.0, 30.0, 50.0, 72.0, 90.0])
     az = np.linspace(0, 2 * math.pi, segments + 1)
 
@@ -240,7 +247,7 @@ def sky_soup(center: tuple[float, float], radius: float = 500.0, segments: int =
 
     def col(e):
         t = min(1.0, max(0.0, e / (math.pi / 2))) ** 0.6
-        return srgb_to_linear((1 - t) * np.asarray(SKY_HORIZON) + t * np.asarray(SKY_ZENITH))
+        return srgb_to_linear((1 - t) * np.asarray(horizon) + t * np.asarray(zenith))
 
     tris, cols = [], []
     for i in range(len(elev) - 1):
@@ -275,7 +282,9 @@ class Chunk:
 @dataclass(frozen=True)
 class SceneMesh:
     """A renderable scene: ``solids`` (map) in ``chunks``, an emissive ``sky`` (map), the ``ego``
-    (base_link) and ``ego_hull`` (N, 3) whose projection along the sun is the ego's shadow."""
+    (base_link) and ``ego_hull`` (N, 3) whose projection along the sun is the ego's shadow; the
+    ``look`` it was built for, with the textures of its ground (``ground_detail`` over the ground
+    rectangle ``ground_extent`` (x0, y0, x1, y1), None without any)."""
 
     solids: TriSoup
     chunks: tuple[Chunk, ...]
@@ -283,6 +292,9 @@ class SceneMesh:
     ego: TriSoup = field(default_factory=TriSoup.empty)
     ego_hull: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     light: Light = field(default_factory=Light)
+    look: VisualConfig = PLAIN
+    ground_detail: GroundDetail | None = None
+    ground_extent: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     @staticmethod
     def from_parts(parts, **kw) -> SceneMesh:
@@ -331,19 +343,22 @@ class SceneMesh:
 
 
 def build_scene_mesh(scene, light: Light | None = None, ego_color=EGO_COLOR, ground_margin: float = 40.0) -> SceneMesh:
-    """The :class:`SceneMesh` of a :class:`parksim.tasks.Scene`: parked cars (with far stand-ins),
-    curbs, walls, pillars, the ground (asphalt tiles; lines, target slot and static shadows as decals),
-    sky, ego."""
-    light = light or Light()
+    """The :class:`SceneMesh` of a :class:`parksim.tasks.Scene` under its look (``scene.visual``):
+    parked cars (with far stand-ins), curbs, walls, pillars, the ground (asphalt tiles; lines, target
+    slot and static shadows as decals), sky, ego. ``light`` overrides the look's."""
+    look = getattr(scene, "visual", PLAIN)
+    light = light or (Light() if look.is_plain else look_light(look))
     lot = scene.lot
     sun = light.direction
     parts, shadows = [], []
-    for ob in scene.static_cars:
+    for ob, cl in zip(scene.static_cars, car_looks(look, scene.static_cars, CAR_SHAPES)):
         T = _pose_T(ob.x, ob.y, ob.yaw)
-        full = car_soup(ob.length, ob.width, ob.height, ob.model, ob.color).transformed(T)
-        far = car_soup(ob.length, ob.width, ob.height, ob.model, ob.color, detail=False).transformed(T)
+        full = car_soup(ob.length, ob.width, ob.height, ob.model, cl.color, shape=cl.shape).transformed(T)
+        far = car_soup(ob.length, ob.width, ob.height, ob.model, cl.color, detail=False, shape=cl.shape).transformed(T)
+        if cl.metallic:
+            full, far = paint_finish(full, cl.color, sun, True), paint_finish(far, cl.color, sun, True)
         parts.append((full, far, PHASE_SOLID))
-        b, c = car_points(ob.length, ob.width, ob.height, ob.model)
+        b, c = car_points(ob.length, ob.width, ob.height, ob.model, cl.shape)
         shadows.append(Polygon(shadow_polygon(np.vstack([b, c]) @ T[:3, :3].T + T[:3, 3], sun)))
     for ob in lot.curbs + lot.walls + lot.pillars:
         parts.append((box_soup(ob, CURB_WALL), None, PHASE_SOLID))
@@ -352,12 +367,17 @@ def build_scene_mesh(scene, light: Light | None = None, ego_color=EGO_COLOR, gro
             shadows.append(Polygon(shadow_polygon(box_points(ob.length, ob.width, 0.0, ob.height) @ T[:3, :3].T + T[:3, 3], sun)))
     x0, y0, x1, y1 = lot.bounds
     m = ground_margin
-    layers = ground_layers((x0 - m, y0 - m, x1 + m, y1 + m), line_polygons(lot.line_segments, lot.config.line_width),
-                           shadows, Polygon(scene.slot.corners()), light.shadow_ratio)
+    lines = line_polygons(lot.line_segments, lot.config.line_width * look.line_width_scale)
+    layers = ground_layers((x0 - m, y0 - m, x1 + m, y1 + m), lines, shadows, Polygon(scene.slot.corners()),
+                           light.shadow_ratio, paint=look.line_color, asphalt=look.asphalt)
     for name, phase in (("lines", PHASE_LINES), ("marks", PHASE_MARKS), ("asphalt", PHASE_ASPHALT)):
         parts += [(t, None, phase) for t in layers[name]]
     ego, hull = ego_soup(scene.config.vehicle, ego_color)
-    return SceneMesh.from_parts(parts, sky=sky_soup(((x0 + x1) / 2, (y0 + y1) / 2)), ego=ego, ego_hull=hull, light=light)
+    detail = ground_detail(look, (x0 - 2, y0 - 2, x1 + 2, y1 + 2), lines, [(s.x, s.y) for s in lot.slots],
+                           look.line_color, look.asphalt)
+    return SceneMesh.from_parts(parts, sky=sky_soup(((x0 + x1) / 2, (y0 + y1) / 2), light=light), ego=ego,
+                                ego_hull=hull, light=light, look=look, ground_detail=detail,
+                                ground_extent=(x0 - m, y0 - m, x1 + m, y1 + m))
 
 
 _MESH_CACHE: OrderedDict[bytes, SceneMesh] = OrderedDict()
@@ -365,11 +385,12 @@ MESH_CACHE_SIZE = 2  # scenes kept; a closed-loop worker drives the spawns of on
 
 
 def scene_mesh(scene) -> SceneMesh:
-    """:func:`build_scene_mesh` of ``scene`` with the default light, kept for the next scene with the same
-    lot, parked cars, target slot and vehicle (every spawn of a task's slot and seed: the closed loop
+    """:func:`build_scene_mesh` of ``scene`` under its look, kept for the next scene with the same
+    lot, parked cars, target slot, vehicle and look (every spawn of a task's slot and seed: the closed loop
     drives them one after another). The same object is returned for such a scene, so its arrays are
     read-only. Building one costs ~0.1 s, about 4 closed-loop ticks."""
-    key = hashlib.sha1(pickle.dumps((scene.lot, scene.static_cars, scene.slot, scene.config.vehicle))).digest()
+    key = hashlib.sha1(pickle.dumps((scene.lot, scene.static_cars, scene.slot, scene.config.vehicle,
+                                     getattr(scene, "visual", PLAIN)))).digest()
     mesh = _MESH_CACHE.get(key)
     if mesh is None:
         mesh = build_scene_mesh(scene)

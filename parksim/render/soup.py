@@ -36,13 +36,19 @@ SKY_ZENITH = (0.27, 0.50, 0.85)  # sRGB
 @dataclass(frozen=True)
 class Light:
     """Sunny midday: a sun (``direction`` points towards it, in ``map``) and a hemispherical
-    sky/ground ambient, as linear irradiance factors."""
+    sky/ground ambient, as linear irradiance factors, each with a linear RGB colour (white: the
+    plain look, which shades with scalars); the sky dome's sRGB gradient from the horizon to the
+    zenith."""
 
     elevation: float = math.radians(58.0)
     azimuth: float = math.radians(-100.0)  # from map +x (east), counter-clockwise; -90 deg = south
     sun: float = 0.85
     sky: float = 0.45
     ground: float = 0.18
+    sun_color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    sky_color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    sky_horizon: tuple[float, float, float] = SKY_HORIZON
+    sky_zenith: tuple[float, float, float] = SKY_ZENITH
 
     def __post_init__(self) -> None:
         if not 0.0 < self.elevation <= math.pi / 2:
@@ -51,19 +57,32 @@ class Light:
             raise ValueError("light intensities must be non-negative")
 
     @property
+    def white(self) -> bool:
+        return self.sun_color == (1.0, 1.0, 1.0) and self.sky_color == (1.0, 1.0, 1.0)
+
+    @property
+    def bounce_color(self) -> np.ndarray:
+        """Colour of the light bounced up from the ground: the mean of the sun's and the sky's."""
+        return (np.asarray(self.sun_color) + np.asarray(self.sky_color)) / 2
+
+    @property
     def direction(self) -> np.ndarray:
         ce = math.cos(self.elevation)
         return np.array([ce * math.cos(self.azimuth), ce * math.sin(self.azimuth), math.sin(self.elevation)])
 
     @property
-    def shadow_ratio(self) -> float:
-        """Linear irradiance of flat ground in shadow (sky only) over that in full light."""
-        return self.sky / (self.sky + self.sun * math.sin(self.elevation))
+    def shadow_ratio(self):
+        """Linear irradiance of flat ground in shadow (sky only) over that in full light: a float
+        under white light, else (3,) per channel."""
+        if self.white:
+            return self.sky / (self.sky + self.sun * math.sin(self.elevation))
+        sky = self.sky * np.asarray(self.sky_color)
+        return sky / (sky + self.sun * math.sin(self.elevation) * np.asarray(self.sun_color))
 
     @property
-    def shadow(self) -> float:
-        """The same ratio as a factor on sRGB values (for multiplying a rendered image)."""
-        return float(linear_to_srgb(self.shadow_ratio))
+    def shadow(self) -> tuple[float, float, float]:
+        """The same ratio as factors on sRGB values (for multiplying a rendered image)."""
+        return tuple(float(v) for v in np.broadcast_to(linear_to_srgb(self.shadow_ratio), 3))
 
 
 @dataclass(frozen=True)
@@ -131,10 +150,16 @@ def shade(soup: TriSoup, light: Light, sun_dir: np.ndarray | None = None) -> np.
     direction towards the sun in the soup's frame (default ``light.direction``, i.e. ``map``)."""
     sun = light.direction if sun_dir is None else np.asarray(sun_dir, dtype=float)
     n = soup.normals
-    amb = light.sky * (0.5 + 0.5 * n[:, 2]) + light.ground * (0.5 - 0.5 * n[:, 2])
-    k = amb + light.sun * np.maximum(n @ sun, 0.0)
-    k = np.where(soup.emissive, 1.0, k)
-    rgb = (linear_to_srgb(soup.albedo * k[:, None, None]) * 255 + 0.5).astype(np.uint8)
+    if light.white:
+        amb = light.sky * (0.5 + 0.5 * n[:, 2]) + light.ground * (0.5 - 0.5 * n[:, 2])
+        k = amb + light.sun * np.maximum(n @ sun, 0.0)
+        k = np.where(soup.emissive, 1.0, k)[:, None, None]
+    else:
+        k = (np.outer(light.sky * (0.5 + 0.5 * n[:, 2]), light.sky_color)
+             + np.outer(light.ground * (0.5 - 0.5 * n[:, 2]), light.bounce_color)
+             + np.outer(light.sun * np.maximum(n @ sun, 0.0), light.sun_color))
+        k = np.where(soup.emissive[:, None], 1.0, k)[:, None, :]
+    rgb = (linear_to_srgb(soup.albedo * k) * 255 + 0.5).astype(np.uint8)
     out = np.empty((len(soup), 3, 4), np.uint8)
     out[..., :3] = rgb
     out[..., 3] = soup.cls[:, None]
