@@ -3,7 +3,13 @@ one core, then the RGB alone (``render(pose, depth=False)``: what the closed loo
 again with all three including JPEG (q90) encoding of the four RGB views and the uint16 millimetre
 conversion of the four depth views (what the episode writer stores).
 
-    python bench/bench_render.py [--frames 300] [--cpu N] [--slot 3 --spawn 16 --seed 0]
+    python bench/bench_render.py [--frames 300] [--cpu N] [--slot 3 --spawn 16 --seed 0] [--looks plain,varied]
+
+Each look of ``--looks`` (default ``plain,varied``: the reference look and one drawn by ``varied`` for
+the task, ground textures and camera effects included) is timed in the same run, and the last lines
+give each look's render-only and RGB-only frames per second over ``plain``'s, with the machine
+yardstick (``bench/bench_closed_loop.py`` ``yardstick()``, a fixed pure-Python loop, timed before
+and after) to put the figures on another machine's scale.
 
 The process pins itself to one CPU and renders with llvmpipe on the calling thread
 (LP_NUM_THREADS=0, unless set). Figures are given both per wall-clock second and per second of this
@@ -82,6 +88,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-cull", action="store_true", help="draw every chunk in every view")
     ap.add_argument("--episode", action="store_true", help="time phase 2 of dataset generation instead")
     ap.add_argument("--procs", type=int, default=1, help="--episode: concurrent recording processes")
+    ap.add_argument("--looks", default="plain,varied", help="looks to time, comma separated (parksim.visual.LOOKS)")
     args = ap.parse_args(argv)
     if args.episode:
         return episode_bench(args)
@@ -91,14 +98,35 @@ def main(argv=None) -> int:
     os.sched_setaffinity(0, {cpu})
     os.environ.setdefault("LP_NUM_THREADS", "0")
     import cv2
-    import numpy as np
 
     cv2.setNumThreads(1)
+    from bench_closed_loop import yardstick
+
+    y0 = yardstick()
+    from parksim.visual import check_look_name
+
+    looks = [check_look_name(v.strip()) for v in args.looks.split(",") if v.strip()]
+    fps = {look: _time_look(args, look, cpu, first=i == 0) for i, look in enumerate(looks)}
+    y1 = yardstick()
+    print(f"yardstick (pure-Python loop): {y0:.3f} s before, {y1:.3f} s after")
+    base = fps[looks[0]]
+    for look in looks:
+        print(f"{look:10s}: render only {fps[look][0]:6.1f} frames/s per CPU-second ({fps[look][0] / base[0]:.2f} of "
+              f"{looks[0]}), RGB only {fps[look][1]:6.1f} ({fps[look][1] / base[1]:.2f}); "
+              f"{1 / fps[look][0] / y0:.4f} yardsticks per frame")
+    return 0
+
+
+def _time_look(args, look: str, cpu: int, first: bool) -> tuple[float, float]:
+    """Time the renderer under ``look``: the best render-only and RGB-only frames per CPU-second."""
+    import numpy as np
+
+    from parksim.config import SimConfig
     from parksim.render import Renderer
     from parksim.render.encode import depth_to_mm, encode_jpeg
     from parksim.tasks import Task, make_scene
 
-    scene = make_scene(Task(args.slot, args.spawn, args.seed))
+    scene = make_scene(Task(args.slot, args.spawn, args.seed), SimConfig(visual=look))
     t0 = time.perf_counter()
     r = Renderer(scene, cull=not args.no_cull)
     t_init = time.perf_counter() - t0
@@ -128,16 +156,18 @@ def main(argv=None) -> int:
               f"{cpu[len(cpu) // 2]:6.1f}; wall best {wall[-1]:6.1f}, median {wall[len(wall) // 2]:6.1f} frames/s{extra}")
 
     info = r.ctx.info
-    print(f"renderer: {info['GL_RENDERER']} | {info['GL_VERSION']} | LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')} "
-          f"| pinned to CPU {cpu} | culling {'off' if args.no_cull else 'on'} | load average {os.getloadavg()[0]:.1f} "
-          f"on {os.cpu_count()} CPUs")
-    print(f"scene: task slot {args.slot} spawn {args.spawn} seed {args.seed}: {r.mesh.n_triangles} triangles; "
+    if first:
+        print(f"renderer: {info['GL_RENDERER']} | {info['GL_VERSION']} | LP_NUM_THREADS={os.environ.get('LP_NUM_THREADS')} "
+              f"| pinned to CPU {cpu} | culling {'off' if args.no_cull else 'on'} | load average {os.getloadavg()[0]:.1f} "
+              f"on {os.cpu_count()} CPUs")
+    print(f"look {look}: task slot {args.slot} spawn {args.spawn} seed {args.seed}: {r.mesh.n_triangles} triangles; "
           f"{len(r.rig)} views of {r.W}x{r.H}; renderer set-up {t_init * 1000:.0f} ms; {n} frames x {args.repeat} runs")
-    line("render only", [run(False) for _ in range(args.repeat)])
-    line("RGB only", [run(False, depth=False) for _ in range(args.repeat)])
+    full, rgb = [run(False) for _ in range(args.repeat)], [run(False, depth=False) for _ in range(args.repeat)]
+    line("render only", full)
+    line("RGB only", rgb)
     line("render + encoding", [run(True) for _ in range(args.repeat)])
     r.close()
-    return 0
+    return max(x[1] for x in full), max(x[1] for x in rgb)
 
 
 if __name__ == "__main__":

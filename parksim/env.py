@@ -39,11 +39,13 @@ from parksim.rollout import EndRules, Rollout, RolloutState
 from parksim.sim import SimState, Simulator
 from parksim.tasks import Task, make_scene
 from parksim.vehicle import Controls, Gear
+from parksim.visual import check_look_name
 
 
 class ParkingEnv(gym.Env):
     """Park the ego in a target slot. ``lot``: the layout (a preset name, ``"random:SEED"`` or a
-    :class:`parksim.config.LotConfig`; default ``config``'s lot); ``slots``: slot labels to draw tasks
+    :class:`parksim.config.LotConfig`; default ``config``'s lot); ``visual``: the look the cameras
+    draw (a name of :data:`parksim.visual.LOOKS`; default ``config``'s, ``plain``); ``slots``: slot labels to draw tasks
     from (default the lot's targets); ``reset(options={"slot", "spawn", "task_seed", "reverse_in"})``
     fixes a task (``reverse_in`` defaults to the lot's way: head-in for angled slots)."""
 
@@ -52,8 +54,10 @@ class ParkingEnv(gym.Env):
     def __init__(self, config: SimConfig | None = None, slots: Sequence[str] | None = None,
                  max_steps: int = 1200, cameras: bool = False, render_mode: str | None = None,
                  reward_success: float = 10.0, reward_collision: float = -10.0, step_cost: float = 0.01,
-                 lot: str | LotConfig | None = None):
+                 lot: str | LotConfig | None = None, visual: str | None = None):
         self.config = with_lot(config, lot)
+        if visual is not None:
+            self.config = replace(self.config, visual=check_look_name(visual))
         self.lot = build_lot(self.config.lot)
         self.slots = tuple(slots) if slots is not None else tuple(s.label for s in self.lot.target_slots)
         if not self.slots:

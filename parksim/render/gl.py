@@ -413,8 +413,6 @@ class Renderer:
             if "sky" in vaos:
                 self._sky["mvp"].write(mvp)
                 vaos["sky"][0].render(mgl.TRIANGLES)
-        if self._look is not None:
-            self._look.camera((x, y, yaw))
 
     def _draw_ego_shadow(self, i: int) -> None:
         """Multiply the ground under the ego's shadow by the shadow factor (the colour mask keeps
@@ -451,6 +449,8 @@ class Renderer:
         (no splitting); the arrays belong to the caller, as with :meth:`render`."""
         f = self._frame()
         self._read(f, pose)
+        if self._look is not None:
+            self._look.camera(pose, f.rgba)
         return f.rgba, f.z
 
     def _read(self, f: _Frame, pose, depth: bool = True) -> None:
@@ -469,6 +469,8 @@ class Renderer:
         self._read(f, pose, depth)
         V, H, W = len(self.rig), self.H, self.W
         cv2.cvtColor(f.rgba, cv2.COLOR_RGBA2RGB, dst=f.rgb.reshape(V * H, W, 3))
+        if self._look is not None:
+            self._look.camera(pose, f.rgb.reshape(V * H, W, 3))
         if not depth:
             return {name: CameraImage(f.rgb[i], None, None) for i, name in enumerate(self.names)}
         cv2.extractChannel(f.rgba, 3, dst=f.sem.reshape(V * H, W))

@@ -4,16 +4,20 @@
 * :meth:`LookPasses.ground`, per view, multiplies the ground's colour by the look's textures
   (:class:`parksim.render.looks.GroundDetail`): one quad on z = 0 drawn like the ego's shadow,
   over every ground decal, hidden by whatever stands on the ground, colour only;
-* :meth:`LookPasses.camera`, once per frame over all views: slight blur (four bilinear taps,
-  kept inside each view), vignetting and exposure (in linear light), then sensor noise (a hash of
-  the pixel and a frame seed, the seed a hash of the pose and the look's seed, so the same pose
-  gives the same frame). RGB only: the class in alpha and the depth attachment are masked out.
+* :meth:`LookPasses.camera`, on the read-back colour of all views (:class:`CameraEffects`, on
+  the CPU: a full-screen pass costs llvmpipe some 25 ms): slight blur, exposure and vignetting,
+  sensor noise (chosen by a frame seed, a hash of the pose and the look's seed, so the same pose
+  gives the same frame). RGB only: the class and the depth are untouched.
+
+The ground's texture holds the look's grain too, sampled without filtering (filtering, or a second
+tiled grain texture, tripled the pass's cost on llvmpipe).
 """
 
 from __future__ import annotations
 
 import zlib
 
+import cv2
 import numpy as np
 
 VS_EGO_COLOR = """
@@ -50,53 +54,10 @@ void main() { gl_Position = mvp * vec4(in_pos, 1.0); v_xy = in_pos.xy; }
 _FS_GROUND = """
 #version 330
 uniform sampler2D lot;
-uniform sampler2D grain;
-uniform vec4 lot_map;    // origin x, y [m]; texels per metre over the texture's size in x, y
-uniform float grain_map; // grain tiles per metre
+uniform vec4 lot_map;    // origin x, y [m]; 1 / the texture's width, height [1/m]
 in vec2 v_xy;
 layout(location = 0) out vec4 f_col;
-void main() {
-    vec3 m = texture(lot, (v_xy - lot_map.xy) * lot_map.zw).rgb * texture(grain, v_xy * grain_map).r;
-    f_col = vec4(m, 1.0);
-}
-"""
-_VS_SCREEN = """
-#version 330
-in vec2 in_pos;
-void main() { gl_Position = vec4(in_pos, 0.0, 1.0); }
-"""
-_FS_CAMERA = """
-#version 330
-uniform sampler2D src;
-uniform vec2 size;      // framebuffer width, height [px]
-uniform float view_h;   // rows per view
-uniform float tap;      // blur tap offset [px] (a variance of tap px^2)
-uniform float gain;     // 2^exposure
-uniform float vig;      // fall-off at the corners
-uniform float noise;    // standard deviation
-uniform uint seed;
-layout(location = 0) out vec4 f_col;
-uint hash(uint x) { x ^= x >> 16; x *= 0x7feb352du; x ^= x >> 15; x *= 0x846ca68bu; x ^= x >> 16; return x; }
-void main() {
-    vec2 p = gl_FragCoord.xy;
-    float v0 = floor(p.y / view_h) * view_h;
-    vec3 c;
-    if (tap > 0.0) {
-        vec2 lo = vec2(0.5, v0 + 0.5), hi = vec2(size.x - 0.5, v0 + view_h - 0.5);
-        c = texture(src, clamp(p + vec2(tap, tap), lo, hi) / size).rgb + texture(src, clamp(p + vec2(-tap, tap), lo, hi) / size).rgb
-          + texture(src, clamp(p + vec2(tap, -tap), lo, hi) / size).rgb + texture(src, clamp(p - vec2(tap, tap), lo, hi) / size).rgb;
-        c *= 0.25;
-    } else {
-        c = texelFetch(src, ivec2(p), 0).rgb;
-    }
-    vec2 l = vec2(p.x / size.x, (p.y - v0) / view_h) * 2.0 - 1.0;
-    float r2 = 0.5 * dot(l, l);  // 1 at the corners
-    c = pow(pow(c, vec3(2.2)) * (gain * (1.0 - vig * r2 * r2)), vec3(1.0 / 2.2));
-    uint h = hash(uint(p.x) ^ hash(uint(p.y) ^ hash(seed)));
-    float n = (float(h & 0xFFFFu) + float(h >> 16u)) / 65535.0 - 1.0;  // triangular, sd 0.408
-    c += (noise * 2.449) * n * (0.4 + 0.6 * sqrt(c));
-    f_col = vec4(clamp(c, 0.0, 1.0), 0.0);
-}
+void main() { f_col = vec4(texture(lot, (v_xy - lot_map.xy) * lot_map.zw).rgb, 1.0); }
 """
 _RGB_ONLY = [(True, True, True, False), (False, False, False, False)]
 _ALL = [(True,) * 4] * 2
@@ -131,36 +92,19 @@ class LookPasses:
         if d is not None:
             prog = keep(ctx.program(vertex_shader=_VS_GROUND, fragment_shader=_FS_GROUND))
             H, W = d.lot.shape[:2]
-            self.lot = keep(ctx.texture((W, H), 3, np.ascontiguousarray(d.lot).tobytes()))
+            lot = np.concatenate([d.lot, np.full((H, W, 1), 255, np.uint8)], axis=2)  # RGBA: llvmpipe's fast path
+            self.lot = keep(ctx.texture((W, H), 4, lot.tobytes()))
             self.lot.repeat_x = self.lot.repeat_y = False
-            self.grain = keep(ctx.texture(d.grain.shape[::-1], 1, np.ascontiguousarray(d.grain).tobytes()))
-            self.grain.build_mipmaps()
-            self.grain.filter = (moderngl.LINEAR_MIPMAP_NEAREST, moderngl.LINEAR)
-            prog["lot"].value, prog["grain"].value = 0, 1
+            self.lot.filter = (moderngl.NEAREST, moderngl.NEAREST)  # a third of linear filtering's cost
+            prog["lot"].value = 0
             prog["lot_map"].value = (d.origin[0], d.origin[1], 1.0 / (W * d.texel), 1.0 / (H * d.texel))
-            prog["grain_map"].value = 1.0 / (d.grain.shape[0] * d.grain_texel)
             x0, y0, x1, y1 = mesh.ground_extent
             quad = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y0, 0], [x1, y1, 0], [x0, y1, 0]], "f4")
             buf = keep(ctx.buffer(quad.tobytes()))
             self.ground_prog = prog
             self.ground_vao = keep(ctx.vertex_array(prog, [(buf, "3f", "in_pos")]))
-        self.camera_vao = None
-        if self.look.has_camera_effects:
-            prog = keep(ctx.program(vertex_shader=_VS_SCREEN, fragment_shader=_FS_CAMERA))
-            W, H = renderer._size
-            self.copy = keep(ctx.texture((W, H), 4))
-            self.copy.repeat_x = self.copy.repeat_y = False
-            prog["src"].value = 2
-            prog["size"].value = (float(W), float(H))
-            prog["view_h"].value = float(renderer.H)
-            prog["tap"].value = float(self.look.blur) ** 2
-            prog["gain"].value = 2.0 ** self.look.exposure
-            prog["vig"].value = float(self.look.vignetting)
-            prog["noise"].value = float(self.look.noise)
-            tri = np.array([[-1, -1], [3, -1], [-1, 3]], "f4")
-            buf = keep(ctx.buffer(tri.tobytes()))
-            self.camera_prog = prog
-            self.camera_vao = keep(ctx.vertex_array(prog, [(buf, "2f", "in_pos")]))
+        self.effects = CameraEffects(self.look, renderer.H, renderer.W, len(renderer.rig)) \
+            if self.look.has_camera_effects else None
 
     def ground(self, mvp: bytes) -> None:
         """Multiply the ground of the current viewport by the look's textures."""
@@ -174,7 +118,6 @@ class LookPasses:
         fbo.depth_mask = False
         fbo.color_mask = _RGB_ONLY
         self.lot.use(0)
-        self.grain.use(1)
         self.ground_prog["mvp"].write(mvp)
         self.ground_vao.render(mgl.TRIANGLES)
         fbo.color_mask = _ALL
@@ -183,24 +126,54 @@ class LookPasses:
         ctx.depth_func = "<"
         ctx.polygon_offset = (0.0, 0.0)
 
-    def camera(self, pose) -> None:
-        """Apply the look's camera effects to the whole framebuffer (every view)."""
-        if self.camera_vao is None:
-            return
-        mgl, ctx, fbo = self._mgl, self.r.ctx, self.r.fbo
-        ctx.copy_framebuffer(self.copy, fbo)
-        fbo.use()
-        W, H = self.r._size
-        fbo.viewport = (0, 0, W, H)
-        ctx.disable(mgl.DEPTH_TEST)
-        fbo.depth_mask = False
-        fbo.color_mask = _RGB_ONLY
-        self.copy.use(2)
-        self.camera_prog["seed"].value = frame_seed(pose, self.look.seed)
-        self.camera_vao.render(mgl.TRIANGLES)
-        fbo.color_mask = _ALL
-        fbo.depth_mask = True
-        ctx.enable(mgl.DEPTH_TEST)
+    def camera(self, pose, rgb: np.ndarray) -> None:
+        """Apply the look's camera effects in place to ``rgb`` (V * H, W, 3 or 4) read back at ``pose``."""
+        if self.effects is not None:
+            self.effects.apply(rgb, frame_seed(pose, self.look.seed))
+
+
+class CameraEffects:
+    """A look's camera effects on the CPU (OpenCV, about 1 ms for four views): slight blur (a
+    Gaussian, each view on its own), then exposure and vignetting (one gain map), then sensor noise
+    (one of :data:`NOISE_FRAMES` precomputed patterns, chosen by the frame seed). On RGBA the alpha
+    (the class) is kept."""
+
+    NOISE_FRAMES = 6
+
+    def __init__(self, look, H: int, W: int, V: int):
+        self.look, self.H, self.V = look, H, V
+        v, u = np.mgrid[0:H, 0:W].astype(np.float32)
+        r2 = 0.5 * (((u + 0.5) / W * 2 - 1) ** 2 + ((v + 0.5) / H * 2 - 1) ** 2)  # 1 at the corners
+        lin = (2.0 ** look.exposure) * (1.0 - look.vignetting * r2 * r2)
+        g = np.clip(128.0 * lin ** (1 / 2.2), 0, 255).astype(np.uint8)  # on sRGB values, 128 = 1
+        self.gain = {c: np.ascontiguousarray(np.tile(np.dstack([g] * 3 + [np.full_like(g, 128)] * (c - 3)), (V, 1, 1)))
+                     for c in (3, 4)}
+        self.noise: dict = {}
+
+    def _noise(self, c: int) -> tuple[np.ndarray, np.ndarray]:
+        """The noise patterns for ``c``-channel images, made on first use (the same for 3 and 4)."""
+        if c not in self.noise:
+            rng = np.random.default_rng([self.look.seed, 4])
+            n = rng.normal(0.0, 255.0 * self.look.noise, (self.NOISE_FRAMES, self.V * self.H, self.gain[3].shape[1], 3))
+            n = np.concatenate([np.round(n), np.zeros((*n.shape[:3], c - 3))], axis=3)
+            self.noise[c] = (np.clip(n, 0, 255).astype(np.uint8), np.clip(-n, 0, 255).astype(np.uint8))
+        return self.noise[c]
+
+    def apply(self, img: np.ndarray, seed: int) -> None:
+        c = img.shape[2]
+        if self.look.blur > 0:
+            alpha = cv2.extractChannel(img, 3) if c == 4 else None
+            for i in range(self.V):
+                view = img[i * self.H:(i + 1) * self.H]
+                cv2.GaussianBlur(view, (3, 3), self.look.blur, dst=view)
+            if alpha is not None:
+                cv2.insertChannel(alpha, img, 3)
+        cv2.multiply(img, self.gain[c], dst=img, scale=1 / 128)
+        if self.look.noise > 0:
+            k = seed % self.NOISE_FRAMES
+            plus, minus = self._noise(c)
+            cv2.add(img, plus[k], dst=img)
+            cv2.subtract(img, minus[k], dst=img)
 
 
 def needs_passes(mesh) -> bool:

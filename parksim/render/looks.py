@@ -24,8 +24,7 @@ from parksim.visual import CAR_PAINTS, NEUTRAL_K, VisualConfig
 BODY_STYLES = {"sedan": ("sedan", "hatchback"), "compact": ("compact", "hatchback"), "hatchback": ("hatchback", "compact")}
 LOT_TEXEL = 0.05  # m per texel of the lot texture (coarser for lots over 100 m)
 MAX_LOT_TEXELS = 2048
-GRAIN_TEXELS, GRAIN_TEXEL = 256, 0.02  # the tiled grain texture: 256 x 256 texels of 2 cm (a 5.12 m tile)
-_STREAMS = {"cars": 1, "ground": 2, "grain": 3}
+_STREAMS = {"cars": 1, "ground": 2}
 
 
 def _rng(look: VisualConfig, part: str) -> np.random.Generator:
@@ -102,14 +101,12 @@ def paint_finish(soup: TriSoup, color, sun: np.ndarray, metallic: bool) -> TriSo
 @dataclass(frozen=True)
 class GroundDetail:
     """Ground textures, as sRGB multipliers (uint8, 255 = unchanged): ``lot`` (H, W, 3) over the
-    rectangle from ``origin`` (x, y) [m], ``texel`` [m] per texel, row 0 at ``origin``'s y (tone,
-    patches, stains, wet areas and worn paint); ``grain`` (N, N) tiled every ``N * grain_texel`` m."""
+    rectangle from ``origin`` (x, y) [m], ``texel`` [m] per texel, row 0 at ``origin``'s y (grain,
+    tone, patches, stains, wet areas and worn paint)."""
 
     lot: np.ndarray
     origin: tuple[float, float]
     texel: float
-    grain: np.ndarray
-    grain_texel: float
 
 
 def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cells: float) -> np.ndarray:
@@ -119,21 +116,6 @@ def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cells: float
     g = rng.standard_normal((max(2, int(h / cells) + 3), max(2, int(w / cells) + 3))).astype(np.float32)
     up = cv2.resize(g, (int((g.shape[1] - 1) * cells), int((g.shape[0] - 1) * cells)), interpolation=cv2.INTER_CUBIC)
     return np.clip(up[:h, :w] / 1.5, -1.0, 1.0)
-
-
-def _grain(look: VisualConfig) -> np.ndarray:
-    """The tiled grain: periodic noise (filtered in the Fourier domain, so the tile wraps) of fine
-    and medium grain; 255 - grain * 255 * noise in [0, 1]."""
-    rng = _rng(look, "grain")
-    n = GRAIN_TEXELS
-    k = np.fft.fftfreq(n)
-    r = np.hypot(*np.meshgrid(k, k))
-    out = np.zeros((n, n))
-    for scale, weight in ((0.5, 0.6), (0.12, 0.4)):  # cycles per texel at the fall-off
-        spec = np.fft.fft2(rng.standard_normal((n, n))) * np.exp(-(r / scale) ** 2)
-        f = np.real(np.fft.ifft2(spec))
-        out += weight * (f - f.min()) / (f.max() - f.min())
-    return np.clip(255.0 * (1.0 - look.grain * out), 0, 255).astype(np.uint8)
 
 
 def ground_detail(look: VisualConfig, extent, line_polygons, slot_centres, paint, asphalt) -> GroundDetail | None:
@@ -149,6 +131,8 @@ def ground_detail(look: VisualConfig, extent, line_polygons, slot_centres, paint
     px = 1.0 / texel  # texels per metre
     f *= (1.0 + 0.25 * look.grain * _smooth_noise(rng, (H, W), 4.0 * px))[..., None]  # broad tone
     f *= (1.0 + 0.15 * look.grain * _smooth_noise(rng, (H, W), 0.7 * px))[..., None]
+    fine = rng.random((H, W), dtype=np.float32)
+    f *= (1.0 - look.grain * (0.6 * fine + 0.4 * cv2.GaussianBlur(fine, (0, 0), 1.5) * 2 - 0.4))[..., None]  # grain
     area = (x1 - x0) * (y1 - y0)
     for _ in range(rng.poisson(look.patches * area / 100.0)):  # repair patches: darker, smoother rectangles
         c = rng.uniform((0, 0), (W, H))
@@ -173,7 +157,7 @@ def ground_detail(look: VisualConfig, extent, line_polygons, slot_centres, paint
         f *= _wear(look, rng, (H, W), (x0, y0), texel, line_polygons, paint, asphalt)
     f[0, :] = f[-1, :] = f[:, 0] = f[:, -1] = 1.0  # clamped at the edge: unchanged outside
     lot = np.clip(f * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return GroundDetail(lot, (float(x0), float(y0)), float(texel), _grain(look), GRAIN_TEXEL)
+    return GroundDetail(lot, (float(x0), float(y0)), float(texel))
 
 
 def _wear(look, rng, shape, origin, texel, line_polygons, paint, asphalt) -> np.ndarray:
