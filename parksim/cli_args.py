@@ -5,8 +5,8 @@ Every sub-command (``parksim.cli``, ``parksim.render.cli`` and those registered 
 means one thing everywhere (README "Commands" lists the table):
 
 =====================  ===================================================================
-``--lot``              the lot layout: a preset name or ``random:SEED`` (``lot``, ``task``,
-                       ``render``)
+``--lot``              the lot layout: a preset name or ``random:SEED`` (every command that
+                       builds a scene)
 ``--slot/--spawn/      one task: target slot label, spawn-grid cell, scene seed, head-in
 --seed/--head-in``     (``lot``, ``task``, ``render``)
 ``--visual NAME``      the look the cameras draw: ``plain``, ``varied``, ``dusk``,
