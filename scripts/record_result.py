@@ -19,6 +19,7 @@ The result file (written atomically, a ``parksim.result/1`` JSON object)::
      "dirty": bool,                                   # tracked .py files differed from the commit
      "machine": {"cpu": "model name", "cores": os.cpu_count(), "yardstick_s": s, "python": "3.11.7"},
      "wall_s": s or null,                             # the command's wall time, start-up included
+     "inputs": ["parksim generate ... (commit ...)"],  # optional (--input): what made the command's input
      "output": <the command's parsed JSON>}
 
 ``yardstick_s`` is ``bench/bench_closed_loop.py``'s ``yardstick()`` (a fixed pure-Python loop, best of 3),
@@ -129,10 +130,14 @@ def run_parksim(argv: list[str]) -> tuple[object, float]:
 
 
 def make_record(output: object, command: str, commit: str, dirty: bool, machine_: dict, wall_s: float | None,
-                title: str | None = None) -> dict:
+                title: str | None = None, inputs: list[str] | None = None) -> dict:
     """A ``parksim.result/1`` record (module docstring)."""
-    return {"schema": SCHEMA, "title": title, "command": command, "commit": commit, "dirty": bool(dirty),
-            "machine": machine_, "wall_s": None if wall_s is None else round(float(wall_s), 3), "output": output}
+    rec = {"schema": SCHEMA, "title": title, "command": command, "commit": commit, "dirty": bool(dirty),
+           "machine": machine_, "wall_s": None if wall_s is None else round(float(wall_s), 3)}
+    if inputs:
+        rec["inputs"] = [str(x) for x in inputs]
+    rec["output"] = output
+    return rec
 
 
 def write_atomic(path: Path, record: dict) -> None:
@@ -155,6 +160,8 @@ def _parser() -> argparse.ArgumentParser:
                                  epilog="usage with a command: record_result.py --out FILE [--title T] -- parksim ...")
     ap.add_argument("--out", required=True, type=Path, help="the result file (results/<section>/<name>.json)")
     ap.add_argument("--title", help="the row's name on the results page (default: the planner / file name)")
+    ap.add_argument("--input", action="append", metavar="TEXT", help="what made the command's input, e.g. "
+                    "\"parksim generate --tasks 562 --seed 0 --out D562 (commit 38f1c86)\" (repeatable)")
     ap.add_argument("--from-file", type=Path, metavar="F", help="record this JSON output instead of running a command")
     ap.add_argument("--command", help="with --from-file: the command line that wrote it (\"parksim ...\")")
     ap.add_argument("--commit", help="with --from-file: the commit it ran on")
@@ -184,7 +191,7 @@ def record(argv: list[str]) -> Path:
         y0 = yardstick()
         output, wall = run_parksim(command)
         record_ = make_record(output, user_command(command), commit, dirty, machine(min(y0, yardstick())), wall,
-                              a.title)
+                              a.title, a.input)
     else:
         if command:
             raise RecordError("--from-file records a file: no command after --")
@@ -198,7 +205,7 @@ def record(argv: list[str]) -> Path:
             raise RecordError(f"{a.from_file} is not JSON") from None
         y = a.yardstick_s if a.yardstick_s is not None else _yardstick_fn()()
         record_ = make_record(output, a.command.strip(), resolve_commit(a.commit), a.dirty,
-                              machine(y, a.cpu, a.cores), a.wall_s, a.title)
+                              machine(y, a.cpu, a.cores), a.wall_s, a.title, a.input)
     write_atomic(a.out, record_)
     return a.out
 

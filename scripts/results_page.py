@@ -161,6 +161,7 @@ def footnote(n: int, r: Result) -> str:
              f"yardstick {num(m.get('yardstick_s'), 3)} s ({mach})"]
     if rec.get("wall_s") is not None:
         parts.append(f"{float(rec['wall_s']) / 60:.1f} min")
+    parts += [f"input: `{x}`" for x in rec.get("inputs") or ()]
     return "- " + "; ".join(parts)
 
 

@@ -261,3 +261,14 @@ def test_record_result_from_file(tmp_path):
     assert got["output"] == json.loads((DATA / "closed_loop_default_h0h1.json").read_text())
     assert rec.main([*argv[:-2], "--commit", "f" * 40]) == 1  # not a commit here
     assert rec.main(["--out", str(out), "--from-file", str(out)]) == 1  # no --command / --commit
+
+
+def test_a_recorded_input_is_named_in_the_rows_footnote(tmp_path):
+    """``--input``: what made the command's input (a dataset's ``generate``) is kept and shown with the row."""
+    out = tmp_path / "results" / "closed_loop" / "run.json"
+    made = "parksim generate --tasks 2 --seed 0 --out D (commit 0123456789)"
+    argv = ["--out", str(out), "--from-file", str(DATA / "closed_loop_default_h0h1.json"), "--command",
+            "parksim closed-loop --slots heldout --json", "--commit", HEAD[:10], "--input", made]
+    assert rec.main(argv) == 0
+    assert json.loads(out.read_text())["inputs"] == [made]
+    assert f"input: `{made}`" in _section(_render(tmp_path), "Closed loop")
