@@ -136,10 +136,12 @@ def markdown(card: dict) -> str:
                      f"{100 * r['ci95'][0]:.1f}-{100 * r['ci95'][1]:.1f} % | {_pct(r['collision_rate'])} | "
                      f"{_pct(r['timeout_rate'])} | {_num(r['avg_position_error_m'])} | "
                      f"{_num(r['avg_orientation_error_deg'], 2)} | {_num(r['avg_parking_time_s'], 1)} |")
-    cmds = sorted({(r["command"].replace(f"--slots {r['slots']}", "--slots S").replace(" --follower basic", ""),
-                    r["commit"][:7]) for r in sc.get("closed_loop", [])})
-    lines += ["", *(f"Rows: `{c}` (S: heldout or train; `--follower basic` for the basic rows), commit `{h}`."
-                    for c, h in cmds)]
+    by_cmd: dict[str, list[str]] = {}
+    for r in sc.get("closed_loop", []):
+        c = r["command"].replace(f"--slots {r['slots']}", "--slots S").replace(" --follower basic", "")
+        by_cmd.setdefault(c, []).append(f"{r['follower']} {r['slots']} `{r['commit'][:7]}`")
+    lines += ["", *(f"Rows: `{c}` (S: heldout or train; `--follower basic` for the basic rows); commits: "
+                    f"{', '.join(v)}." for c, v in by_cmd.items())]
     ol = sc.get("open_loop")
     if ol:
         lines += ["", "Open loop on the test split (`" + ol["command"] + f"`, commit `{ol['commit'][:7]}`): "
