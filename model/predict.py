@@ -77,9 +77,15 @@ def export_planner(src, dst, provenance: dict | None = None) -> dict:
     return {k: v for k, v in out.items() if k not in ("model", "calibration")}
 
 
-def resolve_device(device: str) -> torch.device:
+ONNX = "onnx"  # the --device value of ONNX Runtime on the CPU (model.onnx_runtime)
+
+
+def resolve_device(device: str) -> torch.device | str:
     """A ``--device`` value -> a torch device: ``auto`` = CUDA when present, else CPU; otherwise a torch
-    device string (``cpu``, ``cuda``, ``cuda:N``). UserError when unknown or when CUDA is absent."""
+    device string (``cpu``, ``cuda``, ``cuda:N``); ``onnx`` (ONNX Runtime on the CPU,
+    :mod:`model.onnx_runtime`) stays ``"onnx"``. UserError when unknown or when CUDA is absent."""
+    if device == ONNX:
+        return ONNX
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     try:
@@ -102,9 +108,19 @@ def to_device(batch: dict, device) -> dict:
 
 
 class Planner:
+    """``device``: a torch device, or ``"onnx"``: the forward pass through ONNX Runtime on the CPU
+    (:class:`model.onnx_runtime.OnnxRuntime`; the torch model, on the CPU, is what it exports; ``runtime``
+    names it)."""
+
     def __init__(self, model: torch.nn.Module, cfg: ExperimentConfig, calibration: dict | None = None,
                  device: str | torch.device = "cpu"):
         self.cfg, self.calibration = cfg, calibration
+        self.onnx = None
+        if str(device) == ONNX:
+            from model.onnx_runtime import OnnxRuntime
+
+            device = "cpu"
+            self.onnx = OnnxRuntime(model.eval(), cfg)
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
         self._invariant: dict[int, bool] = {}  # batch size -> batched forward == per-frame forward, bitwise
@@ -126,6 +142,11 @@ class Planner:
     @property
     def name(self) -> str:
         return self.cfg.variant
+
+    @property
+    def runtime(self) -> str:
+        """What runs the forward pass: ``torch <version> <device>`` or ``onnxruntime <version>``."""
+        return self.onnx.name if self.onnx is not None else f"torch {torch.__version__} {self.device}"
 
     @property
     def predicts_heading(self) -> bool:
@@ -215,16 +236,16 @@ class Planner:
         numpy ``pred_xy`` (B, Q, 2), ``pred_yaw`` (B, Q) (NaN without heading), ``pred_motion`` (B, Q) int8,
         ``pred_valid`` (B, Q) bool and ``motion_prob`` (B, Q, 2) or None."""
         keys = ("images", "target", "bev_index") + (("ego",) if self.cfg.data.ego_inputs else ())
-        inp = to_device({k: batch[k] for k in keys}, self.device)
-        out = self.model.predict(inp)
-        wp = out["waypoints"].float().cpu().numpy()
-        valid = out["valid"].cpu().numpy()
+        if self.onnx is not None:
+            wp, valid, prob = self.onnx.run({k: batch[k] for k in keys})
+        else:
+            out = self.model.predict(to_device({k: batch[k] for k in keys}, self.device))
+            wp, valid = out["waypoints"].float().cpu().numpy(), out["valid"].cpu().numpy()
+            prob = None if out["motion_prob"] is None else out["motion_prob"].float().cpu().numpy()
         xy, yaw = wp[..., :2], wp[..., 2]
-        if out["motion_prob"] is not None:
-            prob = out["motion_prob"].float().cpu().numpy()
+        if prob is not None:
             motion = motion_from_probs(prob)
         else:
-            prob = None
             motion = motion_from_path(xy, valid, yaw if self.predicts_heading else None)
         return {"pred_xy": xy, "pred_yaw": yaw, "pred_motion": motion, "pred_valid": valid, "motion_prob": prob}
 

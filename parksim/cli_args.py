@@ -132,10 +132,12 @@ def add_loader_workers_arg(p: argparse.ArgumentParser, default: int | None = 0, 
                    help=f"DataLoader and preprocessing worker processes (default {default_text}; 0: in process)")
 
 
-def add_device_arg(p: argparse.ArgumentParser, what: str = "the planner") -> None:
-    """``--device``: torch device of ``what``; ``auto`` (the default) = CUDA when present, else CPU."""
+def add_device_arg(p: argparse.ArgumentParser, what: str = "the planner", onnx: bool = True) -> None:
+    """``--device``: torch device of ``what``; ``auto`` (the default) = CUDA when present, else CPU; with
+    ``onnx`` also ``onnx``: the planner call through ONNX Runtime on the CPU (``model.onnx_runtime``)."""
+    also = "; or onnx: ONNX Runtime on the CPU (pip install 'parksim[onnx]')" if onnx else ""
     p.add_argument("--device", default=DEVICE_AUTO,
-                   help=f"torch device of {what}: auto (CUDA when present, else CPU; default), cpu, cuda, cuda:N")
+                   help=f"torch device of {what}: auto (CUDA when present, else CPU; default), cpu, cuda, cuda:N{also}")
 
 
 def add_quiet_arg(p: argparse.ArgumentParser) -> None:

@@ -192,6 +192,7 @@ def evaluate_planner(planner, data_dir, split: str = "test", opts: EvalOptions =
         "model": model_info(planner.cfg),
         "motion_source": "head" if has_motion else "path",
         "device": str(planner.device),
+        "runtime": planner.runtime,
         "eval_seconds": round(seconds, 3),
         "samples_per_s": round(arrays["valid"].shape[0] / max(seconds, 1e-9), 2),
     })

@@ -44,7 +44,8 @@ class LiftSplat(nn.Module):
         Exact and cheaper than materializing the (B, N, D, h, w, C) frustum: per geometry a plan lists the
         distinct (feature pixel, BEV cell) pairs the valid frustum points form; the depth probabilities of a
         pixel's bins that share a cell are summed first, then each pair adds weight x feature to its cell.
-        Samples are grouped by geometry (normally the whole batch shares one)."""
+        Samples are grouped by geometry (normally the whole batch shares one). The sums are ``scatter_add``s
+        (index order, as ``index_add`` sums, the same bits), which ONNX export keeps as summing scatters."""
         b, n, d, h, w = prob.shape
         pf = prob.reshape(b, n * d * h * w)
         ff = feat.permute(0, 1, 3, 4, 2).reshape(b, n * h * w, self.C).to(pf.dtype)  # one dtype under autocast
@@ -57,9 +58,10 @@ class LiftSplat(nn.Module):
         out = pf.new_zeros(b, self.S * self.S, self.C)
         for rows, geo in groups:
             valid, inv_u, u_pix, u_cell = self._plan(geo, (n, d, h, w))
-            wts = pf.new_zeros(pf[rows].shape[0], u_pix.numel()).index_add_(1, inv_u, pf[rows][:, valid])
+            src = pf[rows][:, valid]
+            wts = pf.new_zeros(src.shape[0], u_pix.numel()).scatter_add(1, inv_u.expand_as(src), src)
             contrib = wts.unsqueeze(-1) * ff[rows][:, u_pix]  # (Bg, U, C)
-            out[rows] = out[rows].index_add(1, u_cell, contrib)
+            out[rows] = out[rows].scatter_add(1, u_cell[None, :, None].expand_as(contrib), contrib)
         return out.view(b, self.S, self.S, self.C).permute(0, 3, 1, 2)
 
     def _plan(self, geo: torch.Tensor, shape: tuple) -> tuple:

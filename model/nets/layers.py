@@ -39,8 +39,7 @@ class Attention(nn.Module):
         self.o = nn.Linear(d, d)
 
     def _split(self, x: torch.Tensor) -> torch.Tensor:  # (B, T, d) -> (B, h, T, dh)
-        b, t, _ = x.shape
-        return x.view(b, t, self.h, self.dh).transpose(1, 2)
+        return x.unflatten(-1, (self.h, self.dh)).transpose(1, 2)  # no sizes read: an exported graph keeps B free
 
     def keys_values(self, src: torch.Tensor, rowwise: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         k, v = linear(self.kv, src, rowwise).chunk(2, -1)
@@ -50,8 +49,7 @@ class Attention(nn.Module):
                rowwise: bool = False) -> torch.Tensor:
         q = self._split(linear(self.q, x, rowwise))
         y = F.scaled_dot_product_attention(q, k, v, is_causal=causal)
-        b, _, t, _ = y.shape
-        return linear(self.o, y.transpose(1, 2).reshape(b, t, -1), rowwise)
+        return linear(self.o, y.transpose(1, 2).flatten(2), rowwise)
 
     def forward(self, x: torch.Tensor, src: torch.Tensor, causal: bool = False) -> torch.Tensor:
         k, v = self.keys_values(src)

@@ -152,8 +152,8 @@ class YukuiPlanner(nn.Module):
         else:
             tok = logits[..., :n].argmax(-1)
         end = logits[..., 0, self.tok.eos] > torch.logsumexp(logits[..., 0, :n], -1)
-        tok[..., 0] = torch.where(end, self.tok.eos, tok[..., 0])
-        return tok
+        first = torch.where(end, self.tok.eos, tok[..., 0])  # no in-place write: an exported graph keeps B free
+        return torch.cat([first[..., None], tok[..., 1:]], -1)
 
     # ---------------------------------------------------------------- training
     def forward(self, batch: dict, p_teacher: float = 1.0, generator: torch.Generator | None = None) -> dict:
@@ -196,8 +196,16 @@ class YukuiPlanner(nn.Module):
         b = batch["target"].shape[0]
         one = lambda i: {k: v[i:i + 1] if isinstance(v, torch.Tensor) else v for k, v in batch.items()}  # noqa: E731
         memory = torch.cat([self.encode(one(i))[0] for i in range(b)])
+        return self.decode_memory(memory, batch["target"])
+
+    @torch.no_grad()
+    def decode_memory(self, memory: torch.Tensor, target: torch.Tensor, motion_per_sample: bool = True) -> dict:
+        """:meth:`predict` from F_enhanced ``memory`` (B, H*W, d) and the ``target`` (B, 3) on: the greedy
+        decoding and the motion branch (sample by sample with ``motion_per_sample``, else over the batch at
+        once: the form an exported graph with a free batch size takes)."""
+        b = memory.shape[0]
         caches = self.traj.start(memory, rowwise=True)
-        tok = torch.full((b, 1, self.k), self.tok.bos, dtype=torch.long, device=memory.device)
+        tok = torch.full_like(memory[:, :1, :self.k], self.tok.bos, dtype=torch.long)  # (B, 1, K), B traced
         hidden, toks = [], []
         for step in range(self.q):
             h = self.traj.step(self._embed(tok, step), caches, rowwise=True)  # (B, 1, d)
@@ -205,11 +213,14 @@ class YukuiPlanner(nn.Module):
             hidden.append(h)
             toks.append(tok)
         wp, valid = deserialize_waypoints(torch.cat(toks, 1), self.tok, self.predicts_heading)
-        frames = token_frames(self.output_frame, batch["target"].to(wp.dtype), self.q)
+        frames = token_frames(self.output_frame, target.to(wp.dtype), self.q)
         if frames is not None:
             wp = from_frame(wp, frames)
         prob = None
         if self.has_motion:
             hid = torch.cat(hidden, 1)
-            prob = torch.cat([self._motion(hid[i:i + 1], memory[i:i + 1]) for i in range(b)]).softmax(-1)
+            if motion_per_sample:
+                prob = torch.cat([self._motion(hid[i:i + 1], memory[i:i + 1]) for i in range(b)]).softmax(-1)
+            else:
+                prob = self._motion(hid, memory).softmax(-1)
         return {"waypoints": wp, "valid": valid, "motion_prob": prob}

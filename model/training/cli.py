@@ -42,7 +42,7 @@ def register(subparsers) -> None:
                                             "fine-tuning from --init-weights usually takes a fraction of it)")
     add_loader_workers_arg(p, default=None, default_text="the preset's")
     p.add_argument("--cache", help="preprocessed-shard cache directory (default: DATA/.model_cache)")
-    add_device_arg(p, "training")
+    add_device_arg(p, "training", onnx=False)
     p.add_argument("--procs", type=int, help="CPU training processes (DDP over gloo; default: one per core, "
                                             "at most 8); 1 on CUDA (use torchrun for several GPUs)")
     p.add_argument("--threads", type=int, help="torch threads per process (default: cores / processes)")
@@ -98,6 +98,8 @@ def run(args) -> int:
     device = None if args.device == DEVICE_AUTO else args.device  # None: train() picks CUDA when present
     if device and device.startswith("cuda") and not torch.cuda.is_available():
         raise UserError("--device cuda: no CUDA device here")
+    if device == "onnx":
+        raise UserError("--device onnx runs the planner call (evaluate, closed-loop, benchmark), not training")
     cfg = with_overrides(resolve_config(args.config), epochs=args.epochs, batch_size=args.batch_size,
                          num_workers=args.loader_workers, seed=args.seed, lr=args.lr)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
