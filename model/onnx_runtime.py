@@ -11,7 +11,7 @@ instead of a Python-dispatched torch call -- the decoder's 30 steps are about 15
 
 Outputs are not torch's bit for bit (other kernels, other summation orders): the decoder's greedy tokens
 can fall in the neighbouring bin, and with it the rest of the path can take another turn.
-``tests/test_onnx_planner.py`` bounds the difference on recorded frames (:data:`TOLERANCE`).
+``tests/test_onnx_planner.py`` bounds the difference (:data:`TOLERANCE`).
 A frame's plan never depends on the frames beside it: :meth:`model.predict.Planner.predict_frames`' probe
 compares the batched decoding with the per-frame one bit for bit at each new batch size, as for torch.
 
@@ -37,7 +37,7 @@ DEVICE = "onnx"
 OPSET = 18  # ScatterElements with reduction="add": the splat's sums
 ROOT = Path(__file__).resolve().parents[1]
 
-#: how far ONNX Runtime's plans may lie from torch's on recorded frames (tests/test_onnx_planner.py):
+#: how far ONNX Runtime's plans may lie from torch's (tests/test_onnx_planner.py):
 #: the motion-state probabilities, and the waypoints [m] of the frames whose tokens all agree
 TOLERANCE = {"motion_prob": 1e-3, "waypoints_m": 1e-4}
 
@@ -155,6 +155,11 @@ class OnnxRuntime:
     def name(self) -> str:
         return f"onnxruntime {self._ort.__version__}"
 
+    @property
+    def folder(self) -> Path:
+        """Where this planner's exported graphs are kept (:func:`cache_dir` / the digest)."""
+        return cache_dir() / self._digest
+
     def _session(self, path: Path):
         so = self._ort.SessionOptions()
         so.intra_op_num_threads = so.inter_op_num_threads = max(1, torch.get_num_threads())
@@ -166,7 +171,7 @@ class OnnxRuntime:
         """The session of the file ``name`` of this planner's exports, written by ``make(path)`` first when
         it is not there yet."""
         if name not in self._sessions:
-            path = cache_dir() / self._digest / name
+            path = self.folder / name
             if not path.is_file():
                 make(path)
             self._sessions[name] = self._session(path)
