@@ -10,9 +10,16 @@ batched row-wise) and the motion branch, and the whole ``Planner.predict_frames`
 
 Baseline in the same process: the decoder with the memory's keys and values left as strided views against the
 contiguous cache :meth:`model.nets.layers.Decoder.start` keeps;
-both give the same numbers bit for bit (checked here), the ratio is printed. Best of ``--repeats``
-interleaved runs. The machine yardstick (a fixed pure-Python loop, before and after) puts the figures on
-another machine's scale.
+both give the same numbers bit for bit (checked here), the ratio is printed.
+
+The runtimes (with ``onnxruntime`` installed; ``--no-onnx`` skips them): the same frames' ``predict_frames``
+call through torch and through ONNX Runtime (``--device onnx``, :mod:`model.onnx_runtime`; exported first,
+or read from the cache), interleaved, per frame: torch, ONNX Runtime, their ratio, ONNX Runtime's perception
+and decoding apart, and how far its plans lie from torch's (the largest waypoint and motion-probability
+differences; ``TOLERANCE`` bounds them).
+
+Best of ``--repeats`` interleaved runs. The machine yardstick (a fixed pure-Python loop, before and after)
+puts the figures on another machine's scale.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ import torch
 from bench_closed_loop import yardstick  # the same pure-Python loop as the closed-loop benchmark
 
 import model.nets.layers as layers
+from model.onnx_runtime import padded
 from model.predict import Planner, to_device
 
 
@@ -96,11 +104,44 @@ def bench_batch(planner: Planner, b: int, repeats: int) -> dict:
     return r
 
 
+def bench_runtimes(torch_planner: Planner, onnx_planner: Planner, b: int, repeats: int) -> dict:
+    """ms per frame of the ``predict_frames`` call at batch ``b`` through torch and ONNX Runtime (after a
+    first call each: the export or the cache read, and the batch probe), ONNX Runtime's perception and
+    decoding apart; the largest differences of their plans: ``d_xy`` [m], ``d_prob``."""
+    frames = frames_for(torch_planner, b, np.random.default_rng(100 + b))
+    want, got = torch_planner.predict_frames(frames), onnx_planner.predict_frames(frames)
+    rt = onnx_planner.onnx
+    keys = ("images", "target", "bev_index") + (("ego",) if torch_planner.cfg.data.ego_inputs else ())
+    inps = [torch_planner.inputs(*f) for f in frames]
+    batch = {k: np.stack([x[k] for x in inps]) for k in keys}
+    enc = rt.encoder(batch["bev_index"][0])
+    feeds = [{i.name: batch[i.name][j:j + 1].astype(np.uint8 if i.name == "images" else np.float32)
+              for i in enc.get_inputs()} for j in range(b)]
+    memory = np.concatenate([enc.run(None, f)[0] for f in feeds])
+    n = padded(b)
+    dec = rt.decoder(b)
+    dfeed = {"memory": np.concatenate([memory, np.zeros((n - b,) + memory.shape[1:], np.float32)]),
+             "target": np.concatenate([batch["target"].astype(np.float32), np.zeros((n - b, 3), np.float32)])}
+    dfeed = {i.name: dfeed[i.name] for i in dec.get_inputs()}
+    calls = {"torch": [], "onnx": []}
+    for _ in range(repeats):
+        for name, p in (("torch", torch_planner), ("onnx", onnx_planner)):
+            calls[name].append(best_ms(lambda p=p: p.predict_frames(frames), 1, 1) / b)
+    probs = [(a.motion_prob, c.motion_prob) for a, c in zip(want, got) if a.motion_prob is not None]
+    return {"torch": min(calls["torch"]), "onnx": min(calls["onnx"]),
+            "encode": best_ms(lambda: [enc.run(None, f) for f in feeds], repeats) / b,
+            "decode": best_ms(lambda: dec.run(None, dfeed), repeats) / b,
+            "d_xy": max(float(np.nanmax(np.abs(a.waypoints[:, :2] - c.waypoints[:, :2]))) for a, c in zip(want, got)),
+            "d_prob": max((float(np.abs(x - y).max()) for x, y in probs), default=0.0)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", default="sunnyparking-cpu")
     ap.add_argument("--batches", default="1,8,16")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--no-onnx", action="store_true", help="skip the torch / ONNX Runtime comparison")
+    ap.add_argument("--no-layout", action="store_true", help="skip the per-stage table (the decoder layouts)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     if hasattr(os, "sched_setaffinity"):
@@ -108,12 +149,25 @@ def main() -> None:
     planner = Planner.from_checkpoint(args.checkpoint, device="cpu")
     y0 = yardstick()
     print(f"torch {torch.__version__}, 1 thread, core {sorted(os.sched_getaffinity(0))}; planner {args.checkpoint}")
-    print(f"{'batch':>5} {'inputs':>7} {'encode':>7} {'decoder':>8} {'motion':>7} {'call':>7} "
-          f"{'call, strided kv':>17} {'x':>6} {'same bits':>9}   (ms per frame)")
-    for b in [int(x) for x in args.batches.split(",")]:
-        r = bench_batch(planner, b, args.repeats)
-        print(f"{b:>5} {r['inputs']:7.2f} {r['encode']:7.2f} {r['decoder']:8.2f} {r['motion']:7.2f} {r['call']:7.2f} "
-              f"{r['strided']:17.2f} {r['call'] / r['strided']:6.2f} {'yes' if r['same'] else 'NO':>9}")
+    batches = [int(x) for x in args.batches.split(",")]
+    if not args.no_layout:
+        print(f"{'batch':>5} {'inputs':>7} {'encode':>7} {'decoder':>8} {'motion':>7} {'call':>7} "
+              f"{'call, strided kv':>17} {'x':>6} {'same bits':>9}   (ms per frame)")
+        for b in batches:
+            r = bench_batch(planner, b, args.repeats)
+            print(f"{b:>5} {r['inputs']:7.2f} {r['encode']:7.2f} {r['decoder']:8.2f} {r['motion']:7.2f} "
+                  f"{r['call']:7.2f} {r['strided']:17.2f} {r['call'] / r['strided']:6.2f} "
+                  f"{'yes' if r['same'] else 'NO':>9}")
+    if not args.no_onnx:
+        onnx = Planner.from_checkpoint(args.checkpoint, device="onnx")
+        print(f"\nthe planner call: {planner.runtime} vs {onnx.runtime} (ms per frame; ONNX Runtime's "
+              "perception and decoding apart; the largest plan differences)")
+        print(f"{'batch':>5} {'torch':>7} {'onnx':>7} {'onnx/torch':>10} {'encode':>7} {'decode':>7} "
+              f"{'d_xy [m]':>9} {'d_prob':>9}")
+        for b in batches:
+            r = bench_runtimes(planner, onnx, b, args.repeats)
+            print(f"{b:>5} {r['torch']:7.2f} {r['onnx']:7.2f} {r['onnx'] / r['torch']:10.2f} {r['encode']:7.2f} "
+                  f"{r['decode']:7.2f} {r['d_xy']:9.2g} {r['d_prob']:9.2g}")
     print(f"yardstick (pure-Python loop): {y0:.3f} s before, {yardstick():.3f} s after")
 
 

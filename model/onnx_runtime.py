@@ -93,7 +93,7 @@ class _Decode(torch.nn.Module):
         self.model = model
 
     def forward(self, memory, target):
-        out = self.model.decode_memory(memory, target, motion_per_sample=False)
+        out = self.model.decode_memory(memory, target, rowwise=False)
         return (out["waypoints"], out["valid"]) + ((out["motion_prob"],) if out["motion_prob"] is not None else ())
 
 
@@ -133,9 +133,12 @@ def export_decode(model, cfg, b: int, path: Path) -> None:
 
 
 def padded(n: int) -> int:
-    """The batch size whose decoding graph serves ``n`` frames: the next power of two (the rows beyond
-    ``n`` are zeros, whose plans are dropped; the decoder's cost is its ops' dispatch, nearly flat in B)."""
-    return 1 << max(0, n - 1).bit_length()
+    """The batch size whose decoding graph serves ``n`` frames: the next power of two, at least 2 (the rows
+    beyond ``n`` are zeros, whose plans are dropped; the decoder's cost is its ops' dispatch, nearly flat
+    in B). ONNX Runtime's CPU MatMul over one row takes a kernel of its own (MLAS's M = 1 path), whose last
+    bits differ from those of the same row among others; from two rows on a row's numbers do not depend on
+    the rows beside it, so a frame's plan is the same at every batch size."""
+    return max(2, 1 << max(0, n - 1).bit_length())
 
 
 class OnnxRuntime:

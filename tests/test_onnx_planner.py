@@ -67,7 +67,7 @@ def test_a_second_planner_reads_the_exports_back(tiny, monkeypatch):
     frames = _frames(2, seed=5)
     want = first.predict_frames(frames)
     files = {p.name: p.stat().st_mtime_ns for p in first.onnx.folder.iterdir()}
-    assert {"decode_1.onnx", "decode_2.onnx"} <= set(files) and any(n.startswith("encode_") for n in files)
+    assert {"decode_2.onnx", "decode_4.onnx"} <= set(files) and any(n.startswith("encode_") for n in files)
 
     def no_export(*_a, **_k):
         raise AssertionError("exported again")
@@ -102,17 +102,17 @@ def test_a_frames_plan_does_not_depend_on_its_batch_neighbours(tiny):
     alone = [planner.predict(*f) for f in frames[:3]]
     for _ in range(2):  # the probing first call and a decided one
         together = planner.predict_frames(frames[:3])
-        assert planner.batch_invariant(3) is not None
+        assert planner.batch_invariant(3) is True  # the batched pass is taken, not the per-frame fallback
         for a, b in zip(alone, together):
             for k in ("waypoints", "motion", "valid", "motion_prob"):
                 assert np.array_equal(getattr(a, k), getattr(b, k), equal_nan=True), k
-    # the runtime itself: the same frame beside other frames, in the same padded decoding graph (batch 4)
+    # the runtime itself: one frame alone (the batch-2 graph), beside others (batch 4), beside others (batch 8)
     stack = lambda fs: {k: np.stack([planner.inputs(*f)[k] for f in fs]) for k in  # noqa: E731
                         ("images", "target", "bev_index", "ego")}
-    x = planner.onnx.run(stack([frames[0], frames[1], frames[2]]))
-    y = planner.onnx.run(stack([frames[0], frames[3], frames[4]]))
-    for u, v in zip(x, y):
-        assert np.array_equal(u[0], v[0], equal_nan=True)
+    x = planner.onnx.run(stack(frames[:1]))
+    for fs in (frames[:3], [frames[0]] + frames[3:], frames + frames[1:3]):
+        for u, v in zip(x, planner.onnx.run(stack(fs))):
+            assert np.array_equal(u[0], v[0], equal_nan=True)
 
 
 def test_transfuser_is_a_one_line_user_error():

@@ -199,17 +199,19 @@ class YukuiPlanner(nn.Module):
         return self.decode_memory(memory, batch["target"])
 
     @torch.no_grad()
-    def decode_memory(self, memory: torch.Tensor, target: torch.Tensor, motion_per_sample: bool = True) -> dict:
+    def decode_memory(self, memory: torch.Tensor, target: torch.Tensor, rowwise: bool = True) -> dict:
         """:meth:`predict` from F_enhanced ``memory`` (B, H*W, d) and the ``target`` (B, 3) on: the greedy
-        decoding and the motion branch (sample by sample with ``motion_per_sample``, else over the batch at
-        once: the form an exported graph with a free batch size takes)."""
+        decoding and the motion branch. With ``rowwise`` (torch's path) the decoder's linear layers run
+        row-wise and the motion branch sample by sample, bitwise independent of B; without, each is one
+        product over the batch: the form the ONNX export takes (:mod:`model.onnx_runtime`; a batched
+        weight is an Expand there, copied B times per layer and step)."""
         b = memory.shape[0]
-        caches = self.traj.start(memory, rowwise=True)
+        caches = self.traj.start(memory, rowwise=rowwise)
         tok = torch.full_like(memory[:, :1, :self.k], self.tok.bos, dtype=torch.long)  # (B, 1, K), B traced
         hidden, toks = [], []
         for step in range(self.q):
-            h = self.traj.step(self._embed(tok, step), caches, rowwise=True)  # (B, 1, d)
-            tok = self._greedy(self._logits(h, rowwise=True))
+            h = self.traj.step(self._embed(tok, step), caches, rowwise=rowwise)  # (B, 1, d)
+            tok = self._greedy(self._logits(h, rowwise=rowwise))
             hidden.append(h)
             toks.append(tok)
         wp, valid = deserialize_waypoints(torch.cat(toks, 1), self.tok, self.predicts_heading)
@@ -219,7 +221,7 @@ class YukuiPlanner(nn.Module):
         prob = None
         if self.has_motion:
             hid = torch.cat(hidden, 1)
-            if motion_per_sample:
+            if rowwise:
                 prob = torch.cat([self._motion(hid[i:i + 1], memory[i:i + 1]) for i in range(b)]).softmax(-1)
             else:
                 prob = self._motion(hid, memory).softmax(-1)
