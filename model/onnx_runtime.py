@@ -5,15 +5,17 @@
 A SunnyParking / ParkingE2E-style planner (:class:`model.nets.yukui.YukuiPlanner`) is exported once per
 checkpoint and camera geometry (``torch.onnx.export``) as two graphs: the perception (``encode``: image
 encoder, lift-splat with the geometry's splat plan as constants, BEV encoder, target fusion) for one frame,
-and the autoregressive decoding with the motion branch (``decode``) for any number of frames. A batch runs
-the perception frame by frame and the decoding over the stack, each op one ONNX Runtime kernel on one thread
-instead of a Python-dispatched torch call -- the decoder's 30 steps are about 150 small ops each.
+and the autoregressive decoding with the motion branch (``decode``) for a batch of frames (one graph per
+batch size, padded to a power of two: :func:`padded`). A batch runs the perception frame by frame and the
+decoding over the stack, each op one ONNX Runtime kernel on one thread instead of a Python-dispatched torch
+call -- the decoder's 30 steps are about 150 small ops each.
 
 Outputs are not torch's bit for bit (other kernels, other summation orders): the decoder's greedy tokens
 can fall in the neighbouring bin, and with it the rest of the path can take another turn.
 ``tests/test_onnx_planner.py`` bounds the difference (:data:`TOLERANCE`).
-A frame's plan never depends on the frames beside it: :meth:`model.predict.Planner.predict_frames`' probe
-compares the batched decoding with the per-frame one bit for bit at each new batch size, as for torch.
+A frame's plan never depends on the frames beside it: from two rows on a decoding graph's rows do not
+(:func:`padded`), and :meth:`model.predict.Planner.predict_frames`' probe compares the batched decoding with
+the per-frame one bit for bit at each new batch size, as for torch.
 
 The exported files are kept under ``$PARKSIM_CACHE_DIR/onnx`` (``~/.cache/parksim/onnx``), named by the
 SHA-256 of the planner's configuration and weights, the geometry, the torch and onnx versions and the source of ``model/nets``:
