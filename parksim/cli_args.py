@@ -10,7 +10,8 @@ means one thing everywhere (README "Commands" lists the table):
 ``--slot/--spawn/      one task: target slot label, spawn-grid cell, scene seed, head-in
 --seed/--head-in``     (``lot``, ``task``, ``render``)
 ``--visual NAME``      the look the cameras draw: ``plain``, ``varied``, ``dusk``,
-                       ``overcast`` (``render``, ``task``; parksim.visual)
+                       ``overcast`` (``render``, ``task``, ``generate``, ``closed-loop``,
+                       ``benchmark``, ``dagger``; parksim.visual)
 ``--workers N|        N local simulation / rollout worker processes (default: all cores), or
 ray:ADDRESS``          the tasks on Ray: ``ray:local``, ``ray:auto``, ``ray:host:port`` or
                        ``ray:ray://host:10001`` (docs/cluster.md; ``generate``, ``closed-loop``,
@@ -199,12 +200,24 @@ def add_lot_arg(p: argparse.ArgumentParser) -> None:
 VISUAL_LOOKS = ("plain", "varied", "dusk", "overcast")  # parksim.visual.LOOKS (a test keeps them equal)
 
 
+class VisualAction(argparse.Action):
+    """``--visual NAME`` -> ``args.visual``; a name not in :data:`VISUAL_LOOKS` ends the command at once, before
+    it writes anything, with one line ``parksim: error: unknown look ...`` (as
+    ``parksim.visual.check_look_name`` words it) and exit status 2."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if values not in VISUAL_LOOKS:
+            parser.exit(2, f"parksim: error: unknown look {values!r} (--visual); choose one of "
+                           f"{', '.join(VISUAL_LOOKS)}\n")
+        setattr(namespace, self.dest, values)
+
+
 def add_visual_arg(p: argparse.ArgumentParser) -> None:
-    """``--visual NAME`` (``args.visual``, default ``plain``); checked by the handler
-    (``parksim.visual.check_look_name``)."""
-    p.add_argument("--visual", default="plain", metavar="NAME",
+    """``--visual NAME`` (``args.visual``, default ``plain``; :class:`VisualAction` checks the name)."""
+    p.add_argument("--visual", action=VisualAction, default="plain", metavar="NAME",
                    help="the look the cameras draw: plain (default), varied (lighting, ground, paint, body styles and "
-                        "camera effects drawn per scene from its seed), or the held-out looks dusk, overcast")
+                        "camera effects drawn per scene from its seed and target slot), or the held-out looks dusk, "
+                        "overcast")
 
 
 def add_task_args(p: argparse.ArgumentParser, spawn: bool = True, head_in_help: str | None = None,

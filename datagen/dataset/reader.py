@@ -37,6 +37,8 @@ from datagen.dataset import schema as S
 from datagen.dataset.mcap_integrity import attachment_crc_ok, check_structure
 from datagen.dataset.schema import CameraCalibration, EpisodeFormatError
 from parksim.config import LotConfig
+from parksim.errors import UserError
+from parksim.visual import PLAIN, VisualConfig
 
 __all__ = ["EpisodeReader", "EpisodeFormatError", "FrameTable", "Frame", "CameraCalibration", "ExpertFuture"]
 
@@ -468,6 +470,17 @@ class EpisodeReader:
         except (TypeError, ValueError) as e:
             raise self._fail(f"metadata 'lot' is not a layout ({_one_line(e)})") from None
 
+    def visual(self) -> VisualConfig:
+        """The look the cameras drew the episode with: the metadata's ``visual`` (schema 2.3), else ``plain``
+        (older files, all drawn with the renderer's reference look)."""
+        d = self.metadata.get("visual")
+        if d is None:
+            return PLAIN
+        try:
+            return VisualConfig.from_dict(d)
+        except (TypeError, ValueError, AttributeError, UserError) as e:
+            raise self._fail(f"metadata 'visual' is not a look ({_one_line(e)})") from None
+
     def summary(self) -> dict[str, Any]:
         """A plain dict of the episode's facts (for ``parksim replay --summary``)."""
         tl = self.timeline()
@@ -476,7 +489,7 @@ class EpisodeReader:
         return {"file": str(self.path), "bytes": self.path.stat().st_size, "schema_version": self.schema_version,
                 **{k: md.get(k) for k in ("episode_id", "task", "slot", "spawn", "seed", "driver", "shots", "split",
                                           "outcome", "code_version", "rendered")},
-                "lot": lot.name, "lot_kind": lot.kind,
+                "lot": lot.name, "lot_kind": lot.kind, "visual": self.visual().name,
                 "num_frames": self.num_frames, "duration_s": float(tl.t[-1] - tl.t[0]) if len(tl) else 0.0,
                 "valid_frames": int(tl.valid.sum()), "cameras": list(self.cameras),
                 "gear_shifts": int(tl.shift.sum()), "topics": dict(sorted(self.topics.items()))}

@@ -68,7 +68,7 @@ class TopDown:
         cv2.line(img, (12, VIEW - 14), (12 + int(bar), VIEW - 14), (0, 0, 0), 2)
         cv2.putText(img, "5 m", (14, VIEW - 20), _FONT, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
         lot = ep.lot()
-        label = f"lot {lot.name} ({lot.kind})"
+        label = f"lot {lot.name} ({lot.kind}), look {ep.visual().name}"
         (w, _), _ = cv2.getTextSize(label, _FONT, 0.45, 1)
         cv2.putText(img, label, (VIEW - w - 10, VIEW - 14), _FONT, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
         self.background = img

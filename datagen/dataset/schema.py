@@ -22,7 +22,9 @@ reports times in seconds since the episode began either way. 2.1.0 adds on-polic
 the per-frame topic ``/label/expert_future`` (the expert's future from each recorded state, JSON);
 an older 2.x reader ignores them (and would train on the episode's own future instead). 2.2.0 adds the
 metadata key ``lot``: the episode's layout, its ``parksim.config.LotConfig`` as a dict (older files hold it
-only inside ``config.sim.lot``; :meth:`datagen.dataset.reader.EpisodeReader.lot` reads either).
+only inside ``config.sim.lot``; :meth:`datagen.dataset.reader.EpisodeReader.lot` reads either). 2.3.0 adds the
+metadata key ``visual``: the look the cameras drew the episode with, its ``parksim.visual.VisualConfig`` as a
+dict (older files have none and were drawn ``plain``; :meth:`datagen.dataset.reader.EpisodeReader.visual`).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ import numpy as np
 
 from parksim.errors import UserError
 
-SCHEMA_VERSION = "2.2.0"
+SCHEMA_VERSION = "2.3.0"
 READ_MAJORS = (1, 2)  # the major versions this reader reads (1.x: time origin 0)
 TIME_ORIGIN_NS = 1_735_689_600 * 1_000_000_000  # 2025-01-01T00:00:00Z: the log time of an episode's t = 0
 PROFILE = "parksim.episode"  # the MCAP header profile
@@ -104,12 +106,12 @@ METADATA_KEYS = ("episode_id", "task", "slot", "spawn", "seed", "reverse_in", "d
                  "schema_version", "code_version", "split", "record_hz", "num_frames", "rendered", "outcome",
                  "valid_start", "valid_end", "avg_speed_kmh", "slice_frames", "traj_len_m", "gear_shifts",
                  "foxglove_sdk", "bev", "physics_hz", "pos_err_m", "yaw_err_deg", "time_origin_ns",
-                 "source", "dagger_round", "dagger_beta", "label_seed", "lot")
+                 "source", "dagger_round", "dagger_beta", "label_seed", "lot", "visual")
 INT_KEYS = ("spawn", "seed", "shots", "num_frames", "valid_start", "valid_end", "slice_frames", "gear_shifts",
             "time_origin_ns", "dagger_round", "label_seed")
 FLOAT_KEYS = ("record_hz", "avg_speed_kmh", "traj_len_m", "physics_hz", "pos_err_m", "yaw_err_deg", "dagger_beta")
 BOOL_KEYS = ("reverse_in", "rendered")
-JSON_KEYS = ("config", "bev", "lot")
+JSON_KEYS = ("config", "bev", "lot", "visual")
 
 
 class EpisodeFormatError(UserError):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from parksim.cli_args import add_lot_arg, add_quiet_arg, add_workers_arg
+from parksim.cli_args import add_lot_arg, add_quiet_arg, add_visual_arg, add_workers_arg
 from parksim.errors import UserError
 
 DEFAULT_TASKS = 8  # with no --tasks: a small set that finishes in about a minute on 2 cores
@@ -33,6 +33,7 @@ def register_generate(subparsers) -> None:
                         "random:B (e.g. town04_opt,angled60,random:0-99); raw task i belongs to lot i mod L, the lots "
                         "taking turns (deterministic from --seed and the list)")
     p.add_argument("--record-hz", type=float, default=5.0, help="recording rate, Hz (default 5, the paper's)")
+    add_visual_arg(p)
     add_quiet_arg(p)
     p.set_defaults(func=cmd_generate)
 
@@ -43,7 +44,7 @@ def cmd_generate(args) -> int:
     tasks = DEFAULT_TASKS if args.tasks is None else args.tasks  # --tasks 0 is an error, not the default
     opts = GenerateOptions(tasks=tasks, out=Path(args.out), seed=args.seed, workers=args.workers,
                            render=not args.no_render, ray=args.ray, lots=generate_lots(args), record_hz=args.record_hz,
-                           progress=not args.quiet)
+                           visual=args.visual, progress=not args.quiet)
     from parksim.errors import writing
 
     try:

@@ -20,7 +20,9 @@ Two phases (both run on the local process pool, :mod:`datagen.generation.workers
    (atomically: temporary name, fsync, rename) from the frames phase 1 kept in ``sim/<index>.npz``
    (the physics samples at the recorded frames and their labels). Where those are missing, or
    with ``resimulate``, the task is driven again instead (deterministic: its statistics must
-   equal the phase-1 row or the run stops).
+   equal the phase-1 row or the run stops). The cameras draw every scene under the look ``visual``
+   (``--visual``, :mod:`parksim.visual`: ``varied`` draws one per scene from its seed and target slot);
+   the look changes only the images, so phase 1 is the same under every look.
 
 Resuming: ``run.json`` pins the options and code version; rows already in ``raw.jsonl`` (a
 trailing partial line is dropped) and finished ``.mcap`` files (checked with the reader) are
@@ -55,6 +57,7 @@ from datagen.generation.raw_rows import load_rows
 from parksim.config import SimConfig
 from parksim.errors import UserError, check_out_dir
 from parksim.lot import N_TARGETS
+from parksim.visual import check_look_name
 
 N_SPAWNS = SimConfig().spawn.n_cells  # spawn cells per target slot (33)
 ROUND = N_TARGETS * N_SPAWNS  # target slots x spawn cells
@@ -76,6 +79,7 @@ class GenerateOptions:
     ray: str | None = None
     lots: tuple[str, ...] = ()
     record_hz: float = 5.0
+    visual: str = "plain"
     sim_preset: str = "default"
     batch_size: int = 48
     max_raw: int | None = None
@@ -93,6 +97,7 @@ class GenerateOptions:
         if self.batch_size < 1:
             raise UserError("batch_size must be at least 1")
         check_record_hz(self.record_hz, self.sim_preset)
+        check_look_name(self.visual)
         object.__setattr__(self, "lots", tuple(self.lots))
         from parksim.layouts import lot_config
 
@@ -100,11 +105,13 @@ class GenerateOptions:
             lot_config(name)  # an unknown name is a UserError
 
     def pinned(self) -> dict[str, Any]:
-        """The options a resumed run must share (worker count and backend may change)."""
+        """The options a resumed run must share (worker count and backend may change); ``lots`` and
+        ``visual`` only where they are not the default (the pins of runs without the options)."""
         return {"tasks": self.tasks, "seed": self.seed, "render": self.render, "record_hz": self.record_hz,
                 "sim_preset": self.sim_preset, "batch_size": self.batch_size, "schema_version": S.SCHEMA_VERSION,
                 "code_version": S.code_version(), "drivers": list(job.driver_names()),
-                **({"lots": list(self.lots)} if self.lots else {})}
+                **({"lots": list(self.lots)} if self.lots else {}),
+                **({"visual": self.visual} if self.visual != "plain" else {})}
 
 
 def check_record_hz(record_hz: float, sim_preset: str = "default") -> None:
@@ -230,7 +237,7 @@ def phase1(opts: GenerateOptions, run: Callable) -> F.Selection:
     raw_path = out / "raw.jsonl"
     rows = load_rows(raw_path)
     drivers = job.driver_names()
-    cfg = job.JobConfig(sim_preset=opts.sim_preset, record_hz=opts.record_hz, render=False)
+    cfg = job.JobConfig(sim_preset=opts.sim_preset, record_hz=opts.record_hz, render=False, visual=opts.visual)
     B = opts.batch_size
     max_raw = opts.max_raw or max(40 * opts.tasks, 4 * ROUND)
     target = min(max_raw, _estimate_raw(opts.tasks, rows, 0))
@@ -341,7 +348,7 @@ def phase2(opts: GenerateOptions, run: Callable, eps: list[job.EpisodeSpec]) -> 
                 p.unlink()
         todo.append(e)
     cfg = job.JobConfig(sim_preset=opts.sim_preset, record_hz=opts.record_hz, render=opts.render,
-                        code_version=S.code_version(), n_tasks=opts.tasks, master_seed=opts.seed)
+                        visual=opts.visual, code_version=S.code_version(), n_tasks=opts.tasks, master_seed=opts.seed)
     bar = _Progress(opts.progress, "record", len(eps))
     bar.update(kept)
     failures: list[str] = []

@@ -56,9 +56,11 @@ class RawSpec:
     driver_seed: int
     lot: str = ""
 
-    def scene(self, sim_preset: str = "default") -> Scene:
-        """The task's scene in its lot, parked the lot's own way (head-in in angled lots, else reverse-in)."""
-        return task_scene(self.slot, self.spawn, self.seed, self.lot or None, cfg=SimConfig.preset(sim_preset))
+    def scene(self, sim_preset: str = "default", visual: str = "plain") -> Scene:
+        """The task's scene in its lot, parked the lot's own way (head-in in angled lots, else reverse-in),
+        under the look ``visual`` (a ``--visual`` name, drawn for this scene: :func:`parksim.visual.scene_look`)."""
+        return task_scene(self.slot, self.spawn, self.seed, self.lot or None, cfg=SimConfig.preset(sim_preset),
+                          visual=visual)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -69,11 +71,13 @@ class RawSpec:
 
 @dataclass(frozen=True)
 class JobConfig:
-    """What every job of a generation shares."""
+    """What every job of a generation shares; ``visual``: the look the cameras draw every scene with (a
+    ``--visual`` name, :data:`parksim.visual.LOOKS`)."""
 
     sim_preset: str = "default"
     record_hz: float = 5.0
     render: bool = True
+    visual: str = "plain"
     code_version: str = ""
     n_tasks: int = 0
     master_seed: int = 0
@@ -97,7 +101,7 @@ def driver_names() -> tuple[str, ...]:
 
 
 def _simulate(spec: RawSpec, cfg: JobConfig) -> tuple[Scene, EpisodeResult | None, str]:
-    scene = spec.scene(cfg.sim_preset)
+    scene = spec.scene(cfg.sim_preset, cfg.visual)
     if scene.spawn_issue:
         return scene, None, scene.spawn_issue
     try:
@@ -276,7 +280,7 @@ def _header(espec: EpisodeSpec, scene: Scene, row: dict, cfg: JobConfig, cal, be
             "traj_len_m": row["traj_len_m"], "pos_err_m": row["pos_err_m"], "yaw_err_deg": row["yaw_err_deg"],
             "bev": {"size": bev_spec.size, "resolution": bev_spec.resolution, "forward_offset": bev_spec.forward_offset,
                     "include_ego": bev_spec.include_ego, "classes": list(grid.classes)},
-            "lot": scene.lot.config.to_dict()}
+            "lot": scene.lot.config.to_dict(), "visual": scene.visual.to_dict()}
     obs = [ObstacleBox(o.id, o.kind, o.model, o.x, o.y, o.yaw, o.length, o.width, o.height, tuple(o.color))
            for o in scene.obstacles]
     v = scene.config.vehicle
@@ -287,7 +291,7 @@ _RENDERER: list = [None, None]  # (key, Renderer) of this worker process
 
 
 def _renderer(scene: Scene, key):
-    """This process's renderer for ``scene`` (rebuilt only when the slot, seed or config change)."""
+    """This process's renderer for ``scene`` (rebuilt only when the lot, slot, seed, config or look change)."""
     from parksim.render import Renderer
 
     if _RENDERER[0] != key:
@@ -305,7 +309,7 @@ def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarr
 
     t0 = time.perf_counter()
     raw = espec.raw
-    scene = raw.scene(cfg.sim_preset)
+    scene = raw.scene(cfg.sim_preset, cfg.visual)
     row = dict(espec.expect)
     if frames is None:
         scene, res, issue = _simulate(raw, cfg)
@@ -322,7 +326,7 @@ def write_episode(espec: EpisodeSpec, cfg: JobConfig, frames: dict[str, np.ndarr
     bev = BevRasterizer(scene, bev_spec)
     renderer = cal = None
     if cfg.render:
-        renderer = _renderer(scene, (raw.lot, raw.slot, raw.seed, cfg.sim_preset))
+        renderer = _renderer(scene, (raw.lot, raw.slot, raw.seed, cfg.sim_preset, cfg.visual))
         cal = {c.name: S.CameraCalibration(c.width, c.height, c.K, c.T_base_cam) for c in renderer.rig}
     header = _header(espec, scene, row, cfg, cal, bev_spec, grid)
     f = frames

@@ -1,14 +1,15 @@
 """``parksim benchmark``: a planner on a frozen task suite, alone and through its follower.
 
     parksim benchmark --checkpoint C [--suite dev|test|FILE] [--follower NAME] [--follower-set K=V ...]
-                      [--workers W] [--batch B] [--no-expert] [--json] [--report FILE.md] [--quiet]
+                      [--visual NAME] [--workers W] [--batch B] [--no-expert] [--json] [--report FILE.md] [--quiet]
 
 Runs the closed loop (:func:`model.closed_loop.runner.run_closed_loop`) on every task of the suite
 (:mod:`model.benchmark.suites`) twice: through the ``basic`` follower (the planner alone: path and tracker)
 and through ``--follower`` (default: ``default``). Reports, for each row, every closed-loop metric of
 :func:`model.closed_loop.metrics.summarize` and the 95 % Wilson interval of every rate; the JSON (``--json``)
 holds the suite's name, version and digest, each row's resolved config, summary and intervals, and every
-task's result. ``--report FILE.md`` writes the table. Registered through the ``parksim.commands`` entry
+task's result. ``--visual NAME`` draws every task's cameras under that look (:mod:`parksim.visual`; each row's
+config records it). ``--report FILE.md`` writes the table. Registered through the ``parksim.commands`` entry
 point ``benchmark = "model.benchmark.cli:register"``.
 
 Tune on ``dev``; report on ``test`` and never tune on it.
@@ -21,7 +22,7 @@ import json
 import sys
 
 from model.closed_loop.cli import add_follower_args, add_loop_args, resolve_follower
-from parksim.cli_args import add_quiet_arg, add_workers_arg, resolve_workers
+from parksim.cli_args import add_quiet_arg, add_visual_arg, add_workers_arg, resolve_workers
 from parksim.errors import UserError, check_out_file
 
 SCHEMA = "parksim.benchmark/1"
@@ -42,6 +43,7 @@ def register(subparsers) -> None:
     p.add_argument("--suite", default="dev", metavar="NAME|FILE",
                    help="the task suite: dev (for tuning; default), test (for reporting only) or a suite .json file")
     add_follower_args(p)
+    add_visual_arg(p)
     add_workers_arg(p, "rollout worker processes", ray="the checkpoint travels through Ray's object store")
     add_loop_args(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -59,10 +61,10 @@ def rates_ci(summary: dict) -> dict:
 
 
 def run_benchmark(checkpoint: str, suite, follower, workers: int = 1, batch: int = 16, compare_expert: bool = True,
-                  device: str = "cpu", progress: bool = False, ray: str | None = None) -> dict:
+                  device: str = "cpu", progress: bool = False, ray: str | None = None, visual: str = "plain") -> dict:
     """The benchmark's result (the ``--json`` document) of ``checkpoint`` on ``suite`` (a
     :class:`~model.benchmark.suites.Suite`): a row for the ``basic`` follower and one for ``follower`` (a
-    :class:`~model.closed_loop.follower_config.FollowerConfig`)."""
+    :class:`~model.closed_loop.follower_config.FollowerConfig`), the cameras drawn under the look ``visual``."""
     from model.closed_loop.follower_config import PRESETS
     from model.closed_loop.metrics import summarize
     from model.closed_loop.runner import ClosedLoopConfig, config_dict, run_closed_loop
@@ -73,7 +75,7 @@ def run_benchmark(checkpoint: str, suite, follower, workers: int = 1, batch: int
     followers.setdefault(follower.name if not follower.overrides else follower.describe(), follower)
     rows, every, name = [], {}, checkpoint
     for label, fcfg in followers.items():
-        cfg = ClosedLoopConfig(follower=fcfg, compare_expert=compare_expert, device=device, batch=batch)
+        cfg = ClosedLoopConfig(follower=fcfg, compare_expert=compare_expert, device=device, batch=batch, visual=visual)
         results = run_closed_loop(checkpoint, tasks, cfg, workers=workers, progress=progress, ray=ray)
         name = next((r["policy"] for r in results if r.get("policy")), checkpoint)
         summary = summarize(results)
@@ -123,7 +125,7 @@ def handler(args: argparse.Namespace) -> int:
         check_out_file(args.report, "--report", make_parent=True)
     try:
         result = run_benchmark(args.checkpoint, suite, follower, workers, args.batch, not args.no_expert,
-                               _device(args), progress=not args.quiet, ray=args.ray)
+                               _device(args), progress=not args.quiet, ray=args.ray, visual=args.visual)
     finally:
         if args.ray:
             from datagen.generation.ray_backend import shutdown

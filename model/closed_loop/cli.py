@@ -16,6 +16,7 @@ from parksim.cli_args import (
     add_lot_arg,
     add_quiet_arg,
     add_seeds_arg,
+    add_visual_arg,
     add_workers_arg,
     parse_int_list,
     resolve_workers,
@@ -60,7 +61,8 @@ def register(subparsers) -> None:
         "guard, the tracker at the physics rate); "
         "end on success (stopped, < 0.25 m, < 2.5 deg), collision, leaving the area, or the time limit. Reports "
         "target success / fail, non-target success, collision, outbound and timeout rates, position and "
-        "orientation error, parking and inference time, and gear shifts against the expert on the same tasks.",
+        "orientation error, parking and inference time, and gear shifts against the expert on the same tasks. "
+        "--batch N (not in the list below: a speed setting): " + BATCH_HELP + ".",
     )
     p.add_argument("--checkpoint", required=True,
                    help="a checkpoint written by `parksim train` or a shipped planner's name (`sunnyparking-cpu`), `expert` for the datagen expert (reference row), "
@@ -77,27 +79,32 @@ def register(subparsers) -> None:
                    help="train (the lot's target slots: 0-15 in the default lot), heldout (its held-out slots: "
                         "H0-H15), all, or slot labels and ranges, e.g. 15 H12, 0-3 or 15,H12 (default: train)")
     add_lot_arg(p)
+    add_visual_arg(p)
     add_int_list_arg(p, "--spawns", default=list(range(33)), help="spawn cells (default: all 33, 0-32)")
     add_seeds_arg(p, default=[100], note=": a seed `parksim generate` does not use for datasets below 52,800 raw "
                                          "tasks")
     add_workers_arg(p, "rollout worker processes", ray="--video must then be storage every node sees; the "
                                                        "checkpoint travels through Ray's object store")
     add_follower_args(p)
-    add_loop_args(p)
+    add_loop_args(p, list_batch=False)
     p.add_argument("--json", action="store_true", help="print JSON (summary per slot set and every task's result)")
     p.add_argument("--video", metavar="DIR", help="write an mp4 replay of every failed task here")
     add_quiet_arg(p)
     p.set_defaults(func=handler)
 
 
-def add_loop_args(p: argparse.ArgumentParser) -> None:
-    """``--no-expert``, ``--batch N`` and ``--device`` (shared by ``closed-loop`` and ``benchmark``)."""
+BATCH_HELP = ("a trained planner's tasks one process drives at once, in lockstep, with one batched planner call per "
+              "policy tick (default 16; 1: one task at a time). The results do not depend on it. The expert and the "
+              "oracle drive one task at a time")
+
+
+def add_loop_args(p: argparse.ArgumentParser, list_batch: bool = True) -> None:
+    """``--no-expert``, ``--batch N`` and ``--device`` (shared by ``closed-loop`` and ``benchmark``). With
+    ``list_batch`` False ``--batch`` is accepted but left out of the option list (a speed setting whose
+    results do not depend on it; the command's description names it)."""
     p.add_argument("--no-expert", action="store_true", help="do not drive the expert on each task for the "
                                                             "gear-shift comparison")
-    p.add_argument("--batch", type=int, default=16, metavar="N",
-                   help="a trained planner's tasks one process drives at once, in lockstep, with one batched "
-                        "planner call per policy tick (default 16; 1: one task at a time). The results do not "
-                        "depend on it. The expert and the oracle drive one task at a time")
+    p.add_argument("--batch", type=int, default=16, metavar="N", help=BATCH_HELP if list_batch else argparse.SUPPRESS)
     add_device_arg(p)
 
 
@@ -125,7 +132,8 @@ def handler(args: argparse.Namespace) -> int:
     if args.video:
         check_out_dir(args.video, "--video")
     cfg = ClosedLoopConfig(follower=resolve_follower(args), compare_expert=not args.no_expert and args.checkpoint != EXPERT,
-                           video_dir=args.video, device=_device(args), batch=args.batch, lot=args.lot)
+                           video_dir=args.video, device=_device(args), batch=args.batch, lot=args.lot,
+                           visual=args.visual)
     tasks = tasks_for(slots, spawns, seeds, args.lot)
     from parksim.config import SimConfig
 

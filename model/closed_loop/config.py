@@ -21,7 +21,9 @@ class ClosedLoopConfig:
     * the episode: ``max_time`` the time limit; ``settle_time``: standing still this long ends the episode
       early; ``outbound_radius``: distance of the body centre from the target slot centre that counts as
       leaving; ``sim_preset``: the simulator's preset; ``lot``: the lot layout, a ``--lot`` name (a preset or
-      ``random:SEED``, :func:`parksim.layouts.lot_config`; None: the preset's own, ``town04_opt``);
+      ``random:SEED``, :func:`parksim.layouts.lot_config`; None: the preset's own, ``town04_opt``); ``visual``:
+      the look the cameras draw every scene with, a ``--visual`` name (:data:`parksim.visual.LOOKS`; ``varied``
+      draws one per scene from its seed and target slot);
     * the expert (its rows, the comparison runs, the oracle's and DAgger's labels): ``driver``, the datagen
       driver profile (its route preferences and its tracking); ``min_segment``: the rest of a segment that
       counts as driven (:class:`ExpertPolicy`); ``expert_plan_timeout``: each solve's wall-clock safety net
@@ -41,6 +43,7 @@ class ClosedLoopConfig:
     outbound_radius: float = 20.0
     sim_preset: str = "default"
     lot: str | None = None
+    visual: str = "plain"
     driver: str = "steady"
     min_segment: float = 0.15
     expert_plan_timeout: float = 120.0
@@ -56,7 +59,7 @@ class ClosedLoopConfig:
             raise UserError(f"follower must be a FollowerConfig, got {type(self.follower).__name__}")
         if isinstance(self.batch, bool) or not isinstance(self.batch, int) or self.batch < 1:
             raise UserError(f"batch must be a whole number >= 1, got {self.batch!r}")
-        sim = self.sim  # an unknown preset or lot is a UserError
+        sim = self.sim  # an unknown preset, lot or look is a UserError
         ratio = sim.physics_hz / self.follower.policy_hz
         if abs(ratio - round(ratio)) > 1e-9:
             raise UserError(f"policy rate {self.follower.policy_hz} Hz must divide the physics rate "
@@ -72,9 +75,11 @@ class ClosedLoopConfig:
 
     @property
     def sim(self) -> SimConfig:
+        from dataclasses import replace
+
         from parksim.layouts import with_lot
 
-        return with_lot(SimConfig.preset(self.sim_preset), self.lot)
+        return replace(with_lot(SimConfig.preset(self.sim_preset), self.lot), visual=self.visual)
 
     def expert_follower(self) -> FollowerConfig:
         """The follower the expert drives with: the ``expert`` preset's rules (none: it plans around the

@@ -1,6 +1,6 @@
 """``parksim dagger``: fine-tune a planner on its own states, labelled by the expert (DAgger).
 
-    parksim dagger --checkpoint CKPT --data DIR --out RUN [--rounds R] [--tasks-per-round N]
+    parksim dagger --checkpoint CKPT --data DIR --out RUN [--lot L] [--visual NAME] [--rounds R] [--tasks-per-round N]
                    [--beta B0[,DECAY]] [--epochs-per-round E] [--lr LR] [--max-steps N] [--max-time S]
                    [--probe 0,5,H3:16] [--workers W] [--procs P] [--onpolicy-repeat K] [--rest-labels] [--committed-labels]
                    [--follower NAME|FILE] [--follower-set KEY=VALUE ...] [--cache DIR] [--seed S] [--resume] [--quiet]
@@ -12,7 +12,7 @@ through the ``parksim.commands`` entry point ``dagger = "model.dagger.cli:regist
 from __future__ import annotations
 
 from model.closed_loop.cli import add_follower_args, resolve_follower
-from parksim.cli_args import add_lot_arg, add_quiet_arg, add_workers_arg, resolve_workers
+from parksim.cli_args import add_lot_arg, add_quiet_arg, add_visual_arg, add_workers_arg, resolve_workers
 from parksim.errors import UserError, check_out_dir
 
 
@@ -50,6 +50,7 @@ def register(subparsers) -> None:
     add_workers_arg(p, "rollout (collection) worker processes",
                     ray="the collection rollouts and probes run there; --out must then be storage every node sees")
     add_lot_arg(p)
+    add_visual_arg(p)
     p.add_argument("--slots", default=None, help="training slots the collection tasks are drawn from: "
                    "K, K-L or a comma list of them (default: all the lot's target slots, 0-15 in the default lot; "
                    "e.g. 8-15 for row 2)")
@@ -93,7 +94,7 @@ def run(args) -> int:
                        max_time=args.max_time, probe=parse_probe(args.probe), workers=resolve_workers(args.workers),
                        follower=resolve_follower(args), anneal=args.anneal,
                        slots=lot_train_slots(args.lot) if args.slots is None else parse_slots(args.slots), lot=args.lot,
-                       procs=args.procs, lr=args.lr, onpolicy_repeat=args.onpolicy_repeat,
+                       visual=args.visual, procs=args.procs, lr=args.lr, onpolicy_repeat=args.onpolicy_repeat,
                        moving_labels=not args.rest_labels, committed_labels=args.committed_labels)
     try:
         res = run_dagger(args.checkpoint, args.data, args.out, cfg, resume=args.resume, cache_dir=args.cache,

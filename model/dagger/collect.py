@@ -337,7 +337,7 @@ def write_on_policy_episode(path, scene: Scene, rec: Recording, info: OnPolicyIn
             "dagger_beta": info.beta, "label_seed": info.label_seed,
             "bev": {"size": bev_spec.size, "resolution": bev_spec.resolution, "forward_offset": bev_spec.forward_offset,
                     "include_ego": bev_spec.include_ego, "classes": list(grid.classes)},
-            "lot": scene.lot.config.to_dict()}
+            "lot": scene.lot.config.to_dict(), "visual": scene.visual.to_dict()}
     obs = [ObstacleBox(o.id, o.kind, o.model, o.x, o.y, o.yaw, o.length, o.width, o.height, tuple(o.color))
            for o in scene.obstacles]
     vc = scene.config.vehicle

@@ -45,6 +45,7 @@ import numpy as np
 from model.closed_loop.follower_config import PRESETS, FollowerConfig
 from model.closed_loop.follower_config import from_dict as follower_from_dict
 from parksim.errors import UserError
+from parksim.visual import check_look_name
 
 EVAL_SEED = 100  # the closed-loop evaluation seed: never a DAgger scene seed
 SEED_LO, SEED_HI = 1 << 30, 1 << 31  # DAgger scene seeds (the dataset's are 1000 * seed + r)
@@ -82,7 +83,8 @@ class DaggerConfig:
     default follower); ``workers``: collection processes (1: in this process);
     ``slots``: the training slots the collection tasks are drawn from (default all 16; e.g. row 2 only;
     with ``lot`` they must be that lot's target slots); ``lot``: the layout of every rollout and probe, a
-    ``--lot`` name (None: the default lot, ``town04_opt``);
+    ``--lot`` name (None: the default lot, ``town04_opt``); ``visual``: the look the cameras draw every rollout,
+    probe and on-policy episode with, a ``--visual`` name (:data:`parksim.visual.LOOKS`);
     ``lr``: the fine-tunings' peak learning rate (None: the checkpoint's training config's);
     ``onpolicy_repeat``: each on-policy episode counts this many times in a fine-tuning's union (1: once,
     as a dataset episode does; the collections are a few dozen episodes beside the dataset's hundreds, so
@@ -116,6 +118,7 @@ class DaggerConfig:
     moving_labels: bool = True
     committed_labels: bool = False
     lot: str | None = None
+    visual: str = "plain"
 
     def __post_init__(self) -> None:
         if (self.rounds < 1 or self.tasks_per_round < 1 or self.epochs_per_round < 1 or self.workers < 1
@@ -136,6 +139,7 @@ class DaggerConfig:
         from model.training.cli import check_lr
 
         check_lr(self.lr)
+        check_look_name(self.visual)
         if isinstance(self.follower, dict):  # the to_dict form (a worker's copy, dagger.json)
             object.__setattr__(self, "follower", follower_from_dict(self.follower))
         if not isinstance(self.follower, FollowerConfig):
@@ -160,7 +164,7 @@ class DaggerConfig:
         from model.closed_loop.runner import ClosedLoopConfig
 
         return ClosedLoopConfig(follower=self.follower, max_time=self.max_time, driver=self.driver,
-                                compare_expert=False, lot=self.lot)
+                                compare_expert=False, lot=self.lot, visual=self.visual)
 
     def beta(self, r: int) -> float:
         return float(self.beta0 * self.beta_decay ** r)
@@ -172,6 +176,8 @@ class DaggerConfig:
         d["follower"] = self.follower.to_dict()
         if self.lot is None:
             del d["lot"]  # the default lot: the settings of runs without the option
+        if self.visual == "plain":
+            del d["visual"]  # the default look, likewise
         return d
 
 
