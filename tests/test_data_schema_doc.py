@@ -186,6 +186,19 @@ def test_bev_record_keys_are_documented(generic):
     assert bev["forward_offset"] == 0.0 and bev["classes"] == ["none", "drivable", "vehicle", "target_slot"]
 
 
+def test_visual_record_keys_are_the_looks_fields(generated, generic):
+    """``visual`` holds every field of the episode's ``VisualConfig``, each documented; the reader returns it."""
+    from parksim.visual import PLAIN, VisualConfig
+
+    visual = json.loads(generic["metadata"][S.EPISODE_METADATA]["visual"])
+    assert set(_first_column("Metadata `visual`")) == set(visual) == set(VisualConfig.FIELDS)
+    assert visual["name"] == "plain" and VisualConfig.from_dict(visual) == PLAIN
+    with EpisodeReader(generated[0]) as ep:
+        assert ep.visual() == PLAIN and ep.summary()["visual"] == "plain"
+    for name in ("plain", "varied", "dusk", "overcast"):
+        assert f"`{name}`" in _section("Metadata `visual`")
+
+
 def test_bev_grid_cells_lie_where_the_doc_says(generated, generic):
     """Cell (row i, column j) of the Grid's data: x = forward_offset - 10 + (i + 0.5) 0.1, y = 10 - (j + 0.5) 0.1."""
     g = generic["messages"][S.TOPIC_BEV][0][1]

@@ -262,13 +262,39 @@ def test_the_layout_is_in_the_metadata_and_2_1_files_still_read(tmp_path):
             for r in _frames(par, cameras=False)[:3]:
                 w.write_frame(r)
     with EpisodeReader(new) as ep:
-        assert ep.schema_version == S.SCHEMA_VERSION == "2.2.0" and "lot" in S.METADATA_KEYS
+        assert ep.schema_version == S.SCHEMA_VERSION and "lot" in S.METADATA_KEYS
         assert ep.metadata["lot"]["kind"] == "parallel" and ep.lot() == par.lot.config
         assert (ep.summary()["lot"], ep.summary()["lot_kind"]) == ("parallel", "parallel")
     with EpisodeReader(old) as ep:
         assert ep.schema_version == "2.1.0" and "lot" not in ep.metadata and ep.lot() == par.lot.config
     with EpisodeReader(bare) as ep:
         assert ep.lot() == LotConfig() and ep.summary()["lot"] == "town04_opt"
+
+
+def test_the_look_is_in_the_metadata_and_2_2_files_read_plain(scene, tmp_path):
+    """Schema 2.3: the metadata's ``visual`` is the episode's ``VisualConfig`` (every field, exactly); a 2.2
+    file (no such key) reads as ``plain``; a ``visual`` that is not a look is a one-line format error."""
+    from datagen.dataset.schema import EpisodeFormatError
+    from parksim.tasks import task_scene
+    from parksim.visual import PLAIN
+
+    varied = task_scene("3", 16, 7, visual="varied").visual
+    assert varied.name == "varied" and varied != PLAIN
+    new, old, bad = tmp_path / "new.mcap", tmp_path / "old.mcap", tmp_path / "bad.mcap"
+    for path, md in ((new, {"visual": varied.to_dict()}), (old, {"schema_version": "2.2.0"}),
+                     (bad, {"visual": {**varied.to_dict(), "sun_elevation": -1.0}})):
+        with EpisodeWriter(path, _header(scene, cameras=False, **md)) as w:
+            for r in _frames(scene, cameras=False)[:3]:
+                w.write_frame(r)
+    with EpisodeReader(new) as ep:
+        assert ep.schema_version == S.SCHEMA_VERSION == "2.3.0" and "visual" in S.METADATA_KEYS
+        assert ep.visual() == varied and ep.summary()["visual"] == "varied"
+    with EpisodeReader(old) as ep:
+        assert ep.schema_version == "2.2.0" and "visual" not in ep.metadata
+        assert ep.visual() == PLAIN and ep.summary()["visual"] == "plain"
+    with EpisodeReader(bad) as ep, pytest.raises(EpisodeFormatError, match="sun_elevation") as e:
+        ep.visual()
+    assert "\n" not in str(e.value) and "bad.mcap" in str(e.value)
 
 
 def test_replay_video_is_h264(episode, tmp_path):
