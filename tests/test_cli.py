@@ -155,3 +155,28 @@ def test_closed_loop_help_lists_at_most_15_options():
     p = _subparsers(build_parser())["closed-loop"]
     shown = [a for a in p._actions if a.option_strings and a.help != argparse.SUPPRESS]
     assert len(shown) <= 15, [a.option_strings for a in shown]
+
+
+def test_closed_loop_takes_batch_unlisted_and_its_description_names_it():
+    """``--batch`` (a speed setting: the results do not depend on it) is accepted as before but left out of
+    closed-loop's option list, for which its description names it; benchmark still lists it."""
+    subs = _subparsers(build_parser())
+    cl = subs["closed-loop"]
+    assert cl.parse_args(["--checkpoint", "x", "--batch", "8"]).batch == 8 and cl.parse_args(["--checkpoint", "x"]).batch == 16
+    assert _option(cl, "--batch").help == argparse.SUPPRESS and '"--batch' in cl.format_help()
+    assert "--batch" not in cl.format_usage()
+    assert _option(subs["benchmark"], "--batch").help != argparse.SUPPRESS
+
+
+VISUAL_COMMANDS = {"render", "task", "generate", "closed-loop", "benchmark", "dagger"}
+
+
+def test_visual_is_in_every_command_that_renders_a_scene():
+    from parksim.cli_args import VisualAction
+
+    subs = _subparsers(build_parser())
+    have = {name for name, p in subs.items() if _option(p, "--visual") is not None}
+    assert have == VISUAL_COMMANDS
+    for name in have:
+        a = _option(subs[name], "--visual")
+        assert isinstance(a, VisualAction) and a.default == "plain", name

@@ -153,18 +153,20 @@ def test_a_bad_follower_flag_is_one_line_and_exit_2():
 
 def test_the_commands_defaults_are_the_configs():
     """One place for each default: ``closed-loop`` and ``dagger`` parse to their configs' defaults."""
-    from model.dagger.loop import parse_probe, parse_slots
+    from model.dagger.loop import lot_train_slots, parse_probe, parse_slots
     from parksim.cli import build_parser
 
     p = build_parser()
     a = p.parse_args(["closed-loop", "--checkpoint", "oracle"])
     cl = ClosedLoopConfig()
     assert a.batch == cl.batch and FollowerConfig.resolve(a.follower, a.follower_set) == cl.follower
+    assert a.visual == cl.visual == "plain" and a.lot == cl.lot
     d = p.parse_args(["dagger", "--checkpoint", "c.pt", "--data", "d", "--out", "o"])
     dc = DaggerConfig()
     b0, decay = (float(x) for x in d.beta.split(","))
     assert (d.rounds, d.tasks_per_round, b0, decay, d.epochs_per_round, d.max_time, d.seed, d.procs,
             d.onpolicy_repeat) == (dc.rounds, dc.tasks_per_round, dc.beta0, dc.beta_decay, dc.epochs_per_round,
                                    dc.max_time, dc.seed, dc.procs, dc.onpolicy_repeat)
-    assert parse_probe(d.probe) == dc.probe and parse_slots(d.slots) == dc.slots
+    assert parse_probe(d.probe) == dc.probe and d.slots is None and lot_train_slots(d.lot) == dc.slots
+    assert parse_slots("0-15") == dc.slots and d.visual == dc.visual == "plain" and d.lot == dc.lot
     assert FollowerConfig.resolve(d.follower, d.follower_set) == dc.follower

@@ -62,7 +62,7 @@ def register(subparsers) -> None:
         "end on success (stopped, < 0.25 m, < 2.5 deg), collision, leaving the area, or the time limit. Reports "
         "target success / fail, non-target success, collision, outbound and timeout rates, position and "
         "orientation error, parking and inference time, and gear shifts against the expert on the same tasks. "
-        "--batch N (not in the list below: a speed setting): " + BATCH_HELP + ".",
+        'A speed setting left out of the options below, "--batch N": ' + BATCH_HELP + ".",
     )
     p.add_argument("--checkpoint", required=True,
                    help="a checkpoint written by `parksim train` or a shipped planner's name (`sunnyparking-cpu`), `expert` for the datagen expert (reference row), "
