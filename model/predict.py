@@ -97,6 +97,20 @@ def resolve_device(device: str) -> torch.device | str:
     return dev
 
 
+def runtime_name(device: str) -> str:
+    """What a :class:`Planner` on ``device`` (a resolved ``--device`` value) runs its forward pass with, as its
+    ``runtime`` names it, without building one: ``torch <version> <device>`` or ``onnxruntime <version>``
+    (``onnxruntime (not installed)`` when the extra is missing)."""
+    if device == ONNX:
+        from importlib import metadata
+
+        try:
+            return f"onnxruntime {metadata.version('onnxruntime')}"
+        except metadata.PackageNotFoundError:
+            return "onnxruntime (not installed)"
+    return f"torch {torch.__version__} {torch.device(device)}"
+
+
 def to_device(batch: dict, device) -> dict:
     """numpy / tensor values -> tensors on ``device`` (other values are kept)."""
     out = {}

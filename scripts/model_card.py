@@ -13,7 +13,8 @@
 * ``NAME.json`` (the figures) and ``NAME.md`` (for people, under a page): what the planner is, how it was made
   (the commands file: ``data``, ``train``, ``dagger``, ... each a command line with the code version it ran
   at, plus ``code_version``), and what it scores -- read from the result files under ``results/``
-  (``scripts/record_result.py``): ``results/closed_loop/NAME_{default,basic}_{heldout,train}.json`` and
+  (``scripts/record_result.py``): ``results/benchmark/NAME_{test,dev}.json`` (``parksim benchmark``: the
+  headline, both followers), ``results/closed_loop/NAME_{default,basic}_{heldout,train}.json`` and
   ``results/open_loop/NAME_test.json``, the same files ``docs/results.md`` is made from. ``--refresh``
   rewrites the card from the shipped ``NAME.json`` and those files, the weights untouched.
 
@@ -99,7 +100,20 @@ def scores(name: str, results: Path = RESULTS) -> dict:
     sys.path.insert(0, str(ROOT))
     from model.closed_loop.metrics import wilson
 
-    out: dict = {"closed_loop": [], "open_loop": None}
+    out: dict = {"benchmark": [], "closed_loop": [], "open_loop": None}
+    for suite in ("test", "dev"):
+        f = results / "benchmark" / f"{name}_{suite}.json"
+        if f.is_file():
+            r = json.loads(f.read_text())
+            o = r["output"]
+            for row in o["rows"]:
+                s = row["summary"]
+                out["benchmark"].append({"suite": o["suite"]["name"], "version": o["suite"]["version"],
+                                         "digest": o["suite"]["digest"], "follower": row["follower"],
+                                         "command": r["command"], "commit": r["commit"],
+                                         "ci95": {k: row["ci95"].get(k) for k in ("target_success_rate",
+                                                                                  "collision_rate")},
+                                         **{k: s.get(k) for k in CLOSED_LOOP_KEYS}})
     for follower in ("default", "basic"):
         for slots in ("heldout", "train"):
             f = results / "closed_loop" / f"{name}_{follower}_{slots}.json"
@@ -125,8 +139,25 @@ def markdown(card: dict) -> str:
     lines = [f"# Model card: `{card['name']}`", "", card["summary"], "",
              f"`{card['config']}`, {card['parameters']:,} parameters, a {card['file_mb']:.1f} MB file; code version "
              f"`{card['code_version']}`. Loaded by name: `--checkpoint {card['name']}`.", "",
-             "## What it scores", "",
-             "Closed loop in ParkSim (E2E Parking's metrics; 95 % Wilson interval of the target success rate), the "
+             "## What it scores", ""]
+    bench = sc.get("benchmark") or []
+    if bench:
+        lines += ["The frozen benchmark suites (`parksim benchmark`; `test` for reporting, never tuned on; `dev` for "
+                  "tuning): the planner alone (`basic`: planner -> path -> tracker) and through the `default` "
+                  "follower; rates with 95 % Wilson intervals.", "",
+                  "| suite | follower | tasks | TSR (95 % CI) | CR (95 % CI) | TR | APE m | AOE deg | APT s |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in bench:
+            ci = r["ci95"]
+            lines.append(f"| {r['suite']} v{r['version']} | {r['follower']} | {r['tasks']} | "
+                         f"{_pct(r['target_success_rate'])} ({100 * ci['target_success_rate'][0]:.1f}-"
+                         f"{100 * ci['target_success_rate'][1]:.1f}) | {_pct(r['collision_rate'])} "
+                         f"({100 * ci['collision_rate'][0]:.1f}-{100 * ci['collision_rate'][1]:.1f}) | "
+                         f"{_pct(r['timeout_rate'])} | {_num(r['avg_position_error_m'])} | "
+                         f"{_num(r['avg_orientation_error_deg'], 2)} | {_num(r['avg_parking_time_s'], 1)} |")
+        runs = {(r["suite"], r["command"], r["commit"]) for r in bench}
+        lines += ["", *(f"Suite `{suite}`: `{c}` (commit `{k[:7]}`)." for suite, c, k in sorted(runs)), ""]
+    lines += ["Closed loop in ParkSim (E2E Parking's metrics; 95 % Wilson interval of the target success rate), the "
              "planner through the `default` follower and alone (`basic`: planner -> path -> tracker); every figure "
              "and the follower ablation on [docs/results.md](../../docs/results.md).", "",
              "| follower | slots | tasks | TSR | 95 % CI | CR | TR | APE m | AOE deg | APT s |",

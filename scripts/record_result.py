@@ -25,7 +25,7 @@ The result file (written atomically, a ``parksim.result/1`` JSON object)::
 ``yardstick_s`` is ``bench/bench_closed_loop.py``'s ``yardstick()`` (a fixed pure-Python loop, best of 3),
 timed before and after the command; the smaller of the two is kept. ``scripts/results_page.py`` turns
 the files under ``results/`` into ``docs/results.md``; the section is the folder under ``results/``
-(``dataset``, ``open_loop``, ``closed_loop``, ``throughput``).
+(``benchmark``, ``dataset``, ``open_loop``, ``closed_loop``, ``throughput``).
 """
 
 from __future__ import annotations

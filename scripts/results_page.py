@@ -5,6 +5,9 @@
 Every ``results/<section>/**/*.json`` of schema ``parksim.result/1`` is read (JSON files of another schema are
 left alone); the section is the first folder under ``results/``:
 
+* ``benchmark``: ``parksim benchmark --json`` -- a planner on a frozen suite (its name, version and digest):
+  a row per follower (``basic``: the planner alone; the deployed one), with 95 % Wilson intervals of the
+  target success and collision rates;
 * ``dataset``: ``parksim stats DIR --json`` -- episodes per split, the filtering table's figures per category;
 * ``open_loop``: ``parksim evaluate --json`` -- the open-loop metrics per planner;
 * ``closed_loop``: ``parksim closed-loop --json`` -- a row per planner x follower x slot set, with 95 % Wilson
@@ -40,7 +43,7 @@ from model.closed_loop.compare import compare_runs  # noqa: E402
 from model.closed_loop.metrics import wilson  # noqa: E402
 
 SCHEMA = "parksim.result/1"
-SECTIONS = ("dataset", "open_loop", "closed_loop", "throughput")
+SECTIONS = ("benchmark", "dataset", "open_loop", "closed_loop", "throughput")
 GENERATOR = "python scripts/results_page.py"
 NOTEBOOK_COMMIT = "8fc7421"  # the commit whose docs/results.md is the lab notebook of the measurements
 SET_ORDER = {"train": 0, "heldout": 1, "all": 2}
@@ -367,6 +370,34 @@ def ablation_section(results: list[Result]) -> list[str]:
                    "beside a run of the same planner and tasks without them")
 
 
+def benchmark_section(results: list[Result]) -> list[str]:
+    notes = Notes()
+    rows = []
+    for r in sorted(results, key=lambda r: (r.output.get("suite", {}).get("name", ""), r.name(r.output.get("checkpoint")),
+                                            r.rel)):
+        o = r.output
+        suite = o.get("suite")
+        if not isinstance(suite, dict) or not isinstance(o.get("rows"), list):
+            raise PageError(f"results/{r.rel}: not `parksim benchmark --json` output (no suite / rows)")
+        ref = notes.ref(r)
+        for row in o["rows"]:
+            m = row["summary"]
+            n = int(m.get("tasks") or 0)
+            where = f"results/{r.rel} ({row['follower']})"
+            rows.append([r.name(o.get("checkpoint")), f"{suite['name']} v{suite['version']} "
+                         f"(`{str(suite['digest'])[:12]}`)", str(row["follower"]), str(n),
+                         rate_ci(m.get("target_success_rate"), n, where), rate_ci(m.get("collision_rate"), n, where),
+                         pct(m.get("timeout_rate")), pct(m.get("target_fail_rate")),
+                         num(m.get("avg_position_error_m"), 3), num(m.get("avg_orientation_error_deg"), 2),
+                         num(m.get("avg_parking_time_s"), 1), num(m.get("gear_shifts_mean"), 2), ref])
+    body = table(["planner", "suite (digest)", "follower", "tasks", "TSR % (95 % CI)", "CR % (95 % CI)", "TR %",
+                  "TFR %", "APE m", "AOE deg", "APT s", "shifts", "run"], rows, left=3) if rows else []
+    return section("Benchmark", "A planner on a frozen task suite (`parksim benchmark`; `test` is for reporting "
+                   "and nothing is tuned on it, `dev` is for tuning): the planner alone (`basic` follower: path "
+                   "and tracker) and through its follower. Columns as in Closed loop.", body, notes,
+                   "record `parksim benchmark --json` outputs in results/benchmark/")
+
+
 def throughput_section(results: list[Result]) -> list[str]:
     notes = Notes()
     rows = []
@@ -388,7 +419,7 @@ def throughput_section(results: list[Result]) -> list[str]:
 
 
 SECTION_WRITERS: tuple[tuple[str, Callable[[list[Result]], list[str]]], ...] = (
-    ("dataset", dataset_section), ("open_loop", open_loop_section), ("closed_loop", closed_loop_section),
+    ("benchmark", benchmark_section), ("dataset", dataset_section), ("open_loop", open_loop_section), ("closed_loop", closed_loop_section),
     ("closed_loop", ablation_section), ("throughput", throughput_section))
 
 

@@ -53,6 +53,9 @@ def test_onnx_plans_are_torchs_within_the_tolerance(tiny):
 
     _, _, torch_planner, onnx_planner = tiny
     assert onnx_planner.runtime.startswith("onnxruntime ") and torch_planner.runtime.startswith("torch ")
+    from model.predict import runtime_name  # what closed-loop --json records without building a planner
+
+    assert (runtime_name("onnx"), runtime_name("cpu")) == (onnx_planner.runtime, torch_planner.runtime)
     frames = _frames(4)
     for a, b in zip(torch_planner.predict_frames(frames), onnx_planner.predict_frames(frames)):
         assert np.array_equal(a.valid, b.valid) and np.array_equal(a.motion, b.motion)

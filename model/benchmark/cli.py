@@ -68,6 +68,7 @@ def run_benchmark(checkpoint: str, suite, follower, workers: int = 1, batch: int
     from model.closed_loop.follower_config import PRESETS
     from model.closed_loop.metrics import summarize
     from model.closed_loop.runner import ClosedLoopConfig, config_dict, run_closed_loop
+    from model.predict import runtime_name
     from parksim.tasks import Task
 
     tasks = [Task(s, j, k) for s, j, k in suite.tasks]
@@ -83,7 +84,7 @@ def run_benchmark(checkpoint: str, suite, follower, workers: int = 1, batch: int
         every[label] = results
     return {"schema": SCHEMA, "suite": {"name": suite.name, "version": suite.version, "digest": suite.digest,
                                         "tasks": len(suite.tasks), "description": suite.description},
-            "checkpoint": checkpoint, "planner": name, "rows": rows, "tasks": every}
+            "checkpoint": checkpoint, "planner": name, "runtime": runtime_name(device), "rows": rows, "tasks": every}
 
 
 def markdown(result: dict) -> str:

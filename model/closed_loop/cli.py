@@ -108,6 +108,15 @@ def add_loop_args(p: argparse.ArgumentParser, list_batch: bool = True) -> None:
     add_device_arg(p)
 
 
+def _runtime(checkpoint: str, cfg) -> str | None:
+    """What ran the planner's forward pass (:func:`model.predict.runtime_name`); None for the expert and the
+    oracle, which have none."""
+    from model.closed_loop.runner import EXPERT, is_oracle
+    from model.predict import runtime_name
+
+    return None if checkpoint == EXPERT or is_oracle(checkpoint) else runtime_name(cfg.device)
+
+
 def _device(args: argparse.Namespace) -> str:
     """The planner's torch device (``--device auto`` resolved); the expert needs none."""
     from model.closed_loop.runner import EXPERT
@@ -156,8 +165,9 @@ def handler(args: argparse.Namespace) -> int:
     summaries = summarize_by_set(results)
     name = next((r["policy"] for r in results if r.get("policy")), args.checkpoint)
     if args.json:
-        print(json.dumps({"planner": name, "checkpoint": args.checkpoint, "config": config_dict(cfg),
-                          "summary": summaries, "tasks": results}, indent=1, allow_nan=False, default=float))
+        print(json.dumps({"planner": name, "checkpoint": args.checkpoint, "runtime": _runtime(args.checkpoint, cfg),
+                          "config": config_dict(cfg), "summary": summaries, "tasks": results}, indent=1,
+                         allow_nan=False, default=float))
     else:
         print(markdown_table([(name, k, v) for k, v in summaries.items()]))
         print(f"\nfollower: {cfg.follower.describe()}", file=sys.stderr)
