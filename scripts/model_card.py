@@ -157,9 +157,11 @@ def markdown(card: dict) -> str:
                          f"{_num(r['avg_orientation_error_deg'], 2)} | {_num(r['avg_parking_time_s'], 1)} |")
         runs = {(r["suite"], r["command"], r["commit"]) for r in bench}
         lines += ["", *(f"Suite `{suite}`: `{c}` (commit `{k[:7]}`)." for suite, c, k in sorted(runs)), ""]
-    lines += ["Closed loop in ParkSim (E2E Parking's metrics; 95 % Wilson interval of the target success rate), the "
-             "planner through the `default` follower and alone (`basic`: planner -> path -> tracker); every figure "
-             "and the follower ablation on [docs/results.md](../../docs/results.md).", "",
+    lines += ["The 80 held-out reporting tasks (`dev`'s scene seed 100: H0-H15 x spawns 0, 8, 16, 24, 32) and the same "
+             "spawns and seed on the 16 training slots (E2E Parking's metrics, 95 % Wilson interval of the target "
+             "success rate), through the `default` "
+             "follower and alone (`basic`); every figure and the follower ablation on "
+             "[docs/results.md](../../docs/results.md).", "",
              "| follower | slots | tasks | TSR | 95 % CI | CR | TR | APE m | AOE deg | APT s |",
              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in sc.get("closed_loop", []):

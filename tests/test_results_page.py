@@ -297,3 +297,17 @@ def test_a_recorded_input_is_named_in_the_rows_footnote(tmp_path):
     assert rec.main(argv) == 0
     assert json.loads(out.read_text())["inputs"] == [made]
     assert f"input: `{made}`" in _section(_render(tmp_path), "Closed loop")
+
+
+def test_readme_quotes_the_shipped_planners_test_benchmark():
+    """The README's figures of the shipped planner are its recorded `test` benchmark's, not typed-in ones."""
+    out = json.loads((ROOT / "results" / "benchmark" / "sunnyparking-cpu_test.json").read_text())["output"]
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert out["suite"]["name"] == "test" and f"({out['suite']['tasks']} held-out tasks" in readme
+    rows = {r["follower"]: r for r in out["rows"]}
+    for follower in ("default", "basic"):
+        s, ci = rows[follower]["summary"], rows[follower]["ci95"]["target_success_rate"]
+        assert (f"{100 * s['target_success_rate']:.1f} % ({'95 % CI ' if follower == 'default' else ''}"
+                f"{100 * ci[0]:.1f}-{100 * ci[1]:.1f} %") in readme, follower
+    assert rows["default"]["summary"]["collision_rate"] == 0.0 and "no collision" in readme
+    assert f"collisions {100 * rows['basic']['summary']['collision_rate']:.1f} %" in readme
