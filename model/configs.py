@@ -278,7 +278,11 @@ class LossConfig:
 class TrainConfig:
     """Optimisation (the paper's: Adam 2e-4, cosine with warm-up to 1e-6, clip 0.5, FP16, 30 epochs,
     batch 24). Scheduled sampling, when on, lowers the teacher-forcing probability linearly from 1 at
-    ``ss_start`` to 0 at ``ss_end``, both fractions of training (the paper: epochs 5 and 25 of 30)."""
+    ``ss_start`` to 0 at ``ss_end``, both fractions of training (the paper: epochs 5 and 25 of 30).
+    ``channels_last``: the network's 4-D weights, and so its convolutions' activations, in channels-last (NHWC)
+    memory format while training -- about 10 % more samples per CPU-second for the ``cpu`` preset on a CPU
+    (``bench/bench_train.py``, docs/model.md); deterministic per seed as NCHW, but other bits than NCHW, so
+    it is off by default and a stored config without it trains as before."""
 
     epochs: int = 30
     batch_size: int = 24
@@ -294,6 +298,7 @@ class TrainConfig:
     seed: int = 0
     val_samples: int = 2048
     ckpt_every_s: float = 600.0
+    channels_last: bool = False
 
     def __post_init__(self):
         _check(self.epochs >= 1 and self.batch_size >= 1, "epochs and batch_size must be >= 1")
@@ -301,6 +306,7 @@ class TrainConfig:
         _check(0 <= self.warmup_frac < 1 and self.grad_clip > 0, "bad warm-up / clip")
         _check(0 <= self.ss_start < self.ss_end <= 1, "need 0 <= ss_start < ss_end <= 1")
         _check(self.num_workers >= 0 and self.val_samples >= 0, "bad workers / val_samples")
+        _check(isinstance(self.channels_last, bool), "channels_last must be a bool")
 
 
 @dataclass(frozen=True)

@@ -170,13 +170,13 @@ def get_config(name: str) -> ExperimentConfig:
 
 def with_overrides(cfg: ExperimentConfig, epochs: int | None = None, batch_size: int | None = None,
                    num_workers: int | None = None, seed: int | None = None,
-                   lr: float | None = None) -> ExperimentConfig:
+                   lr: float | None = None, channels_last: bool | None = None) -> ExperimentConfig:
     """A copy with training overrides from the command line. ``lr`` is the schedule's peak learning rate
     (a fine-tuning's is usually a fraction of the training's); the schedule's floor ``min_lr`` is lowered to
     it when it lay above."""
     t = cfg.train
     t = replace(t, **{k: v for k, v in dict(epochs=epochs, batch_size=batch_size, num_workers=num_workers,
-                                            seed=seed).items() if v is not None})
+                                            seed=seed, channels_last=channels_last).items() if v is not None})
     if lr is not None:
         t = replace(t, lr=lr, min_lr=min(t.min_lr, lr))
     return replace(cfg, train=t)

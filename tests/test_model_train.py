@@ -83,6 +83,23 @@ def test_resumed_run_matches_an_uninterrupted_one(data, tmp_path):
     assert all(torch.allclose(wa[k].float(), wb[k].float(), atol=1e-5) for k in wa)
 
 
+def test_channels_last_trains_the_same_weights_per_seed_whatever_the_loader_workers(data, tmp_path):
+    """TrainConfig.channels_last: the same weights for the same seed (repeated, 0 or 1 loader workers), the
+    losses within 1e-4 of NCHW's (other kernels: other rounding), and the weights NHWC while training."""
+    cl = with_overrides(CFG, channels_last=True)
+    runs = {"w0": with_overrides(cl, num_workers=0), "w0b": with_overrides(cl, num_workers=0),
+            "w1": with_overrides(cl, num_workers=1), "nchw": CFG}
+    for name, cfg in runs.items():
+        _train(data, tmp_path / name, cfg=cfg, max_steps=3)
+    w = {name: load_checkpoint(tmp_path / name / "checkpoint_last.pt")["model"] for name in runs}
+    for other in ("w0b", "w1"):
+        assert all(torch.equal(w["w0"][k], w[other][k]) for k in w["w0"]), other
+    conv = next(v for v in w["w0"].values() if v.dim() == 4 and v.shape[1] > 1 and v.shape[2] > 1)
+    assert conv.is_contiguous(memory_format=torch.channels_last) and not conv.is_contiguous()
+    loss = {name: float(_rows(tmp_path / name)[0]["train_loss"]) for name in ("w0", "nchw")}
+    assert loss["w0"] == pytest.approx(loss["nchw"], rel=1e-4)
+
+
 def test_a_learning_rate_override_sets_the_schedules_peak(data, tmp_path):
     low = with_overrides(CFG, lr=1e-7)  # below the preset's floor: the floor comes down with it
     assert (low.train.lr, low.train.min_lr) == (1e-7, 1e-7) and with_overrides(CFG).train == CFG.train

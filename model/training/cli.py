@@ -2,7 +2,7 @@
 
     parksim train --data DIR --config NAME --out RUN [--epochs E] [--max-steps N] [--resume]
                   [--batch-size B] [--lr LR] [--loader-workers W] [--cache DIR] [--device auto|cpu|cuda[:N]] [--procs P]
-                  [--threads T] [--seed S] [--quiet]
+                  [--threads T] [--seed S] [--channels-last] [--quiet]
 
 NAME is ``PRESET[/VARIANT]`` (``model.configs``: presets paper, cpu, tiny; variants sunnyparking,
 parking_e2e, transfuser, set1..set8) or a ``config.json`` a run wrote. On the CPU the command
@@ -47,6 +47,9 @@ def register(subparsers) -> None:
                                             "at most 8); 1 on CUDA (use torchrun for several GPUs)")
     p.add_argument("--threads", type=int, help="torch threads per process (default: cores / processes)")
     p.add_argument("--seed", type=int, help="training seed (default: the preset's)")
+    p.add_argument("--channels-last", action="store_true", default=None,
+                   help="the convolutions in channels-last memory format (about 10 %% more samples per CPU-second "
+                        "on a CPU; other bits than the default NCHW; TrainConfig.channels_last)")
     add_quiet_arg(p)
     p.set_defaults(func=run)
 
@@ -101,7 +104,8 @@ def run(args) -> int:
     if device == "onnx":
         raise UserError("--device onnx runs the planner call (evaluate, closed-loop, benchmark), not training")
     cfg = with_overrides(resolve_config(args.config), epochs=args.epochs, batch_size=args.batch_size,
-                         num_workers=args.loader_workers, seed=args.seed, lr=args.lr)
+                         num_workers=args.loader_workers, seed=args.seed, lr=args.lr,
+                         channels_last=args.channels_last)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     cuda = (device or ("cuda" if torch.cuda.is_available() else "cpu")).startswith("cuda")
     init = None

@@ -279,6 +279,7 @@ class _Run:
     use_amp: bool
     gen: torch.Generator
     calib: dict
+    amp_dtype: torch.dtype = torch.float16  # of the autocast when use_amp (bench/bench_train.py tries bfloat16)
     step: int = 0
     epoch: int = 0
     epoch_step: int = 0
@@ -401,6 +402,8 @@ def _setup(cfg: ExperimentConfig, data_dir, opts: TrainOptions, out: Path) -> _R
 
     torch.manual_seed(cfg.train.seed)
     net = build_model(cfg).to(device)
+    if cfg.train.channels_last:
+        net.to(memory_format=torch.channels_last)  # TrainConfig.channels_last: the convolutions in NHWC
     model = torch.nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None
                                                       ) if world > 1 else net
     opt, sched, scaler, use_amp = _optimisation(cfg, net, total, device)
@@ -433,7 +436,7 @@ def _step(run: _Run, batch: dict, p_teacher: float) -> tuple[float, dict, int]:
     b = to_device(batch, run.device)
     torch.manual_seed(_step_seed(tc.seed, run.rank, run.step))
     run.gen.manual_seed(_step_seed(tc.seed, run.rank, run.step) + 1)
-    with torch.autocast(run.device.type, dtype=torch.float16, enabled=run.use_amp):
+    with torch.autocast(run.device.type, dtype=run.amp_dtype, enabled=run.use_amp):
         loss, parts = compute_losses(run.model(b, p_teacher, run.gen), b, run.cfg)
     run.opt.zero_grad(set_to_none=True)
     run.scaler.scale(loss).backward()
