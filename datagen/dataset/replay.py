@@ -23,7 +23,8 @@ import cv2
 import numpy as np
 
 from datagen.dataset import schema as S
-from datagen.dataset.reader import EpisodeReader, Frame, FrameTable
+from datagen.dataset.frames import Frame, FrameTable
+from datagen.dataset.reader import EpisodeReader
 from parksim.errors import UserError, check_out_file, writing
 from parksim.footprint import center_offset
 from parksim.topdown import TopDownView
