@@ -17,7 +17,7 @@ def test_the_shipped_suites_are_what_their_recipes_give():
     assert list(test.tasks) == S.draw_test()  # the one draw, reproduced
     assert dev.digest == S.suite_digest("dev", 1, dev.tasks) and dev.digest != test.digest
     # no other code's seeds fall in the test range: DAgger's draws, datasets below seed 4,000,000, the defaults
-    from model.dagger.loop import SEED_HI
+    from model.dagger.config import SEED_HI
 
     assert SEED_HI <= S.TEST_SEED_LO and 105 < S.TEST_SEED_LO
     assert 1000 * (4_000_000 - 1) + 999 < S.TEST_SEED_LO  # a dataset's scene seeds 1000 S + r, r < 1000

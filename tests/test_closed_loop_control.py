@@ -308,7 +308,7 @@ def test_the_commands_follower_defaults_are_the_presets():
     configs' defaults are the same presets."""
     from model.closed_loop.cli import FOLLOWER_PRESETS
     from model.closed_loop.follower_config import PRESETS
-    from model.dagger.loop import DaggerConfig
+    from model.dagger.config import DaggerConfig
     from parksim.cli import build_parser
 
     assert FOLLOWER_PRESETS == tuple(PRESETS)

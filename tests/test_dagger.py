@@ -13,6 +13,7 @@ import torch
 
 from datagen.dataset import schema as S
 from datagen.dataset.reader import EpisodeReader
+from model.dagger import config as C
 from model.dagger import loop as L
 from model.dagger.cli import parse_beta, register
 from parksim.errors import UserError
@@ -20,11 +21,11 @@ from parksim.errors import UserError
 
 # ---------------------------------------------------------------------------------------------- fast checks
 def test_parse_probe_and_beta():
-    assert L.parse_probe("0,5,H3:16") == (("0", 0), ("5", 0), ("H3", 16))
-    assert L.parse_probe(" h2:4 ") == (("H2", 4),)
+    assert C.parse_probe("0,5,H3:16") == (("0", 0), ("5", 0), ("H3", 16))
+    assert C.parse_probe(" h2:4 ") == (("H2", 4),)
     for bad in ("", "x", "3:-1", "0,,1"):
         with pytest.raises(UserError):
-            L.parse_probe(bad)
+            C.parse_probe(bad)
     assert parse_beta("0.5") == (0.5, 0.5)
     assert parse_beta("1,0.25") == (1.0, 0.25)
     for bad in ("a", "0.5,0.5,0.5"):
@@ -33,21 +34,21 @@ def test_parse_probe_and_beta():
 
 
 def test_config_checks_and_beta_schedule():
-    cfg = L.DaggerConfig(beta0=0.8, beta_decay=0.5)
+    cfg = C.DaggerConfig(beta0=0.8, beta_decay=0.5)
     assert [cfg.beta(r) for r in range(3)] == pytest.approx([0.8, 0.4, 0.2])
     for bad in (dict(beta0=1.5), dict(beta_decay=-0.1), dict(rounds=0), dict(tasks_per_round=0),
                 dict(max_steps=0), dict(max_time=0.0), dict(seed=-1), dict(workers=0), dict(lr=0.0),
                 dict(lr=float("inf"))):
         with pytest.raises(UserError):
-            L.DaggerConfig(**bad)
+            C.DaggerConfig(**bad)
     from model.closed_loop.follower_config import PRESETS, FollowerConfig
 
     with pytest.raises(UserError, match="follower must be a FollowerConfig"):
-        L.DaggerConfig(follower="default")
+        C.DaggerConfig(follower="default")
     follower = FollowerConfig.resolve("dagger", ["guard=on", "guard.margin=0.2"])
-    lc = L.DaggerConfig(max_time=30.0, follower=follower).loop_config()  # the follower reaches the loop
+    lc = C.DaggerConfig(max_time=30.0, follower=follower).loop_config()  # the follower reaches the loop
     assert (lc.max_time, lc.follower, lc.compare_expert) == (30.0, follower, False)
-    assert L.DaggerConfig().loop_config().follower == PRESETS["dagger"]
+    assert C.DaggerConfig().loop_config().follower == PRESETS["dagger"]
 
 
 def test_round_tasks_are_training_tasks_with_fresh_seeds():
@@ -56,7 +57,7 @@ def test_round_tasks_are_training_tasks_with_fresh_seeds():
     assert a != L.round_tasks(7, 1, 6, exclude=set())
     assert a != L.round_tasks(8, 0, 6, exclude=set())
     for t in a:
-        assert t.slot in L.TRAIN_SLOTS and L.SEED_LO <= t.seed < L.SEED_HI and t.seed != L.EVAL_SEED
+        assert t.slot in C.TRAIN_SLOTS and C.SEED_LO <= t.seed < C.SEED_HI and t.seed != C.EVAL_SEED
     # a seed the dataset used is never drawn: excluding the first draw's seed moves it on
     b = L.round_tasks(7, 0, 6, exclude={a[0].seed})
     assert a[0].seed not in {t.seed for t in b}
@@ -64,19 +65,19 @@ def test_round_tasks_are_training_tasks_with_fresh_seeds():
 
 def test_round_tasks_on_chosen_slots():
     # all 16 slots: exactly the tasks of before the option; a subset: only its slots, still fresh seeds
-    assert L.round_tasks(7, 0, 6, exclude=set(), slots=L.TRAIN_SLOTS) == L.round_tasks(7, 0, 6, exclude=set())
-    row2 = L.round_tasks(7, 0, 12, exclude=set(), slots=L.parse_slots("8-15"))
+    assert L.round_tasks(7, 0, 6, exclude=set(), slots=C.TRAIN_SLOTS) == L.round_tasks(7, 0, 6, exclude=set())
+    row2 = L.round_tasks(7, 0, 12, exclude=set(), slots=C.parse_slots("8-15"))
     assert {t.slot for t in row2} <= {str(k) for k in range(8, 16)} and len({t.slot for t in row2}) > 3
-    assert all(L.SEED_LO <= t.seed < L.SEED_HI for t in row2)
-    assert L.parse_slots("0,3,5-7,3") == ("0", "3", "5", "6", "7")
+    assert all(C.SEED_LO <= t.seed < C.SEED_HI for t in row2)
+    assert C.parse_slots("0,3,5-7,3") == ("0", "3", "5", "6", "7")
     for bad in ("8-", "x", "9-8", ""):
         with pytest.raises(UserError, match="--slots"):
-            L.parse_slots(bad)
+            C.parse_slots(bad)
     for bad in (("16",), (), ("3", "3"), ("H3",)):
         with pytest.raises(UserError, match="--slots"):
-            L.DaggerConfig(slots=bad)
-    d = L.DaggerConfig(slots=("8", "9")).to_dict()
-    assert d["slots"] == ["8", "9"] and L.DaggerConfig(**{**d, "probe": ()}).slots == ("8", "9")
+            C.DaggerConfig(slots=bad)
+    d = C.DaggerConfig(slots=("8", "9")).to_dict()
+    assert d["slots"] == ["8", "9"] and C.DaggerConfig(**{**d, "probe": ()}).slots == ("8", "9")
 
 
 def test_link_union_repeats_the_on_policy_episodes(tmp_path):
@@ -93,10 +94,10 @@ def test_link_union_repeats_the_on_policy_episodes(tmp_path):
     assert sorted(p.relative_to(tmp_path / "u3").parts[0] for p in links) == [
         "base", "base", "round_0", "round_0_copy1", "round_0_copy2"]
     assert {p.resolve() for p in links if p.name == "c.mcap"} == {(rnd / "episodes" / "c.mcap").resolve()}
-    assert L.DaggerConfig(onpolicy_repeat=4).to_dict()["onpolicy_repeat"] == 4
+    assert C.DaggerConfig(onpolicy_repeat=4).to_dict()["onpolicy_repeat"] == 4
     for bad in (0, -2, 1.5, True):
         with pytest.raises(UserError, match="--onpolicy-repeat"):
-            L.DaggerConfig(onpolicy_repeat=bad)
+            C.DaggerConfig(onpolicy_repeat=bad)
 
 
 def test_dataset_seeds_from_episode_names(tmp_path):
@@ -168,7 +169,7 @@ def test_one_round_episodes_labels_checkpoint_table(tiny, one_round):
     assert md["schema_version"] == S.SCHEMA_VERSION == "2.3.0" and md["visual"]["name"] == "plain"
     assert md["source"] == S.SOURCE_ON_POLICY and md["dagger_round"] == 0 and md["dagger_beta"] == 0.5
     assert md["split"] == "train" and md["record_hz"] == 5.0 and md["config"]["label_start"] == "motion"
-    assert md["slot"] in L.TRAIN_SLOTS and md["seed"] >= L.SEED_LO and md["seed"] == md["label_seed"]
+    assert md["slot"] in C.TRAIN_SLOTS and md["seed"] >= C.SEED_LO and md["seed"] == md["label_seed"]
     n = len(tl)
     assert n == 10 == n_img  # 2 s at 5 Hz, the four cameras every frame
     np.testing.assert_allclose(np.diff(tl.t), 0.2, atol=1e-9)
@@ -349,7 +350,7 @@ def test_collection_feeds_an_ego_input_planner_its_speed_and_gear(tiny, tmp_path
     # the follower's guard senses through the collection policy's cameras (DaggerConfig.follower)
     from model.closed_loop.follower_config import PRESETS
 
-    gcfg = L.DaggerConfig(max_time=1.0, follower=PRESETS["default"]).loop_config()
+    gcfg = C.DaggerConfig(max_time=1.0, follower=PRESETS["default"]).loop_config()
     assert gcfg.follower.guard.enabled and not gcfg.compare_expert
     rec = collect_episode(make_scene(Task("0", 0, 1 << 30), gcfg.sim), planner, gcfg, 0.0, [0, 0, 0, 1], 1 << 30)
     assert len(rec.ticks) >= 4

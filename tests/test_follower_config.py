@@ -12,7 +12,7 @@ from model.closed_loop.config import ClosedLoopConfig
 from model.closed_loop.control import TrackerState, tracking_profile
 from model.closed_loop.follower import Follower, GoalHoldRule, SafetyLayer, Tracker, Unstick
 from model.closed_loop.follower_config import PRESETS, RULES, FollowerConfig, from_dict, keys, parse_override
-from model.dagger.loop import DaggerConfig
+from model.dagger.config import DaggerConfig
 from parksim.config import VehicleConfig
 from parksim.errors import UserError
 from parksim.vehicle import Gear
@@ -153,7 +153,7 @@ def test_a_bad_follower_flag_is_one_line_and_exit_2():
 
 def test_the_commands_defaults_are_the_configs():
     """One place for each default: ``closed-loop`` and ``dagger`` parse to their configs' defaults."""
-    from model.dagger.loop import lot_train_slots, parse_probe, parse_slots
+    from model.dagger.config import lot_train_slots, parse_probe, parse_slots
     from parksim.cli import build_parser
 
     p = build_parser()

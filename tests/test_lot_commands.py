@@ -157,16 +157,17 @@ def test_closed_loop_unknown_slot_of_the_lot_is_one_line(capsys):
 
 # ------------------------------------------------------------------------------------------------ dagger
 def test_dagger_slots_are_the_lots_targets():
+    from model.dagger import config as C
     from model.dagger import loop as L
 
-    par = L.lot_train_slots("parallel")
-    assert L.lot_train_slots(None) == L.TRAIN_SLOTS and par == tuple(str(i) for i in range(len(par)))
-    cfg = L.DaggerConfig(lot="parallel", slots=par, probe=(("0", 0), ("H1", 16)))
+    par = C.lot_train_slots("parallel")
+    assert C.lot_train_slots(None) == C.TRAIN_SLOTS and par == tuple(str(i) for i in range(len(par)))
+    cfg = C.DaggerConfig(lot="parallel", slots=par, probe=(("0", 0), ("H1", 16)))
     assert cfg.loop_config().lot == "parallel" and cfg.to_dict()["lot"] == "parallel"
-    assert "lot" not in L.DaggerConfig().to_dict()  # the default lot: the settings of runs without the flag
+    assert "lot" not in C.DaggerConfig().to_dict()  # the default lot: the settings of runs without the flag
     with pytest.raises(UserError, match=f"training slots 0-{len(par) - 1}"):
-        L.DaggerConfig(lot="parallel", slots=("15",), probe=(("0", 0),))
+        C.DaggerConfig(lot="parallel", slots=("15",), probe=(("0", 0),))
     with pytest.raises(UserError, match="unknown slot 'H40'"):
-        L.DaggerConfig(lot="parallel", slots=par, probe=(("H40", 0),))
+        C.DaggerConfig(lot="parallel", slots=par, probe=(("H40", 0),))
     tasks = L.round_tasks(3, 0, 4, exclude=set(), slots=par, lot="parallel")
     assert len(tasks) == 4 and all(t.slot in par and t.reverse_in for t in tasks)

@@ -14,7 +14,7 @@ from datagen.generation import job
 from datagen.generation.generate import GenerateOptions, generate, raw_spec
 from model.closed_loop.runner import ClosedLoopConfig, config_dict
 from model.closed_loop.task import task_scene
-from model.dagger.loop import DaggerConfig
+from model.dagger.config import DaggerConfig
 from parksim.cli import main
 from parksim.errors import UserError
 from parksim.visual import HELD_OUT, PLAIN, scene_look

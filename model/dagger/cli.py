@@ -83,7 +83,8 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from model.dagger.loop import DaggerConfig, format_table, lot_train_slots, parse_probe, parse_slots, run_dagger
+    from model.dagger.config import DaggerConfig, lot_train_slots, parse_probe, parse_slots
+    from model.dagger.loop import format_table, run_dagger
 
     check_out_dir(args.out, "--out")
     if args.cache:
