@@ -4,28 +4,15 @@ used."""
 
 import numpy as np
 import pytest
+from planner_inputs import planner_frames, planner_rig
 
 from model.closed_loop.batch import evaluate_tasks
 from model.closed_loop.runner import ClosedLoopConfig, chunk_size, run_closed_loop
-from model.data.features import CameraModel
 from model.nets.factory import build_model
 from model.predict import Planner
 from model.presets import get_config
-from parksim.config import SimConfig
 from parksim.errors import UserError
-from parksim.render import e2e_parking_rig
 from parksim.tasks import Task
-
-
-def _rig():
-    return {c.name: CameraModel(c.width, c.height, c.K, c.T_base_cam)
-            for c in e2e_parking_rig(SimConfig.preset("default").vehicle)}
-
-
-def _frames(n, seed=0):
-    rng = np.random.default_rng(seed)
-    return [({name: rng.integers(0, 256, (300, 400, 3), dtype=np.uint8) for name in _rig()},
-             np.array([rng.uniform(-8, 8), rng.uniform(-8, 8), rng.uniform(-3, 3)]), None) for _ in range(n)]
 
 
 @pytest.mark.parametrize("name", ["tiny", "cpu/transfuser"])
@@ -37,8 +24,8 @@ def test_predict_frames_is_the_one_frame_prediction_bit_for_bit(name):
     torch.set_num_threads(1)
     c = get_config(name)
     torch.manual_seed(0)
-    planner = Planner(build_model(c), c, _rig(), device="cpu")
-    frames = _frames(3)
+    planner = Planner(build_model(c), c, planner_rig(), device="cpu")
+    frames = planner_frames(3)
     alone = [planner.predict(*f) for f in frames]
     for _ in range(2):  # the probing first call and a decided one
         together = planner.predict_frames(frames)
@@ -58,8 +45,8 @@ def test_the_yukui_planners_batch_for_real(name):
     torch.set_num_threads(1)
     c = get_config(name)
     torch.manual_seed(1)
-    planner = Planner(build_model(c), c, _rig(), device="cpu")
-    frames = [f + ((0.3 * i, 1),) for i, f in enumerate(_frames(4, seed=2))]
+    planner = Planner(build_model(c), c, planner_rig(), device="cpu")
+    frames = [f + ((0.3 * i, 1),) for i, f in enumerate(planner_frames(4, seed=2))]
     alone = [planner.predict(*f) for f in frames]
     together = planner.predict_frames(frames)
     assert planner.batch_invariant(4) is True

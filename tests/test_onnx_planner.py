@@ -8,26 +8,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from planner_inputs import planner_frames, planner_rig
 
-from model.data.features import CameraModel
 from model.nets.factory import build_model
 from model.predict import Planner, resolve_device
 from model.presets import get_config
-from parksim.config import SimConfig
 from parksim.errors import UserError
-from parksim.render import e2e_parking_rig
-
-
-def _rig():
-    return {c.name: CameraModel(c.width, c.height, c.K, c.T_base_cam)
-            for c in e2e_parking_rig(SimConfig.preset("default").vehicle)}
-
-
-def _frames(n, seed=0):
-    rng = np.random.default_rng(seed)
-    return [({name: rng.integers(0, 256, (300, 400, 3), dtype=np.uint8) for name in _rig()},
-             np.array([rng.uniform(-8, 8), rng.uniform(-8, 8), rng.uniform(-3, 3)]), None,
-             (float(rng.uniform(-1, 1)), int(rng.choice([1, 3])))) for _ in range(n)]
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +30,7 @@ def tiny():
     torch.manual_seed(0)
     model = build_model(c)
     assert model.has_motion
-    yield c, model, Planner(model, c, _rig(), device="cpu"), Planner(model, c, _rig(), device="onnx")
+    yield c, model, Planner(model, c, planner_rig(), device="cpu"), Planner(model, c, planner_rig(), device="onnx")
     torch.set_num_threads(threads)
 
 
@@ -53,7 +39,7 @@ def test_onnx_plans_are_torchs_within_the_tolerance(tiny):
 
     _, _, torch_planner, onnx_planner = tiny
     assert onnx_planner.runtime.startswith("onnxruntime ") and torch_planner.runtime.startswith("torch ")
-    frames = _frames(4)
+    frames = planner_frames(4, ego=True)
     for a, b in zip(torch_planner.predict_frames(frames), onnx_planner.predict_frames(frames)):
         assert np.array_equal(a.valid, b.valid) and np.array_equal(a.motion, b.motion)
         assert np.allclose(a.waypoints, b.waypoints, rtol=0, atol=TOLERANCE["waypoints_m"], equal_nan=True)
@@ -64,7 +50,7 @@ def test_a_second_planner_reads_the_exports_back(tiny, monkeypatch):
     import model.onnx_runtime as ort_mod
 
     c, model, _, first = tiny
-    frames = _frames(2, seed=5)
+    frames = planner_frames(2, seed=5, ego=True)
     want = first.predict_frames(frames)
     files = {p.name: p.stat().st_mtime_ns for p in first.onnx.folder.iterdir()}
     assert {"decode_2.onnx", "decode_4.onnx"} <= set(files) and any(n.startswith("encode_") for n in files)
@@ -74,7 +60,7 @@ def test_a_second_planner_reads_the_exports_back(tiny, monkeypatch):
 
     monkeypatch.setattr(ort_mod, "export_encode", no_export)
     monkeypatch.setattr(ort_mod, "export_decode", no_export)
-    second = Planner(model, c, _rig(), device="onnx")
+    second = Planner(model, c, planner_rig(), device="onnx")
     assert second.onnx.folder == first.onnx.folder
     for a, b in zip(want, second.predict_frames(frames)):
         assert np.array_equal(a.waypoints, b.waypoints, equal_nan=True) and np.array_equal(a.motion_prob,
@@ -98,7 +84,7 @@ def test_other_weights_are_exported_to_another_folder(tiny):
 
 def test_a_frames_plan_does_not_depend_on_its_batch_neighbours(tiny):
     _, _, _, planner = tiny
-    frames = _frames(5, seed=7)
+    frames = planner_frames(5, seed=7, ego=True)
     alone = [planner.predict(*f) for f in frames[:3]]
     for _ in range(2):  # the probing first call and a decided one
         together = planner.predict_frames(frames[:3])
@@ -118,7 +104,7 @@ def test_a_frames_plan_does_not_depend_on_its_batch_neighbours(tiny):
 def test_transfuser_is_a_one_line_user_error():
     c = get_config("cpu/transfuser")
     with pytest.raises(UserError, match="not transfuser") as e:
-        Planner(build_model(c), c, _rig(), device="onnx")
+        Planner(build_model(c), c, planner_rig(), device="onnx")
     assert "\n" not in str(e.value)
 
 
@@ -126,7 +112,7 @@ def test_without_onnxruntime_the_device_is_a_one_line_user_error(monkeypatch):
     c = get_config("tiny")
     monkeypatch.setitem(sys.modules, "onnxruntime", None)  # import onnxruntime -> ImportError
     with pytest.raises(UserError, match=r"pip install 'parksim\[onnx\]'") as e:
-        Planner(build_model(c), c, _rig(), device="onnx")
+        Planner(build_model(c), c, planner_rig(), device="onnx")
     assert "\n" not in str(e.value)
 
 

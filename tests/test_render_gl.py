@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 import trimesh
+from ray_cast import interior_pixels, ray_depths
 
 from parksim.lot import Obstacle
 from parksim.render.gl import Renderer, RendererUnavailable, pose_matrix
@@ -105,27 +106,12 @@ def test_points_project_through_published_calibration(name):
 
 
 def _ray_depths(scene_mesh, rig, cam, pose, uv):
-    """Independent oracle: Moller-Trumbore over every full-detail front face plus the ground plane."""
+    """Independent oracle: :func:`ray_cast.ray_depths` over every full-detail front face (the ego's too) plus
+    the ground plane."""
     ch = [c for c in scene_mesh.chunks if c.phase == PHASE_SOLID]
     tri = np.concatenate([scene_mesh.solids.triangles[c.first:c.first + c.count] for c in ch]).astype(float)
     tri = np.concatenate([tri, map_of(pose, scene_mesh.ego.triangles.reshape(-1, 3)).reshape(-1, 3, 3)])
-    T_map_cam = pose_matrix(*pose) @ cam.T_base_cam
-    d = np.column_stack([uv, np.ones(len(uv))]) @ np.linalg.inv(cam.K).T @ T_map_cam[:3, :3].T  # optical z = 1
-    o = T_map_cam[:3, 3]
-    best = np.where(d[:, 2] < 0, -o[2] / np.minimum(d[:, 2], -1e-12), np.inf)  # the ground z = 0
-    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    front = np.einsum("rk,tk->rt", d, np.cross(e1, e2)) < 0
-    p = np.cross(d[:, None, :], e2[None])
-    det = np.einsum("tk,rtk->rt", e1, p)
-    ok = front & (np.abs(det) > 1e-12)
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    s = o - tri[:, 0]
-    a = np.einsum("tk,rtk->rt", s, p) * inv
-    q = np.cross(s, e1)
-    b = np.einsum("rk,tk->rt", d, q) * inv
-    t = np.einsum("tk,tk->t", e2, q)[None] * inv
-    hit = ok & (a >= 0) & (b >= 0) & (a + b <= 1) & (t > 1e-6)
-    return np.minimum(best, np.where(hit, t, np.inf).min(axis=1))
+    return ray_depths(tri, cam, pose, uv)
 
 
 @pytest.mark.parametrize("name", ["front", "left", "right", "rear"])
@@ -134,13 +120,7 @@ def test_depth_matches_an_independent_ray_caster(full, name):
     pose = SCENE.start.as_array()
     img = full.render(pose)[name]
     z = img.depth
-    # interior pixels only: the 3 x 3 neighbourhood agrees within 2 % (no silhouette edge)
-    zf = np.where(np.isfinite(z), z, 1e4).astype(np.float32)
-    flat = (cv2.dilate(zf, np.ones((3, 3))) - cv2.erode(zf, np.ones((3, 3)))) < 0.02 * zf
-    rows, cols = np.nonzero(flat[1:-1, 1:-1])
-    rng = np.random.default_rng(1)
-    pick = rng.choice(len(rows), size=150, replace=False)
-    v, u = rows[pick] + 1, cols[pick] + 1
+    v, u = interior_pixels(z, 150)  # interior pixels only (no silhouette edge)
     ref = _ray_depths(full.mesh, RIG, cam, pose, np.column_stack([u, v]).astype(float))
     got = z[v, u]
     assert np.array_equal(np.isinf(ref), np.isinf(got))

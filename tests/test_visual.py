@@ -118,7 +118,7 @@ def test_camera_effects_change_rgb_only_and_are_deterministic():
 
 
 def _ray_depths(tri: np.ndarray, cam, pose, uv: np.ndarray) -> np.ndarray:
-    from test_render_lots import _ray_depths as ray
+    from ray_cast import ray_depths as ray
 
     return np.concatenate([ray(tri, cam, pose, uv[k:k + 150]) for k in range(0, len(uv), 150)])
 
@@ -126,7 +126,7 @@ def _ray_depths(tri: np.ndarray, cam, pose, uv: np.ndarray) -> np.ndarray:
 @pytest.mark.usefixtures("needs_renderer")
 @pytest.mark.parametrize("lot,seed", [("town04_opt", 3), ("garage", 4)])
 def test_depth_under_varied_agrees_with_a_ray_cast_of_the_exported_mesh(lot, seed, tmp_path):
-    from test_render_lots import _glb_solids
+    from ray_cast import glb_solids
 
     from parksim.render.cli import export_mesh
     from parksim.render.gl import Renderer
@@ -136,7 +136,7 @@ def test_depth_under_varied_agrees_with_a_ray_cast_of_the_exported_mesh(lot, see
     scene = task_scene("2", 16, seed, lot, visual="varied")
     assert scene.visual.body_jitter > 0 or scene.visual.metallic > 0
     export_mesh(scene, str(tmp_path / "scene.glb"), with_ego=True)
-    tri = _glb_solids(tmp_path / "scene.glb")
+    tri = glb_solids(tmp_path / "scene.glb")
     pose = scene.start.as_array()
     with Renderer(scene, lod_distance=np.inf) as r:
         views = r.render(pose)
