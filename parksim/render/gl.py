@@ -41,7 +41,7 @@ import cv2
 import numpy as np
 
 from parksim.render.ground import background as camera_background
-from parksim.render.look_passes import VS_EGO_COLOR, LookPasses, needs_passes, set_ego_light
+from parksim.render.look_passes import VS_EGO, VS_EGO_COLOR, LookPasses, multiply_pass, needs_passes, set_ego_light
 from parksim.render.rig import CameraRig, e2e_parking_rig
 from parksim.render.scene_mesh import PHASE_ASPHALT, SceneMesh, _polygon_fan, scene_mesh, shadow_polygon
 from parksim.render.soup import TriSoup, shade
@@ -49,10 +49,7 @@ from parksim.render.soup import TriSoup, shade
 NEAR, FAR = 0.1, 2000.0
 N_PHASES = 4
 _PHASE_OFFSET = ((0.0, 0.0), (-2.0, -8.0), (-1.0, -4.0), (0.0, 0.0))  # solid, lines, marks, asphalt
-_SHADOW_OFFSET = (-3.0, -12.0)  # the ego's shadow lies over every ground layer
 _MAX_SHADOW_TRIS = 64
-_SHADOW_MASK = [(True, True, True, False), (False, False, False, False)]  # colour only
-_ALL_MASK = [(True,) * 4] * 2
 _POOL_SIZE = 4
 YAW_STEP = math.radians(0.25)  # the ego's lighting and shadow follow the heading in these steps
 
@@ -89,26 +86,6 @@ in vec4 v_col;
 layout(location = 0) out vec4 f_col;
 layout(location = 1) out float f_depth;
 void main() { f_col = v_col; f_depth = uintBitsToFloat(0x7F800000u); }
-"""
-_VS_EGO = """
-#version 330
-uniform mat4 mvp;
-uniform vec3 sun_dir;  // towards the sun, in base_link
-uniform vec3 light;    // sun, sky and ground irradiance (linear)
-in vec3 in_pos;
-in vec3 in_nrm;
-in vec4 in_alb;        // linear albedo, emissive flag in alpha
-in float in_cls;
-flat out vec4 v_col;
-vec3 srgb(vec3 c) {
-    c = clamp(c, 0.0, 1.0);
-    return mix(12.92 * c, 1.055 * pow(c, vec3(1.0 / 2.4)) - 0.055, step(0.0031308, c));
-}
-void main() {
-    gl_Position = mvp * vec4(in_pos, 1.0);
-    float k = light.y * (0.5 + 0.5 * in_nrm.z) + light.z * (0.5 - 0.5 * in_nrm.z) + light.x * max(dot(in_nrm, sun_dir), 0.0);
-    v_col = vec4(srgb(in_alb.a > 0.5 ? in_alb.rgb : in_alb.rgb * k), in_cls / 255.0);
-}
 """
 _FS_SHADOW = """
 #version 330
@@ -295,7 +272,7 @@ class Renderer:
         """The ego's triangles with normals and albedo: lit in the vertex shader, since the sun
         turns in base_link as the ego turns."""
         light = self.mesh.light
-        vs = _VS_EGO if light.white else VS_EGO_COLOR
+        vs = VS_EGO if light.white else VS_EGO_COLOR
         self._ego_prog = self._keep(self.ctx.program(vertex_shader=vs, fragment_shader=_FS_FLAT))
         self._ego_prog["light"].value = (light.sun, light.sky, light.ground)
         if not light.white:
@@ -417,20 +394,9 @@ class Renderer:
     def _draw_ego_shadow(self, i: int) -> None:
         """Multiply the ground under the ego's shadow by the shadow factor (the colour mask keeps
         the class in alpha and the z attachment; the polygon offset puts it over every decal)."""
-        mgl, ctx, fbo = self._mgl, self.ctx, self.fbo
-        ctx.polygon_offset = _SHADOW_OFFSET
-        ctx.depth_func = "<="
-        ctx.enable(mgl.BLEND)
-        ctx.blend_func = (mgl.DST_COLOR, mgl.ZERO)
-        fbo.depth_mask = False
-        fbo.color_mask = _SHADOW_MASK
-        self._shadow["mvp"].write(self._mvp_ego[i])
-        self._vaos["ego_shadow"][0].render(mgl.TRIANGLES, vertices=self._ego_shadow_n)
-        fbo.color_mask = _ALL_MASK
-        fbo.depth_mask = True
-        ctx.disable(mgl.BLEND)
-        ctx.depth_func = "<"
-        ctx.polygon_offset = (0.0, 0.0)
+        with multiply_pass(self.ctx, self.fbo):
+            self._shadow["mvp"].write(self._mvp_ego[i])
+            self._vaos["ego_shadow"][0].render(self._mgl.TRIANGLES, vertices=self._ego_shadow_n)
 
     def _frame(self) -> _Frame:
         """Arrays that no caller holds any more, else new ones (recycling avoids page faults)."""

@@ -1,9 +1,10 @@
 """The renderer's passes for a look other than ``plain`` (:mod:`parksim.render.gl` calls them):
 
-* the ego lit by a coloured sun and sky (:data:`VS_EGO_COLOR`, in its vertex shader as ever);
+* the ego lit by a coloured sun and sky (:data:`VS_EGO_COLOR`, in its vertex shader as ever; the
+  renderer's white-light :data:`VS_EGO` shares its inputs and encoding);
 * :meth:`LookPasses.ground`, per view, multiplies the ground's colour by the look's textures
-  (:class:`parksim.render.looks.GroundDetail`): one quad on z = 0 drawn like the ego's shadow,
-  over every ground decal, hidden by whatever stands on the ground, colour only;
+  (:class:`parksim.render.looks.GroundDetail`): one quad on z = 0 drawn like the ego's shadow
+  (:func:`multiply_pass`), over every ground decal, hidden by whatever stands on the ground, colour only;
 * :meth:`LookPasses.camera`, on the read-back colour of all views (:class:`CameraEffects`, on
   the CPU: a full-screen pass costs llvmpipe some 25 ms): slight blur, exposure and vignetting,
   sensor noise (chosen by a frame seed, a hash of the pose and the look's seed, so the same pose
@@ -16,19 +17,19 @@ tiled grain texture, tripled the pass's cost on llvmpipe).
 from __future__ import annotations
 
 import zlib
+from contextlib import contextmanager
 
 import cv2
 import numpy as np
 
-VS_EGO_COLOR = """
+# the ego's vertex shaders: the same inputs, sRGB encoding and emissive rule, lit by white or by coloured light
+_EGO_UNIFORMS = """
 #version 330
 uniform mat4 mvp;
 uniform vec3 sun_dir;  // towards the sun, in base_link
 uniform vec3 light;    // sun, sky and ground irradiance (linear)
-uniform vec3 sun_col;
-uniform vec3 sky_col;
-uniform vec3 bounce_col;
-in vec3 in_pos;
+"""
+_EGO_MAIN = """in vec3 in_pos;
 in vec3 in_nrm;
 in vec4 in_alb;        // linear albedo, emissive flag in alpha
 in float in_cls;
@@ -39,11 +40,18 @@ vec3 srgb(vec3 c) {
 }
 void main() {
     gl_Position = mvp * vec4(in_pos, 1.0);
-    vec3 k = light.y * (0.5 + 0.5 * in_nrm.z) * sky_col + light.z * (0.5 - 0.5 * in_nrm.z) * bounce_col
-             + light.x * max(dot(in_nrm, sun_dir), 0.0) * sun_col;
+%s
     v_col = vec4(srgb(in_alb.a > 0.5 ? in_alb.rgb : in_alb.rgb * k), in_cls / 255.0);
 }
 """
+VS_EGO = _EGO_UNIFORMS + _EGO_MAIN % (
+    "    float k = light.y * (0.5 + 0.5 * in_nrm.z) + light.z * (0.5 - 0.5 * in_nrm.z)"
+    " + light.x * max(dot(in_nrm, sun_dir), 0.0);")
+VS_EGO_COLOR = _EGO_UNIFORMS + """uniform vec3 sun_col;
+uniform vec3 sky_col;
+uniform vec3 bounce_col;
+""" + _EGO_MAIN % """    vec3 k = light.y * (0.5 + 0.5 * in_nrm.z) * sky_col + light.z * (0.5 - 0.5 * in_nrm.z) * bounce_col
+             + light.x * max(dot(in_nrm, sun_dir), 0.0) * sun_col;"""
 _VS_GROUND = """
 #version 330
 uniform mat4 mvp;
@@ -61,7 +69,28 @@ void main() { f_col = vec4(texture(lot, (v_xy - lot_map.xy) * lot_map.zw).rgb, 1
 """
 _RGB_ONLY = [(True, True, True, False), (False, False, False, False)]
 _ALL = [(True,) * 4] * 2
-GROUND_OFFSET = (-3.0, -12.0)  # as the ego's shadow: over every ground decal
+GROUND_OFFSET = (-3.0, -12.0)  # the ego's shadow and the look's ground: over every ground decal
+
+
+@contextmanager
+def multiply_pass(ctx, fbo):
+    """What is drawn inside multiplies the colour in ``fbo`` (the ego's shadow in :mod:`parksim.render.gl`, the
+    look's ground here): over every ground decal (:data:`GROUND_OFFSET`), hidden by whatever stands on the
+    ground (depth test ``<=``, no depth writes), colour only (the class in alpha and the z attachment kept)."""
+    import moderngl as mgl
+
+    ctx.polygon_offset = GROUND_OFFSET
+    ctx.depth_func = "<="
+    ctx.enable(mgl.BLEND)
+    ctx.blend_func = (mgl.DST_COLOR, mgl.ZERO)
+    fbo.depth_mask = False
+    fbo.color_mask = _RGB_ONLY
+    yield
+    fbo.color_mask = _ALL
+    fbo.depth_mask = True
+    ctx.disable(mgl.BLEND)
+    ctx.depth_func = "<"
+    ctx.polygon_offset = (0.0, 0.0)
 
 
 def set_ego_light(prog, light) -> None:
@@ -110,21 +139,10 @@ class LookPasses:
         """Multiply the ground of the current viewport by the look's textures."""
         if self.ground_vao is None:
             return
-        mgl, ctx, fbo = self._mgl, self.r.ctx, self.r.fbo
-        ctx.polygon_offset = GROUND_OFFSET
-        ctx.depth_func = "<="
-        ctx.enable(mgl.BLEND)
-        ctx.blend_func = (mgl.DST_COLOR, mgl.ZERO)
-        fbo.depth_mask = False
-        fbo.color_mask = _RGB_ONLY
-        self.lot.use(0)
-        self.ground_prog["mvp"].write(mvp)
-        self.ground_vao.render(mgl.TRIANGLES)
-        fbo.color_mask = _ALL
-        fbo.depth_mask = True
-        ctx.disable(mgl.BLEND)
-        ctx.depth_func = "<"
-        ctx.polygon_offset = (0.0, 0.0)
+        with multiply_pass(self.r.ctx, self.r.fbo):
+            self.lot.use(0)
+            self.ground_prog["mvp"].write(mvp)
+            self.ground_vao.render(self._mgl.TRIANGLES)
 
     def camera(self, pose, rgb: np.ndarray) -> None:
         """Apply the look's camera effects in place to ``rgb`` (V * H, W, 3 or 4) read back at ``pose``."""
