@@ -48,7 +48,8 @@ from pathlib import Path
 import torch
 
 from model.presets import get_config, with_overrides
-from model.training.train import TrainOptions, _epoch, _setup, _step, teacher_prob
+from model.training.session import TrainOptions, setup_session
+from model.training.train import _epoch, _step, teacher_prob
 
 LOADER_FACTOR = 4  # the loader alone is timed over this many times --steps batches (it is cheap)
 
@@ -121,10 +122,10 @@ def bf16_support() -> str | None:
 
 
 def open_run(cfg, data_dir, out: Path, workers: int, channels_last: bool = False, bf16: bool = False, **opts):
-    """A training session of ``parksim train`` (``model.training.train._setup``, one process) with ``workers``
+    """A training session of ``parksim train`` (``model.training.session.setup_session``, one process) with ``workers``
     loader workers, optionally channels-last and bf16 autocast."""
     cfg = with_overrides(cfg, num_workers=workers, channels_last=channels_last)  # TrainConfig.channels_last
-    run = _setup(cfg, data_dir, TrainOptions(progress=False, log=lambda *_: None, **opts), out)
+    run = setup_session(cfg, data_dir, TrainOptions(progress=False, log=lambda *_: None, **opts), out)
     run.t_start, run.last_ckpt = time.time(), math.inf  # no checkpoints while timing
     if bf16:
         run.use_amp, run.amp_dtype = True, torch.bfloat16  # no gradient scaling: bf16 has fp32's range
