@@ -9,7 +9,9 @@ aisles of 5.5 m and more, smaller in narrower ones so that every cell fits) and 
 (so J 0-10 lie 1 m south of the centre line, west to east; 11-21 on it; 22-32 1 m north).
 
 Every random choice comes from one generator seeded by ``(seed, slot index, spawn)``; parked cars
-use a generator seeded by ``(seed, slot index)`` only, so all spawns of a task share a lot.
+use a generator seeded by ``(seed, slot index)`` only, so all spawns of a task share a lot. A look
+with clutter (``varied``) adds its objects beside the slots (:mod:`parksim.clutter`, from the look's
+own seed): the same for every spawn of a task, never in the aisle that holds the spawns.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from parksim.clutter import place_clutter
 from parksim.config import LotConfig, SimConfig
 from parksim.errors import InvalidSpawn, UserError
 from parksim.footprint import ego_footprint, rear_axle_from_centre
@@ -70,7 +73,8 @@ class Task:
 class Scene:
     """Everything static about one task, plus its start and goal.
 
-    ``obstacles`` holds every collidable box (parked cars first, then curbs, walls, pillars).
+    ``obstacles`` holds every collidable box (parked cars first, then curbs, walls, pillars, then
+    the look's ``clutter``, :mod:`parksim.clutter`; none under ``plain``).
     ``spawn_issue`` is ``None`` for a valid start, else why the start is unusable (callers skip it).
     ``visual`` is the look its cameras draw it with (``config.visual`` drawn for this scene).
     """
@@ -86,6 +90,7 @@ class Scene:
     spawn_offset: tuple[float, float]
     spawn_issue: str | None
     visual: VisualConfig = PLAIN
+    clutter: tuple[Obstacle, ...] = ()
 
 
 def _clipped_normal(rng: np.random.Generator, sigma: float, clip: float) -> float:
@@ -142,11 +147,12 @@ def make_scene(task: Task, cfg: SimConfig | None = None, lot: Lot | None = None)
     jyaw = rng.uniform(-cfg.spawn.yaw_jitter, cfg.spawn.yaw_jitter) if cfg.spawn.yaw_jitter > 0 else 0.0
     cx, cy, yaw = _spawn_pose(slot, ox * lot.spawn_scale, oy, (float(jx), float(jy), float(jyaw)))
     start = Pose(*rear_axle_from_centre(cx, cy, yaw, cfg.vehicle.center_offset), yaw)
-    obstacles = cars + lot.static
-    issue = _spawn_issue(start, cfg, lot, obstacles)
     look = scene_look(cfg.visual, task.seed, slot.index)
+    clutter = place_clutter(lot, slot, cars, look)
+    obstacles = cars + lot.static + clutter
+    issue = _spawn_issue(start, cfg, lot, obstacles)
     return Scene(task, cfg, lot, slot, cars, obstacles, start, goal_pose(slot, cfg, task.reverse_in), (ox, oy), issue,
-                 look)
+                 look, clutter)
 
 
 def task_scene(slot: str, spawn: int, seed: int, lot: str | LotConfig | None = None, head_in: bool | None = None,

@@ -2,7 +2,10 @@
 
 A look changes only what the cameras' RGB shows; the geometry that depth, semantics, the BEV, the
 contacts and the planner read is the same under every look, except that parked cars may take
-another body style of the same footprint box (the exported mesh carries it). Named looks
+another body style of the same footprint box (the exported mesh carries it) and that a look with
+``clutter`` (``varied``) adds cones, bollards, trolleys and kerb stones beside the slots, which are
+obstacles everywhere: contacts, the planner's scenario, the BEV, the mesh (:mod:`parksim.clutter`).
+Named looks
 (``--visual NAME``, :data:`LOOKS`):
 
 * ``plain``: the renderer's reference look (one midday sun, grey asphalt, white unworn lines,
@@ -40,13 +43,18 @@ exposure               -0.5 - 0.5 EV        camera exposure
 noise                  0.004 - 0.02         sensor noise (standard deviation, fraction of full scale)
 blur                   0.0 - 0.7 px         optical blur (Gaussian sigma)
 vignetting             0.05 - 0.35          darkening at the image corners
+clutter                3 - 10 (integer)     objects tried beside the slots (:mod:`parksim.clutter`)
 =====================  ===================  =========================================================
 
 Parked cars under any look other than ``plain`` are painted from :data:`CAR_PAINTS` (the common
 car colours with their market shares) and each may be drawn in another body style that fits its
 catalogue model (sedan <-> hatchback, compact <-> hatchback). The look is drawn with its own
 generator seeded by ``(scene seed, slot index, LOOK_STREAM)``, never the streams that park the cars
-or jitter the spawn, and every detail of it (stains, paints, noise) from its ``seed`` field.
+or jitter the spawn, and every detail of it (stains, paints, noise, where the clutter stands) from its
+``seed`` field. ``clutter`` is drawn last (after ``seed``), so the other fields of a ``varied`` look are
+those drawn before clutter existed; ``plain`` and the held-out looks have none, and :meth:`VisualConfig.to_dict`
+leaves ``clutter`` out when it is 0 (as in the files written before it; :meth:`VisualConfig.from_dict`
+reads such a dict as 0).
 """
 
 from __future__ import annotations
@@ -60,6 +68,7 @@ import numpy as np
 
 from parksim.errors import UserError
 
+MAX_CLUTTER = 40  # the most clutter objects a look may ask for
 NEUTRAL_K = 6504.0  # colour temperature [K] that is neutral white (D65)
 LOOK_STREAM = 0x4C4F4F4B  # the look generator's stream key ("LOOK")
 WHITE_LINE = (0.80, 0.80, 0.78)  # linear albedo of plain's paint
@@ -105,6 +114,7 @@ class VisualConfig:
     noise: float = 0.0
     blur: float = 0.0  # px
     vignetting: float = 0.0
+    clutter: int = 0  # objects tried beside the slots (parksim.clutter); left out of to_dict when 0
 
     FIELDS: ClassVar[tuple[str, ...]] = ()  # filled below the class
 
@@ -131,6 +141,8 @@ class VisualConfig:
         _need(abs(self.exposure) <= 3.0, "exposure", self.exposure, "must be within +-3 EV")
         _need(self.blur <= 3.0, "blur", self.blur, "must be at most 3 px")
         _need(self.paints in ("classic", "realistic"), "paints", self.paints, "must be 'classic' or 'realistic'")
+        _need(isinstance(self.clutter, int) and not isinstance(self.clutter, bool) and 0 <= self.clutter <= MAX_CLUTTER,
+              "clutter", self.clutter, f"must be an integer in 0-{MAX_CLUTTER}")
 
     @property
     def is_plain(self) -> bool:
@@ -146,8 +158,12 @@ class VisualConfig:
         return self.exposure != 0 or self.noise > 0 or self.blur > 0 or self.vignetting > 0
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain dict (JSON-serialisable) of every field."""
-        return {f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v for f in dataclasses.fields(self)}
+        """Plain dict (JSON-serialisable) of every field, without ``clutter`` when it is 0 (the dicts of
+        the looks without clutter stay those written before the field existed)."""
+        out = {f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v for f in dataclasses.fields(self)}
+        if self.clutter == 0:
+            del out["clutter"]
+        return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> VisualConfig:
@@ -193,6 +209,7 @@ VARIED_RANGES: dict[str, tuple[float, float]] = {
     "exposure": (-0.5, 0.5), "noise": (0.004, 0.02), "blur": (0.0, 0.7), "vignetting": (0.05, 0.35),
 }
 YELLOW_SHARE = 0.3
+CLUTTER_RANGE = (3, 10)  # varied's clutter objects, both ends included (drawn after every other field)
 _CLEAR_SKY = ((0.80, 0.87, 0.95), (0.27, 0.50, 0.85))  # horizon, zenith (sRGB)
 _HAZY_SKY = ((0.86, 0.88, 0.90), (0.60, 0.68, 0.78))
 
@@ -209,9 +226,11 @@ def draw_varied(rng: np.random.Generator) -> VisualConfig:
     bright = u.pop("line_brightness")
     yellow = rng.random() < YELLOW_SHARE
     line = tuple(bright * c for c in YELLOW_HUE) if yellow else (bright, bright, bright * 0.98)
-    return VisualConfig(name="varied", seed=int(rng.integers(2**31)), sky_horizon=_mix(_CLEAR_SKY[0], _HAZY_SKY[0], haze),
+    seed = int(rng.integers(2**31))
+    clutter = int(rng.integers(CLUTTER_RANGE[0], CLUTTER_RANGE[1] + 1))
+    return VisualConfig(name="varied", seed=seed, sky_horizon=_mix(_CLEAR_SKY[0], _HAZY_SKY[0], haze),
                         sky_zenith=_mix(_CLEAR_SKY[1], _HAZY_SKY[1], haze), asphalt=(tone + tint, tone, tone - tint),
-                        line_color=line, paints="realistic", **u)
+                        line_color=line, paints="realistic", clutter=clutter, **u)
 
 
 def in_varied_ranges(v: VisualConfig) -> bool:
@@ -221,7 +240,7 @@ def in_varied_ranges(v: VisualConfig) -> bool:
     tone = v.asphalt[1]
     return (all(r[k][0] <= getattr(v, k) <= r[k][1] for k in fields) and r["asphalt_tone"][0] <= tone <= r["asphalt_tone"][1]
             and abs(v.asphalt[0] - tone) <= 0.01 + 1e-12 and r["line_brightness"][0] - 1e-9 <= v.line_color[0]
-            <= r["line_brightness"][1] + 1e-9)
+            <= r["line_brightness"][1] + 1e-9 and CLUTTER_RANGE[0] <= v.clutter <= CLUTTER_RANGE[1])
 
 
 LOOKS = ("plain", "varied", *HELD_OUT)

@@ -15,7 +15,7 @@ from matplotlib.patches import Polygon  # noqa: E402
 from parksim.footprint import body_centre, footprint_corners  # noqa: E402
 from parksim.tasks import Scene, Task, make_scene  # noqa: E402
 
-KIND_COLORS = {"curb": "#9e9e96", "wall": "#5a5a5a", "pillar": "#404040"}
+KIND_COLORS = {"curb": "#9e9e96", "wall": "#5a5a5a", "pillar": "#404040", "clutter": "#e0701a"}
 
 
 def draw_ego(ax, pose, scene: Scene, color="#1f77b4", alpha=0.9, label=None, zorder=5) -> None:

@@ -53,7 +53,7 @@ class TopDown:
         self.view = TopDownView(self.c, self.scale, VIEW / 2, (VIEW + HUD_H) / 2)
         img = np.full((VIEW, VIEW, 3), (205, 207, 207), np.uint8)
         for ob in ep.obstacles:
-            col = {"car": (110, 110, 120), "curb": (150, 158, 158), "wall": (90, 90, 90), "pillar": (64, 64, 64)}.get(ob["kind"], (120, 120, 120))
+            col = {"car": (110, 110, 120), "curb": (150, 158, 158), "wall": (90, 90, 90), "pillar": (64, 64, 64), "clutter": (224, 112, 26)}.get(ob["kind"], (120, 120, 120))
             self.view.box(img, ob["x"], ob["y"], ob["yaw"], ob["length"], ob["width"], col, edge=(40, 40, 40))
         self.view.outline(img, task["slot_corners"], (40, 200, 40), 2)
         self.view.outline(img, self.footprint(task["goal"]), (40, 200, 40), 1)

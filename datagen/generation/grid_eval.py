@@ -2,8 +2,8 @@
 
 ``python -m datagen.generation.grid_eval --seeds 0 1`` (or ``parksim expert-grid``) runs every
 valid task of the spawn grid (the lot's target slots, 16 in the default lot, x 33 spawn cells per
-seed; ``--lot`` picks the layout, parked its own way: head-in in angled lots; invalid spawns are
-counted and skipped), plans it with the default expert planner (solve time, collision-free
+seed; ``--lot`` picks the layout, parked its own way: head-in in angled lots; ``--visual`` the look,
+whose clutter (``varied``) the expert must drive around; invalid spawns are counted and skipped), plans it with the default expert planner (solve time, collision-free
 rate) and, unless ``--planner-only``, drives it with one of the eight drivers (assigned round
 robin over the grid) and prints:
 
@@ -30,6 +30,7 @@ from parksim.cli_args import (
     add_lot_arg,
     add_quiet_arg,
     add_seeds_arg,
+    add_visual_arg,
     add_workers_arg,
     resolve_workers,
 )
@@ -47,7 +48,7 @@ def driver_name_for(slot: int, spawn: int, seed: int) -> str:
 
 
 def _slot_job(args) -> list[dict]:
-    slot, seed, spawns, drive, lot = args
+    slot, seed, spawns, drive, lot, visual = args
     from datagen.driving.episode import run_episode
     from datagen.planning.hybrid_astar import plan, warm_up
     from datagen.planning.scenario import Scenario
@@ -56,10 +57,12 @@ def _slot_job(args) -> list[dict]:
     warm_up()
     out = []
     for sp in spawns:
-        scene = task_scene(str(slot), sp, seed, lot)
+        scene = task_scene(str(slot), sp, seed, lot, visual=visual)
         rec = {"slot": slot, "spawn": sp, "seed": seed, "valid": scene.spawn_issue is None}
         if lot is not None:
             rec["lot"] = lot
+        if visual != "plain":
+            rec.update(visual=visual, clutter=len(scene.clutter))
         if scene.spawn_issue:
             rec["issue"] = scene.spawn_issue
             out.append(rec)
@@ -151,15 +154,16 @@ def _hist(c: Counter) -> str:
 
 
 def evaluate_grid(slots=None, seeds=(0,), spawns=None, drive: bool = True, workers: int = 1,
-                  progress: bool = False, lot: str | None | tuple[str, ...] = None) -> GridReport:
+                  progress: bool = False, lot: str | None | tuple[str, ...] = None, visual: str = "plain") -> GridReport:
     """Run the grid (see the module docstring) in the lot named by ``lot`` (a ``--lot`` name; None: the
-    default lot; a tuple of names: each of them in turn); ``slots``/``spawns`` default to every target slot
-    of each lot and every spawn cell; ``workers > 1`` uses that many processes."""
+    default lot; a tuple of names: each of them in turn) under the look ``visual`` (a ``--visual`` name);
+    ``slots``/``spawns`` default to every target slot of each lot and every spawn cell; ``workers > 1``
+    uses that many processes."""
     from parksim.config import SpawnConfig
 
     lots = lot if isinstance(lot, tuple) else (lot,)
     spawns = range(SpawnConfig().n_cells) if spawns is None else spawns
-    jobs = [(int(s), int(seed), list(spawns), drive, name) for name in lots for seed in seeds
+    jobs = [(int(s), int(seed), list(spawns), drive, name, visual) for name in lots for seed in seeds
             for s in (range(lot_targets(name)) if slots is None else slots)]
     recs: list[dict] = []
     if workers <= 1:
@@ -209,6 +213,7 @@ def _add_args(p: argparse.ArgumentParser) -> None:
                                                       "default lot)")
     add_int_list_arg(p, "--spawns", default=None, help="spawn cells (default: all 33, 0-32)")
     p.add_argument("--planner-only", action="store_true", help="plan only, do not drive")
+    add_visual_arg(p)
     add_workers_arg(p)
     p.add_argument("--out", metavar="FILE.json", help="write every per-task record to this JSON file")
     add_quiet_arg(p)
@@ -229,9 +234,12 @@ def handle(args) -> int:
         raise UserError("--workers must be between 1 and twice the CPU count")
     t0 = time.perf_counter()
     rep = evaluate_grid(args.slots, args.seeds, args.spawns, drive=not args.planner_only, workers=workers,
-                        progress=not args.quiet, lot=lot)
+                        progress=not args.quiet, lot=lot, visual=args.visual)
     if lot is not None:
         print(f"lot {lot}" if isinstance(lot, str) else f"{len(lot)} lots: {args.lots}")
+    if args.visual != "plain":
+        n = [r["clutter"] for r in rep.records]
+        print(f"look {args.visual}: {min(n)}-{max(n)} clutter objects per task, mean {sum(n) / len(n):.1f}")
     print(rep.table())
     print(f"total wall time {time.perf_counter() - t0:.0f} s")
     if args.out:

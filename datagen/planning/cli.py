@@ -110,7 +110,7 @@ def draw_plan(scn: Scenario, res: PlanResult, out: str) -> None:
     from parksim.geometry import box_corners
 
     v = scn.vehicle
-    kind_color = {"car": "#8a8f99", "curb": "#9e9e96", "wall": "#5a5a5a", "pillar": "#404040"}
+    kind_color = {"car": "#8a8f99", "curb": "#9e9e96", "wall": "#5a5a5a", "pillar": "#404040", "clutter": "#e0701a"}
 
     def fp(pose):
         x, y, t = pose[:3]

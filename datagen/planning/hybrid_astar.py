@@ -53,7 +53,7 @@ from parksim.errors import UserError
 class PlannerConfig:
     """Search resolution and cost weights. Lengths in metres, angles in radians.
 
-    ``margin_car`` (parked cars) and ``margin_static`` (curbs, walls, pillars) are clearances kept
+    ``margin_car`` (parked cars) and ``margin_static`` (curbs, walls, pillars, clutter) are clearances kept
     on top of the exact swept-area check, applied by growing the obstacles; each obstacle's growth
     is lowered to what the start and goal poses leave (minus 1 cm), never below 0.
 

@@ -5,7 +5,7 @@ The dict (written by ``parksim task --export``; see ``parksim.tasks.scenario_dic
     {"schema": "parksim.scenario/1",
      "vehicle": {"length", "width", "wheelbase", "rear_overhang", "max_steer"},
      "start": {"x", "y", "yaw"}, "goal": {"x", "y", "yaw"},
-     "obstacles": [{"id", "kind", "x", "y", "yaw", "length", "width"}, ...],  # kind: car, curb, wall, pillar
+     "obstacles": [{"id", "kind", "x", "y", "yaw", "length", "width"}, ...],  # kind: car, curb, wall, pillar, clutter
      "bounds": {"x_min", "y_min", "x_max", "y_max"},
      "lot": {...}}  # optional: the layout (a ``parksim.config.LotConfig`` as a dict); absent: town04_opt
 
@@ -29,7 +29,7 @@ from parksim.config import LotConfig
 from parksim.errors import UserError
 
 SCHEMA = "parksim.scenario/1"
-OBSTACLE_KINDS = ("car", "curb", "wall", "pillar")  # cars get the planner's car margin, the rest the static one
+OBSTACLE_KINDS = ("car", "curb", "wall", "pillar", "clutter")  # cars get the planner's car margin, the rest the static one
 
 
 def _lot(d) -> LotConfig | None:

@@ -7,7 +7,7 @@ planner on the same tasks reads it back instead of driving the expert again.
 
 The key (:func:`run_key`) is the SHA-256 of the task, every setting the expert's drive reads (the episode's
 limits, the simulator preset, the driver, the expert's re-plan rule and timeouts, the follower it drives
-with) and :func:`code_digest`, a hash of the source of every module the drive runs (``parksim``,
+with, the lot and the look when not ``plain``: ``varied`` places clutter the expert drives around) and :func:`code_digest`, a hash of the source of every module the drive runs (``parksim``,
 ``datagen`` and ``model/closed_loop``): a change anywhere in that code is another key. A run whose
 expert planner failed is not kept (its solve is bounded by a wall-clock safety net). Files are written
 atomically (``.tmp`` + rename), one per run, ``<dir>/<key[:2]>/<key>.json``; the default directory is
@@ -56,6 +56,8 @@ def run_key(task: tuple, cfg) -> str:
             "code": code_digest()}
     if getattr(cfg, "lot", None) is not None:
         what["lot"] = cfg.lot
+    if getattr(cfg, "visual", "plain") != "plain":  # a look may hold clutter, which the expert avoids
+        what["visual"] = cfg.visual
     return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()
 
 

@@ -7,7 +7,8 @@ Layout: row 0 is the far front (+x of ``base_link``), column 0 the far left (+y)
 ``(i, j)`` is centred at ``x = forward_offset + (N/2 - 0.5 - i) * res``, ``y = (N/2 - 0.5 - j) * res``
 in ``base_link`` (rear axle; ``forward_offset`` shifts the window's centre forward, e.g. to the
 body centre). A cell takes the class of whatever covers its centre, in order of precedence
-vehicle > target slot > drivable > none (walls, curbs, pillars and everything outside the lot).
+vehicle > target slot > drivable > none (walls, curbs, pillars, the look's clutter and everything
+outside the lot).
 """
 
 from __future__ import annotations
@@ -149,7 +150,7 @@ class BevRasterizer:
         lot = scene.lot
         x0, y0, x1, y1 = lot.bounds
         self._lot = np.array([[[x0, y0], [x1, y0], [x1, y1], [x0, y1]]], float)
-        self._static = self._boxes(lot.static)
+        self._static = self._boxes(lot.static + tuple(getattr(scene, "clutter", ())))
         self._cars = self._boxes(scene.static_cars)
         self._target = scene.slot.corners()[None]
 

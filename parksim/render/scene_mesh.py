@@ -1,5 +1,6 @@
 """The 3D scene of a task as triangle soups: ground, painted lines, curbs, walls, pillars, parked
-cars, sky and the ego's own body, lit by a :class:`parksim.render.soup.Light`.
+cars, the look's clutter (:mod:`parksim.render.clutter_mesh`), sky and the ego's own body, lit by a
+:class:`parksim.render.soup.Light`.
 
 Everything here is plain numpy built from a :class:`parksim.tasks.Scene` (scipy supplies convex
 hulls, shapely the ground's regions, trimesh the glTF export). Static parts are in ``map``; the ego is in ``base_link``. Triangles
@@ -24,6 +25,7 @@ from shapely.geometry import Polygon
 
 from parksim.config import VehicleConfig
 from parksim.lot import Obstacle
+from parksim.render.clutter_mesh import clutter_soup
 from parksim.render.ground import ground_layers, line_polygons
 from parksim.render.looks import GroundDetail, car_looks, ground_detail, look_light, paint_finish
 from parksim.render.soup import (  # noqa: F401 (re-exported: the soups' names stay importable from here)
@@ -344,8 +346,8 @@ class SceneMesh:
 
 def build_scene_mesh(scene, light: Light | None = None, ego_color=EGO_COLOR, ground_margin: float = 40.0) -> SceneMesh:
     """The :class:`SceneMesh` of a :class:`parksim.tasks.Scene` under its look (``scene.visual``):
-    parked cars (with far stand-ins), curbs, walls, pillars, the ground (asphalt tiles; lines, target
-    slot and static shadows as decals), sky, ego. ``light`` overrides the look's."""
+    parked cars (with far stand-ins), curbs, walls, pillars, the clutter (``scene.clutter``), the ground
+    (asphalt tiles; lines, target slot and static shadows as decals), sky, ego. ``light`` overrides the look's."""
     look = getattr(scene, "visual", PLAIN)
     light = light or (Light() if look.is_plain else look_light(look))
     lot = scene.lot
@@ -365,6 +367,10 @@ def build_scene_mesh(scene, light: Light | None = None, ego_color=EGO_COLOR, gro
         if ob.kind != "curb":
             T = _pose_T(ob.x, ob.y, ob.yaw)
             shadows.append(Polygon(shadow_polygon(box_points(ob.length, ob.width, 0.0, ob.height) @ T[:3, :3].T + T[:3, 3], sun)))
+    for ob in getattr(scene, "clutter", ()):
+        soup, pts = clutter_soup(ob)
+        parts.append((soup, None, PHASE_SOLID))
+        shadows.append(Polygon(shadow_polygon(pts, sun)))
     x0, y0, x1, y1 = lot.bounds
     m = ground_margin
     lines = line_polygons(lot.line_segments, lot.config.line_width * look.line_width_scale)
@@ -386,11 +392,11 @@ MESH_CACHE_SIZE = 2  # scenes kept; a closed-loop worker drives the spawns of on
 
 def scene_mesh(scene) -> SceneMesh:
     """:func:`build_scene_mesh` of ``scene`` under its look, kept for the next scene with the same
-    lot, parked cars, target slot, vehicle and look (every spawn of a task's slot and seed: the closed loop
+    lot, parked cars, target slot, vehicle, look and clutter (every spawn of a task's slot and seed: the closed loop
     drives them one after another). The same object is returned for such a scene, so its arrays are
     read-only. Building one costs ~0.1 s, about 4 closed-loop ticks."""
     key = hashlib.sha1(pickle.dumps((scene.lot, scene.static_cars, scene.slot, scene.config.vehicle,
-                                     getattr(scene, "visual", PLAIN)))).digest()
+                                     getattr(scene, "visual", PLAIN), getattr(scene, "clutter", ())))).digest()
     mesh = _MESH_CACHE.get(key)
     if mesh is None:
         mesh = build_scene_mesh(scene)
