@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from parksim.geometry import box_corners
 from parksim.lot import Lot, Obstacle, Slot
 from parksim.visual import VisualConfig
 
@@ -95,11 +96,11 @@ KIND_NAMES = tuple(k.name for k in KINDS)
 _SHARES = np.array([k.share for k in KINDS])
 
 
-def stall_lines(slot: Slot) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The two sides of ``slot``'s painted outline that run from its mouth to its back, each as
-    ``(mouth end, back end)`` (2,) points in ``map`` (bays: the sides between neighbours; parallel
-    slots: the short ends)."""
-    c = slot.corners()
+def stall_lines(slot: Slot, corners: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The two sides of ``slot``'s painted outline (``corners``, default :meth:`Slot.corners`) that run from
+    its mouth to its back, each as ``(mouth end, back end)`` (2,) points in ``map`` (bays: the sides between
+    neighbours; parallel slots: the short ends)."""
+    c = slot.corners() if corners is None else corners
     a = slot.yaw + slot.mouth
     proj = c @ np.array([math.cos(a), math.sin(a)])
     mouth = set(np.argsort(proj)[2:].tolist())  # the two corners furthest towards the mouth
@@ -110,6 +111,22 @@ def stall_lines(slot: Slot) -> list[tuple[np.ndarray, np.ndarray]]:
             m, b = (i, j) if i in mouth else (j, i)
             out.append((c[m].copy(), c[b].copy()))
     return out
+
+
+def _box_corners(obs: tuple[Obstacle, ...]) -> np.ndarray:
+    """(N, 4, 2) :meth:`Obstacle.corners` of ``obs`` in one call."""
+    if not obs:
+        return np.zeros((0, 4, 2))
+    a = np.array([(o.x, o.y, o.yaw, o.length, o.width) for o in obs], float)
+    return box_corners(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4])
+
+
+def _outlines(slots: tuple[Slot, ...]) -> list[np.ndarray]:
+    """:meth:`Slot.corners` of every slot, the rectangles in one call."""
+    rect = [s for s in slots if s.shear == 0.0]
+    a = np.array([(s.x, s.y, s.yaw, s.depth, s.width) for s in rect], float).reshape(-1, 5)
+    it = iter(box_corners(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4]))
+    return [next(it) if s.shear == 0.0 else s.corners() for s in slots]
 
 
 def _draw(rng: np.random.Generator, lines: list, near: list, k: int) -> Obstacle:
@@ -145,15 +162,14 @@ def place_clutter(lot: Lot, target: Slot, cars: tuple[Obstacle, ...], look: Visu
     if look.clutter <= 0:
         return ()
     rng = np.random.default_rng([look.seed, CLUTTER_STREAM])
-    lines = [ln for s in lot.slots for ln in stall_lines(s)]
+    lines = [ln for s, c in zip(lot.slots, _outlines(lot.slots)) for ln in stall_lines(s, c)]
     near = [ln for ln in lines if math.hypot(*((ln[0] + ln[1]) / 2 - (target.x, target.y))) <= NEAR_RADIUS]
     target_poly = shapely.polygons(target.corners())
     x0, y0, x1, y1 = lot.aisle
     aisle = shapely.box(x0, y0, x1, y1)
     bx0, by0, bx1, by1 = lot.bounds
     inside = shapely.box(bx0, by0, bx1, by1)
-    car_polys = shapely.polygons(np.array([c.corners() for c in cars])) if cars else np.zeros(0, object)
-    static_polys = shapely.polygons(np.array([o.corners() for o in lot.static])) if lot.static else np.zeros(0, object)
+    car_polys, static_polys = shapely.polygons(_box_corners(cars)), shapely.polygons(_box_corners(lot.static))
     placed: list[Obstacle] = []
     polys: list = []
     for _ in range(look.clutter):

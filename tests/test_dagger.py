@@ -165,7 +165,7 @@ def test_one_round_episodes_labels_checkpoint_table(tiny, one_round):
         md, tl, fut = ep.metadata, ep.timeline(), ep.expert_future()
         assert ep.cameras == S.CAMERAS
         n_img = sum(1 for fr in ep.frames(images=True, depth=False) if set(fr.rgb) == set(S.CAMERAS))
-    assert md["schema_version"] == S.SCHEMA_VERSION == "2.3.0" and md["visual"]["name"] == "plain"
+    assert md["schema_version"] == S.SCHEMA_VERSION == "2.4.0" and md["visual"]["name"] == "plain"
     assert md["source"] == S.SOURCE_ON_POLICY and md["dagger_round"] == 0 and md["dagger_beta"] == 0.5
     assert md["split"] == "train" and md["record_hz"] == 5.0 and md["config"]["label_start"] == "motion"
     assert md["slot"] in L.TRAIN_SLOTS and md["seed"] >= L.SEED_LO and md["seed"] == md["label_seed"]

@@ -187,11 +187,12 @@ def test_bev_record_keys_are_documented(generic):
 
 
 def test_visual_record_keys_are_the_looks_fields(generated, generic):
-    """``visual`` holds every field of the episode's ``VisualConfig``, each documented; the reader returns it."""
+    """``visual`` holds every field of the episode's ``VisualConfig`` (``clutter`` only where it is not 0: the
+    plain look has none), each documented; the reader returns it."""
     from parksim.visual import PLAIN, VisualConfig
 
     visual = json.loads(generic["metadata"][S.EPISODE_METADATA]["visual"])
-    assert set(_first_column("Metadata `visual`")) == set(visual) == set(VisualConfig.FIELDS)
+    assert set(_first_column("Metadata `visual`")) == set(VisualConfig.FIELDS) == set(visual) | {"clutter"}
     assert visual["name"] == "plain" and VisualConfig.from_dict(visual) == PLAIN
     with EpisodeReader(generated[0]) as ep:
         assert ep.visual() == PLAIN and ep.summary()["visual"] == "plain"

@@ -287,7 +287,7 @@ def test_the_look_is_in_the_metadata_and_2_2_files_read_plain(scene, tmp_path):
             for r in _frames(scene, cameras=False)[:3]:
                 w.write_frame(r)
     with EpisodeReader(new) as ep:
-        assert ep.schema_version == S.SCHEMA_VERSION == "2.3.0" and "visual" in S.METADATA_KEYS
+        assert ep.schema_version == S.SCHEMA_VERSION == "2.4.0" and "visual" in S.METADATA_KEYS
         assert ep.visual() == varied and ep.summary()["visual"] == "varied"
     with EpisodeReader(old) as ep:
         assert ep.schema_version == "2.2.0" and "visual" not in ep.metadata

@@ -135,6 +135,7 @@ def test_depth_under_varied_agrees_with_a_ray_cast_of_the_exported_mesh(lot, see
 
     scene = task_scene("2", 16, seed, lot, visual="varied")
     assert scene.visual.body_jitter > 0 or scene.visual.metallic > 0
+    assert scene.clutter  # the mesh holds the look's clutter too (tests/test_clutter.py: depth at its pixels)
     export_mesh(scene, str(tmp_path / "scene.glb"), with_ego=True)
     tri = _glb_solids(tmp_path / "scene.glb")
     pose = scene.start.as_array()

@@ -25,6 +25,10 @@ metadata key ``lot``: the episode's layout, its ``parksim.config.LotConfig`` as 
 only inside ``config.sim.lot``; :meth:`datagen.dataset.reader.EpisodeReader.lot` reads either). 2.3.0 adds the
 metadata key ``visual``: the look the cameras drew the episode with, its ``parksim.visual.VisualConfig`` as a
 dict (older files have none and were drawn ``plain``; :meth:`datagen.dataset.reader.EpisodeReader.visual`).
+2.4.0 adds clutter: the look's ``clutter`` (how many objects it tries; left out of the dict when 0, so a 2.3
+look reads as a look without clutter) and, in ``/scene/obstacles`` and the scenario, obstacles of kind
+``clutter`` (cones, bollards, trolleys, kerb stones; ``model`` names which); a 2.3 reader refuses such a
+look (an unknown field) but reads the rest of the file.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ import numpy as np
 
 from parksim.errors import UserError
 
-SCHEMA_VERSION = "2.3.0"
+SCHEMA_VERSION = "2.4.0"
 READ_MAJORS = (1, 2)  # the major versions this reader reads (1.x: time origin 0)
 TIME_ORIGIN_NS = 1_735_689_600 * 1_000_000_000  # 2025-01-01T00:00:00Z: the log time of an episode's t = 0
 PROFILE = "parksim.episode"  # the MCAP header profile
