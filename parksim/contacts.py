@@ -2,7 +2,8 @@
 
 The pymunk space is a cache synced from plain state: static obstacles become static polygons once;
 the ego is a kinematic polygon moved to the queried pose. An overlap is reported as a collision,
-never resolved. The minimum clearance (footprint to nearest obstacle) comes from shapely.
+never resolved. The minimum clearance (footprint to nearest obstacle) comes from shapely, which also
+names an obstacle lying wholly inside the footprint (pymunk's query can miss one that small).
 """
 
 from __future__ import annotations
@@ -89,6 +90,9 @@ class ContactChecker:
         if self._polys is None:
             return Contact(bool(hits), tuple(sorted(hits)), float("inf"), "")
         clearance, k = self.nearest(x, y, yaw)
+        if clearance == 0.0:  # pymunk can miss an obstacle wholly inside the footprint (a small one: clutter)
+            inside = shapely.contains(shapely.polygons(self.footprint(x, y, yaw)), self._polys)
+            hits += [str(i) for i in self._ids[inside] if i not in hits]
         return Contact(bool(hits), tuple(sorted(hits)), 0.0 if hits else clearance, str(self._ids[k]))
 
     def nearest(self, x: float, y: float, yaw: float) -> tuple[float, int]:

@@ -139,8 +139,9 @@ def test_every_clutter_object_is_an_obstacle_in_the_contacts_the_scenario_and_th
                                                       [ob.x, ob.y, ob.yaw, ob.length, ob.width])
         k = scn.obstacle_ids.index(ob.id)
         assert pose_hits(*pose, scn.vehicle.car, 0.0, scn.obstacles[k:k + 1], scn.bounds) == 0
-        centre = spec.size // 2 - 1  # the cell whose corner is the window's centre, inside a box 14 cm across
-        cells = [bev_raster(s, pose, spec)[centre:centre + 2, centre:centre + 2] for s in (scene, bare)]
+        # the window centred on the object (the rear axle there, along it): the 4 cells about its centre
+        centre = spec.size // 2 - 1
+        cells = [bev_raster(s, (ob.x, ob.y, ob.yaw), spec)[centre:centre + 2, centre:centre + 2] for s in (scene, bare)]
         assert (cells[0] == BEV_NONE).all() and (cells[1] == BEV_DRIVABLE).all()
 
 
@@ -148,26 +149,32 @@ def test_the_mesh_and_its_export_hold_every_clutter_object_inside_its_box(tmp_pa
     import trimesh
 
     from parksim.render.cli import export_mesh
-    from parksim.render.scene_mesh import build_scene_mesh
+    from parksim.render.clutter_mesh import clutter_soup
+    from parksim.render.scene_mesh import PHASE_SOLID, build_scene_mesh
     from parksim.render.soup import CURB_WALL
 
     scene = task_scene("3", 16, 1, visual="varied")
     bare = dataclasses.replace(scene, clutter=(), obstacles=scene.static_cars + scene.lot.static)
     mesh, mesh0 = build_scene_mesh(scene), build_scene_mesh(bare)
     export_mesh(scene, str(tmp_path / "s.glb"))
-    glb = trimesh.load(tmp_path / "s.glb").geometry["solids"].vertices
-    tri = mesh.solids.triangles.reshape(-1, 3)
+    def points(v) -> set:
+        return {tuple(p) for p in np.round(np.asarray(v, np.float64), 4).tolist()}
+
+    glb = points(trimesh.load(tmp_path / "s.glb").geometry["solids"].vertices)
+    solids = points(mesh.solids.triangles.reshape(-1, 3))
+    extra = 0
     for ob in scene.clutter:
-        box = shapely.buffer(_poly(ob), 1e-4)
-        for v in (tri, glb):
-            near = np.hypot(v[:, 0] - ob.x, v[:, 1] - ob.y) < math.hypot(ob.length, ob.width) / 2 + 1e-3
-            near &= v[:, 2] > 0.005  # not the ground
-            assert near.any() and shapely.contains_xy(box, v[near, 0], v[near, 1]).all()
-            assert abs(v[near, 2].max() - ob.height) < 1e-4
-    # what the clutter adds to the mesh is the static-obstacle class, nothing else changes
-    extra = len(mesh.solids) - len(mesh0.solids)
-    assert extra > 0 and (np.bincount(mesh.solids.cls, minlength=8) - np.bincount(mesh0.solids.cls, minlength=8)
-                          )[CURB_WALL] == extra
+        soup, _ = clutter_soup(ob)
+        v = soup.triangles.reshape(-1, 3)
+        extra += len(soup)
+        assert shapely.contains_xy(shapely.buffer(_poly(ob), 1e-4), v[:, 0], v[:, 1]).all()  # inside its box
+        assert v[:, 2].min() >= 0 and abs(v[:, 2].max() - ob.height) < 1e-5 and (soup.cls == CURB_WALL).all()
+        pts = points(v)
+        assert pts <= solids and pts <= glb  # in the renderer's mesh and in task --export-mesh
+    # the clutter's triangles are all the mesh gains (the ground's decals gain its shadows)
+    solid = [c for c in mesh.chunks if c.phase == PHASE_SOLID]
+    solid0 = [c for c in mesh0.chunks if c.phase == PHASE_SOLID]
+    assert sum(c.count for c in solid) - sum(c.count for c in solid0) == extra > 0
 
 
 @pytest.mark.usefixtures("needs_renderer")
