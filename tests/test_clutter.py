@@ -181,7 +181,7 @@ def test_the_mesh_and_its_export_hold_every_clutter_object_inside_its_box(tmp_pa
 def test_depth_at_the_clutter_is_the_ray_cast_of_the_exported_mesh(tmp_path):
     """The pixels where the clutter changes the depth (the ego in the aisle facing an object at the aisle's
     edge) are its geometric truth: an independent ray cast of ``task --export-mesh``."""
-    from test_render_lots import _glb_solids, _ray_depths
+    from ray_cast import glb_solids, ray_depths
 
     from parksim.render.cli import export_mesh
     from parksim.render.gl import Renderer
@@ -195,7 +195,7 @@ def test_depth_at_the_clutter_is_the_ray_cast_of_the_exported_mesh(tmp_path):
     yaw = math.pi / 2 if edge.y > y_mid else -math.pi / 2
     pose = np.array([edge.x, y_mid - 1.5 * math.sin(yaw), yaw])  # rear axle 1.5 m behind the aisle's middle
     export_mesh(scene, str(tmp_path / "scene.glb"))
-    tri = _glb_solids(tmp_path / "scene.glb")
+    tri = glb_solids(tmp_path / "scene.glb")
     cam = next(c for c in e2e_parking_rig(scene.config.vehicle) if c.name == "front")
     with Renderer(scene, lod_distance=np.inf) as r, Renderer(bare, lod_distance=np.inf) as r0:
         img, img0 = r.render(pose)["front"], r0.render(pose)["front"]
@@ -207,7 +207,7 @@ def test_depth_at_the_clutter_is_the_ray_cast_of_the_exported_mesh(tmp_path):
     assert len(v) > 200 and (img.semantic[v, u] == CURB_WALL).mean() > 0.99
     pick = np.random.default_rng(0).choice(len(v), size=min(300, len(v)), replace=False)
     uv = np.column_stack([u[pick], v[pick]]).astype(float)
-    ref = np.concatenate([_ray_depths(tri, cam, pose, uv[k:k + 100]) for k in range(0, len(uv), 100)])
+    ref = np.concatenate([ray_depths(tri, cam, pose, uv[k:k + 100]) for k in range(0, len(uv), 100)])
     got = img.depth[v[pick], u[pick]].astype(float)
     assert (np.isinf(ref) == np.isinf(got)).mean() >= 0.995
     fin = np.isfinite(ref) & np.isfinite(got)
