@@ -168,7 +168,7 @@ def test_closed_loop_takes_batch_unlisted_and_its_description_names_it():
     assert _option(subs["benchmark"], "--batch").help != argparse.SUPPRESS
 
 
-VISUAL_COMMANDS = {"render", "task", "generate", "closed-loop", "benchmark", "dagger"}
+VISUAL_COMMANDS = {"render", "task", "expert-grid", "generate", "closed-loop", "benchmark", "dagger"}
 
 
 def test_visual_is_in_every_command_that_renders_a_scene():
