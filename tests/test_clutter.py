@@ -181,7 +181,8 @@ def test_the_mesh_and_its_export_hold_every_clutter_object_inside_its_box(tmp_pa
 def test_depth_at_the_clutter_is_the_ray_cast_of_the_exported_mesh(tmp_path):
     """The pixels where the clutter changes the depth (the ego in the aisle facing an object at the aisle's
     edge) are its geometric truth: an independent ray cast of ``task --export-mesh``."""
-    from test_render_lots import _glb_solids, _ray_depths
+    from ray_cast import glb_solids as _glb_solids
+    from ray_cast import ray_depths as _ray_depths
 
     from parksim.render.cli import export_mesh
     from parksim.render.gl import Renderer
