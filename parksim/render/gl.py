@@ -239,7 +239,7 @@ class Renderer:
         self._ego_shadow_n = 0
         self._ego_shadow_views = np.zeros(len(self.rig), bool)  # which views see the ego's shadow
         self._pool: list[_Frame] = []
-        self._look = LookPasses(self, self._keep) if needs_passes(mesh) else None  # parksim.render.look_passes
+        self._look = LookPasses(self) if needs_passes(mesh) else None  # parksim.render.look_passes
 
         ch = [c for c in mesh.chunks if not (background and c.phase == PHASE_ASPHALT)]
         self._c_first = np.array([[c.first, c.lod_first] for c in ch], np.int64).reshape(-1, 2) * 3
@@ -341,11 +341,13 @@ class Renderer:
         return np.concatenate(cmds), counts
 
     def draw(self, pose) -> None:
-        """Draw every view for the rear-axle ``pose`` (x, y, yaw) in ``map`` into the framebuffer."""
+        """Draw every view for the rear-axle ``pose`` (x, y, yaw) in ``map`` into the framebuffer (a look's
+        ground texture and camera effects are applied to the read-back: :meth:`render`)."""
         with self.ctx:  # make this renderer's context current (another one may have been)
             self._draw(pose)
 
-    def _draw(self, pose) -> None:
+    def _draw(self, pose) -> list[np.ndarray]:
+        """Draw the views; the views' map -> optical transforms."""
         mgl = self._mgl
         x, y, yaw = (float(v) for v in pose)
         self._update_ego(yaw)
@@ -385,11 +387,10 @@ class Renderer:
                 ctx.polygon_offset = (0.0, 0.0)
             if self._ego_shadow_n and self._ego_shadow_views[i]:
                 self._draw_ego_shadow(i)
-            if self._look is not None:
-                self._look.ground(mvp)
             if "sky" in vaos:
                 self._sky["mvp"].write(mvp)
                 vaos["sky"][0].render(mgl.TRIANGLES)
+        return Ms
 
     def _draw_ego_shadow(self, i: int) -> None:
         """Multiply the ground under the ego's shadow by the shadow factor (the colour mask keeps
@@ -414,17 +415,19 @@ class Renderer:
         class in alpha, and ``z`` (V * H, W) float32 optical-frame z [m]. The cheapest read-back
         (no splitting); the arrays belong to the caller, as with :meth:`render`."""
         f = self._frame()
-        self._read(f, pose)
+        Ms = self._read(f, pose)
         if self._look is not None:
+            self._look.ground(Ms, f.rgba)
             self._look.camera(pose, f.rgba)
         return f.rgba, f.z
 
-    def _read(self, f: _Frame, pose, depth: bool = True) -> None:
+    def _read(self, f: _Frame, pose, depth: bool = True) -> list[np.ndarray]:
         with self.ctx:
-            self._draw(pose)
+            Ms = self._draw(pose)
             self.fbo.read_into(f.rgba, components=4, attachment=0)
             if depth:
                 self.fbo.read_into(f.z, components=1, attachment=1, dtype="f4")
+        return Ms
 
     def render(self, pose, depth: bool = True) -> dict[str, CameraImage]:
         """The views at the rear-axle ``pose`` (x, y, yaw) in ``map``: name -> :class:`CameraImage`.
@@ -432,14 +435,19 @@ class Renderer:
         the colour only (``depth`` and ``semantic`` None; the RGB is the same): what a planner that sees
         RGB needs, a little cheaper (rasterising, not the read-back, is the cost: ``bench/bench_render.py``)."""
         f = self._frame()
-        self._read(f, pose, depth)
+        Ms = self._read(f, pose, depth)
         V, H, W = len(self.rig), self.H, self.W
+        sem = f.sem.reshape(V * H, W)
+        if self._look is not None:
+            cv2.extractChannel(f.rgba, 3, dst=sem)
+            self._look.ground(Ms, f.rgba, sem)
         cv2.cvtColor(f.rgba, cv2.COLOR_RGBA2RGB, dst=f.rgb.reshape(V * H, W, 3))
         if self._look is not None:
             self._look.camera(pose, f.rgb.reshape(V * H, W, 3))
         if not depth:
             return {name: CameraImage(f.rgb[i], None, None) for i, name in enumerate(self.names)}
-        cv2.extractChannel(f.rgba, 3, dst=f.sem.reshape(V * H, W))
+        if self._look is None:
+            cv2.extractChannel(f.rgba, 3, dst=sem)
         return {name: CameraImage(f.rgb[i], f.z[i * H:(i + 1) * H], f.sem[i]) for i, name in enumerate(self.names)}
 
     def close(self) -> None:

@@ -2,16 +2,18 @@
 
 * the ego lit by a coloured sun and sky (:data:`VS_EGO_COLOR`, in its vertex shader as ever; the
   renderer's white-light :data:`VS_EGO` shares its inputs and encoding);
-* :meth:`LookPasses.ground`, per view, multiplies the ground's colour by the look's textures
-  (:class:`parksim.render.looks.GroundDetail`): one quad on z = 0 drawn like the ego's shadow
-  (:func:`multiply_pass`), over every ground decal, hidden by whatever stands on the ground, colour only;
-* :meth:`LookPasses.camera`, on the read-back colour of all views (:class:`CameraEffects`, on
-  the CPU: a full-screen pass costs llvmpipe some 25 ms): slight blur, exposure and vignetting,
-  sensor noise (chosen by a frame seed, a hash of the pose and the look's seed, so the same pose
-  gives the same frame). RGB only: the class and the depth are untouched.
+* :class:`GroundTexture`, on the read-back RGBA of all views, multiplies the ground's colour by the
+  look's textures (:class:`parksim.render.looks.GroundDetail`): the pixels whose class is ground,
+  painted line or target slot (the plane z = 0 where nothing stands on it) take the texel that their
+  ray meets on the plane, the lot texture warped into each view by the plane's homography (nearest
+  texel). Colour only: the class and the depth are untouched;
+* :class:`CameraEffects`, on the read-back colour of all views: slight blur, exposure and
+  vignetting, sensor noise (chosen by a frame seed, a hash of the pose and the look's seed, so the
+  same pose gives the same frame). RGB only: the class and the depth are untouched.
 
-The ground's texture holds the look's grain too, sampled without filtering (filtering, or a second
-tiled grain texture, tripled the pass's cost on llvmpipe).
+Both run on the CPU with OpenCV, which is cheaper than a GL pass under llvmpipe: a pass costs it
+about as much per pixel as drawing the scene did (the ground pass that multiplied the texture in GL
+cost some 1.5 ms a frame, the warp on the CPU about 0.6 ms; a full-screen pass some 25 ms).
 """
 
 from __future__ import annotations
@@ -52,21 +54,6 @@ uniform vec3 sky_col;
 uniform vec3 bounce_col;
 """ + _EGO_MAIN % """    vec3 k = light.y * (0.5 + 0.5 * in_nrm.z) * sky_col + light.z * (0.5 - 0.5 * in_nrm.z) * bounce_col
              + light.x * max(dot(in_nrm, sun_dir), 0.0) * sun_col;"""
-_VS_GROUND = """
-#version 330
-uniform mat4 mvp;
-in vec3 in_pos;
-out vec2 v_xy;
-void main() { gl_Position = mvp * vec4(in_pos, 1.0); v_xy = in_pos.xy; }
-"""
-_FS_GROUND = """
-#version 330
-uniform sampler2D lot;
-uniform vec4 lot_map;    // origin x, y [m]; 1 / the texture's width, height [1/m]
-in vec2 v_xy;
-layout(location = 0) out vec4 f_col;
-void main() { f_col = vec4(texture(lot, (v_xy - lot_map.xy) * lot_map.zw).rgb, 1.0); }
-"""
 _RGB_ONLY = [(True, True, True, False), (False, False, False, False)]
 _ALL = [(True,) * 4] * 2
 GROUND_OFFSET = (-3.0, -12.0)  # the ego's shadow and the look's ground: over every ground decal
@@ -106,43 +93,21 @@ def frame_seed(pose, look_seed: int) -> int:
 
 
 class LookPasses:
-    """GL objects of a look's ground and camera passes in ``renderer``'s context (a
-    :class:`parksim.render.gl.Renderer`); ``keep`` registers each for release."""
+    """A look's ground texture and camera effects for ``renderer`` (a :class:`parksim.render.gl.Renderer`),
+    both applied to the read-back on the CPU."""
 
-    def __init__(self, renderer, keep):
-        import moderngl
-
-        self._mgl = moderngl
-        self.r = renderer
-        ctx, mesh = renderer.ctx, renderer.mesh
-        self.look = mesh.look
-        self.ground_vao = None
-        d = mesh.ground_detail
-        if d is not None:
-            prog = keep(ctx.program(vertex_shader=_VS_GROUND, fragment_shader=_FS_GROUND))
-            H, W = d.lot.shape[:2]
-            lot = np.concatenate([d.lot, np.full((H, W, 1), 255, np.uint8)], axis=2)  # RGBA: llvmpipe's fast path
-            self.lot = keep(ctx.texture((W, H), 4, lot.tobytes()))
-            self.lot.repeat_x = self.lot.repeat_y = False
-            self.lot.filter = (moderngl.NEAREST, moderngl.NEAREST)  # a third of linear filtering's cost
-            prog["lot"].value = 0
-            prog["lot_map"].value = (d.origin[0], d.origin[1], 1.0 / (W * d.texel), 1.0 / (H * d.texel))
-            x0, y0, x1, y1 = mesh.ground_extent
-            quad = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y0, 0], [x1, y1, 0], [x0, y1, 0]], "f4")
-            buf = keep(ctx.buffer(quad.tobytes()))
-            self.ground_prog = prog
-            self.ground_vao = keep(ctx.vertex_array(prog, [(buf, "3f", "in_pos")]))
+    def __init__(self, renderer):
+        self.look = renderer.mesh.look
+        d = renderer.mesh.ground_detail
+        self.texture = GroundTexture(d, renderer.rig) if d is not None else None
         self.effects = CameraEffects(self.look, renderer.H, renderer.W, len(renderer.rig)) \
             if self.look.has_camera_effects else None
 
-    def ground(self, mvp: bytes) -> None:
-        """Multiply the ground of the current viewport by the look's textures."""
-        if self.ground_vao is None:
-            return
-        with multiply_pass(self.r.ctx, self.r.fbo):
-            self.lot.use(0)
-            self.ground_prog["mvp"].write(mvp)
-            self.ground_vao.render(self._mgl.TRIANGLES)
+    def ground(self, Ms, rgba: np.ndarray, cls: np.ndarray | None = None) -> None:
+        """Multiply the ground of ``rgba`` (V * H, W, 4, read back with the views' map -> optical
+        transforms ``Ms``; ``cls``: its alpha, the class, if already extracted) by the look's textures, in place."""
+        if self.texture is not None:
+            self.texture.apply(Ms, rgba, cls)
 
     def camera(self, pose, rgb: np.ndarray) -> None:
         """Apply the look's camera effects in place to ``rgb`` (V * H, W, 3 or 4) read back at ``pose``."""
@@ -150,11 +115,69 @@ class LookPasses:
             self.effects.apply(rgb, frame_seed(pose, self.look.seed))
 
 
+class GroundTexture:
+    """The look's lot texture (:class:`parksim.render.looks.GroundDetail`) on the ground pixels of
+    read-back RGBA views of ``rig``. Per view and frame the texture is warped into the image by the
+    homography texel -> pixel of the plane z = 0 (nearest texel, 255 = unchanged outside the lot
+    texture), only over the rows that can see the ground (below the horizon, fixed per camera on flat
+    ground), and multiplied onto the pixels of the ground classes."""
+
+    def __init__(self, detail, rig):
+        H, W = detail.lot.shape[:2]
+        self.lot = np.concatenate([detail.lot, np.full((H, W, 1), 255, np.uint8)], axis=2)  # RGBA: OpenCV's fast path
+        t, (ox, oy) = detail.texel, detail.origin
+        # texel (s, t) (OpenCV's coordinates, integers at texel centres) -> map (x, y, 1) on z = 0
+        self._A = np.array([[t, 0.0, ox + 0.5 * t], [0.0, t, oy + 0.5 * t], [0.0, 0.0, 1.0]])
+        self.K = [np.asarray(c.K, float) for c in rig]
+        self.H, self.W = rig.size[1], rig.size[0]
+        self.rows = [_ground_rows(c) for c in rig]  # per view: first row that may see the ground
+        self._warp = np.empty((len(rig) * self.H, self.W, 4), np.uint8)
+        self._prod = np.empty_like(self._warp)
+        self._ground = np.empty((len(rig) * self.H, self.W), np.uint8)
+
+    def apply(self, Ms, rgba: np.ndarray, cls: np.ndarray | None = None) -> None:
+        """Multiply the ground pixels of ``rgba`` (V * H, W, 4; its alpha the class, or ``cls``
+        (V * H, W) when given) by the texture, in place."""
+        from parksim.render.soup import GROUND, LINE, TARGET_SLOT
+
+        H, W = self.H, self.W
+        cls = cv2.extractChannel(rgba, 3) if cls is None else cls
+        g = cv2.inRange(cls, min(GROUND, LINE), max(GROUND, LINE), dst=self._ground)
+        cv2.bitwise_or(g, cv2.compare(cls, TARGET_SLOT, cv2.CMP_EQ), dst=g)
+        for i, M in enumerate(Ms):
+            r0 = self.rows[i]
+            if r0 >= H:
+                continue
+            rows = slice(i * H + r0, (i + 1) * H)
+            G = np.asarray(M, float)[:3][:, [0, 1, 3]]  # map (x, y, 1) on z = 0 -> optical
+            shift = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]])  # rows from r0
+            Hm = shift @ self.K[i] @ G @ self._A
+            cv2.warpPerspective(self.lot, np.linalg.inv(Hm), (W, H - r0), dst=self._warp[rows],
+                                flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT,
+                                borderValue=(255, 255, 255, 255))
+            cv2.multiply(rgba[rows], self._warp[rows], dst=self._prod[rows], scale=1 / 255)  # alpha 255: class kept
+            cv2.copyTo(self._prod[rows], g[rows], rgba[rows])
+
+
+def _ground_rows(cam) -> int:
+    """The first image row (from the top) of ``cam`` whose pixels may see the ground plane below the
+    camera (a row wholly above the horizon cannot; one row of margin)."""
+    K, T = np.asarray(cam.K, float), np.asarray(cam.T_base_cam, float)
+    u = np.array([0.0, cam.width - 1.0])
+    for v in range(int(cam.height)):
+        rays = np.stack([u, np.full(2, float(v)), np.ones(2)], 1) @ np.linalg.inv(K).T
+        if np.any((rays @ T[:3, :3].T)[:, 2] < 0):
+            return max(0, v - 1)
+    return int(cam.height)
+
+
 class CameraEffects:
-    """A look's camera effects on the CPU (OpenCV, about 1 ms for four views): slight blur (a
-    Gaussian, each view on its own), then exposure and vignetting (one gain map), then sensor noise
-    (one of :data:`NOISE_FRAMES` precomputed patterns, chosen by the frame seed). On RGBA the alpha
-    (the class) is kept."""
+    """A look's camera effects on the CPU (OpenCV, about 0.5 ms for four views): slight blur (3 x 3,
+    each view on its own: a mix of the image and its [1 2 1] x [1 2 1] / 16 blur, weighted to have the
+    spread of a Gaussian of sigma ``look.blur`` along each axis, the marginals of that Gaussian's
+    3 x 3 kernel exactly; OpenCV's [1 2 1] path costs a third of a general kernel's), then exposure
+    and vignetting (one gain map), then sensor noise (one of :data:`NOISE_FRAMES` precomputed
+    patterns, chosen by the frame seed). On RGBA the alpha (the class) is kept."""
 
     NOISE_FRAMES = 6
 
@@ -167,6 +190,9 @@ class CameraEffects:
         self.gain = {c: np.ascontiguousarray(np.tile(np.dstack([g] * 3 + [np.full_like(g, 128)] * (c - 3)), (V, 1, 1)))
                      for c in (3, 4)}
         self.noise: dict = {}
+        a = float(cv2.getGaussianKernel(3, look.blur)[0, 0]) if look.blur > 0 else 0.0
+        self.mix = 4.0 * a  # weight of the [1 2 1] blur: marginal [a, 1 - 2a, a]
+        self._blurred: dict = {}
 
     def _noise(self, c: int) -> tuple[np.ndarray, np.ndarray]:
         """The noise patterns for ``c``-channel images, made on first use (the same for 3 and 4)."""
@@ -181,9 +207,13 @@ class CameraEffects:
         c = img.shape[2]
         if self.look.blur > 0:
             alpha = cv2.extractChannel(img, 3) if c == 4 else None
+            b = self._blurred.get(img.shape)
+            if b is None:
+                b = self._blurred[img.shape] = np.empty_like(img)
             for i in range(self.V):
-                view = img[i * self.H:(i + 1) * self.H]
-                cv2.GaussianBlur(view, (3, 3), self.look.blur, dst=view)
+                rows = slice(i * self.H, (i + 1) * self.H)
+                cv2.GaussianBlur(img[rows], (3, 3), 0, dst=b[rows])  # sigma 0 at 3 x 3: [1 2 1] / 4
+            cv2.addWeighted(img, 1.0 - self.mix, b, self.mix, 0.0, dst=img)
             if alpha is not None:
                 cv2.insertChannel(alpha, img, 3)
         cv2.multiply(img, self.gain[c], dst=img, scale=1 / 128)
