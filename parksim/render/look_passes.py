@@ -177,7 +177,8 @@ class CameraEffects:
     spread of a Gaussian of sigma ``look.blur`` along each axis, the marginals of that Gaussian's
     3 x 3 kernel exactly; OpenCV's [1 2 1] path costs a third of a general kernel's), then exposure
     and vignetting (one gain map), then sensor noise (one of :data:`NOISE_FRAMES` precomputed
-    patterns, chosen by the frame seed). On RGBA the alpha (the class) is kept."""
+    patterns, chosen by the frame seed). On RGBA the alpha (the class) is kept. A blur too slight to
+    change any 8-bit value (sigma below about 0.27 px) is skipped."""
 
     NOISE_FRAMES = 6
 
@@ -192,6 +193,8 @@ class CameraEffects:
         self.noise: dict = {}
         a = float(cv2.getGaussianKernel(3, look.blur)[0, 0]) if look.blur > 0 else 0.0
         self.mix = 4.0 * a  # weight of the [1 2 1] blur: marginal [a, 1 - 2a, a]
+        # below this the blur changes no 8-bit value (|mix * (blurred - value)| < 0.5): skipped
+        self.blurs = 255.0 * self.mix >= 0.5
         self._blurred: dict = {}
 
     def _noise(self, c: int) -> tuple[np.ndarray, np.ndarray]:
@@ -205,7 +208,7 @@ class CameraEffects:
 
     def apply(self, img: np.ndarray, seed: int) -> None:
         c = img.shape[2]
-        if self.look.blur > 0:
+        if self.blurs:
             alpha = cv2.extractChannel(img, 3) if c == 4 else None
             b = self._blurred.get(img.shape)
             if b is None:
