@@ -12,8 +12,9 @@
   same pose gives the same frame). RGB only: the class and the depth are untouched.
 
 Both run on the CPU with OpenCV, which is cheaper than a GL pass under llvmpipe: a pass costs it
-about as much per pixel as drawing the scene did (the ground pass that multiplied the texture in GL
-cost some 1.5 ms a frame, the warp on the CPU about 0.6 ms; a full-screen pass some 25 ms).
+about as much per pixel as drawing the scene did (a GL pass multiplying the texture over the ground
+costs some 1.5-2 ms a frame, the texture on the CPU about 1 ms, half of it the warp; a full-screen pass
+some 25 ms).
 """
 
 from __future__ import annotations
